@@ -1,0 +1,109 @@
+"""What one agent knows before the mission: derived from the scenario, no I/O.
+
+Every agent derives the same schedule and, for tree dissemination, the same
+spanning tree of the nominal formation graph (DESIGN.md, "One stop", step 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.scenario import Scenario, ScenarioError
+
+from .schedule import Schedule, waypoint_schedule
+
+__all__ = ["AgentConfig", "dissemination_tree"]
+
+
+def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
+    """Parent of each agent in the BFS or MST spanning tree of the nominal range graph.
+
+    Raises ScenarioError when the nominal formation is not connected at the radio range.
+    """
+    from .formation import FormationDisconnected, spanning_tree
+
+    ids = scenario.ids
+    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    try:
+        return spanning_tree(
+            ids, positions, radio_range=scenario.radio.range, root=scenario.leader_id, kind=kind
+        )
+    except FormationDisconnected as exc:
+        raise ScenarioError(f"{scenario.name}: dissemination tree-{kind}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    agent_id: int
+    leader_id: int
+    ids: tuple[int, ...]
+    offsets: dict[int, tuple[float, float]]
+    x_0: tuple[float, float]
+    x_target: tuple[float, float]
+    schedule: Schedule
+    strategy: str
+    dissemination: str
+    u_max: float
+    epsilon: float
+    gamma: float
+    listen_window: float
+    hold: float
+    resend_interval: float
+    report_history: int
+    on_lost: str
+    parent: int | None = None
+    children: tuple[int, ...] = ()
+    adaptive: bool = False
+    confidence_k: float = 2.0
+    min_reports: int = 10
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def is_leader(self) -> bool:
+        return self.agent_id == self.leader_id
+
+    @property
+    def uses_tree(self) -> bool:
+        return self.dissemination.startswith("tree")
+
+    @classmethod
+    def from_scenario(
+        cls, scenario: Scenario, agent_id: int, *, strategy: str | None = None, dissemination: str | None = None
+    ) -> "AgentConfig":
+        scenario.agent(agent_id)  # raises KeyError naming the unknown agent
+        strategy = strategy or scenario.strategy
+        dissemination = dissemination or scenario.dissemination
+        m = scenario.mission
+        schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
+        parent: int | None = None
+        children: tuple[int, ...] = ()
+        if dissemination.startswith("tree") and len(scenario.agents) > 1:
+            parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
+            parent = parents[agent_id]
+            children = tuple(sorted(j for j, p in parents.items() if p == agent_id))
+        return cls(
+            agent_id=agent_id,
+            leader_id=scenario.leader_id,
+            ids=tuple(scenario.ids),
+            offsets={i: scenario.offset(i) for i in scenario.ids},
+            x_0=scenario.start(agent_id),
+            x_target=scenario.target(agent_id),
+            schedule=schedule,
+            strategy=strategy,
+            dissemination=dissemination,
+            u_max=m.u_max,
+            epsilon=m.epsilon,
+            gamma=m.gamma,
+            listen_window=scenario.comms.listen_window,
+            hold=scenario.comms.hold,
+            resend_interval=scenario.comms.resend_interval,
+            report_history=scenario.comms.report_history,
+            on_lost=scenario.on_lost_for(agent_id),
+            parent=parent,
+            children=children,
+            adaptive=scenario.estimation.adaptive,
+            confidence_k=scenario.estimation.confidence_k,
+            min_reports=scenario.estimation.min_reports,
+        )

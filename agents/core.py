@@ -1,0 +1,462 @@
+"""The agent's onboard state machine: events in, actions out, no I/O (STYLE.md rule 1).
+
+One :class:`AgentCore` per AUV. The world hands it :class:`~protocol.messages.Step`
+batches (a fix, radio frames, timers); it returns one :class:`~protocol.messages.Ack`
+with the actions they caused. Its modes and their transitions are the table
+:data:`TRANSITIONS`; an event that is not in the table for the current mode is an
+:class:`IllegalEvent` and leaves the state unchanged.
+
+Modes::
+
+    init --start--> (leader: plan) / (follower: listening)
+    listening --rx waypoint--> holding | diving        (W^j from the frame)
+    listening --timer window--> diving alone | stopped (lost for this round)
+    holding --timer resend--> holding (re-send)        --timer hold--> diving
+    diving --fix--> listening | holding | diving | arrived
+    any --shutdown--> stopped
+
+The leader plans W_{k+1} with h1 (eq. 2.27), h2 (eq. 2.34) or the final approach
+(theorem 3) and disseminates it by flooding (eq. 3.14) or along the spanning tree
+(eq. 3.15); followers compute W^j = w + c_Lj - c_L,basis and dive with
+u = (W^j - x^j) / (t_{k+1} - now). Each agent measures its mean disturbance
+w_bar_k = delta_k / dt (eq. 4.3) and reports it towards the leader, who folds every
+report into one estimate (eqs. 4.6, 4.7; section 4.3).
+"""
+
+from __future__ import annotations
+
+import enum
+import os
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from protocol.codec import DecodeError, decode_frame, decode_step, encode
+from protocol.messages import (
+    Ack,
+    Dive,
+    EstimateRecord,
+    Finish,
+    Fix,
+    ReportEntry,
+    ReportFrame,
+    Rx,
+    SetTimer,
+    Shutdown,
+    Start,
+    Step,
+    StopRecord,
+    Timer,
+    Tx,
+    WaypointFrame,
+)
+
+from .config import AgentConfig
+from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
+from .estimation import RecursiveEstimate
+
+__all__ = ["Mode", "IllegalEvent", "AgentCore", "TRANSITIONS"]
+
+#: shortest dive the agent will accept for a waypoint (s): an arrival time closer than
+#: this is stale.
+MIN_DIVE = 1e-6
+
+
+class Mode(enum.Enum):
+    INIT = "init"
+    LISTENING = "listening"
+    HOLDING = "holding"
+    DIVING = "diving"
+    ARRIVED = "arrived"
+    STOPPED = "stopped"
+
+
+class IllegalEvent(RuntimeError):
+    """An event that the current mode does not accept (a protocol violation)."""
+
+
+@dataclass
+class _Plan:
+    """The waypoint of the next dive: W_{k+1}, its arrival time and whether it is the last."""
+
+    round: int
+    waypoint: np.ndarray
+    arrival: float
+    final: bool
+    alone: bool = False
+    frames: tuple[Tx, ...] = ()
+
+
+def _vec(v: np.ndarray | None) -> tuple[float, float] | None:
+    return None if v is None else (float(v[0]), float(v[1]))
+
+
+class AgentCore:
+    """The sans-IO onboard software of one AUV."""
+
+    def __init__(self, config: AgentConfig, *, pid: int | None = None) -> None:
+        self.cfg = config
+        self.pid = pid
+        self.mode = Mode.INIT
+        self.rejected = 0
+        self.k = 0  # index of the stop the vehicle is at (or dived from)
+        self.t = 0.0  # local clock at the last event
+        self.t_fix = 0.0  # local clock at the last fix (stop k)
+        self.x: np.ndarray | None = None  # last GPS fix x_k
+        self.aimed: np.ndarray | None = None  # W_k, the waypoint the last dive aimed for
+        self.drift = np.zeros(2)  # delta_k = x_k - W_k (eq. 2.25); delta_0 = 0
+        self.u_last: np.ndarray | None = None  # control of the dive that ended at stop k
+        self.u_req_last: np.ndarray | None = None
+        self.clipped_last = False
+        self.dive_from: np.ndarray | None = None
+        self.dive_start = 0.0
+        self.dive_final = False
+        self.plan: _Plan | None = None
+        self.alone = False  # navigating alone after being lost
+        self.lost_at_stop = False
+        self.rejoined_at_stop = False
+        self.lost_rounds: list[int] = []
+        self.rejoined_rounds: list[int] = []
+        self.my_reports: list[ReportEntry] = []
+        self.relayed: set[tuple] = set()  # (kind, origin, round, stop) already relayed
+        self.estimate = RecursiveEstimate()
+        self.ingested: set[tuple[int, int]] = set()  # (origin, round) folded into the estimate
+        self.hold_until = 0.0
+        self.plan_arrival_dt = 0.0  # local length of the current dive
+        self._last_step: int | None = None
+        self._last_ack: bytes | None = None
+        self.log: list[str] = []  # human-readable trace, drained by the shell
+
+    # ------------------------------------------------------------------ wire API
+    def on_step_bytes(self, data: bytes) -> bytes | None:
+        """Handle one encoded Step; return the encoded Ack, or None if rejected.
+
+        A duplicate of the last step (the world re-sent it) gets the same Ack again,
+        so re-sending is idempotent. Anything else out of sequence is rejected.
+        """
+        try:
+            step = decode_step(data)
+        except DecodeError as exc:
+            self._reject(f"step: {exc}")
+            return None
+        if step.agent != self.cfg.agent_id:
+            self._reject(f"step for agent {step.agent} delivered to agent {self.cfg.agent_id}")
+            return None
+        if self._last_step is not None and step.step == self._last_step:
+            return self._last_ack
+        expected = 0 if self._last_step is None else self._last_step + 1
+        if step.step != expected:
+            self._reject(f"step {step.step} out of sequence (expected {expected})")
+            return None
+        ack = self.handle(step)
+        self._last_step = step.step
+        self._last_ack = encode(ack)
+        return self._last_ack
+
+    def handle(self, step: Step) -> Ack:
+        """Process every event of a step in order; return the one Ack for it."""
+        actions: list = []
+        for event in step.events:
+            handler = TRANSITIONS.get((self.mode, event.type))
+            if handler is None:
+                self._reject(f"illegal event {event.type!r} in mode {self.mode.value}")
+                continue
+            self.t = getattr(event, "t", self.t)
+            actions.extend(handler(self, event))
+        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
+
+    def _reject(self, why: str) -> None:
+        self.rejected += 1
+        self.log.append(f"rejected: {why}")
+
+    # ------------------------------------------------------------------ handlers
+    def _on_start(self, ev: Start) -> list:
+        self.k = 0
+        self.x = np.asarray(ev.x, dtype=float)
+        self.t_fix = ev.t
+        self.aimed = self.x.copy()
+        self.drift = np.zeros(2)
+        return self._at_stop()
+
+    def _on_fix(self, ev: Fix) -> list:
+        assert self.dive_from is not None and self.u_last is not None and self.aimed is not None
+        self.k += 1
+        self.x = np.asarray(ev.x, dtype=float)
+        self.t_fix = ev.t
+        self.drift = self.x - self.aimed  # delta_k = x_k - W_k (eq. 2.25)
+        dt = self.plan_arrival_dt
+        # w_bar_k = (x_k - where the applied control alone would have taken us) / dt
+        # (eq. 4.3); with no clipping that is delta_k / dt.
+        expected = self.dive_from + self.u_last * dt
+        w_bar = (self.x - expected) / dt
+        entry = ReportEntry(origin=self.cfg.agent_id, round=self.k, w_bar=_vec(w_bar), dt=dt)
+        self.my_reports = (self.my_reports + [entry])[-self.cfg.report_history :]
+        self.relayed.add(("report", self.cfg.agent_id, self.k, self.k))
+        self.lost_at_stop = False
+        self.rejoined_at_stop = False
+        actions: list = []
+        if self.cfg.is_leader:
+            actions += self._ingest([entry])
+        else:
+            actions += self._send_reports(self.my_reports)
+        actions += self._at_stop()
+        return actions
+
+    def _at_stop(self) -> list:
+        """Decide what to do on reaching stop k (after start or a fix)."""
+        self.plan = None
+        if self.dive_final or self.k >= self.cfg.schedule.last_stop:
+            return self._finish("arrived")
+        if self.cfg.is_leader:
+            return self._adopt(self._leader_plan())
+        self.mode = Mode.LISTENING
+        if self.cfg.listen_window <= 0:
+            return self._on_window_closed()
+        return [SetTimer(at=self.t + self.cfg.listen_window, tag="window")]
+
+    def _on_rx(self, ev: Rx) -> list:
+        try:
+            frame = decode_frame(ev.data)
+        except DecodeError as exc:
+            self._reject(f"frame from {ev.src}: {exc}")
+            return []
+        if frame.src != ev.src:
+            self._reject(f"frame says src {frame.src} but came from agent {ev.src}")
+            return []
+        if frame.kind == "report":
+            return self._on_report(frame)
+        return self._on_waypoint(frame)
+
+    def _on_waypoint(self, frame: WaypointFrame) -> list:
+        cfg = self.cfg
+        if frame.origin != cfg.leader_id or frame.basis not in cfg.offsets:
+            self._reject(f"waypoint from {frame.src}: origin {frame.origin} / basis {frame.basis} not valid")
+            return []
+        if cfg.is_leader or self.mode is not Mode.LISTENING:
+            return []  # the leader's own frame coming back, or a duplicate: nothing to do
+        if frame.round <= self.k or frame.arrival - self.t < MIN_DIVE:
+            self.log.append(f"stale waypoint round {frame.round} (at stop {self.k}, t={self.t:.3f})")
+            return []
+        c_j = np.asarray(cfg.offsets[cfg.agent_id])
+        c_b = np.asarray(cfg.offsets[frame.basis])
+        w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
+        frames = self._relay_waypoint(frame, w_j)
+        if self.alone:
+            self.alone = False
+            self.rejoined_at_stop = True
+            self.rejoined_rounds.append(self.k)
+        return self._adopt(_Plan(round=frame.round, waypoint=w_j, arrival=frame.arrival, final=frame.final, frames=frames))
+
+    def _relay_waypoint(self, frame: WaypointFrame, w_j: np.ndarray) -> tuple[Tx, ...]:
+        me = self.cfg.agent_id
+        if self.cfg.uses_tree:
+            return tuple(
+                Tx(
+                    dst=child,
+                    data=encode(
+                        WaypointFrame(
+                            src=me, origin=frame.origin, basis=me, round=frame.round,
+                            w=_vec(w_j), arrival=frame.arrival, final=frame.final,
+                        )
+                    ),
+                )
+                for child in self.cfg.children
+            )
+        # flooding: repeat the leader's waypoint once (round, origin), eq. 3.14
+        return (Tx(dst=None, data=encode(frame.model_copy(update={"src": me}))),)
+
+    def _on_report(self, frame: ReportFrame) -> list:
+        if self.cfg.is_leader:
+            return self._ingest(frame.entries)
+        fresh = [
+            e for e in frame.entries
+            if e.origin != self.cfg.agent_id and ("report", e.origin, e.round, self.k) not in self.relayed
+        ]
+        for e in fresh:
+            self.relayed.add(("report", e.origin, e.round, self.k))
+        return self._send_reports(fresh) if fresh else []
+
+    def _send_reports(self, entries: list[ReportEntry]) -> list:
+        if not entries:
+            return []
+        data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries))
+        if self.cfg.uses_tree:
+            return [Tx(dst=self.cfg.parent, data=data)] if self.cfg.parent is not None else []
+        return [Tx(dst=None, data=data)]
+
+    def _ingest(self, entries: list[ReportEntry]) -> list:
+        """Fold new reports into the leader's estimate, each (origin, round) once (section 4.3)."""
+        fresh = [e for e in entries if (e.origin, e.round) not in self.ingested]
+        if not fresh:
+            return []
+        for e in fresh:
+            self.ingested.add((e.origin, e.round))
+            self.estimate.update(np.asarray(e.w_bar))
+        return [self._estimate_record()]
+
+    def _estimate_record(self) -> EstimateRecord:
+        est = self.estimate
+        return EstimateRecord(
+            k=self.k,
+            n=est.n,
+            mu=_vec(est.mu),
+            sigma=(_vec(est.sigma[0]), _vec(est.sigma[1])),
+        )
+
+    def _on_timer(self, ev: Timer) -> list:
+        if ev.tag == "window":
+            return self._on_window_closed() if self.mode is Mode.LISTENING else []
+        if self.mode is not Mode.HOLDING:
+            return []
+        if ev.tag == "resend":
+            assert self.plan is not None
+            actions: list = list(self.plan.frames)
+            nxt = self.t + self.cfg.resend_interval
+            if nxt < self.hold_until - MIN_DIVE:
+                actions.append(SetTimer(at=nxt, tag="resend"))
+            return actions
+        if ev.tag == "hold":
+            return self._dive()
+        self._reject(f"unknown timer tag {ev.tag!r}")
+        return []
+
+    def _on_window_closed(self) -> list:
+        """No waypoint when the window closed: lost for this round (section 5.2.2)."""
+        self.lost_at_stop = True
+        self.lost_rounds.append(self.k)
+        self.log.append(f"lost at stop {self.k} (t={self.t:.3f}); on_lost={self.cfg.on_lost}")
+        if self.cfg.on_lost == "stop":
+            return self._finish("lost")
+        self.alone = True
+        return self._adopt(self._alone_plan())
+
+    def _on_shutdown(self, ev: Shutdown) -> list:
+        if self.mode in (Mode.ARRIVED, Mode.STOPPED):
+            self.mode = Mode.STOPPED
+            return []
+        return self._finish("stopped")
+
+    def _ignore(self, ev: object) -> list:
+        return []
+
+    # ------------------------------------------------------------------ planning
+    def _leader_plan(self) -> _Plan:
+        plan = self._law_plan(self.cfg.x_0, self.cfg.x_target)
+        me = self.cfg.agent_id
+        frame = WaypointFrame(
+            src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
+            arrival=plan.arrival, final=plan.final,
+        )
+        if self.cfg.uses_tree:
+            plan.frames = tuple(
+                Tx(dst=c, data=encode(frame)) for c in self.cfg.children
+            )
+        elif len(self.cfg.ids) > 1:
+            plan.frames = (Tx(dst=None, data=encode(frame)),)
+        return plan
+
+    def _alone_plan(self) -> _Plan:
+        plan = self._law_plan(self.cfg.x_0, self.cfg.x_target)
+        plan.alone = True
+        return plan
+
+    def _law_plan(self, x_0: tuple[float, float], x_target: tuple[float, float]) -> _Plan:
+        """W_{k+1} by the chosen law: h1 (eq. 2.27), h2 (eq. 2.34) or the final approach (eq. 2.44)."""
+        sch = self.cfg.schedule
+        r = self.k + 1
+        arrival = sch.time(r)
+        final = r == sch.last_stop
+        assert self.x is not None
+        if r > sch.n_waypoints:
+            w = final_approach_waypoint(x_target=x_target)
+        elif self.cfg.strategy == "h1":
+            w = h1_waypoint(x_k=self.x, t_k=self.t, t_next=arrival, x_target=x_target, t_n=sch.t_n)
+        else:
+            w = h2_waypoint(
+                x_k=self.x, drift_k=self.drift, x_0=x_0, x_target=x_target,
+                t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps,
+            )
+        return _Plan(round=r, waypoint=w, arrival=arrival, final=final)
+
+    def _adopt(self, plan: _Plan) -> list:
+        """Take plan as the next dive: send its frames, then hold (re-sending) or dive."""
+        self.plan = plan
+        actions: list = list(plan.frames)
+        if self.cfg.hold > 0 and plan.frames:
+            self.mode = Mode.HOLDING
+            self.hold_until = min(self.t + self.cfg.hold, plan.arrival - MIN_DIVE)
+            if self.hold_until > self.t:
+                actions.append(SetTimer(at=self.hold_until, tag="hold"))
+                if self.t + self.cfg.resend_interval < self.hold_until:
+                    actions.append(SetTimer(at=self.t + self.cfg.resend_interval, tag="resend"))
+                return actions
+        return actions + self._dive()
+
+    def _dive(self) -> list:
+        plan = self.plan
+        assert plan is not None and self.x is not None
+        if plan.arrival - self.t < MIN_DIVE:
+            self.log.append(f"no time left for round {plan.round} (t={self.t:.3f}, arrival {plan.arrival:.3f})")
+            return self._finish("lost" if self.alone else "arrived")
+        try:
+            u_req = velocity_to(waypoint=plan.waypoint, x=self.x, t_now=self.t, t_arrival=plan.arrival)
+        except ControlError as exc:  # pragma: no cover - guarded above
+            self._reject(str(exc))
+            return []
+        u, clipped = saturate(u_req, u_max=self.cfg.u_max)
+        actions: list = [self._stop_record()]
+        self.aimed = np.asarray(plan.waypoint, dtype=float)
+        self.dive_from = self.x.copy()
+        self.dive_start = self.t
+        self.plan_arrival_dt = plan.arrival - self.t
+        self.dive_final = plan.final
+        self.u_last, self.u_req_last, self.clipped_last = u, u_req, clipped
+        self.mode = Mode.DIVING
+        actions.append(Dive(u=_vec(u), until=plan.arrival))
+        return actions
+
+    def _finish(self, status: str) -> list:
+        actions: list = [self._stop_record()]
+        self.mode = Mode.ARRIVED if status == "arrived" else Mode.STOPPED
+        actions.append(Finish(status="lost" if (status == "arrived" and self.alone) else status))
+        return actions
+
+    def _stop_record(self) -> StopRecord:
+        assert self.x is not None
+        first = self.k == 0
+        return StopRecord(
+            k=self.k,
+            t=self.t_fix,
+            x=_vec(self.x),
+            waypoint=None if first else _vec(self.aimed),
+            drift=None if first else _vec(self.drift),
+            u=None if first else _vec(self.u_last),
+            u_requested=None if first else _vec(self.u_req_last),
+            clipped=False if first else self.clipped_last,
+            lost=self.lost_at_stop,
+            rejoined=self.rejoined_at_stop,
+            alone=self.alone,
+        )
+
+
+
+Handler = Callable[[AgentCore, object], list]
+
+#: (mode, event type) -> handler. Anything missing is an illegal event.
+TRANSITIONS: dict[tuple[Mode, str], Handler] = {
+    (Mode.INIT, "start"): AgentCore._on_start,
+    (Mode.DIVING, "fix"): AgentCore._on_fix,
+    (Mode.LISTENING, "rx"): AgentCore._on_rx,
+    (Mode.HOLDING, "rx"): AgentCore._on_rx,
+    (Mode.DIVING, "rx"): AgentCore._on_rx,  # frames heard at the instant of departure
+    (Mode.ARRIVED, "rx"): AgentCore._on_rx,
+    (Mode.STOPPED, "rx"): AgentCore._ignore,
+    (Mode.LISTENING, "timer"): AgentCore._on_timer,
+    (Mode.HOLDING, "timer"): AgentCore._on_timer,
+    **{(m, "shutdown"): AgentCore._on_shutdown for m in Mode},
+}
+
+
+def default_pid() -> int:
+    return os.getpid()

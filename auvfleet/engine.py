@@ -1,0 +1,82 @@
+"""The in-process engine: the same world and agent cores wired without Zenoh.
+
+Every step and ack still goes through the msgpack codec, so the in-process run
+exercises the same bytes as a run over Zenoh processes and gives the same record
+for the same scenario and seed. Used by unit tests and Monte Carlo sweeps.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from agents.config import AgentConfig
+from agents.core import AgentCore
+from protocol.scenario import Scenario
+from world.core import WorldCore
+
+__all__ = ["run_inproc", "EngineError", "build_agents"]
+
+
+class EngineError(RuntimeError):
+    """The in-process run cannot continue (an agent refused a step: a bug)."""
+
+
+def build_agents(
+    scenario: Scenario, *, strategy: str, dissemination: str, ids: list[int] | None = None
+) -> dict[int, AgentCore]:
+    return {
+        i: AgentCore(AgentConfig.from_scenario(scenario, i, strategy=strategy, dissemination=dissemination))
+        for i in (ids or scenario.ids)
+    }
+
+
+def run_inproc(
+    scenario: Scenario,
+    *,
+    seed: int | None = None,
+    strategy: str | None = None,
+    dissemination: str | None = None,
+    kill: dict[int, float] | None = None,
+    on_progress: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run one mission in this process and return its record.
+
+    ``kill`` maps agent ids to a virtual time at which that agent's process "dies"
+    (used to test agent loss without processes).
+    """
+    t_wall = time.perf_counter()
+    strategy = strategy or scenario.strategy
+    dissemination = dissemination or scenario.dissemination
+    world = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc")
+    agents = build_agents(scenario, strategy=strategy, dissemination=dissemination)
+    pending = dict(kill or {})
+    out = world.start()
+    while True:
+        for i, data in out:
+            if world.vehicles[i].status == "dead":
+                continue
+            ack = agents[i].on_step_bytes(data)
+            if ack is None:
+                raise EngineError(f"agent {i} refused step: {agents[i].log[-1] if agents[i].log else '?'}")
+            world.on_ack(i, ack)
+        if world.done:
+            break
+        for i, t_kill in list(pending.items()):
+            nxt = world.next_time
+            if nxt is not None and nxt >= t_kill:
+                world.on_agent_dead(i)
+                del pending[i]
+        if world.done:
+            break
+        if not world.ready:
+            raise EngineError(f"world is waiting for {sorted(world.waiting)} but nobody will answer")
+        out = world.advance()
+        if on_progress is not None:
+            on_progress(world.progress())
+    for i, data in world.shutdown_steps():
+        agents[i].on_step_bytes(data)
+    record = world.record()
+    record["wall_s"] = time.perf_counter() - t_wall
+    record["agent_logs"] = {str(i): a.log[-50:] for i, a in agents.items() if a.log}
+    return record

@@ -1,0 +1,144 @@
+"""Round-trip time of a small payload between two client processes via a router.
+
+The path is the one every agent report takes: client -> router -> client, and
+back (ping -> router -> pong -> router -> ping). The router is hosted in this
+process with :func:`protocol.transport.open_router`; the two clients are
+subprocesses of this same script (``--role ping`` / ``--role pong``), each a
+:class:`protocol.transport.Bus`, so the figure includes the Inbox's callback
+thread and queue hop on both sides.
+
+Run from the repository root::
+
+    .venv/bin/python -m bench.bench_transport            # 1000 round trips, 64 B
+    .venv/bin/python -m bench.bench_transport -n 5000 --size 256
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config, open_router
+
+__all__ = ["main"]
+
+ROOT = Path(__file__).resolve().parents[1]
+PING_KEY, PONG_KEY, READY_KEY = "bench/ping", "bench/pong", "bench/ready/pong"
+STOP = b""  # an empty ping tells the pong process to leave
+
+
+def _pong(endpoint: str) -> None:
+    with Bus(make_config(mode="client", connect=[endpoint])) as bus:
+        bus.subscribe(PING_KEY, "ping")
+        bus.declare_token(READY_KEY)  # after subscribing: the pinger's handshake
+        while (item := bus.inbox.get(timeout=10.0)) is not None and item.payload != STOP:
+            bus.publish(PONG_KEY, item.payload)
+
+
+def _ping(endpoint: str, *, round_trips: int, warmup: int, size: int) -> None:
+    samples_ns: list[int] = []
+    with Bus(make_config(mode="client", connect=[endpoint])) as bus:
+        bus.subscribe(PONG_KEY, "pong")
+        bus.watch_liveliness(READY_KEY, "ready")
+        ready = bus.inbox.get(timeout=10.0)
+        if ready is None or ready.kind != "put":
+            sys.exit("pong process never became ready")
+        filler = bytes(max(size - 8, 0))
+        for seq in range(warmup + round_trips):
+            payload = seq.to_bytes(8, "big") + filler
+            start = time.perf_counter_ns()
+            bus.publish(PING_KEY, payload)
+            reply = bus.inbox.get(timeout=2.0)
+            stop = time.perf_counter_ns()
+            if reply is None or reply.payload != payload:
+                sys.exit(f"round trip {seq}: no or wrong reply {reply!r}")
+            if seq >= warmup:
+                samples_ns.append(stop - start)
+        bus.publish(PING_KEY, STOP)
+    print(json.dumps(samples_ns), flush=True)
+
+
+def _percentile(sorted_values: list[float], q: float) -> float:
+    """Nearest-rank percentile of an ascending list (q in [0, 100])."""
+    rank = max(1, min(len(sorted_values), round(q / 100.0 * len(sorted_values) + 0.5)))
+    return sorted_values[rank - 1]
+
+
+def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64) -> dict[str, float]:
+    """Run the benchmark and return its figures in microseconds.
+
+    Parameters
+    ----------
+    round_trips : int
+        Timed round trips.
+    warmup : int
+        Untimed round trips first (route caches, first-message costs).
+    size : int
+        Payload bytes (at least 8: a sequence number leads it).
+
+    Returns
+    -------
+    dict
+        ``median_us``, ``p99_us``, ``mean_us``, ``min_us``, ``max_us``, ``n``.
+    """
+    if size < 8 or round_trips < 1 or warmup < 0:
+        raise ValueError(f"need size >= 8, round_trips >= 1, warmup >= 0; got {size}, {round_trips}, {warmup}")
+    endpoint = loopback_endpoint(free_loopback_port())
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    script = ["-m", "bench.bench_transport"]
+    with open_router([endpoint]):
+        pong = subprocess.Popen([sys.executable, *script, "--role", "pong", "--endpoint", endpoint], env=env, cwd=ROOT)
+        ping = subprocess.Popen(
+            [sys.executable, *script, "--role", "ping", "--endpoint", endpoint,
+             "-n", str(round_trips), "--warmup", str(warmup), "--size", str(size)],
+            env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            out, _ = ping.communicate(timeout=60 + round_trips * 0.01)
+            pong.wait(timeout=10)
+        finally:
+            for proc in (ping, pong):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+    if ping.returncode != 0:
+        raise RuntimeError(f"ping process failed with exit code {ping.returncode}")
+    values = sorted(ns / 1000.0 for ns in json.loads(out))
+    return {
+        "n": float(len(values)),
+        "median_us": statistics.median(values),
+        "p99_us": _percentile(values, 99.0),
+        "mean_us": statistics.fmean(values),
+        "min_us": values[0],
+        "max_us": values[-1],
+    }
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--role", choices=["bench", "ping", "pong"], default="bench")
+    parser.add_argument("--endpoint", help="router endpoint (ping/pong roles)")
+    parser.add_argument("-n", "--round-trips", type=int, default=1000)
+    parser.add_argument("--warmup", type=int, default=100)
+    parser.add_argument("--size", type=int, default=64, help="payload bytes")
+    args = parser.parse_args()
+    if args.role == "pong":
+        _pong(args.endpoint)
+    elif args.role == "ping":
+        _ping(args.endpoint, round_trips=args.round_trips, warmup=args.warmup, size=args.size)
+    else:
+        figures = main(round_trips=args.round_trips, warmup=args.warmup, size=args.size)
+        print(
+            f"round trip, {args.size}-byte payload, client->router->client->router->client, "
+            f"{int(figures['n'])} samples (after {args.warmup} warm-up), {os.cpu_count()} CPUs:"
+        )
+        print(
+            f"  median {figures['median_us']:.0f} us   p99 {figures['p99_us']:.0f} us   "
+            f"mean {figures['mean_us']:.0f} us   min {figures['min_us']:.0f} us   max {figures['max_us']:.0f} us"
+        )

@@ -1,0 +1,77 @@
+"""msgpack codec for :mod:`protocol.messages`, validating on decode.
+
+``encode`` turns a message model into bytes; ``decode_step``, ``decode_ack``,
+``decode_frame`` and ``decode_progress`` turn bytes back into a validated model or
+raise :class:`DecodeError` (a ``ValueError``) that says why. Nothing malformed gets
+past decode: unparseable bytes, wrong types, NaN/inf, out-of-range ids, unknown
+fields.
+"""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+import msgpack
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from .messages import Ack, Frame, Progress, Step
+
+__all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress"]
+
+MAX_MESSAGE_BYTES = 4 * 1024 * 1024
+
+T = TypeVar("T")
+
+
+class DecodeError(ValueError):
+    """Bytes that are not a valid message of the expected kind."""
+
+
+def encode(message: BaseModel) -> bytes:
+    """Serialise a message model to msgpack bytes."""
+    return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+
+
+def _unpack(data: bytes) -> Any:
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise DecodeError(f"expected bytes, got {type(data).__name__}")
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise DecodeError(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    try:
+        return msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise DecodeError(f"not msgpack: {type(exc).__name__}: {exc}") from None
+
+
+def _validate(adapter: TypeAdapter[T], obj: Any, what: str) -> T:
+    try:
+        return adapter.validate_python(obj)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first.get("loc", ())) or "<root>"
+        raise DecodeError(f"invalid {what}: {where}: {first.get('msg')}") from None
+    except (TypeError, ValueError) as exc:
+        raise DecodeError(f"invalid {what}: {exc}") from None
+
+
+_STEP = TypeAdapter(Step)
+_ACK = TypeAdapter(Ack)
+_FRAME: TypeAdapter[Any] = TypeAdapter(Frame)
+_PROGRESS = TypeAdapter(Progress)
+
+
+def decode_step(data: bytes) -> Step:
+    return _validate(_STEP, _unpack(data), "step")
+
+
+def decode_ack(data: bytes) -> Ack:
+    return _validate(_ACK, _unpack(data), "ack")
+
+
+def decode_frame(data: bytes) -> Any:
+    """Decode a radio frame: a :class:`WaypointFrame` or a :class:`ReportFrame`."""
+    return _validate(_FRAME, _unpack(data), "frame")
+
+
+def decode_progress(data: bytes) -> Progress:
+    return _validate(_PROGRESS, _unpack(data), "progress")

@@ -1,0 +1,87 @@
+"""Zenoh key expressions, all under ``auv/<fleet>/...`` (one fleet per run).
+
+=====================================  ==========  =====================================
+key                                    direction   payload
+=====================================  ==========  =====================================
+``auv/<fleet>/agent/<id>/step``        world->agent  :class:`protocol.messages.Step`
+``auv/<fleet>/agent/<id>/ack``         agent->world  :class:`protocol.messages.Ack`
+``auv/<fleet>/alive/agent/<id>``       liveliness  token of a live agent process
+``auv/<fleet>/alive/world``            liveliness  token of the live world process
+``auv/<fleet>/world/progress``         world->any  :class:`protocol.messages.Progress`
+=====================================  ==========  =====================================
+
+Radio frames between agents never have keys of their own: an agent hands them to
+the world inside its :class:`~protocol.messages.Ack` (``Tx`` actions) and the
+world's range-gated relay delivers them inside the recipients' ``Step`` messages
+(``Rx`` events). So every agent-to-agent byte goes agent -> world relay -> agent.
+"""
+
+from __future__ import annotations
+
+import re
+
+__all__ = [
+    "KeyError_",
+    "validate_fleet",
+    "step_key",
+    "ack_key",
+    "ack_wildcard",
+    "agent_token",
+    "agent_token_wildcard",
+    "world_token",
+    "progress_key",
+    "agent_id_from_key",
+]
+
+_FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+class KeyError_(ValueError):
+    """A key expression or fleet name that does not fit the scheme."""
+
+
+def validate_fleet(fleet: str) -> str:
+    """Return *fleet* if it is a valid fleet name (letters, digits, ``_``, ``-``)."""
+    if not _FLEET_RE.match(fleet):
+        raise KeyError_(f"fleet name {fleet!r} must be 1-64 characters of [A-Za-z0-9_-]")
+    return fleet
+
+
+def step_key(fleet: str, agent_id: int) -> str:
+    return f"auv/{fleet}/agent/{int(agent_id)}/step"
+
+
+def ack_key(fleet: str, agent_id: int) -> str:
+    return f"auv/{fleet}/agent/{int(agent_id)}/ack"
+
+
+def ack_wildcard(fleet: str) -> str:
+    return f"auv/{fleet}/agent/*/ack"
+
+
+def agent_token(fleet: str, agent_id: int) -> str:
+    return f"auv/{fleet}/alive/agent/{int(agent_id)}"
+
+
+def agent_token_wildcard(fleet: str) -> str:
+    return f"auv/{fleet}/alive/agent/*"
+
+
+def world_token(fleet: str) -> str:
+    return f"auv/{fleet}/alive/world"
+
+
+def progress_key(fleet: str) -> str:
+    return f"auv/{fleet}/world/progress"
+
+
+def agent_id_from_key(key: str) -> int:
+    """Return the agent id in ``auv/<fleet>/agent/<id>/...`` or ``.../alive/agent/<id>``."""
+    parts = key.split("/")
+    for i, part in enumerate(parts[:-1]):
+        if part == "agent":
+            text = parts[i + 1]
+            if text.isdigit():
+                return int(text)
+            break
+    raise KeyError_(f"no agent id in key {key!r}")

@@ -1,0 +1,231 @@
+"""Messages between the world and the agents, declared once and validated on decode.
+
+The world drives every agent with :class:`Step` messages (a batch of events that
+happened to that vehicle at one virtual instant) and each agent answers each step
+with exactly one :class:`Ack` carrying everything the events caused (radio frames,
+a dive command, timers, its stop record). Times inside events and actions are the
+*vehicle's local clock* (DESIGN.md, "Time"); only the world knows true time.
+
+Radio payloads (:class:`WaypointFrame`, :class:`ReportFrame`) travel as opaque
+``bytes`` inside ``Tx`` actions and ``Rx`` events and are decoded by the receiving
+agent with the same codec.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "Vec2",
+    "Start",
+    "Fix",
+    "Rx",
+    "Timer",
+    "Shutdown",
+    "Event",
+    "Step",
+    "Tx",
+    "Dive",
+    "SetTimer",
+    "StopRecord",
+    "EstimateRecord",
+    "Finish",
+    "Action",
+    "Ack",
+    "Progress",
+    "WaypointFrame",
+    "ReportEntry",
+    "ReportFrame",
+    "Frame",
+]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = tuple[Finite, Finite]
+AgentId = Annotated[int, Field(ge=1, le=1_000_000)]
+
+
+class _Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+# ---------------------------------------------------------------- world -> agent
+class Start(_Msg):
+    """The mission starts: the vehicle is surfaced at t0 with its first GPS fix (stop 0)."""
+
+    type: Literal["start"] = "start"
+    t: Finite
+    x: Vec2
+
+
+class Fix(_Msg):
+    """The vehicle surfaced: a GPS fix x and the clock reading t (resynchronised or not)."""
+
+    type: Literal["fix"] = "fix"
+    t: Finite
+    x: Vec2
+
+
+class Rx(_Msg):
+    """A radio frame from agent ``src`` reached this vehicle at local time ``t``."""
+
+    type: Literal["rx"] = "rx"
+    t: Finite
+    src: AgentId
+    data: bytes = Field(max_length=65_536)
+
+
+class Timer(_Msg):
+    """A timer the agent set (``SetTimer``) fired at local time ``t``."""
+
+    type: Literal["timer"] = "timer"
+    t: Finite
+    tag: str = Field(max_length=32)
+
+
+class Shutdown(_Msg):
+    """The run is over (or aborted); the agent should finish and exit."""
+
+    type: Literal["shutdown"] = "shutdown"
+    reason: str = Field(max_length=200)
+
+
+Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown], Field(discriminator="type")]
+
+
+class Step(_Msg):
+    """One batch of events for one agent; answered by exactly one :class:`Ack`."""
+
+    step: Annotated[int, Field(ge=0)]
+    agent: AgentId
+    events: list[Event] = Field(min_length=1, max_length=10_000)
+
+
+# ---------------------------------------------------------------- agent -> world
+class Tx(_Msg):
+    """Transmit a radio frame now, to ``dst`` or (``None``) to everyone in range."""
+
+    type: Literal["tx"] = "tx"
+    dst: AgentId | None = None
+    data: bytes = Field(max_length=65_536)
+
+
+class Dive(_Msg):
+    """Dive now with Cartesian velocity ``u`` until the local clock reads ``until``."""
+
+    type: Literal["dive"] = "dive"
+    u: Vec2
+    until: Finite
+
+
+class SetTimer(_Msg):
+    """Wake me at local time ``at`` while I stay surfaced (cancelled by a dive)."""
+
+    type: Literal["set_timer"] = "set_timer"
+    at: Finite
+    tag: str = Field(max_length=32)
+
+
+class StopRecord(_Msg):
+    """What the agent knows of stop k: fix, waypoint aimed for, drift, the dive's control.
+
+    ``drift`` is delta_k = x_k - W_k (eq. 2.25); ``u`` is the (possibly clipped)
+    control of the dive that ended at this stop; ``u_requested`` the control law's
+    value before clipping to u_max.
+    """
+
+    type: Literal["stop"] = "stop"
+    k: Annotated[int, Field(ge=0)]
+    t: Finite
+    x: Vec2
+    waypoint: Vec2 | None = None
+    drift: Vec2 | None = None
+    u: Vec2 | None = None
+    u_requested: Vec2 | None = None
+    clipped: bool = False
+    lost: bool = False
+    rejoined: bool = False
+    alone: bool = False
+
+
+class EstimateRecord(_Msg):
+    """The disturbance estimate (eqs. 4.6, 4.7) held by the agent during stop k."""
+
+    type: Literal["estimate"] = "estimate"
+    k: Annotated[int, Field(ge=0)]
+    n: Annotated[int, Field(ge=0)]
+    mu: Vec2
+    sigma: tuple[Vec2, Vec2]
+    gamma: Finite | None = None
+    replanned: bool = False
+
+
+class Finish(_Msg):
+    """The agent has finished its mission with this status."""
+
+    type: Literal["finish"] = "finish"
+    status: Literal["arrived", "lost", "stopped"]
+
+
+Action = Annotated[
+    Union[Tx, Dive, SetTimer, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
+]
+
+
+class Ack(_Msg):
+    """The agent's one answer to step ``step``: everything the events caused."""
+
+    step: Annotated[int, Field(ge=0)]
+    agent: AgentId
+    actions: list[Action] = Field(default_factory=list, max_length=10_000)
+    pid: int | None = None
+    rejected: Annotated[int, Field(ge=0)] = 0
+
+
+class Progress(_Msg):
+    """World progress, published for the launcher's progress bar."""
+
+    t: Finite
+    t_end: Finite
+    stops: int
+    live: int
+    done: bool = False
+
+
+# ---------------------------------------------------------------- radio frames
+class WaypointFrame(_Msg):
+    """Waypoint of round ``round``: where (``w``, the waypoint of agent ``basis``) and when.
+
+    The receiver j computes its own waypoint as W^j = w + c_Lj - c_L,basis: with
+    flooding basis is the leader (eq. 3.14), along a tree it is the parent (eq. 3.15).
+    """
+
+    kind: Literal["waypoint"] = "waypoint"
+    src: AgentId
+    origin: AgentId
+    basis: AgentId
+    round: Annotated[int, Field(ge=1)]
+    w: Vec2
+    arrival: Finite
+    final: bool = False
+
+
+class ReportEntry(_Msg):
+    """Agent ``origin``'s mean disturbance over dive ``round`` (eq. 4.3)."""
+
+    origin: AgentId
+    round: Annotated[int, Field(ge=1)]
+    w_bar: Vec2
+    dt: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+
+class ReportFrame(_Msg):
+    """Disturbance reports travelling towards the leader (section 4.3)."""
+
+    kind: Literal["report"] = "report"
+    src: AgentId
+    entries: list[ReportEntry] = Field(min_length=1, max_length=4096)
+
+
+Frame = Annotated[Union[WaypointFrame, ReportFrame], Field(discriminator="kind")]

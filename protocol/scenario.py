@@ -1,0 +1,312 @@
+"""The scenario file: a TOML document validated by pydantic.
+
+A scenario fixes the mission (t0, t_target, epsilon, gamma, u_max, the leader's
+start and target), the formation (each agent's offset c_Lj from the leader, or an
+absolute start), the current model, the radio, the clocks, the GPS and the vehicle
+model. :func:`load_scenario` refuses an invalid file with :class:`ScenarioError`
+naming the file, the field and the reason, before any process starts.
+
+Conventions: agent ids are integers >= 1 (the thesis's a1..aM); the leader's
+start is ``mission.start`` and a follower j starts at x_0^L + c_Lj and targets
+x_target^L + c_Lj (section 3.2.1).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "ScenarioError",
+    "Clock",
+    "Current",
+    "AgentSpec",
+    "Mission",
+    "Radio",
+    "Comms",
+    "Gps",
+    "Vehicle",
+    "Estimation",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+    "STRATEGIES",
+    "DISSEMINATIONS",
+]
+
+STRATEGIES = ("h1", "h2")
+DISSEMINATIONS = ("broadcast", "tree-bfs", "tree-mst")
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = tuple[Finite, Finite]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run: says the file, the field and why."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Clock(_Model):
+    """A vehicle clock (section 2.4): local = offset + (1 + skew) * true, plus tau per dive.
+
+    ``tau`` (seconds) is added to the true length of every dive and ``tau_std`` draws
+    an extra N(0, tau_std^2) per dive, keyed by (seed, agent, dive); tau > 0 is a lag
+    (the vehicle surfaces late), tau < 0 a lead.
+    """
+
+    offset: Finite = 0.0
+    skew: Annotated[float, Field(gt=-0.5, lt=0.5, allow_inf_nan=False)] = 0.0
+    tau: Finite = 0.0
+    tau_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+
+
+class Current(_Model):
+    """The ocean current omega acting while submerged.
+
+    ``none``: omega = 0. ``constant``: omega = mean. ``normal-per-dive``: omega is held
+    constant over each dive and drawn from N(mean, cov) per agent per dive (ERRATA,
+    "Disturbance in the examples").
+    """
+
+    model: Literal["none", "constant", "normal-per-dive"] = "none"
+    mean: Vec2 = (0.0, 0.0)
+    cov: tuple[Vec2, Vec2] = ((0.0, 0.0), (0.0, 0.0))
+
+    @model_validator(mode="after")
+    def _check_cov(self) -> "Current":
+        (a, b), (c, d) = self.cov
+        if abs(b - c) > 1e-12 * max(1.0, abs(b), abs(c)):
+            raise ValueError("cov must be symmetric")
+        if a < 0 or d < 0 or a * d - b * c < -1e-12:
+            raise ValueError("cov must be positive semi-definite")
+        return self
+
+    def known_moments(self) -> tuple[tuple[float, float], tuple[tuple[float, float], tuple[float, float]]]:
+        """The true mean and covariance of omega under this model."""
+        if self.model == "none":
+            return (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0))
+        if self.model == "constant":
+            return self.mean, ((0.0, 0.0), (0.0, 0.0))
+        return self.mean, self.cov
+
+
+class AgentSpec(_Model):
+    """One AUV: its id, role, place in the formation and per-agent overrides."""
+
+    id: Annotated[int, Field(ge=1, le=1_000_000)]
+    role: Literal["leader", "follower"] = "follower"
+    offset: Vec2 | None = Field(default=None, description="c_Lj, start relative to the leader")
+    start: Vec2 | None = Field(default=None, description="absolute start (instead of offset)")
+    clock: Clock = Clock()
+    current: Current | None = None
+    on_lost: Literal["continue", "stop"] | None = None
+
+    @model_validator(mode="after")
+    def _one_position(self) -> "AgentSpec":
+        if self.offset is not None and self.start is not None:
+            raise ValueError("give either offset or start, not both")
+        return self
+
+
+class Mission(_Model):
+    """The leader's mission (sections 2.2-2.3): from ``start`` at t0 to ``target`` at t_target."""
+
+    t0: Finite = 0.0
+    t_target: Finite
+    epsilon: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    gamma: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    u_max: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    start: Vec2 = (0.0, 0.0)
+    target: Vec2
+
+    @model_validator(mode="after")
+    def _horizon(self) -> "Mission":
+        if self.t_target <= self.t0:
+            raise ValueError(f"t_target ({self.t_target}) must be after t0 ({self.t0})")
+        return self
+
+
+class Radio(_Model):
+    """The world's range-gated relay (in the spirit of MOOS-IvP uFldNodeComms)."""
+
+    range: Annotated[float, Field(gt=0)] = math.inf
+    loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    latency: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    bitrate: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    max_frame_bytes: Annotated[int, Field(ge=0)] = 0
+    min_interval: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+
+
+class Comms(_Model):
+    """How agents use the radio while surfaced (DESIGN.md, "One stop")."""
+
+    listen_window: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2.0
+    hold: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    resend_interval: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 0.5
+    report_history: Annotated[int, Field(ge=1, le=64)] = 4
+    on_lost: Literal["continue", "stop"] = "continue"
+
+
+class Gps(_Model):
+    noise_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    resync_clock: bool = True
+
+
+class Vehicle(_Model):
+    """Vehicle dynamics in the world: the integrator (eq. 2.1) or the unicycle (eqs. 1.14-1.19)."""
+
+    model: Literal["integrator", "unicycle"] = "integrator"
+    l: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
+    u1_max: Annotated[float, Field(gt=0)] | None = None
+    u2_max: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 1.0
+    dt: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 0.05
+    heading: Finite | None = None
+
+
+class Estimation(_Model):
+    """Disturbance-set estimation (chapter 4) and the adaptive-gamma option."""
+
+    adaptive: bool = False
+    confidence_k: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 2.0
+    min_reports: Annotated[int, Field(ge=2)] = 10
+
+
+class Scenario(_Model):
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
+    description: str = ""
+    seed: int = 0
+    strategy: Literal["h1", "h2"] = "h1"
+    dissemination: Literal["broadcast", "tree-bfs", "tree-mst"] = "broadcast"
+    mission: Mission
+    current: Current = Current()
+    radio: Radio = Radio()
+    comms: Comms = Comms()
+    gps: Gps = Gps()
+    vehicle: Vehicle = Vehicle()
+    estimation: Estimation = Estimation()
+    agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
+
+    @model_validator(mode="after")
+    def _formation(self) -> "Scenario":
+        ids = [a.id for a in self.agents]
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        if dup:
+            raise ValueError(f"agent ids must be unique; repeated: {dup}")
+        leaders = [a.id for a in self.agents if a.role == "leader"]
+        if len(self.agents) == 1 and not leaders:
+            leaders = [self.agents[0].id]
+        if len(leaders) != 1:
+            raise ValueError(f"exactly one agent must have role = 'leader'; found {leaders or 'none'}")
+        for a in self.agents:
+            if a.role == "follower" and a.offset is None and a.start is None:
+                raise ValueError(f"agent {a.id}: a follower needs offset (c_Lj) or start")
+        return self
+
+    # -- derived quantities (no I/O) -------------------------------------------
+    @property
+    def ids(self) -> list[int]:
+        return [a.id for a in self.agents]
+
+    @property
+    def leader_id(self) -> int:
+        for a in self.agents:
+            if a.role == "leader":
+                return a.id
+        return self.agents[0].id
+
+    def agent(self, agent_id: int) -> AgentSpec:
+        for a in self.agents:
+            if a.id == agent_id:
+                return a
+        raise KeyError(f"unknown agent {agent_id}; scenario {self.name} has {self.ids}")
+
+    def offset(self, agent_id: int) -> tuple[float, float]:
+        """c_Lj: agent j's place relative to the leader (zero for the leader)."""
+        a = self.agent(agent_id)
+        if a.id == self.leader_id:
+            return (0.0, 0.0)
+        if a.offset is not None:
+            return a.offset
+        assert a.start is not None
+        ls = self.mission.start
+        return (a.start[0] - ls[0], a.start[1] - ls[1])
+
+    def start(self, agent_id: int) -> tuple[float, float]:
+        c = self.offset(agent_id)
+        s = self.mission.start
+        return (s[0] + c[0], s[1] + c[1])
+
+    def target(self, agent_id: int) -> tuple[float, float]:
+        """x_target^j = x_target^L + c_Lj (section 3.2.1)."""
+        c = self.offset(agent_id)
+        t = self.mission.target
+        return (t[0] + c[0], t[1] + c[1])
+
+    def current_for(self, agent_id: int) -> Current:
+        return self.agent(agent_id).current or self.current
+
+    def on_lost_for(self, agent_id: int) -> str:
+        return self.agent(agent_id).on_lost or self.comms.on_lost
+
+    def fleet_name(self, seed: int | None = None) -> str:
+        return self.name
+
+
+def _format_error(source: str, exc: ValidationError) -> str:
+    lines = [f"{source}: invalid scenario"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err.get("loc", ())) or "<root>"
+        lines.append(f"  {loc}: {err.get('msg')}")
+    return "\n".join(lines)
+
+
+def parse_scenario(data: dict[str, Any], *, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario given as a dict (e.g. parsed TOML)."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_format_error(source, exc)) from None
+
+
+def load_scenario(path: str | Path, *, overrides: dict[str, Any] | None = None) -> Scenario:
+    """Read and validate a TOML scenario file.
+
+    ``overrides`` maps dotted field names (``"mission.epsilon"``) to values and is
+    applied before validation (used by ``auvfleet sweep --set``).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read scenario: {exc.strerror or exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    for dotted, value in (overrides or {}).items():
+        set_dotted(data, dotted, value)
+    return parse_scenario(data, source=str(p))
+
+
+def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``data["a"]["b"] = value`` for ``dotted = "a.b"``, creating tables as needed."""
+    parts = dotted.split(".")
+    node = data
+    for part in parts[:-1]:
+        nxt = node.setdefault(part, {})
+        if not isinstance(nxt, dict):
+            raise ScenarioError(f"cannot set {dotted}: {part} is not a table")
+        node = nxt
+    node[parts[-1]] = value

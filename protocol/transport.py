@@ -1,0 +1,542 @@
+"""The thin Zenoh transport layer shared by the process shells.
+
+Every AUV runs as its own process, a Zenoh *client*; the world simulator is
+another client; one *router* joins them, all on loopback for local runs. This
+module is the only one besides the shells that imports zenoh. It offers:
+
+- :func:`make_config`: a session configuration with multicast and gossip
+  scouting off, explicit ``tcp/HOST:PORT`` endpoints, a short link lease, and
+  for clients a connect timeout that waits for a router that is still starting.
+- :class:`Inbox`: one FIFO that several zenoh callbacks push into, so that a
+  shell's main loop waits on all of its subscriptions with one ``get``.
+- :class:`Bus`: one session as a context manager that always undeclares and
+  closes (a session left open at exit hangs the interpreter).
+- :func:`run_router` / :func:`open_router`: a router inside a Python process
+  (the pip package ships no ``zenohd``).
+
+Nothing here is thesis mathematics; it is plumbing for the message exchange
+that the thesis's AUVs perform while surfaced.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import queue
+import re
+import signal
+import socket
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from types import FrameType, TracebackType
+from typing import Any, Literal
+
+import zenoh
+
+__all__ = [
+    "Bus",
+    "BusClosed",
+    "BusOpenError",
+    "Inbox",
+    "InboxItem",
+    "InvalidEndpoint",
+    "InvalidKeyExpr",
+    "SampleKindName",
+    "free_loopback_port",
+    "loopback_endpoint",
+    "make_config",
+    "open_router",
+    "run_router",
+    "validate_endpoint",
+]
+
+Mode = Literal["client", "router", "peer"]
+SampleKindName = Literal["put", "delete"]
+
+#: How long a client keeps retrying its connect endpoints at open before
+#: failing; long enough for a router that is still importing and starting.
+DEFAULT_CONNECT_TIMEOUT_MS = 10_000
+
+# Retry quickly at first so that a client started just before its router is up
+# within a few hundred milliseconds of the router, then back off a little.
+_CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+
+_HOSTNAME = re.compile(
+    r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
+)
+_ENDPOINT = re.compile(r"tcp/(?P<host>\[[^\]]*\]|[^:/\[\]]+):(?P<port>[0-9]{1,5})")
+
+
+class InvalidEndpoint(ValueError):
+    """An endpoint string is not of the form ``tcp/HOST:PORT``."""
+
+
+class InvalidKeyExpr(ValueError):
+    """A key expression was refused by zenoh (empty chunk, bad wildcard, ...)."""
+
+
+class BusOpenError(ConnectionError):
+    """A session could not be opened, typically because no router answered."""
+
+
+class BusClosed(RuntimeError):
+    """A :class:`Bus` was used before ``__enter__`` or after ``__exit__``."""
+
+
+# --------------------------------------------------------------------------- #
+# Endpoints and configuration
+# --------------------------------------------------------------------------- #
+
+
+def validate_endpoint(endpoint: str, *, role: Literal["connect", "listen"]) -> str:
+    """Check that `endpoint` is ``tcp/HOST:PORT`` and return it unchanged.
+
+    Parameters
+    ----------
+    endpoint : str
+        For example ``"tcp/127.0.0.1:7447"``, ``"tcp/localhost:7447"`` or
+        ``"tcp/[::1]:7447"``.
+    role : {"connect", "listen"}
+        Port 0 (an ephemeral port chosen by the OS) is allowed only to listen.
+
+    Returns
+    -------
+    str
+        `endpoint`, unchanged.
+
+    Raises
+    ------
+    InvalidEndpoint
+        If the protocol is not ``tcp``, the host is not a hostname, IPv4 or
+        bracketed IPv6 address, or the port is missing or out of range.
+    """
+    if not isinstance(endpoint, str):
+        raise InvalidEndpoint(f"{role} endpoint {endpoint!r} is a {type(endpoint).__name__}, not a str")
+    match = _ENDPOINT.fullmatch(endpoint)
+    if match is None:
+        raise InvalidEndpoint(
+            f"{role} endpoint {endpoint!r} is not of the form tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447)"
+        )
+    host, port = match["host"], int(match["port"])
+    if host.startswith("["):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host} is not an IPv6 address") from None
+    elif re.fullmatch(r"[0-9.]+", host):
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host} is not an IPv4 address") from None
+    elif _HOSTNAME.fullmatch(host) is None:
+        raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host!r} is not a hostname or IPv4 address")
+    lowest = 0 if role == "listen" else 1
+    if not lowest <= port <= 65535:
+        raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: port {port} is not in [{lowest}, 65535]")
+    return endpoint
+
+
+def make_config(
+    *,
+    mode: Mode,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    lease_ms: int | None = 1000,
+    connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS,
+) -> zenoh.Config:
+    """Build a session configuration for local, explicit-endpoint operation.
+
+    Multicast and gossip scouting are always off: a session links only to the
+    endpoints it is given, so concurrent test runs and fleets on one machine
+    cannot find each other. ``listen/endpoints`` is always set (possibly to
+    ``[]``) so that zenoh's default of listening on all interfaces never applies.
+
+    Parameters
+    ----------
+    mode : {"client", "router", "peer"}
+        Agents and the world are clients; they talk only through a router.
+    connect : sequence of str
+        ``tcp/HOST:PORT`` endpoints to connect to; a client needs at least one.
+    listen : sequence of str
+        ``tcp/HOST:PORT`` endpoints to listen on; a client may not listen.
+    lease_ms : int or None
+        Link lease announced to the other side, in ms: a frozen process is
+        declared gone (its liveliness tokens deleted) after about this long.
+        None keeps zenoh's default (10 s). Every session should set it.
+    connect_timeout_ms : int
+        Client only: how long ``open`` keeps retrying the connect endpoints
+        before failing (zenoh's client default is to fail at once).
+
+    Returns
+    -------
+    zenoh.Config
+
+    Raises
+    ------
+    ValueError
+        On an unknown mode, a client without connect endpoints or with listen
+        endpoints, a session with no endpoint at all, or a non-positive time.
+    InvalidEndpoint
+        If an endpoint is not ``tcp/HOST:PORT`` (a ValueError).
+    """
+    if mode not in ("client", "router", "peer"):
+        raise ValueError(f"mode {mode!r} is not one of 'client', 'router', 'peer'")
+    if isinstance(connect, str) or isinstance(listen, str):
+        raise ValueError("connect and listen are sequences of endpoints, not a single str")
+    connect_list = [validate_endpoint(e, role="connect") for e in connect]
+    listen_list = [validate_endpoint(e, role="listen") for e in listen]
+    if mode == "client":
+        if not connect_list:
+            raise ValueError("a client needs at least one connect endpoint (its router)")
+        if listen_list:
+            raise ValueError(f"a client does not listen, but listen={listen_list!r} was given")
+    elif not connect_list and not listen_list:
+        raise ValueError(f"a {mode} needs at least one listen or connect endpoint")
+    if lease_ms is not None and (isinstance(lease_ms, bool) or not isinstance(lease_ms, int) or lease_ms <= 0):
+        raise ValueError(f"lease_ms must be a positive int or None, got {lease_ms!r}")
+    if isinstance(connect_timeout_ms, bool) or not isinstance(connect_timeout_ms, int) or connect_timeout_ms < 0:
+        raise ValueError(f"connect_timeout_ms must be a non-negative int, got {connect_timeout_ms!r}")
+
+    config = zenoh.Config()
+    entries: dict[str, Any] = {
+        "mode": mode,
+        "connect/endpoints": connect_list,
+        "listen/endpoints": listen_list,
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+    }
+    if mode == "client":
+        entries["connect/timeout_ms"] = connect_timeout_ms
+        entries["connect/exit_on_failure"] = True  # fail at open, loudly, if no router came up
+        entries["connect/retry"] = _CONNECT_RETRY
+    elif mode == "router":
+        # A router waits scouting/delay (500 ms) at open for scouted peers; with
+        # scouting off there are none, so open at once.
+        entries["scouting/delay"] = 0
+    if lease_ms is not None:
+        entries["transport/link/tx/lease"] = lease_ms
+    for key, value in entries.items():
+        config.insert_json5(key, json.dumps(value))
+    return config
+
+
+def free_loopback_port() -> int:
+    """Return a TCP port on 127.0.0.1 that was free a moment ago.
+
+    The OS picks it (bind to port 0); another process may take it before it
+    is used, which is acceptable for tests and local launches.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def loopback_endpoint(port: int, host: str = "127.0.0.1") -> str:
+    """Return the endpoint ``tcp/HOST:PORT``, validated (IPv6 hosts get brackets)."""
+    if ":" in host and not host.startswith("["):
+        host = f"[{host}]"
+    return validate_endpoint(f"tcp/{host}:{port}", role="listen")
+
+
+# --------------------------------------------------------------------------- #
+# Inbox
+# --------------------------------------------------------------------------- #
+
+
+@dataclass(frozen=True, slots=True)
+class InboxItem:
+    """One event for a shell's main loop.
+
+    Attributes
+    ----------
+    tag : str
+        Which subscription (or the shell itself) produced the item.
+    key : str
+        The sample's key, e.g. ``fleet/agent/3/report`` or a liveliness token.
+    payload : bytes
+        The sample's payload (empty for liveliness and deletes).
+    kind : {"put", "delete"}
+        For liveliness, "put" is a token appearing and "delete" one vanishing.
+    """
+
+    tag: str
+    key: str
+    payload: bytes
+    kind: SampleKindName = "put"
+
+
+def _kind_name(kind: zenoh.SampleKind) -> SampleKindName:
+    return "delete" if kind == zenoh.SampleKind.DELETE else "put"
+
+
+class Inbox:
+    """An unbounded, thread-safe FIFO that zenoh callbacks and the shell push into.
+
+    Callbacks run on zenoh's Python threads; they only convert the sample and
+    append it here (no zenoh calls, no blocking). The shell's main thread
+    waits on everything at once with :meth:`get`. The queue is a
+    :class:`queue.SimpleQueue`, whose ``put`` is reentrant, so
+    :meth:`put_nowait` is safe inside a signal handler too (a
+    :class:`queue.Queue` could deadlock there).
+    """
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[InboxItem] = queue.SimpleQueue()
+
+    def put_nowait(self, item: InboxItem) -> None:
+        """Append `item`; never blocks. Safe from callbacks and signal handlers."""
+        self._queue.put_nowait(item)
+
+    def get(self, timeout: float | None) -> InboxItem | None:
+        """Return the oldest item, waiting up to `timeout` seconds (None: forever).
+
+        Returns None if nothing arrived in time.
+        """
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[InboxItem]:
+        """Return every item already queued, oldest first, without waiting."""
+        items: list[InboxItem] = []
+        while True:
+            try:
+                items.append(self._queue.get_nowait())
+            except queue.Empty:
+                return items
+
+    def data_callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
+        """Return a callback for ``session.declare_subscriber(key, callback)``."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self._queue.put_nowait(
+                InboxItem(tag, str(sample.key_expr), sample.payload.to_bytes(), _kind_name(sample.kind))
+            )
+
+        return on_sample
+
+    def liveliness_callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
+        """Return a callback for ``session.liveliness().declare_subscriber(key, callback)``.
+
+        Each token appearing gives kind "put", each vanishing gives "delete",
+        with the token's key; the payload is empty.
+        """
+
+        def on_token(sample: zenoh.Sample) -> None:
+            self._queue.put_nowait(InboxItem(tag, str(sample.key_expr), b"", _kind_name(sample.kind)))
+
+        return on_token
+
+
+# --------------------------------------------------------------------------- #
+# Bus
+# --------------------------------------------------------------------------- #
+
+
+def _key_expr(key: str, *, what: str) -> zenoh.KeyExpr:
+    try:
+        return zenoh.KeyExpr(key)
+    except zenoh.ZError as err:
+        raise InvalidKeyExpr(f"{what} key expression {key!r} is invalid: {err}") from None
+
+
+class Bus:
+    """One zenoh session, its declarations and its :class:`Inbox`.
+
+    ``__enter__`` opens the session; ``__exit__`` always undeclares every
+    subscriber, token and publisher and closes the session, also when the
+    body raised (a process exiting with a callback subscriber still declared
+    hangs at interpreter shutdown). Use it from one thread, the shell's.
+
+    Parameters
+    ----------
+    config : zenoh.Config
+        Usually from :func:`make_config`.
+    inbox : Inbox, optional
+        Where subscriptions deliver; a new one by default.
+
+    Examples
+    --------
+    >>> conf = make_config(mode="client", connect=["tcp/127.0.0.1:7447"])  # doctest: +SKIP
+    >>> with Bus(conf) as bus:  # doctest: +SKIP
+    ...     bus.subscribe("fleet/agent/*/report", "reports")
+    ...     bus.publish("fleet/agent/1/report", b"...")
+    ...     item = bus.inbox.get(timeout=1.0)
+    """
+
+    def __init__(self, config: zenoh.Config, *, inbox: Inbox | None = None) -> None:
+        self._config = config
+        self.inbox: Inbox = inbox if inbox is not None else Inbox()
+        self._session: zenoh.Session | None = None
+        self._declared: list[Any] = []  # subscribers and tokens, undeclared in reverse order
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    def __enter__(self) -> Bus:
+        if self._session is not None:
+            raise BusClosed("this Bus is already open; a Bus is entered once")
+        try:
+            self._session = zenoh.open(self._config)
+        except zenoh.ZError as err:
+            endpoints = self._config.get_json("connect/endpoints")
+            raise BusOpenError(f"could not open a zenoh session (connect endpoints {endpoints}): {err}") from err
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The open session, for what the Bus does not wrap (e.g. liveliness get)."""
+        if self._session is None or self._session.is_closed():
+            raise BusClosed("the Bus is not open: use it inside `with Bus(config) as bus:`")
+        return self._session
+
+    def subscribe(self, key_expr: str, tag: str) -> None:
+        """Deliver every sample on `key_expr` to the inbox as ``InboxItem(tag, ...)``."""
+        key = _key_expr(key_expr, what="subscriber")
+        self._declared.append(self.session.declare_subscriber(key, self.inbox.data_callback(tag)))
+
+    def watch_liveliness(self, key_expr: str, tag: str, *, history: bool = True) -> None:
+        """Deliver liveliness tokens on `key_expr` appearing ("put") and vanishing ("delete").
+
+        With `history`, tokens already alive are reported as "put" at once.
+        """
+        key = _key_expr(key_expr, what="liveliness subscriber")
+        subscriber = self.session.liveliness().declare_subscriber(
+            key, self.inbox.liveliness_callback(tag), history=history
+        )
+        self._declared.append(subscriber)
+
+    def declare_token(self, key: str) -> None:
+        """Declare a liveliness token on `key`, alive until the Bus closes or the process dies."""
+        token_key = _key_expr(key, what="liveliness token")
+        self._declared.append(self.session.liveliness().declare_token(token_key))
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Put `payload` on `key`, reliably and with congestion control BLOCK.
+
+        BLOCK waits for room in the transmit queue instead of dropping (DROP
+        lost 18-42 % of messages under load). A put made before the receiver's
+        subscription has propagated is lost; handshake first (e.g. liveliness).
+        Publishers are declared once per key and cached.
+        """
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            raise TypeError(f"payload for {key!r} must be bytes, got {type(payload).__name__}")
+        session = self.session  # raises BusClosed when not open
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = session.declare_publisher(
+                _key_expr(key, what="publisher"),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            self._publishers[key] = publisher
+        publisher.put(bytes(payload))
+
+    def close(self) -> None:
+        """Undeclare everything, then close the session. Idempotent.
+
+        Samples already queued for a callback may still reach the inbox
+        afterwards; they are harmless.
+        """
+        session, self._session = self._session, None
+        declared = [*self._publishers.values(), *reversed(self._declared)]
+        self._publishers.clear()
+        self._declared.clear()
+        if session is None:
+            return
+        try:
+            if not session.is_closed():
+                for entity in declared:
+                    try:
+                        entity.undeclare()
+                    except zenoh.ZError:
+                        pass  # already undeclared; closing the session covers it anyway
+        finally:
+            session.close()
+
+
+# --------------------------------------------------------------------------- #
+# Router
+# --------------------------------------------------------------------------- #
+
+
+@contextmanager
+def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterator[zenoh.Session]:
+    """Open a router-mode session listening on `listen`, closed on exit.
+
+    For hosting the router inside another process (the launcher, a test).
+
+    Parameters
+    ----------
+    listen : sequence of str
+        ``tcp/HOST:PORT`` endpoints, at least one.
+    lease_ms : int or None
+        Link lease, see :func:`make_config`.
+
+    Yields
+    ------
+    zenoh.Session
+    """
+    if not listen:
+        raise ValueError("a router needs at least one listen endpoint")
+    config = make_config(mode="router", listen=listen, lease_ms=lease_ms)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as err:
+        raise BusOpenError(f"could not open a router listening on {list(listen)}: {err}") from err
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def run_router(
+    *,
+    listen: Sequence[str],
+    stop: threading.Event | None = None,
+    lease_ms: int | None = 1000,
+    poll_s: float = 0.1,
+) -> None:
+    """Run a router listening on `listen` until `stop` is set or SIGINT/SIGTERM.
+
+    Signal handlers are installed only when called from the main thread, and
+    the previous handlers are restored on return. From another thread, pass
+    `stop`.
+
+    Parameters
+    ----------
+    listen : sequence of str
+        ``tcp/HOST:PORT`` endpoints, at least one.
+    stop : threading.Event, optional
+        Set it to make the router close and return.
+    lease_ms : int or None
+        Link lease, see :func:`make_config`.
+    poll_s : float
+        How often `stop` is checked, in seconds.
+    """
+    signalled = threading.Event()
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            signalled.set()
+
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, on_signal)
+    try:
+        with open_router(listen, lease_ms=lease_ms):
+            while not signalled.wait(poll_s):
+                if stop is not None and stop.is_set():
+                    break
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)

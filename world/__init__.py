@@ -1,0 +1,1 @@
+"""The world simulator: true clock, vehicles, currents, GPS, radio relay, run record."""

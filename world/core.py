@@ -1,0 +1,484 @@
+"""The world simulator's sans-IO core: virtual-time event queue and acknowledgement-based advance.
+
+The world owns true time, the vehicles (dynamics, clocks, GPS), the current field
+and the radio relay. It runs a discrete-event simulation: :meth:`WorldCore.advance`
+pops every event of the earliest instant, turns them into one
+:class:`~protocol.messages.Step` per vehicle concerned, and waits until each of
+those agents has answered with its :class:`~protocol.messages.Ack`
+(:meth:`WorldCore.on_ack`). Only then are the actions applied, in agent-id order
+(so the order in which acks arrive over the network cannot change the run), and
+virtual time may move on. Same scenario + same seed => same record, whatever the
+transport.
+
+Within one instant, a vehicle that commands a dive is still surfaced until the
+instant is over: frames sent at that instant (zero latency) still reach it. Timers
+fire after all radio traffic of their instant. A dive cancels the vehicle's timers.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from protocol.codec import DecodeError, decode_ack, encode
+from protocol.messages import Ack, Fix, Rx, Shutdown, Start, Step, Timer
+from protocol.scenario import Scenario
+
+from .clock import VehicleClock
+from .currents import current_velocity
+from .relay import Relay
+from .rng import keyed_rng
+
+__all__ = ["WorldCore", "Outgoing", "WorldError"]
+
+Outgoing = tuple[int, bytes]
+
+_PRIO_RADIO = 0
+_PRIO_TIMER = 1
+
+
+class WorldError(RuntimeError):
+    """An inconsistency inside the world simulator (a bug, not bad input)."""
+
+
+@dataclass
+class _Vehicle:
+    id: int
+    role: str
+    x: np.ndarray  # true position (while surfaced) or at departure (while diving)
+    clock: VehicleClock
+    surfaced: bool = True
+    departing: bool = False
+    status: str = "running"  # running | arrived | lost | stopped | dead
+    pid: int | None = None
+    dives: int = 0
+    fixes: int = 0
+    timer_epoch: int = 0
+    t_surfaced: float = 0.0
+    x_surfaced: np.ndarray | None = None
+    dive_t0: float = 0.0
+    dive_x0: np.ndarray | None = None
+    dive_v: np.ndarray | None = None  # u + w (integrator) for interpolation
+    dive_end: float = 0.0
+    dive_x1: np.ndarray | None = None
+    pending_until: float = 0.0
+    theta: float = 0.0  # unicycle heading
+    step_seq: int = 0
+    outstanding: int | None = None
+    outstanding_bytes: bytes | None = None
+    acked: Ack | None = None
+    rejected_reported: int = 0
+    stops: list[dict[str, Any]] = field(default_factory=list)
+    saturations: int = 0
+    max_u: float = 0.0
+
+    def position(self, t: float) -> np.ndarray:
+        if self.surfaced or self.dive_v is None or self.dive_x0 is None:
+            return self.x
+        frac_t = min(max(t - self.dive_t0, 0.0), self.dive_end - self.dive_t0)
+        if self.dive_x1 is not None and self.dive_end > self.dive_t0:
+            return self.dive_x0 + (self.dive_x1 - self.dive_x0) * (frac_t / (self.dive_end - self.dive_t0))
+        return self.dive_x0 + self.dive_v * frac_t
+
+
+class WorldCore:
+    """Discrete-event world: events in (acks, deaths), steps out."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        seed: int | None = None,
+        strategy: str | None = None,
+        dissemination: str | None = None,
+        transport: str = "inproc",
+    ) -> None:
+        self.scn = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        self.strategy = strategy or scenario.strategy
+        self.dissemination = dissemination or scenario.dissemination
+        self.transport = transport
+        m = scenario.mission
+        self.t = m.t0
+        from agents.schedule import waypoint_schedule  # pure; shared with the agents
+
+        self.schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
+        self.t_end = m.t_target + 2 * self.schedule.t_eps + scenario.comms.listen_window + scenario.comms.hold + 1.0
+        self.vehicles: dict[int, _Vehicle] = {}
+        for spec in scenario.agents:
+            start = np.asarray(scenario.start(spec.id), dtype=float)
+            clock = VehicleClock.start(spec.clock, seed=self.seed, agent_id=spec.id, t0=m.t0)
+            v = _Vehicle(id=spec.id, role="leader" if spec.id == scenario.leader_id else "follower", x=start, clock=clock)
+            v.t_surfaced, v.x_surfaced = m.t0, start.copy()
+            if scenario.vehicle.model == "unicycle":
+                tgt = np.asarray(scenario.target(spec.id))
+                d = tgt - start
+                v.theta = scenario.vehicle.heading if scenario.vehicle.heading is not None else math.atan2(d[1], d[0])
+            self.vehicles[spec.id] = v
+        self.ids = sorted(self.vehicles)
+        self.relay = Relay(scenario.radio, seed=self.seed)
+        self._queue: list[tuple[float, int, int, str, int, Any]] = []
+        self._seq = 0
+        self._waiting: set[int] = set()
+        self._batch_t = self.t
+        self._started = False
+        self._finished = False
+        self.aborted: str | None = None
+        self.rejected_world = 0
+        self.rejections: list[dict[str, Any]] = []
+        self.log: list[dict[str, Any]] = []
+        self.connectivity: list[dict[str, Any]] = []
+        self.estimates: dict[int, dict[str, Any]] = {}
+        self.stop_count = 0
+
+    # ---------------------------------------------------------------- queries
+    @property
+    def live(self) -> set[int]:
+        return {i for i, v in self.vehicles.items() if v.status != "dead"}
+
+    @property
+    def waiting(self) -> set[int]:
+        return set(self._waiting)
+
+    @property
+    def done(self) -> bool:
+        return self._finished
+
+    @property
+    def ready(self) -> bool:
+        """True when no ack is outstanding and there is a next batch to send."""
+        return self._started and not self._waiting and not self._finished
+
+    @property
+    def next_time(self) -> float | None:
+        return self._queue[0][0] if self._queue else None
+
+    def outstanding(self) -> list[Outgoing]:
+        """Steps sent but not yet acknowledged (for re-sending after a loss)."""
+        return [(i, self.vehicles[i].outstanding_bytes) for i in sorted(self._waiting) if self.vehicles[i].outstanding_bytes]
+
+    def progress(self) -> dict[str, Any]:
+        return {
+            "t": float(self.t),
+            "t_end": float(self.scn.mission.t_target),
+            "stops": self.stop_count,
+            "live": len(self.live),
+            "done": self._finished,
+        }
+
+    # ---------------------------------------------------------------- driving
+    def start(self) -> list[Outgoing]:
+        """Stop 0: every vehicle is surfaced at t0 with its first fix."""
+        if self._started:
+            raise WorldError("start() called twice")
+        self._started = True
+        self._batch_t = self.t
+        out: list[Outgoing] = []
+        for i in self.ids:
+            v = self.vehicles[i]
+            fix = self._gps_fix(v)
+            out.append(self._send(v, [Start(t=v.clock.local(self.t), x=fix)]))
+        self._snapshot_connectivity()
+        return out
+
+    def on_ack(self, agent_id: int, data: bytes) -> None:
+        """Take an agent's ack (bytes from its ack key). Bad input is rejected and counted."""
+        v = self.vehicles.get(agent_id)
+        if v is None:
+            self._reject(f"ack on the key of unknown agent {agent_id}", source=agent_id)
+            return
+        try:
+            ack = decode_ack(data)
+        except DecodeError as exc:
+            self._reject(f"agent {agent_id}: {exc}", source=agent_id)
+            return
+        if ack.agent != agent_id:
+            self._reject(f"ack says agent {ack.agent} but came on the key of agent {agent_id}", source=agent_id)
+            return
+        if agent_id not in self._waiting or ack.step != v.outstanding:
+            if v.acked is not None and ack.step == v.step_seq - 1 and agent_id not in self._waiting:
+                return  # duplicate of an ack already taken (we re-sent the step)
+            self._reject(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})", source=agent_id)
+            return
+        v.acked = ack
+        if ack.pid is not None:
+            v.pid = ack.pid
+        v.rejected_reported = max(v.rejected_reported, ack.rejected)
+        self._waiting.discard(agent_id)
+        if not self._waiting:
+            self._apply_batch()
+
+    def on_agent_dead(self, agent_id: int) -> None:
+        """The agent's process is gone (liveliness token vanished): nobody waits for it."""
+        v = self.vehicles.get(agent_id)
+        if v is None or v.status == "dead":
+            return
+        prev = v.status
+        v.status = "dead"
+        self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
+        if agent_id in self._waiting:
+            self._waiting.discard(agent_id)
+            v.acked = None
+            if not self._waiting:
+                self._apply_batch()
+        elif self._started and not self._waiting and not self._finished:
+            self._check_finished()
+
+    def abort(self, reason: str) -> None:
+        """Stop the run now (Ctrl-C, timeout): the record is marked incomplete."""
+        if not self._finished:
+            self.aborted = reason
+            self._finished = True
+
+    def shutdown_steps(self, reason: str = "mission complete") -> list[Outgoing]:
+        """Final Shutdown to every live agent (not waited for)."""
+        out = []
+        for i in self.ids:
+            v = self.vehicles[i]
+            if v.status != "dead":
+                step = Step(step=v.step_seq, agent=i, events=[Shutdown(reason=reason)])
+                v.step_seq += 1
+                out.append((i, encode(step)))
+        return out
+
+    def advance(self) -> list[Outgoing]:
+        """Pop every event of the next instant and return the steps to send."""
+        if not self.ready:
+            raise WorldError("advance() while waiting for acks or after the end")
+        if not self._queue:
+            self._finished = True
+            return []
+        t = self._queue[0][0]
+        if t > self._batch_t:
+            self._end_instant()
+        if t > self.t_end:
+            self.abort(f"virtual time passed {self.t_end:.3f} s with agents still running")
+            return []
+        self.t = t
+        self._batch_t = t
+        prio = self._queue[0][1]
+        events: dict[int, list] = {}
+        surfaced_now = False
+        while self._queue and self._queue[0][0] == t and self._queue[0][1] == prio:
+            _, _, _, kind, agent, payload = heapq.heappop(self._queue)
+            v = self.vehicles[agent]
+            if kind == "surface":
+                if v.status == "dead":
+                    continue
+                events.setdefault(agent, []).append(self._surface(v))
+                surfaced_now = True
+            elif kind == "deliver":
+                src, data = payload
+                if v.status == "dead":
+                    self.relay.dropped_at_delivery(dead=True)
+                elif not v.surfaced:
+                    self.relay.dropped_at_delivery(dead=False)
+                else:
+                    self.relay.delivered(len(data))
+                    events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
+            elif kind == "timer":
+                epoch, tag = payload
+                if v.status == "dead" or epoch != v.timer_epoch or not v.surfaced or v.departing:
+                    continue
+                events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
+        if surfaced_now:
+            self._snapshot_connectivity()
+        out = [self._send(self.vehicles[i], evs) for i, evs in sorted(events.items())]
+        if not out:
+            self._check_finished()
+        return out
+
+    # ---------------------------------------------------------------- internals
+    def _send(self, v: _Vehicle, events: list) -> Outgoing:
+        step = Step(step=v.step_seq, agent=v.id, events=events)
+        data = encode(step)
+        v.outstanding = v.step_seq
+        v.outstanding_bytes = data
+        v.step_seq += 1
+        v.acked = None
+        self._waiting.add(v.id)
+        return (v.id, data)
+
+    def _push(self, t: float, prio: int, kind: str, agent: int, payload: Any) -> None:
+        heapq.heappush(self._queue, (t, prio, self._seq, kind, agent, payload))
+        self._seq += 1
+
+    def _reject(self, why: str, *, source: int | None) -> None:
+        self.rejected_world += 1
+        if len(self.rejections) < 1000:
+            self.rejections.append({"t": self.t, "source": source, "why": why})
+
+    def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
+        v.fixes += 1
+        x = v.x
+        std = self.scn.gps.noise_std
+        if std > 0:
+            x = x + std * keyed_rng(self.seed, "gps", v.id, v.fixes).standard_normal(2)
+        return (float(x[0]), float(x[1]))
+
+    def _surface(self, v: _Vehicle) -> Fix:
+        assert v.dive_x1 is not None
+        v.x = v.dive_x1.copy()
+        v.surfaced = True
+        v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
+        v.clock.surface(t_true=self.t, reads=v.pending_until, resync=self.scn.gps.resync_clock)
+        self.stop_count += 1
+        fix = self._gps_fix(v)
+        return Fix(t=v.clock.local(self.t), x=fix)
+
+    def _end_instant(self) -> None:
+        """Dives commanded during the instant now take effect."""
+        for v in self.vehicles.values():
+            if v.departing:
+                v.departing = False
+                v.surfaced = False
+
+    def _apply_batch(self) -> None:
+        t = self.t
+        everyone = self.ids
+        positions = {i: self.vehicles[i].x for i in everyone}
+        surfaced = {i for i in everyone if self.vehicles[i].surfaced}
+        for i in sorted(everyone):
+            v = self.vehicles[i]
+            ack, v.acked = v.acked, None
+            if ack is None:
+                continue
+            entry = {"t": t, "agent": i, "out": [a.type for a in ack.actions]}
+            self.log.append(entry)
+            for a in ack.actions:
+                kind = a.type
+                if kind == "tx":
+                    if v.status == "dead":
+                        continue
+                    for j, when in self.relay.transmit(
+                        t=t, src=i, dst=a.dst, data=a.data, everyone=everyone,
+                        positions=positions, surfaced=surfaced, live=self.live,
+                    ):
+                        self._push(when, _PRIO_RADIO, "deliver", j, (i, a.data))
+                elif kind == "dive":
+                    self._dive(v, np.asarray(a.u, dtype=float), a.until)
+                elif kind == "set_timer":
+                    if v.surfaced and not v.departing:
+                        when = max(v.clock.true_at(a.at), t)
+                        self._push(when, _PRIO_TIMER, "timer", i, (v.timer_epoch, a.tag))
+                elif kind == "stop":
+                    self._record_stop(v, a)
+                elif kind == "estimate":
+                    self._record_estimate(v, a)
+                elif kind == "finish":
+                    if v.status == "running":
+                        v.status = a.status
+        self._check_finished()
+
+    def _check_finished(self) -> None:
+        if self._waiting or self._finished:
+            return
+        if not self._queue:
+            self._finished = True
+            return
+        if all(v.status != "running" for v in self.vehicles.values()) and self._queue[0][0] > self.t:
+            self._finished = True
+
+    def _dive(self, v: _Vehicle, u: np.ndarray, until: float) -> None:
+        if not v.surfaced or v.departing:
+            self._reject(f"agent {v.id}: dive while not surfaced", source=v.id)
+            return
+        t = self.t
+        v.dives += 1
+        duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives)
+        w = current_velocity(self.scn.current_for(v.id), seed=self.seed, agent_id=v.id, dive=v.dives)
+        v.max_u = max(v.max_u, float(np.hypot(*u)))
+        veh = self.scn.vehicle
+        if veh.model == "unicycle":
+            from .unicycle import UnicycleParams, UnicycleState, integrate_dive
+
+            params = UnicycleParams(l=veh.l, u1_max=veh.u1_max or math.inf, u2_max=veh.u2_max, dt=veh.dt)
+            state, stats = integrate_dive(
+                UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
+                u_c=u, w=w, duration=duration, params=params,
+            )
+            v.theta = state.theta
+            x1 = np.asarray(state.p, dtype=float)
+            v.saturations += stats.saturated_u1 + stats.saturated_u2
+            v.last_dive_stats = stats.to_dict()  # type: ignore[attr-defined]
+        else:
+            x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
+        v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), u + w, t + duration, x1
+        v.pending_until = until
+        v.departing = True
+        v.timer_epoch += 1
+        v.last_w = w  # type: ignore[attr-defined]
+        self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
+        if v.stops and v.stops[-1].get("t_depart") is None:
+            v.stops[-1]["t_depart"] = t
+
+    def _record_stop(self, v: _Vehicle, a: Any) -> None:
+        x_true = v.x_surfaced if v.x_surfaced is not None else v.x
+        rec: dict[str, Any] = {
+            "k": a.k,
+            "t": float(v.t_surfaced),
+            "x": [float(x_true[0]), float(x_true[1])],
+            "waypoint": list(a.waypoint) if a.waypoint is not None else None,
+            "drift": list(a.drift) if a.drift is not None else None,
+            "u": list(a.u) if a.u is not None else None,
+            "u_requested": list(a.u_requested) if a.u_requested is not None else None,
+            "clipped": a.clipped,
+            "lost": a.lost,
+            "rejoined": a.rejoined,
+            "alone": a.alone,
+            "x_fix": list(a.x),
+            "t_local": a.t,
+            "t_depart": None,
+            "neighbors": self._neighbors(v.id),
+        }
+        if getattr(v, "last_w", None) is not None and a.k > 0:
+            rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]  # type: ignore[attr-defined]
+        if getattr(v, "last_dive_stats", None) is not None and a.k > 0:
+            rec["unicycle"] = v.last_dive_stats  # type: ignore[attr-defined]
+        v.stops.append(rec)
+
+    def _record_estimate(self, v: _Vehicle, a: Any) -> None:
+        self.estimates[a.k] = {
+            "k": a.k,
+            "t": float(v.t_surfaced),
+            "n": a.n,
+            "mu": list(a.mu),
+            "sigma": [list(r) for r in a.sigma],
+            "gamma": a.gamma,
+            "replanned": a.replanned,
+            "agent": v.id,
+        }
+
+    def _neighbors(self, i: int) -> list[int]:
+        vi = self.vehicles[i]
+        return [
+            j for j in self.ids
+            if j != i and self.vehicles[j].surfaced and self.vehicles[j].status != "dead"
+            and self.relay.in_range(vi.x, self.vehicles[j].x)
+        ]
+
+    def _snapshot_connectivity(self) -> None:
+        if len(self.ids) < 2:
+            return
+        up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
+        edges = [
+            [i, j] for a, i in enumerate(up) for j in up[a + 1:]
+            if self.relay.in_range(self.vehicles[i].x, self.vehicles[j].x)
+        ]
+        self.connectivity.append({
+            "t": float(self.t),
+            "surfaced": up,
+            "edges": edges,
+            "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
+        })
+
+    # ---------------------------------------------------------------- record
+    def record(self) -> dict[str, Any]:
+        """The run record (DESIGN.md summary.json), without wall-clock fields."""
+        from .record import build_record
+
+        return build_record(self)

@@ -1,0 +1,119 @@
+"""The world's range-gated radio relay (DESIGN.md: every agent-to-agent byte goes through it).
+
+A frame transmitted by i at true time t reaches j only if both are surfaced at that
+instant and |x_i - x_j| <= range (thesis section 3.1.2), and, once a latency has
+passed, j is still surfaced. Options in the spirit of MOOS-IvP's uFldNodeComms:
+per-frame loss (seeded, keyed by (seed, src, tx index, dst)), latency, bitrate
+(adds 8*len/bitrate seconds), maximum frame length, minimum interval between one
+sender's frames. Every (frame, candidate receiver) pair ends in exactly one counter,
+so the counters add up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Iterable, Mapping
+
+import numpy as np
+
+from protocol.scenario import Radio
+
+from .rng import keyed_rng
+
+__all__ = ["RadioCounters", "Relay"]
+
+
+@dataclass
+class RadioCounters:
+    frames_tx: int = 0
+    bytes_tx: int = 0
+    attempts: int = 0  # (frame, candidate receiver) pairs
+    frames_rx: int = 0
+    bytes_rx: int = 0
+    dropped_range: int = 0
+    dropped_loss: int = 0
+    dropped_submerged: int = 0
+    dropped_length: int = 0
+    dropped_rate: int = 0
+    dropped_dead: int = 0
+    in_flight: int = 0
+
+    def outcomes(self) -> int:
+        return (
+            self.frames_rx + self.dropped_range + self.dropped_loss + self.dropped_submerged
+            + self.dropped_length + self.dropped_rate + self.dropped_dead + self.in_flight
+        )
+
+    def to_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+
+class Relay:
+    def __init__(self, radio: Radio, *, seed: int) -> None:
+        self.radio = radio
+        self.seed = seed
+        self.counters = RadioCounters()
+        self._last_tx: dict[int, float] = {}
+        self._tx_index: dict[int, int] = {}
+
+    def in_range(self, a: np.ndarray, b: np.ndarray) -> bool:
+        return math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= self.radio.range
+
+    def transmit(
+        self,
+        *,
+        t: float,
+        src: int,
+        dst: int | None,
+        data: bytes,
+        everyone: Iterable[int],
+        positions: Mapping[int, np.ndarray],
+        surfaced: set[int],
+        live: set[int],
+    ) -> list[tuple[int, float]]:
+        """Decide who hears a frame; return (receiver, true delivery time) pairs."""
+        c = self.counters
+        n = len(data)
+        c.frames_tx += 1
+        c.bytes_tx += n
+        idx = self._tx_index.get(src, 0)
+        self._tx_index[src] = idx + 1
+        candidates = [j for j in everyone if j != src] if dst is None else [dst]
+        c.attempts += len(candidates)
+        too_long = self.radio.max_frame_bytes and n > self.radio.max_frame_bytes
+        last = self._last_tx.get(src)
+        too_soon = self.radio.min_interval > 0 and last is not None and t - last < self.radio.min_interval
+        if not too_soon:
+            self._last_tx[src] = t
+        latency = self.radio.latency + (8.0 * n / self.radio.bitrate if self.radio.bitrate > 0 else 0.0)
+        out: list[tuple[int, float]] = []
+        for j in candidates:
+            if j not in live:
+                c.dropped_dead += 1
+            elif too_long:
+                c.dropped_length += 1
+            elif too_soon:
+                c.dropped_rate += 1
+            elif src not in surfaced or j not in surfaced:
+                c.dropped_submerged += 1
+            elif not self.in_range(positions[src], positions[j]):
+                c.dropped_range += 1
+            elif self.radio.loss > 0 and keyed_rng(self.seed, "loss", src, idx, j).random() < self.radio.loss:
+                c.dropped_loss += 1
+            else:
+                c.in_flight += 1
+                out.append((j, t + latency))
+        return out
+
+    def delivered(self, n_bytes: int) -> None:
+        self.counters.in_flight -= 1
+        self.counters.frames_rx += 1
+        self.counters.bytes_rx += n_bytes
+
+    def dropped_at_delivery(self, *, dead: bool) -> None:
+        self.counters.in_flight -= 1
+        if dead:
+            self.counters.dropped_dead += 1
+        else:
+            self.counters.dropped_submerged += 1

@@ -1,0 +1,25 @@
+"""Keyed randomness: every draw is keyed by (seed, stream, agent, interval, ...).
+
+STYLE.md rule 8: changing the order of events cannot change a draw, and h1 and h2
+runs with one seed see the very same disturbance (ERRATA, "the same disturbance
+for both strategies").
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+__all__ = ["keyed_rng", "STREAMS"]
+
+STREAMS = {"current": 1, "gps": 2, "tau": 3, "loss": 4}
+
+
+def keyed_rng(seed: int, stream: str, *keys: int) -> np.random.Generator:
+    """A fresh generator determined only by (seed, stream, keys)."""
+    code = STREAMS.get(stream)
+    if code is None:
+        code = zlib.crc32(stream.encode()) | (1 << 31)
+    entropy = [int(seed) & 0xFFFFFFFFFFFFFFFF, code, *[int(k) & 0xFFFFFFFFFFFFFFFF for k in keys]]
+    return np.random.default_rng(np.random.SeedSequence(entropy))
