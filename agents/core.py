@@ -127,6 +127,7 @@ class AgentCore:
         self._last_step: int | None = None
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
+        self.shutdown_received = False
 
     # ------------------------------------------------------------------ wire API
     def on_step_bytes(self, data: bytes) -> bytes | None:
@@ -332,6 +333,7 @@ class AgentCore:
         return self._adopt(self._alone_plan())
 
     def _on_shutdown(self, ev: Shutdown) -> list:
+        self.shutdown_received = True
         if self.mode in (Mode.ARRIVED, Mode.STOPPED):
             self.mode = Mode.STOPPED
             return []

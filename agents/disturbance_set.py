@@ -44,11 +44,13 @@ _NEG_RTOL = 1e-10
 _SYM_RTOL = 1e-10
 # Eigenvalues this close (relatively) to the largest are treated as equal to it.
 _TIE_RTOL = 1e-12
+# gamma_k_argmax drops components of mu below this fraction of the problem's scale.
+_NEGLIGIBLE = 1e-150
 # prob_in_disc ignores the major-axis density beyond this many standard
 # deviations from its mean: the mass left out is below 2 * Phi(-12) ~ 4e-33.
 _TAIL_SDS = 12.0
 # Offsets, in minor-axis standard deviations, of prob_in_disc's extra quad breakpoints.
-_STEP_SDS = (0.0,)
+_STEP_SDS = (-6.0, -3.0, -1.5, -0.5, 0.0, 0.5, 1.5, 3.0, 6.0)
 
 
 class InvalidCovariance(ValueError):
@@ -170,17 +172,22 @@ def gamma_k_argmax(*, mu: ArrayLike, sigma: ArrayLike, k: float) -> np.ndarray:
 
     .. math:: \\sum_i \\frac{a_i m_i^2}{(\\nu - a_i)^2} = 1 .
 
-    It is solved for ``t = nu - a_max`` with :func:`scipy.optimize.brentq` on the
-    bracket ``[sqrt(a_max) |m_top|, sqrt(a_max) |m|]``, where ``m_top`` is the part of
-    ``mu`` in the top eigenspace (the left end makes the top term alone equal 1,
-    the right end bounds the whole sum by 1). In the *hard case*, ``m_top = 0``
-    and the sum at ``t = 0`` is at most 1 (for example ``mu = 0``, or ``mu`` along
-    the minor axis close to the centre), ``nu = a_max`` and the rest of the
-    constraint is filled along the top eigenvector; of the two mirror-image
-    maximisers the one on the positive side of ``numpy.linalg.eigh``'s top
-    eigenvector is returned. Zero eigenvalues drop out of the sum, so a rank-1
-    ``Sigma`` (a segment) and ``Sigma = 0`` (the point ``mu``) need no special case
-    beyond ``a_max = 0``.
+    The problem is first rescaled to unit size (it is scale-covariant), then
+    the equation is solved for ``t = nu - a_max`` with :func:`scipy.optimize.brentq`
+    in ``log t`` (near the hard case the root lies many decades below the upper
+    end) on the bracket ``[lo, sqrt(a_max) |m|]``. The right end bounds the sum by
+    1; the left end ``lo`` is the larger of ``sqrt(a_max) |m_top|``, where the top
+    term alone equals 1 (``m_top`` is the part of ``mu`` in the top eigenspace),
+    and ``g_min (sqrt(R0) - 1)``, where the other terms, summing to ``R0`` at
+    ``t = 0``, still sum to at least 1.
+
+    In the *hard case*, ``m_top = 0`` and ``R0 <= 1`` (for example ``mu = 0``, or
+    ``mu`` along the minor axis close to the centre), ``nu = a_max`` and the rest
+    of the constraint is filled along the top eigenvector; of the two
+    mirror-image maximisers the one on the positive side of
+    ``numpy.linalg.eigh``'s top eigenvector is returned. Zero eigenvalues drop
+    out of the sum, so a rank-1 ``Sigma`` (a segment) needs no special case and
+    ``Sigma = 0`` (the point ``mu``) only the obvious one.
 
     Parameters
     ----------
@@ -204,46 +211,63 @@ def gamma_k_argmax(*, mu: ArrayLike, sigma: ArrayLike, k: float) -> np.ndarray:
     a_max = float(a[-1])
     if a_max == 0.0:
         return m_world.copy()
-    m = vecs.T @ m_world
+    # The problem is scale-covariant (mu -> c mu, Sigma -> c^2 Sigma gives w -> c w),
+    # so solve it at unit scale: nothing below can then under- or overflow.
+    scale = max(math.hypot(*m_world), math.sqrt(a_max))
+    m = vecs.T @ m_world / scale
+    m = np.where(np.abs(m) < _NEGLIGIBLE, 0.0, m)
+    a = a / scale**2
+    a_max = float(a[-1])
     top = a >= a_max * (1.0 - _TIE_RTOL)
     rest = ~top
     gap = np.where(top, 0.0, a_max - a)
     a_r, m_r, gap_r = a[rest], m[rest], gap[rest]
-    m_top_norm = float(np.linalg.norm(m[top]))
-    m_norm = float(np.linalg.norm(m))
+    m_top_norm = math.hypot(*m[top])
+    m_norm = math.hypot(*m)
     root_a = math.sqrt(a_max)
 
     def rest_sum(t: float) -> float:
-        return float(np.sum(a_r * m_r**2 / (t + gap_r) ** 2))
+        return float(np.sum(a_r * (m_r / (t + gap_r)) ** 2))
+
+    def secular(t: float) -> float:
+        top_term = a_max * (m_top_norm / t) ** 2 if m_top_norm > 0.0 else 0.0
+        return top_term + rest_sum(t) - 1.0
+
+    # Lower bracket: the top term alone reaches 1 at sqrt(a_max) |m_top|; the rest,
+    # whose terms shrink no faster than (g_min / (t + g_min))^2, at g_min (sqrt(R0) - 1).
+    r0 = rest_sum(0.0)
+    lo = root_a * m_top_norm
+    if r0 > 1.0:
+        lo = max(lo, float(np.min(gap_r)) * (math.sqrt(r0) - 1.0))
+    # Upper bracket: every term is at most a_max m_i^2 / t^2, so the sum is <= 1 here.
+    hi = root_a * m_norm
 
     phi = np.zeros(_DIM)
-    if m_top_norm == 0.0 and rest_sum(0.0) <= 1.0:
-        # Hard case: nu = a_max; the top eigenspace takes what the constraint leaves.
+    if lo <= 0.0:
+        # Hard case (m_top = 0, R0 <= 1): nu = a_max, and the top eigenspace takes
+        # whatever the constraint leaves after the other directions.
         phi[rest] = a_r * m_r / gap_r
-        phi[np.flatnonzero(top)[-1]] = math.sqrt(a_max * max(0.0, 1.0 - rest_sum(0.0)))
+        phi[np.flatnonzero(top)[-1]] = math.sqrt(a_max * max(0.0, 1.0 - r0))
     else:
-
-        def secular(t: float) -> float:
-            top_term = a_max * m_top_norm**2 / t**2 if m_top_norm > 0.0 else 0.0
-            return top_term + rest_sum(t) - 1.0
-
-        lo = root_a * m_top_norm
-        hi = root_a * m_norm
         if hi <= lo:
-            t = lo  # mu lies in the top eigenspace: phi is mu scaled to the boundary
+            t = hi  # mu in the top eigenspace: lo = hi up to rounding
         else:
-            f_lo = secular(lo) if lo > 0.0 else rest_sum(0.0) - 1.0
-            f_hi = secular(hi)
+            # Search u = log t: near the hard case the root sits many decades below hi.
+            u_lo, u_hi = math.log(lo), math.log(hi)
+            lo, hi = math.exp(u_lo), math.exp(u_hi)  # the points brentq will see
+            f_lo, f_hi = secular(lo), secular(hi)
             if f_lo <= 0.0:
-                t = lo  # rounding at an end that is mathematically >= 0
+                t = lo  # the ends are >= 0 and <= 0 in exact arithmetic
             elif f_hi >= 0.0:
                 t = hi
             else:
-                t = optimize.brentq(
-                    secular, lo, hi, xtol=1e-300, rtol=4.0 * np.finfo(float).eps, maxiter=500
+                u = optimize.brentq(
+                    lambda u: secular(math.exp(u)), u_lo, u_hi,
+                    xtol=1e-15, rtol=4.0 * np.finfo(float).eps, maxiter=200,
                 )
+                t = math.exp(u)
         phi = a * m / (t + gap)
-    return vecs @ (m + phi)
+    return scale * (vecs @ (m + phi))
 
 
 def gamma_k(*, mu: ArrayLike, sigma: ArrayLike, k: float) -> float:
@@ -269,7 +293,7 @@ def gamma_k(*, mu: ArrayLike, sigma: ArrayLike, k: float) -> float:
     -------
     float
     """
-    return float(np.linalg.norm(gamma_k_argmax(mu=mu, sigma=sigma, k=k)))
+    return math.hypot(*gamma_k_argmax(mu=mu, sigma=sigma, k=k))
 
 
 def _normal_mass(lo: float, hi: float) -> float:

@@ -371,12 +371,12 @@ class Bus:
         self._config = config
         self.inbox: Inbox = inbox if inbox is not None else Inbox()
         self._session: zenoh.Session | None = None
-        self._declared: list[Any] = []  # subscribers and tokens, undeclared in reverse order
+        self._declared: list[zenoh.Subscriber[Any] | zenoh.LivelinessToken] = []  # undeclared in reverse
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     def __enter__(self) -> Bus:
         if self._session is not None:
-            raise BusClosed("this Bus is already open; a Bus is entered once")
+            raise BusClosed("this Bus is already open; close it before entering it again")
         try:
             self._session = zenoh.open(self._config)
         except zenoh.ZError as err:

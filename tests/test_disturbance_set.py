@@ -187,6 +187,20 @@ def test_gamma_rank_one_with_mean_orthogonal_to_segment() -> None:
     assert g == pytest.approx(math.sqrt(1.44 + 4.0), rel=1e-12)
 
 
+@pytest.mark.parametrize("size", [5e-324, 1e-200, 1e-20, 1.0, 1e20, 1e200])
+def test_gamma_is_scale_covariant(size: float) -> None:
+    # gamma(c mu, c^2 Sigma) = c gamma(mu, Sigma): tiny and huge inputs stay exact.
+    mu, sigma = np.array([0.3, -0.8]), spd(0.5, 1.0, 0.2)
+    base = gamma_k(mu=mu, sigma=sigma, k=2)
+    assert gamma_k(mu=size * mu, sigma=size * size * sigma, k=2) == pytest.approx(size * base, rel=1e-12) or (
+        size * size == 0.0  # Sigma underflows to 0: the ellipse is the point mu
+    )
+    # a mean that is negligible next to Sigma acts as zero
+    assert gamma_k(mu=size * 1e-160 * mu, sigma=sigma, k=2) == pytest.approx(
+        gamma_zero_mean(sigma=sigma, k=2), rel=1e-12
+    )
+
+
 def test_gamma_nearly_equal_eigenvalues_is_continuous() -> None:
     mu = np.array([0.3, -0.8])
     base = gamma_k(mu=mu, sigma=np.eye(2), k=2)
@@ -220,19 +234,19 @@ def check_defining_property(mu: np.ndarray, sigma: np.ndarray, k: float) -> None
     assert float(np.linalg.norm(w)) == pytest.approx(g, rel=1e-12)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(mu=means, sigma=sigmas, k=scales)
 def test_gamma_is_max_norm_over_ellipse(mu: np.ndarray, sigma: np.ndarray, k: float) -> None:
     check_defining_property(mu, sigma, k)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     angle=st.floats(0.0, math.pi),
     major=st.floats(0.05, 4.0),
     ratio=st.floats(0.01, 0.99),
     along_minor=st.floats(-4.0, 4.0),
-    along_major=st.sampled_from([0.0, 1e-12, 1e-6, 1e-3]),
+    along_major=st.sampled_from([0.0, 1e-300, 1e-150, 1e-12, 1e-6, 1e-3]),
     k=scales,
 )
 def test_gamma_near_hard_case(

@@ -1,0 +1,128 @@
+"""The agent process's thin Zenoh shell: open the session, feed the core, publish its acks.
+
+One process per AUV. It subscribes to its step key, declares its liveliness token
+(only after the subscription, so the world's first step cannot be lost on the
+way), watches the world's token, and then loops: a step in, the core's ack out.
+It exits when the world shuts it down, when the world's token vanishes (nobody
+left to talk to), or on SIGINT/SIGTERM. Bad input never crashes it: the core
+rejects and counts it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Sequence
+
+from protocol import keys
+from protocol.codec import DecodeError, decode_step
+from protocol.scenario import Scenario
+from protocol.transport import Bus, InboxItem, make_config
+
+from .config import AgentConfig
+from .core import AgentCore, Mode
+
+__all__ = ["run_agent", "setup_logging"]
+
+log = logging.getLogger("auvfleet.agent")
+
+
+def setup_logging(*, name: str, level: str, log_file: Path | None) -> logging.Logger:
+    """Log to stderr and, if given, to the process's own log file in the run directory."""
+    logger = logging.getLogger("auvfleet")
+    logger.setLevel(getattr(logging, level.upper(), logging.INFO))
+    fmt = logging.Formatter(f"%(asctime)s {name} %(levelname)s %(message)s")
+    handlers: list[logging.Handler] = [logging.StreamHandler()]
+    if log_file is not None:
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        handlers.append(logging.FileHandler(log_file, mode="a", encoding="utf-8"))
+    logger.handlers.clear()
+    for h in handlers:
+        h.setFormatter(fmt)
+        logger.addHandler(h)
+    logger.propagate = False
+    return logger
+
+
+def _describe_step(data: bytes) -> str:
+    try:
+        step = decode_step(data)
+    except DecodeError:
+        return "<undecodable>"
+    return f"step {step.step}: " + ", ".join(
+        e.type + (f"(src={e.src})" if e.type == "rx" else f"(t={getattr(e, 't', 0):.3f})") for e in step.events
+    )
+
+
+def run_agent(
+    *,
+    scenario: Scenario,
+    agent_id: int,
+    fleet: str,
+    connect: Sequence[str],
+    strategy: str | None = None,
+    dissemination: str | None = None,
+    world_timeout: float = 60.0,
+) -> int:
+    """Run one agent process until the mission ends. Returns the exit code."""
+    keys.validate_fleet(fleet)
+    cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
+    core = AgentCore(cfg, pid=os.getpid())
+    step_key = keys.step_key(fleet, agent_id)
+    ack_key = keys.ack_key(fleet, agent_id)
+    log.info("agent %d (%s) fleet %s connecting to %s", agent_id, "leader" if cfg.is_leader else "follower", fleet, ",".join(connect))
+    with Bus(make_config(mode="client", connect=list(connect))) as bus:
+        stop_signal = {"sig": None}
+
+        def on_signal(signum, frame):  # noqa: ARG001 - signal API
+            stop_signal["sig"] = signum
+            bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+        bus.subscribe(step_key, "step")
+        bus.watch_liveliness(keys.world_token(fleet), "world")
+        bus.declare_token(keys.agent_token(fleet, agent_id))
+        log.info("ready: listening on %s", step_key)
+        seen_world = False
+        t_open = time.monotonic()
+        while True:
+            item = bus.inbox.get(timeout=1.0)
+            if item is None:
+                if not seen_world and time.monotonic() - t_open > world_timeout:
+                    log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)
+                    return 3
+                continue
+            if item.tag == "signal":
+                log.warning("signal %s: exiting", stop_signal["sig"])
+                return 130
+            if item.tag == "world":
+                if item.kind == "put":
+                    seen_world = True
+                    log.debug("world is alive")
+                else:
+                    log.warning("world token vanished: exiting (mode %s, stop %d)", core.mode.value, core.k)
+                    return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+                continue
+            if item.tag != "step":
+                continue
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("in  %s", _describe_step(item.payload))
+            ack = core.on_step_bytes(item.payload)
+            for line in core.log:
+                log.info("%s", line)
+            core.log.clear()
+            if ack is None:
+                continue
+            bus.publish(ack_key, ack)
+            if log.isEnabledFor(logging.DEBUG):
+                from protocol.codec import decode_ack
+
+                a = decode_ack(ack)
+                log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
+            if core.mode is Mode.STOPPED and core.shutdown_received:
+                log.info("shut down by the world; lost rounds %s", core.lost_rounds)
+                return 0

@@ -1,0 +1,380 @@
+"""The ``auvfleet`` command line (DESIGN.md "Contracts": run, plan, world, agent, router, ...).
+
+Argument parsing only; every command calls a typed function elsewhere.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from protocol.scenario import Scenario, ScenarioError, load_scenario
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Formations of AUVs that fix position and talk only while surfaced (thesis as Zenoh processes).",
+)
+console = Console(stderr=True)
+out = Console(width=None if sys.stdout.isatty() else 160)
+
+
+class Strategy(str, Enum):
+    h1 = "h1"
+    h2 = "h2"
+
+
+class Dissemination(str, Enum):
+    broadcast = "broadcast"
+    tree_bfs = "tree-bfs"
+    tree_mst = "tree-mst"
+
+
+class Transport(str, Enum):
+    zenoh = "zenoh"
+    inproc = "inproc"
+
+
+def _load(path: Path, *, strategy: str | None = None, dissemination: str | None = None) -> Scenario:
+    """Load and fully validate a scenario (incl. the tree) before any process starts."""
+    try:
+        scn = load_scenario(path)
+        from agents.config import AgentConfig
+
+        for i in scn.ids:
+            AgentConfig.from_scenario(scn, i, strategy=strategy, dissemination=dissemination)
+        return scn
+    except (ScenarioError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
+        raise typer.Exit(2) from None
+
+
+def _val(e: Enum | None) -> str | None:
+    return None if e is None else e.value
+
+
+def _default_out(scn: Scenario) -> Path:
+    return Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+# ---------------------------------------------------------------------- run
+@app.command()
+def run(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/)"),
+    seed: Optional[int] = typer.Option(None, help="random seed (default: the scenario's)"),
+    strategy: Optional[Strategy] = typer.Option(None, help="leader control law"),
+    dissemination: Optional[Dissemination] = typer.Option(None, help="how waypoints travel"),
+    transport: Transport = typer.Option(Transport.zenoh, help="zenoh: separate processes; inproc: one process"),
+    speed: Optional[float] = typer.Option(None, help="pace virtual time at X times wall time (zenoh)"),
+    external_agent: List[int] = typer.Option([], "--external-agent", help="leave this agent for you to start"),
+    log_level: str = typer.Option("info", help="log level of the processes"),
+    plots: bool = typer.Option(True, help="draw the figures into the run directory"),
+    startup_timeout: float = typer.Option(30.0, help="seconds to wait for the agents to come up"),
+    external_timeout: float = typer.Option(120.0, help="seconds to wait for --external-agent processes"),
+) -> None:
+    """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    if speed is not None and not (speed > 0 and math.isfinite(speed)):
+        console.print("[red]error:[/red] --speed must be a positive number")
+        raise typer.Exit(2)
+    out_dir = out_dir or _default_out(scn)
+    t0 = time.time()
+    if transport is Transport.inproc:
+        if external_agent:
+            console.print("[red]error:[/red] --external-agent needs --transport zenoh")
+            raise typer.Exit(2)
+        from auvfleet.engine import run_inproc
+        from world.shell import write_record
+
+        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination))
+        record["wall_s"] = time.time() - t0
+        write_record(record, out_dir)
+    else:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from auvfleet.launcher import LaunchError, LaunchOptions, launch
+
+        opts = LaunchOptions(
+            scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
+            dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
+            startup_timeout=startup_timeout, external_timeout=external_timeout,
+        )
+        with Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
+            TextColumn("{task.fields[stops]} stops, {task.fields[live]} live"), TimeElapsedColumn(),
+            console=console, transient=True, disable=not console.is_terminal,
+        ) as progress:
+            task = progress.add_task(scn.name, total=scn.mission.t_target, stops=0, live=len(scn.agents))
+
+            def on_progress(p: dict[str, Any]) -> None:
+                progress.update(task, completed=min(p["t"], p["t_end"]), stops=p["stops"], live=p["live"])
+
+            def say(text: str) -> None:
+                progress.console.print(text, markup=False, highlight=False, soft_wrap=True)
+                sys.stdout.flush()
+
+            try:
+                record = launch(scn, opts, say=say, on_progress=on_progress)
+            except LaunchError as exc:
+                console.print(f"[red]error:[/red] {exc}")
+                raise typer.Exit(2) from None
+    if plots:
+        try:
+            from auvfleet.plot import plot_run
+
+            plot_run(record, out_dir)
+        except Exception as exc:  # figures must never lose the record
+            console.print(f"[yellow]warning:[/yellow] figures not drawn: {exc}")
+    _print_summary(record, out_dir)
+    if not record.get("complete"):
+        raise typer.Exit(1)
+
+
+def _fmt(x: Any, nd: int = 2) -> str:
+    return "-" if x is None else f"{x:.{nd}f}"
+
+
+def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
+    sch = record["schedule"]
+    title = (
+        f"{record['scenario']}  seed {record['seed']}  {record['strategy']}  {record['dissemination']}  "
+        f"{record['transport']}  t_eps={sch['t_eps']:.3g} s  N={sch['n_waypoints']}  t_f={sch['t_f']:.3g} s"
+    )
+    t = Table(title=title)
+    for col in ("agent", "role", "pid", "status", "stops", "lost rounds", "|x_N - target| m", "final error m", "max |u| m/s"):
+        t.add_column(col, justify="right" if col not in ("role", "status") else "left")
+    for aid, a in record["agents"].items():
+        t.add_row(
+            aid, a["role"], str(a.get("pid") or "-"), a["status"], str(len(a.get("stops", []))),
+            ",".join(map(str, a["lost_rounds"])) or "-", _fmt(a.get("error_at_tN")), _fmt(a.get("final_error")),
+            _fmt(a.get("max_u")),
+        )
+    out.print(t)
+    r = record.get("radio", {})
+    est = record.get("estimate", {})
+    line = (
+        f"radio: {r.get('frames_tx', 0)} frames sent, {r.get('frames_rx', 0)} delivered, "
+        f"{r.get('dropped_range', 0)} out of range, {r.get('dropped_submerged', 0)} submerged, "
+        f"{r.get('dropped_loss', 0)} lost   estimate: n={est.get('n_reports', 0)} "
+        f"e_mu={_fmt(est.get('e_mu'), 3)} e_Sigma={_fmt(est.get('e_sigma'), 3)}   "
+        f"rejected inputs: {record.get('rejected_inputs', 0)}"
+    )
+    out.print(line, highlight=False)
+    timing = f"wall {record.get('wall_s') or 0:.2f} s"
+    if record.get("startup_s") is not None:
+        timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
+    out.print(f"{timing}   record: {out_dir / 'summary.json'}", highlight=False)
+    if record.get("aborted"):
+        out.print(f"[red]incomplete:[/red] {record['aborted']}")
+
+
+# ---------------------------------------------------------------------- plan
+@app.command()
+def plan(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON"),
+    strategy: Optional[Strategy] = typer.Option(None),
+) -> None:
+    """Schedule, reachability conditions 1-3, eps bounds, connectivity, gamma^k; no simulation."""
+    scn = _load(scenario)
+    from auvfleet.plan import plan_scenario
+
+    try:
+        p = plan_scenario(scn, strategy=_val(strategy))
+    except ValueError as exc:
+        console.print(f"[red]error:[/red] {scenario}: {exc}")
+        raise typer.Exit(2) from None
+    if as_json:
+        print(json.dumps(p, indent=1))
+    else:
+        _print_plan(p, scn)
+    if p["errors"]:
+        for e in p["errors"]:
+            console.print(f"[red]error:[/red] {e}")
+        raise typer.Exit(2)
+
+
+def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
+    s = p["schedule"]
+    m = scn.mission
+    out.print(f"[bold]{scn.name}[/bold]: {scn.description}", highlight=False)
+    out.print(
+        f"schedule: t_eps = eps/gamma = {m.epsilon:g}/{m.gamma:g} = {s['t_eps']:.4g} s, "
+        f"N = {s['n_waypoints']} waypoints, t_N = {p['t_n']:.4g} s, t_f = {s['t_f']:.4g} s", highlight=False,
+    )
+    r = p["reachability"]
+    t = Table(title=f"reachability (u_max = {r['u_max']:g} m/s)")
+    for col in ("condition", "requires m/s", "holds"):
+        t.add_column(col)
+    t.add_row("1: ||x_T - x_0|| / (t_T - t_0)   (eq. 2.11)", f"{r['u_required']:.4g}", str(r["condition1"]))
+    t.add_row(f"2: h1, + gamma H_(N-1) = {r['harmonic_n_minus_1']:.4g}   (eq. 2.32)", f"{r['h1_bound']:.4g}", str(r["condition2"]))
+    t.add_row("3: h2, + gamma   (eq. 2.39)", f"{r['h2_bound']:.4g}", str(r["condition3"]))
+    out.print(t)
+    f = p.get("formation")
+    if f:
+        out.print(f"formation graph at r = {f['radio_range']:g} m: edges {f['edges']}", highlight=False)
+        out.print("Laplacian L = D - A (eq. 3.2):", highlight=False)
+        for row in f["laplacian"]:
+            out.print("  " + " ".join(f"{v:3d}" for v in row), highlight=False)
+        ev = ", ".join(f"{v:.4g}" for v in f["laplacian_eigenvalues"])
+        out.print(f"eigenvalues {ev}: {f['components']} connected component(s)", highlight=False)
+        cb, rb = f.get("collision_bound"), f.get("range_bound")
+        out.print(
+            f"collision bound (eq. 3.18): eps < {_fmt(cb, 4)}   range bound (eq. 3.19): eps <= {_fmt(rb, 4)}   "
+            f"(eps = {m.epsilon:g})", highlight=False,
+        )
+    g = p.get("gamma_table")
+    if g:
+        t = Table(title=f"disturbance bounds for the scenario's current (gamma = {m.gamma:g}: "
+                        f"P[|w| <= gamma] = {p['p_within_gamma']:.4f})")
+        for col in ("k", "P[w in E(mu, k^2 Sigma)]", "gamma^k = max |w| on it", "P[|w| <= gamma^k]"):
+            t.add_column(col)
+        for row in g:
+            t.add_row(f"{row['k']:g}", f"{row['confidence']:.4f}", f"{row['gamma']:.4f}", f"{row['p_disc']:.4f}")
+        out.print(t)
+    for w in p["warnings"]:
+        out.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+
+
+# ---------------------------------------------------------------------- processes
+@app.command()
+def world(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
+    fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
+    out_dir: Path = typer.Option(..., "--out", help="where to write summary.json and events.jsonl"),
+    seed: Optional[int] = typer.Option(None),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    speed: Optional[float] = typer.Option(None, help="pace virtual time at X times wall time"),
+    startup_timeout: float = typer.Option(30.0, help="seconds to wait for every agent's token"),
+    log_level: str = typer.Option("info"),
+    log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
+) -> None:
+    """The world simulator process (true state, currents, clocks, GPS, radio relay, record)."""
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    from agents.shell import setup_logging
+    from world.shell import run_world
+
+    setup_logging(name="world", level=log_level, log_file=log_file)
+    rc = run_world(
+        scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
+        dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout,
+    )
+    raise typer.Exit(rc)
+
+
+@app.command()
+def agent(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    agent_id: int = typer.Option(..., "--id", help="agent id in the scenario"),
+    connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
+    fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
+    log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
+    world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
+) -> None:
+    """One AUV's onboard software as its own process."""
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    if agent_id not in scn.ids:
+        console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
+        raise typer.Exit(2)
+    from agents.shell import run_agent, setup_logging
+
+    setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
+    rc = run_agent(
+        scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
+        dissemination=_val(dissemination), world_timeout=world_timeout,
+    )
+    raise typer.Exit(rc)
+
+
+@app.command()
+def router(
+    listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on"),
+) -> None:
+    """A Zenoh router (for docker-compose or multi-host runs)."""
+    from protocol.transport import run_router
+
+    console.print(f"router listening on {', '.join(listen)}")
+    run_router(listen=listen)
+
+
+# ---------------------------------------------------------------------- operator tools
+@app.command()
+def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.json")) -> None:
+    """(Re)draw the figures of a run from its record."""
+    from auvfleet.plot import plot_run_dir
+
+    try:
+        paths = plot_run_dir(run_dir)
+    except (FileNotFoundError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    for p in paths:
+        out.print(str(p))
+
+
+@app.command()
+def sweep(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    set_: List[str] = typer.Option([], "--set", help="NAME=V1,V2,... (epsilon, gamma, range, ... or a dotted field)"),
+    seeds: int = typer.Option(100, help="number of seeds per grid point"),
+    seed_base: int = typer.Option(0, help="first seed"),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
+    out_dir: Optional[Path] = typer.Option(None, "--out"),
+) -> None:
+    """Monte Carlo over a parameter grid with the in-process engine: CSV + loss-share figure."""
+    from auvfleet import sweep as sw
+
+    try:
+        params = [sw.parse_set(s) for s in set_]
+        spec = sw.SweepSpec(
+            scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
+            strategy=_val(strategy), dissemination=_val(dissemination), workers=workers,
+        )
+        out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        result = sw.run_sweep(spec, out_dir=out_dir)
+    except (ScenarioError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}")
+
+
+@app.command()
+def compose(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="compose file to write (default stdout)"),
+) -> None:
+    """Write a docker-compose file: router, world and one service per agent."""
+    scn = _load(scenario)
+    from auvfleet.compose import compose_yaml
+
+    text = compose_yaml(scn, scenario_path=scenario)
+    if output:
+        output.write_text(text, encoding="utf-8")
+        console.print(f"wrote {output}")
+    else:
+        print(text, end="")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,231 @@
+"""``auvfleet run``: start a router, the world and one process per agent; watch; gather the record.
+
+The launcher hosts the Zenoh router inside its own process on a free loopback port
+(the pip package ships no zenohd; nothing else to install), starts the world and
+the agents with :mod:`subprocess` (never fork after zenoh is loaded), shows
+progress, and on Ctrl-C or the world's death stops everything, leaves no process
+behind and still writes a valid (partial) record.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from protocol import keys
+from protocol.scenario import Scenario
+
+__all__ = ["LaunchOptions", "launch", "agent_command", "world_command", "LaunchError"]
+
+
+class LaunchError(RuntimeError):
+    """The fleet could not be started or run."""
+
+
+@dataclass
+class LaunchOptions:
+    scenario_path: Path
+    out_dir: Path
+    seed: int | None = None
+    strategy: str | None = None
+    dissemination: str | None = None
+    speed: float | None = None
+    external: Sequence[int] = ()
+    log_level: str = "info"
+    startup_timeout: float = 30.0
+    external_timeout: float = 120.0
+    kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall seconds after start (tests)
+
+
+def _cli() -> list[str]:
+    return [sys.executable, "-m", "auvfleet.cli"]
+
+
+def _common(opts: LaunchOptions) -> list[str]:
+    args: list[str] = []
+    if opts.strategy:
+        args += ["--strategy", opts.strategy]
+    if opts.dissemination:
+        args += ["--dissemination", opts.dissemination]
+    return args
+
+
+def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_timeout: float) -> list[str]:
+    cmd = _cli() + [
+        "world", str(opts.scenario_path), "--connect", endpoint, "--fleet", fleet,
+        "--out", str(opts.out_dir), "--log-level", opts.log_level,
+        "--startup-timeout", f"{startup_timeout:g}",
+    ] + _common(opts)
+    if opts.seed is not None:
+        cmd += ["--seed", str(opts.seed)]
+    if opts.speed:
+        cmd += ["--speed", f"{opts.speed:g}"]
+    return cmd
+
+
+def agent_command(opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: str) -> list[str]:
+    return _cli() + [
+        "agent", str(opts.scenario_path), "--id", str(agent_id), "--connect", endpoint, "--fleet", fleet,
+        "--log-file", str(opts.out_dir / f"agent-{agent_id}.log"), "--log-level", opts.log_level,
+    ] + _common(opts)
+
+
+def _terminate(procs: dict[str, subprocess.Popen], *, grace: float = 3.0) -> None:
+    for p in procs.values():
+        if p.poll() is None:
+            try:
+                p.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + grace
+    for p in procs.values():
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=5)
+
+
+def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str) -> dict[str, Any]:
+    from agents.schedule import waypoint_schedule
+
+    m = scenario.mission
+    sch = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
+    return {
+        "scenario": scenario.name,
+        "seed": scenario.seed if opts.seed is None else opts.seed,
+        "strategy": opts.strategy or scenario.strategy,
+        "dissemination": opts.dissemination or scenario.dissemination,
+        "transport": "zenoh",
+        "wall_s": None,
+        "complete": False,
+        "aborted": reason,
+        "schedule": sch.to_dict(),
+        "agents": {
+            str(a.id): {
+                "role": "leader" if a.id == scenario.leader_id else "follower", "pid": None,
+                "status": "incomplete", "lost_rounds": [], "error_at_tN": None, "final_error": None,
+                "max_u": 0.0, "stops": [],
+            }
+            for a in scenario.agents
+        },
+        "estimate": {"mu": None, "sigma": None, "n_reports": 0, "e_mu": None, "e_sigma": None},
+        "radio": {"frames_tx": 0, "frames_rx": 0, "bytes_tx": 0, "dropped_range": 0},
+        "rejected_inputs": 0,
+    }
+
+
+def launch(
+    scenario: Scenario,
+    opts: LaunchOptions,
+    *,
+    say: Callable[[str], None] = print,
+    on_progress: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run the scenario as separate processes over Zenoh; return the record (also on disk)."""
+    from protocol.codec import DecodeError, decode_progress
+    from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
+
+    t_launch = time.time()
+    opts.out_dir.mkdir(parents=True, exist_ok=True)
+    unknown = sorted(set(opts.external) - set(scenario.ids))
+    if unknown:
+        raise LaunchError(f"--external-agent {unknown}: not in scenario {scenario.name} (agents {scenario.ids})")
+    fleet = f"{scenario.name}-{secrets.token_hex(3)}"
+    port = free_loopback_port()
+    endpoint = loopback_endpoint(port)
+    procs: dict[str, subprocess.Popen] = {}
+    logs: list[Any] = []
+    reason: str | None = None
+    inbox = Inbox()
+    startup_timeout = opts.external_timeout if opts.external else opts.startup_timeout
+    try:
+        with open_router([endpoint]) as router:
+            sub = router.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+            try:
+                env = dict(os.environ, PYTHONUNBUFFERED="1")
+                wlog = open(opts.out_dir / "world.log", "ab")
+                logs.append(wlog)
+                procs["world"] = subprocess.Popen(
+                    world_command(opts, endpoint=endpoint, fleet=fleet, startup_timeout=startup_timeout),
+                    stdout=wlog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                    start_new_session=True,
+                )
+                for i in scenario.ids:
+                    cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet)
+                    if i in opts.external:
+                        say(f"start agent {i}: {shlex.join(cmd)}")
+                        continue
+                    alog = open(opts.out_dir / f"agent-{i}.stderr", "ab")
+                    logs.append(alog)
+                    procs[f"agent-{i}"] = subprocess.Popen(
+                        cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                        start_new_session=True,
+                    )
+                t_spawned = time.time()
+                kill_at = {f"agent-{i}": t_spawned + s for i, s in opts.kill_after.items()}
+                world = procs["world"]
+                while world.poll() is None:
+                    item = inbox.get(timeout=0.1)
+                    if item is not None and on_progress is not None:
+                        try:
+                            on_progress(decode_progress(item.payload).model_dump())
+                        except DecodeError:
+                            pass
+                    now = time.time()
+                    for name, when in list(kill_at.items()):
+                        if now >= when and procs[name].poll() is None:
+                            procs[name].send_signal(signal.SIGKILL)
+                            del kill_at[name]
+            except KeyboardInterrupt:
+                reason = "interrupted (Ctrl-C)"
+                say("interrupted: stopping the world (it writes a partial record)")
+                w = procs.get("world")
+                if w is not None and w.poll() is None:
+                    w.send_signal(signal.SIGINT)
+                    try:
+                        w.wait(timeout=10)
+                    except subprocess.TimeoutExpired:
+                        pass
+            finally:
+                sub.undeclare()
+                # agents exit on the world's shutdown or when its token vanishes; make sure.
+                deadline = time.monotonic() + 3.0
+                for p in procs.values():
+                    try:
+                        p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                    except subprocess.TimeoutExpired:
+                        pass
+                _terminate(procs)
+    finally:
+        for fh in logs:
+            fh.close()
+    world_rc = procs["world"].returncode if "world" in procs else None
+    summary = opts.out_dir / "summary.json"
+    if summary.exists():
+        record = json.loads(summary.read_text(encoding="utf-8"))
+    else:
+        record = _partial_record(scenario, opts, reason or f"world exited with code {world_rc} without a record")
+    if reason and not record.get("aborted"):
+        record["aborted"] = reason
+        record["complete"] = False
+    record["wall_s"] = time.time() - t_launch
+    if record.get("started_at"):
+        record["startup_s"] = record["started_at"] - t_launch
+    record["processes"] = {
+        name: {"pid": p.pid, "returncode": p.returncode} for name, p in procs.items()
+    }
+    record["fleet"] = fleet
+    from world.shell import write_record
+
+    write_record(record, opts.out_dir)
+    return record

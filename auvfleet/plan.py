@@ -1,0 +1,81 @@
+"""``auvfleet plan``: everything that can be said about a scenario without simulating it.
+
+Schedule (eqs. 2.19-2.22), reachability conditions 1-3 (eqs. 2.11, 2.32, 2.39),
+the formation graph at range r with its Laplacian and connected components
+(section 3.1), the collision and range bounds on eps (eqs. 3.18, 3.19), and the
+candidate disturbance bounds gamma^k with their probabilities (section 4.2.4).
+Pure: returns a dict; the CLI prints it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from agents.reachability import reachability
+from agents.schedule import waypoint_schedule
+from protocol.scenario import Scenario
+
+__all__ = ["plan_scenario"]
+
+
+def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[str, Any]:
+    m = scenario.mission
+    strategy = strategy or scenario.strategy
+    sch = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
+    reach = reachability(x_0=m.start, x_target=m.target, schedule=sch, gamma=m.gamma, u_max=m.u_max)
+    warnings: list[str] = []
+    errors: list[str] = []
+    if not reach.condition1:
+        errors.append(
+            f"target unreachable: condition 1 (eq. 2.11) needs {reach.u_required:.4g} m/s > u_max = {m.u_max:g}"
+        )
+    if not reach.holds(strategy):
+        which = "2 (h1, eq. 2.32)" if strategy == "h1" else "3 (h2, eq. 2.39)"
+        bound = reach.h1_bound if strategy == "h1" else reach.h2_bound
+        warnings.append(
+            f"condition {which} does not hold: worst case needs {bound:.4g} m/s > u_max = {m.u_max:g}; "
+            "controls may be clipped"
+        )
+    out: dict[str, Any] = {
+        "scenario": scenario.name,
+        "strategy": strategy,
+        "schedule": sch.to_dict(),
+        "t_n": sch.t_n,
+        "stop_times": [sch.time(i) for i in range(sch.last_stop + 1)],
+        "reachability": reach.to_dict(),
+        "agents": len(scenario.agents),
+    }
+    if len(scenario.agents) > 1:
+        from agents.formation import formation_report
+
+        ids = scenario.ids
+        positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+        r = scenario.radio.range
+        if math.isinf(r):
+            r = 1e12
+        rep = formation_report(ids, positions, radio_range=r)
+        out["formation"] = rep
+        cb, rb = rep.get("collision_bound"), rep.get("range_bound")
+        if cb is not None and not m.epsilon < cb:
+            warnings.append(f"eps = {m.epsilon:g} breaks the collision bound (eq. 3.18): eps < {cb:.4g}")
+        if rb is None:
+            warnings.append(f"formation is disconnected at range {r:g}: agents {rep.get('disconnected')} have no neighbour")
+        elif m.epsilon > rb + 1e-12:
+            warnings.append(f"eps = {m.epsilon:g} breaks the range bound (eq. 3.19): eps <= {rb:.4g}")
+        if rep["components"] > 1:
+            warnings.append(f"the nominal formation graph has {rep['components']} connected components")
+    cur = scenario.current
+    if cur.model != "none":
+        from agents.disturbance_set import gamma_table
+
+        mu, sigma = cur.known_moments()
+        out["gamma_table"] = gamma_table(mu=np.asarray(mu), sigma=np.asarray(sigma), ks=(1, 2, 3))
+        from agents.disturbance_set import prob_in_disc
+
+        out["p_within_gamma"] = prob_in_disc(mu=np.asarray(mu), sigma=np.asarray(sigma), radius=m.gamma)
+    out["warnings"] = warnings
+    out["errors"] = errors
+    return out

@@ -1,0 +1,184 @@
+"""The world process's thin Zenoh shell: waits for the agents, drives the core, writes the record.
+
+It subscribes to every agent's ack key and to the agents' liveliness tokens,
+declares its own token, waits until every expected agent is alive (the readiness
+handshake: an agent declares its token only after subscribing to its step key),
+then runs the core: publish the steps of a batch, collect the acks, advance.
+Steps that stay unanswered are re-sent (agents answer duplicates idempotently),
+so a put lost on the way cannot stall the run. ``speed`` paces virtual time at
+``speed`` times wall time. On SIGINT/SIGTERM the run is aborted and a valid
+partial record is still written.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from protocol import keys
+from protocol.codec import encode
+from protocol.messages import Progress
+from protocol.scenario import Scenario
+from protocol.transport import Bus, InboxItem, make_config
+
+from .core import WorldCore
+
+__all__ = ["run_world", "write_record"]
+
+log = logging.getLogger("auvfleet.world")
+
+RESEND_AFTER_S = 0.5
+PROGRESS_EVERY_S = 0.1
+
+
+def write_record(record: dict[str, Any], out_dir: Path, event_log: list[dict[str, Any]] | None = None) -> Path:
+    """Write summary.json (and events.jsonl) atomically into out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / "summary.json.tmp"
+    tmp.write_text(json.dumps(record, indent=1, allow_nan=False, default=_json_default), encoding="utf-8")
+    tmp.replace(out_dir / "summary.json")
+    if event_log is not None:
+        with open(out_dir / "events.jsonl", "w", encoding="utf-8") as fh:
+            for entry in event_log:
+                fh.write(json.dumps(entry, default=_json_default) + "\n")
+    return out_dir / "summary.json"
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (bytes, bytearray)):
+        return obj.hex()
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    raise TypeError(f"cannot serialise {type(obj).__name__}")
+
+
+def run_world(
+    *,
+    scenario: Scenario,
+    fleet: str,
+    connect: Sequence[str],
+    out_dir: Path,
+    seed: int | None = None,
+    strategy: str | None = None,
+    dissemination: str | None = None,
+    speed: float | None = None,
+    startup_timeout: float = 30.0,
+    stall_timeout: float = 60.0,
+) -> int:
+    """Run the world process. Returns the exit code (0 when the record is complete)."""
+    keys.validate_fleet(fleet)
+    core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh")
+    expected = set(core.ids)
+    alive: set[int] = set()
+    with Bus(make_config(mode="client", connect=list(connect))) as bus:
+        interrupted: dict[str, Any] = {"sig": None}
+
+        def on_signal(signum, frame):  # noqa: ARG001 - signal API
+            interrupted["sig"] = signum
+            bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+        bus.subscribe(keys.ack_wildcard(fleet), "ack")
+        bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
+        bus.declare_token(keys.world_token(fleet))
+        progress_key = keys.progress_key(fleet)
+        log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
+
+        def publish(out: list[tuple[int, bytes]]) -> None:
+            for agent_id, data in out:
+                bus.publish(keys.step_key(fleet, agent_id), data)
+
+        def handle(item: InboxItem) -> None:
+            if item.tag == "signal":
+                log.warning("signal %s: aborting the run", interrupted["sig"])
+                core.abort(f"interrupted by signal {interrupted['sig']}")
+                return
+            try:
+                agent_id = keys.agent_id_from_key(item.key)
+            except ValueError:
+                core._reject(f"message on unexpected key {item.key!r}", source=None)
+                return
+            if item.tag == "agent":
+                if item.kind == "put":
+                    alive.add(agent_id)
+                    if agent_id not in expected:
+                        log.warning("agent %d is not in the scenario; ignored", agent_id)
+                elif agent_id in expected:
+                    alive.discard(agent_id)
+                    if core._started:
+                        log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
+                        core.on_agent_dead(agent_id)
+                return
+            if item.tag == "ack" and core._started:
+                core.on_ack(agent_id, item.payload)
+
+        # ---- readiness handshake
+        t_wait = time.monotonic()
+        while not expected <= alive:
+            if core.done:
+                break
+            left = startup_timeout - (time.monotonic() - t_wait)
+            if left <= 0:
+                missing = sorted(expected - alive)
+                core.abort(f"agents {missing} did not come up within {startup_timeout:.0f} s")
+                log.error("%s", core.aborted)
+                break
+            item = bus.inbox.get(timeout=min(left, 0.5))
+            if item is not None:
+                handle(item)
+        started_at = time.time()
+        t_mission = time.perf_counter()
+        if not core.done:
+            log.info("all agents alive; mission starts")
+            publish(core.start())
+        last_progress = 0.0
+        last_activity = time.monotonic()
+        wall0 = time.monotonic()
+        t_virtual0 = core.t
+        while not core.done:
+            if core.ready:
+                wait = 0.0
+                if speed and core.next_time is not None:
+                    wait = (wall0 + (core.next_time - t_virtual0) / speed) - time.monotonic()
+                if wait <= 0:
+                    publish(core.advance())
+                    last_activity = time.monotonic()
+                    now = time.monotonic()
+                    if now - last_progress > PROGRESS_EVERY_S:
+                        last_progress = now
+                        bus.publish(progress_key, encode(Progress(**core.progress())))
+                    continue
+                item = bus.inbox.get(timeout=min(wait, 0.5))
+            else:
+                item = bus.inbox.get(timeout=RESEND_AFTER_S)
+            if item is None:
+                if core.ready:
+                    continue
+                if time.monotonic() - last_activity > stall_timeout:
+                    core.abort(f"no answer from agents {sorted(core.waiting)} for {stall_timeout:.0f} s")
+                    break
+                resend = core.outstanding()
+                if resend:
+                    log.info("re-sending %d unanswered step(s) to %s", len(resend), [i for i, _ in resend])
+                    publish(resend)
+                continue
+            handle(item)
+            if item.tag == "ack":
+                last_activity = time.monotonic()
+        mission_s = time.perf_counter() - t_mission
+        publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
+        bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})))
+        record = core.record()
+        record["wall_s"] = mission_s
+        record["mission_s"] = mission_s
+        record["started_at"] = started_at
+        write_record(record, out_dir, core.log)
+        log.info("record written to %s (complete=%s)", out_dir / "summary.json", record["complete"])
+        # give the shutdown steps a moment to leave before the session closes
+        time.sleep(0.05)
+    return 0 if record["complete"] else 2
