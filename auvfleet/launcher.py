@@ -43,7 +43,7 @@ class LaunchOptions:
     log_level: str = "info"
     startup_timeout: float = 30.0
     external_timeout: float = 120.0
-    kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall seconds after start (tests)
+    kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
 
 
 def _cli() -> list[str]:
@@ -171,16 +171,26 @@ def launch(
                         cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                         start_new_session=True,
                     )
-                t_spawned = time.time()
-                kill_at = {f"agent-{i}": t_spawned + s for i, s in opts.kill_after.items()}
+                (opts.out_dir / "run.json").write_text(json.dumps({
+                    "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
+                    "pids": {name: p.pid for name, p in procs.items()},
+                    "external": list(opts.external),
+                }, indent=1), encoding="utf-8")
+                kill_at: dict[str, float] = {}
+                armed = False
                 world = procs["world"]
                 while world.poll() is None:
-                    item = inbox.get(timeout=0.1)
-                    if item is not None and on_progress is not None:
-                        try:
-                            on_progress(decode_progress(item.payload).model_dump())
-                        except DecodeError:
-                            pass
+                    item = inbox.get(timeout=0.05)
+                    if item is not None:
+                        if not armed and opts.kill_after:
+                            armed = True
+                            t_mission = time.time()  # first progress: the mission is running
+                            kill_at = {f"agent-{i}": t_mission + s for i, s in opts.kill_after.items()}
+                        if on_progress is not None:
+                            try:
+                                on_progress(decode_progress(item.payload).model_dump())
+                            except DecodeError:
+                                pass
                     now = time.time()
                     for name, when in list(kill_at.items()):
                         if now >= when and procs[name].poll() is None:

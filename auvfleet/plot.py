@@ -99,7 +99,7 @@ GID_E_SIGMA = "e-sigma"
 _C_PLANNED = "tab:blue"
 _C_TRUE = "tab:red"
 _C_LINK = "0.25"
-_C_LOST = "tab:orange"
+_C_LOST = "k"
 _C_CLIPPED = "tab:red"
 
 
@@ -276,7 +276,7 @@ def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
         _draw_trajectory(ax, legend=False, **kw)
         last = _xy([s for s in stops if s["k"] >= n_waypoints])
         far = float(np.max(np.hypot(*(last - target).T))) if len(last) else 0.0
-        half = 1.25 * max(radius_f, far, 0.5 * epsilon)
+        half = 1.15 * max(radius_f, far, epsilon)  # W_N = target: its eps disc shows too
         ax.set_xlim(target[0] - half, target[0] + half)
         ax.set_ylim(target[1] - half, target[1] + half)
         ax.set_aspect("equal", adjustable="box")
@@ -289,8 +289,8 @@ def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
 def control_figure(record: Mapping[str, Any]) -> Figure:
     """``||u||`` of each dive, one panel per agent (figures 5.2e-f, 5.3e-f, 5.7, 5.9).
 
-    Stop ``k >= 1`` records the control of the dive that ended there, so the
-    norm is drawn as a step over ``(t_{k-1}, t_k]`` with a marker at ``t_k``.
+    Stop ``k >= 1`` records the control of the dive that ended there; its norm
+    is drawn at the stop time ``t_k``.
     The dashed line is ``u_max``; dives whose requested control was clipped to
     it are crossed, lost stops ringed.
 
@@ -313,8 +313,8 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
         dives = [s for s in stops if s["k"] >= 1 and s.get("u") is not None]
         t = np.array([s["t"] for s in dives], dtype=float)
         norm = np.array([math.hypot(*s["u"]) for s in dives], dtype=float)
-        ax.plot(t, norm, "-o", drawstyle="steps-pre", color=_color(row), ms=3, lw=1.2,
-                gid=GID_CONTROL, label="||u|| of the dive ending at t_k")
+        ax.plot(t, norm, "-o", color=_color(row), ms=3, lw=1.2,
+                gid=GID_CONTROL, label="||u|| of the dive ending at stop k")
         if u_max is not None:
             ax.axhline(u_max, ls="--", color="k", lw=1.0, gid=GID_U_MAX, label=f"u_max = {u_max:g} m/s")
         clipped = [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("clipped")]
@@ -331,12 +331,12 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
         ax.set_title(f"{_label(key, agent)}: {status}", fontsize=9, loc="left")
         ax.set_ylabel("||u|| (m/s)")
         ax.grid(True, alpha=0.3)
-        ax.set_ylim(bottom=0.0)
+        ax.set_ylim(0.0, 1.08 * max([u_max or 0.0, *norm, 1e-9]))
         if not dives:
             ax.text(0.5, 0.5, "no dives recorded", transform=ax.transAxes, ha="center", va="center")
         if row == 0 or clipped or lost:
             ax.legend(loc="lower right", fontsize=7)
-    axes[-1].set_xlabel("time t (s)")
+    axes[-1].set_xlabel("stop time t_k (s)")
     fig.suptitle(_title(record, "Control signal norms"))
     return fig
 
@@ -391,7 +391,7 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
         if agent.get("status") == "dead" and len(x):
             dead_pts.append(x[-1])
         if agent.get("target") is not None:
-            targets.append(agent["target"])
+            targets.append((agent["target"], color))
     if lost_pts:
         p = np.asarray(lost_pts, dtype=float)
         ax.plot(p[:, 0], p[:, 1], "o", mfc="none", mec=_C_LOST, mew=1.5, ms=8, ls="none",
@@ -400,8 +400,9 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
         p = np.asarray(dead_pts, dtype=float)
         ax.plot(p[:, 0], p[:, 1], "X", color="k", ms=13, ls="none", gid=GID_DEAD, label="dead (last stop)")
     if targets:
-        p = np.asarray(targets, dtype=float)
-        ax.plot(p[:, 0], p[:, 1], "*", color="k", ms=11, ls="none", gid=GID_TARGET, label="targets")
+        p = np.asarray([xy for xy, _ in targets], dtype=float)
+        ax.scatter(p[:, 0], p[:, 1], s=160, marker="*", c=[c for _, c in targets], edgecolors="k",
+                   linewidths=0.8, zorder=3, gid=GID_TARGET, label="targets")
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.set_xlabel("x (m)")

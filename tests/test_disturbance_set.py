@@ -140,7 +140,7 @@ def test_gamma_mean_along_major_axis(angle: float, m: float) -> None:
 
 
 @pytest.mark.parametrize("angle", [0.0, 1.1])
-@pytest.mark.parametrize("m", [0.0, 0.1, 0.5, 1.4, 1.6, 4.0, -0.3, -5.0])
+@pytest.mark.parametrize("m", [0.0, 0.1, 0.5, 2.9, 3.0, 3.1, 4.0, -0.3, -5.0])
 def test_gamma_mean_along_minor_axis(angle: float, m: float) -> None:
     # Boundary point (A cos t, m + B sin t), A^2 = a1 = k^2 s1^2, B^2 = a2 = k^2 s2^2:
     # ||w||^2 = a1 + m^2 - (a1 - a2) sin^2 t + 2 m B sin t, maximised at
@@ -148,7 +148,7 @@ def test_gamma_mean_along_minor_axis(angle: float, m: float) -> None:
     s1, s2, k = 1.0, 0.5, 2.0
     a1, a2 = (k * s1) ** 2, (k * s2) ** 2
     b = math.sqrt(a2)
-    if abs(m) * b <= a1 - a2:  # |m| <= 1.5 here
+    if abs(m) * b <= a1 - a2:  # |m| <= 3 here
         expected = math.sqrt(a1 + a1 * m * m / (a1 - a2))
     else:
         expected = abs(m) + b
@@ -187,18 +187,19 @@ def test_gamma_rank_one_with_mean_orthogonal_to_segment() -> None:
     assert g == pytest.approx(math.sqrt(1.44 + 4.0), rel=1e-12)
 
 
-@pytest.mark.parametrize("size", [5e-324, 1e-200, 1e-20, 1.0, 1e20, 1e200])
+@pytest.mark.parametrize("size", [1e-150, 1e-20, 1.0, 1e20, 1e150])
 def test_gamma_is_scale_covariant(size: float) -> None:
     # gamma(c mu, c^2 Sigma) = c gamma(mu, Sigma): tiny and huge inputs stay exact.
     mu, sigma = np.array([0.3, -0.8]), spd(0.5, 1.0, 0.2)
     base = gamma_k(mu=mu, sigma=sigma, k=2)
-    assert gamma_k(mu=size * mu, sigma=size * size * sigma, k=2) == pytest.approx(size * base, rel=1e-12) or (
-        size * size == 0.0  # Sigma underflows to 0: the ellipse is the point mu
-    )
-    # a mean that is negligible next to Sigma acts as zero
-    assert gamma_k(mu=size * 1e-160 * mu, sigma=sigma, k=2) == pytest.approx(
-        gamma_zero_mean(sigma=sigma, k=2), rel=1e-12
-    )
+    assert gamma_k(mu=size * mu, sigma=size * size * sigma, k=2) == pytest.approx(size * base, rel=1e-12)
+
+
+@pytest.mark.parametrize("size", [5e-324, 1e-300, 1e-160])
+def test_gamma_negligible_mean_acts_as_zero(size: float) -> None:
+    sigma = spd(0.5, 1.0, 0.2)
+    for mu in ([size, 0.0], [0.0, size], [size, -size]):
+        assert gamma_k(mu=mu, sigma=sigma, k=2) == pytest.approx(gamma_zero_mean(sigma=sigma, k=2), rel=1e-12)
 
 
 def test_gamma_nearly_equal_eigenvalues_is_continuous() -> None:

@@ -1,0 +1,183 @@
+"""Multi-process tests over real Zenoh on loopback: they prove the shells, not the math.
+
+Every test starts its own router (inside the launcher, on a free 127.0.0.1 port,
+multicast scouting off), is bounded in time, and checks that no process it started
+is left behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from auvfleet.engine import run_inproc
+from auvfleet.launcher import LaunchOptions, launch
+from protocol.scenario import load_scenario
+from world.record import comparable
+
+from .conftest import EXAMPLES, ROOT, pid_alive
+
+
+
+
+def _run(path: Path, tmp: Path, **kw) -> dict:
+    scn = load_scenario(path)
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp, **kw)
+    return launch(scn, opts, say=lambda s: None)
+
+
+def _all_gone(record: dict) -> None:
+    for name, p in record["processes"].items():
+        assert not pid_alive(p["pid"]), f"{name} (pid {p['pid']}) is still running"
+
+
+def _strip(rec: dict) -> dict:
+    c = comparable(rec)
+    c.pop("rejected_inputs", None)
+    return c
+
+
+@pytest.mark.parametrize("strategy", ["h1", "h2"])
+def test_example1_as_processes_matches_inproc(tmp_path, strategy):
+    path = EXAMPLES / "example1.toml"
+    rec = _run(path, tmp_path, strategy=strategy)
+    assert rec["complete"] and rec["transport"] == "zenoh"
+    procs = rec["processes"]
+    assert set(procs) == {"world", "agent-1"}
+    assert rec["agents"]["1"]["pid"] == procs["agent-1"]["pid"] != procs["world"]["pid"] != os.getpid()
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "events.jsonl").exists()
+    assert (tmp_path / "agent-1.log").read_text().strip()
+    ref = run_inproc(load_scenario(path), strategy=strategy)
+    assert comparable(rec) == comparable(ref)
+    assert rec["startup_s"] > 0 and rec["mission_s"] > 0
+    _all_gone(rec)
+
+
+def test_example3_six_processes_tree_matches_inproc(tmp_path):
+    path = EXAMPLES / "example3.toml"
+    rec = _run(path, tmp_path, strategy="h2", dissemination="tree-mst")
+    assert rec["complete"]
+    pids = {p["pid"] for p in rec["processes"].values()}
+    assert len(pids) == 6
+    assert all(a["status"] == "arrived" for a in rec["agents"].values())
+    ref = run_inproc(load_scenario(path), strategy="h2", dissemination="tree-mst")
+    assert comparable(rec) == comparable(ref)
+    _all_gone(rec)
+
+
+def test_sigkill_single_agent_mid_run(tmp_path):
+    rec = _run(EXAMPLES / "example1.toml", tmp_path, speed=40.0, kill_after={1: 0.6})
+    a = rec["agents"]["1"]
+    assert a["status"] == "dead"
+    # it died mid-run: some stops, not all 19
+    assert 1 <= len(a["stops"]) < 19
+    assert rec["processes"]["agent-1"]["returncode"] == -signal.SIGKILL
+    _all_gone(rec)
+
+
+def test_sigkill_follower_rest_arrive(tmp_path):
+    rec = _run(EXAMPLES / "example3.toml", tmp_path, speed=40.0, kill_after={5: 0.8})
+    agents = rec["agents"]
+    assert agents["5"]["status"] == "dead"
+    assert len(agents["5"]["stops"]) < 26
+    for i in "1234":
+        assert agents[i]["status"] == "arrived", (i, agents[i]["status"])
+        assert len(agents[i]["stops"]) == 26
+    assert rec["radio"]["dropped_dead"] > 0
+    _all_gone(rec)
+
+
+def _fuzz_payloads(rng: random.Random, n: int) -> list[bytes]:
+    """Bytes of every bad kind: garbage, truncated msgpack, wrong shapes, NaN, bad ids."""
+    out: list[bytes] = []
+    shapes = [
+        lambda: bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 64))),
+        lambda: msgpack.packb({"step": rng.randint(0, 5), "agent": 1, "actions": "x"}),
+        lambda: msgpack.packb({"step": 10**9, "agent": 1, "actions": []}),
+        lambda: msgpack.packb({"step": 0, "agent": 2, "events": [{"type": "fix", "t": float("nan"), "x": [0, 0]}]}),
+        lambda: msgpack.packb({"step": 3, "agent": 0, "actions": [{"type": "dive", "u": [1e308, 1], "until": 1}]}),
+        lambda: msgpack.packb([1, 2, 3]),
+        lambda: msgpack.packb({"step": 0, "agent": 1, "events": [{"type": "warp"}]}),
+        lambda: msgpack.packb({"step": 5, "agent": 1, "actions": [{"type": "tx", "dst": None, "data": b"\x00\xff"}], "extra": 1})[:-2],
+    ]
+    for _ in range(n):
+        out.append(rng.choice(shapes)())
+    return out
+
+
+def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
+    from protocol import keys
+    from protocol.transport import Bus, make_config
+
+    path = EXAMPLES / "example1.toml"
+    result: dict = {}
+    t = threading.Thread(target=lambda: result.update(rec=_run(path, tmp_path, speed=25.0)), daemon=True)
+    t.start()
+    run_json = tmp_path / "run.json"
+    deadline = time.monotonic() + 30
+    while not run_json.exists():
+        assert time.monotonic() < deadline, "launcher did not start"
+        time.sleep(0.05)
+    info = json.loads(run_json.read_text())
+    fleet = info["fleet"]
+    # let the mission start (world publishes progress once it runs)
+    time.sleep(1.5)
+    rng = random.Random(1234)
+    sent = 0
+    with Bus(make_config(mode="client", connect=[info["endpoint"]])) as bus:
+        payloads = _fuzz_payloads(rng, 3000)
+        targets = [keys.ack_key(fleet, 1), keys.ack_key(fleet, 99), keys.step_key(fleet, 1)]
+        for i, data in enumerate(payloads):
+            bus.publish(targets[i % len(targets)], data)
+            sent += 1
+            if i % 100 == 0:
+                time.sleep(0.01)
+        time.sleep(0.3)
+    t.join(timeout=60)
+    assert not t.is_alive()
+    rec = result["rec"]
+    assert rec["complete"]
+    # the fuzz was seen and counted, and changed nothing else
+    assert rec["rejected_inputs"] > sent // 3, rec["rejected_inputs"]
+    ref = run_inproc(load_scenario(path))
+    assert _strip(rec) == _strip(ref)
+    _all_gone(rec)
+
+
+def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--out", str(out),
+           "--speed", "5", "--no-plots"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 30
+        log = out / "world.log"
+        while not (log.exists() and "mission starts" in log.read_text()):
+            assert time.monotonic() < deadline, "mission did not start"
+            time.sleep(0.05)
+        time.sleep(2.0)  # the mission is running (5x: 100 s of virtual time would take 20 s)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    info = json.loads((out / "run.json").read_text())
+    rec = json.loads((out / "summary.json").read_text())
+    assert rec["complete"] is False
+    assert "interrupt" in (rec["aborted"] or "")
+    assert set(rec["agents"]) == {"1", "2", "3", "4", "5"}
+    assert any(len(a["stops"]) > 1 for a in rec["agents"].values())
+    for name, pid in info["pids"].items():
+        assert not pid_alive(pid), f"{name} still running"
+    assert proc.returncode != 0
