@@ -85,6 +85,7 @@ class _Plan:
     arrival: float
     final: bool
     alone: bool = False
+    replanned: bool = False
     frames: tuple[Tx, ...] = ()
 
 
@@ -112,6 +113,13 @@ class AgentCore:
         self.dive_from: np.ndarray | None = None
         self.dive_start = 0.0
         self.dive_final = False
+        # the plan in force: schedule, the stop it starts from, and h2's reference point.
+        # Adaptive gamma (Estimation.adaptive) replaces them at the leader.
+        self.sched = config.schedule
+        self.k_base = 0
+        self.x_ref = np.asarray(config.x_0, dtype=float)
+        self.gamma_in_use = config.gamma
+        self.replans = 0
         self.plan: _Plan | None = None
         self.alone = False  # navigating alone after being lost
         self.lost_at_stop = False
@@ -207,10 +215,12 @@ class AgentCore:
     def _at_stop(self) -> list:
         """Decide what to do on reaching stop k (after start or a fix)."""
         self.plan = None
-        if self.dive_final or self.k >= self.cfg.schedule.last_stop:
+        if self.dive_final:
             return self._finish("arrived")
         if self.cfg.is_leader:
-            return self._adopt(self._leader_plan())
+            plan = self._leader_plan()
+            actions = self._adopt(plan)
+            return [self._estimate_record(), *actions] if plan.replanned else actions
         self.mode = Mode.LISTENING
         if self.cfg.listen_window <= 0:
             return self._on_window_closed()
@@ -303,6 +313,8 @@ class AgentCore:
             n=est.n,
             mu=_vec(est.mu),
             sigma=(_vec(est.sigma[0]), _vec(est.sigma[1])),
+            gamma=self.gamma_in_use,
+            replanned=self.replans > 0,
         )
 
     def _on_timer(self, ev: Timer) -> list:
@@ -330,7 +342,10 @@ class AgentCore:
         if self.cfg.on_lost == "stop":
             return self._finish("lost")
         self.alone = True
-        return self._adopt(self._alone_plan())
+        plan = self._alone_plan()
+        if plan is None:
+            return self._finish("lost")
+        return self._adopt(plan)
 
     def _on_shutdown(self, ev: Shutdown) -> list:
         self.shutdown_received = True
@@ -344,7 +359,12 @@ class AgentCore:
 
     # ------------------------------------------------------------------ planning
     def _leader_plan(self) -> _Plan:
-        plan = self._law_plan(self.cfg.x_0, self.cfg.x_target)
+        replanned = self._maybe_replan()
+        plan = self._law_plan(self.cfg.x_target)
+        if plan is None:  # pragma: no cover - the leader's own schedule always ends on a final dive
+            raise IllegalEvent(f"leader at stop {self.k} has no stop left in its schedule")
+        if replanned:
+            plan.replanned = True
         me = self.cfg.agent_id
         frame = WaypointFrame(
             src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
@@ -358,28 +378,67 @@ class AgentCore:
             plan.frames = (Tx(dst=None, data=encode(frame)),)
         return plan
 
-    def _alone_plan(self) -> _Plan:
-        plan = self._law_plan(self.cfg.x_0, self.cfg.x_target)
-        plan.alone = True
+    def _alone_plan(self) -> _Plan | None:
+        plan = self._law_plan(self.cfg.x_target)
+        if plan is not None:
+            plan.alone = True
         return plan
 
-    def _law_plan(self, x_0: tuple[float, float], x_target: tuple[float, float]) -> _Plan:
-        """W_{k+1} by the chosen law: h1 (eq. 2.27), h2 (eq. 2.34) or the final approach (eq. 2.44)."""
-        sch = self.cfg.schedule
-        r = self.k + 1
-        arrival = sch.time(r)
-        final = r == sch.last_stop
+    def _law_plan(self, x_target: tuple[float, float]) -> _Plan | None:
+        """W_{k+1} by the chosen law: h1 (eq. 2.27), h2 (eq. 2.34) or the final approach (eq. 2.44).
+
+        Returns None when the schedule in force has no stop after k.
+        """
+        sch = self.sched
+        i = self.k + 1 - self.k_base  # index of the next stop in the schedule in force
+        if i > sch.last_stop:
+            return None
+        arrival = sch.time(i)
+        final = i == sch.last_stop
         assert self.x is not None
-        if r > sch.n_waypoints:
+        if i > sch.n_waypoints:
             w = final_approach_waypoint(x_target=x_target)
         elif self.cfg.strategy == "h1":
             w = h1_waypoint(x_k=self.x, t_k=self.t, t_next=arrival, x_target=x_target, t_n=sch.t_n)
         else:
             w = h2_waypoint(
-                x_k=self.x, drift_k=self.drift, x_0=x_0, x_target=x_target,
+                x_k=self.x, drift_k=self.drift, x_0=self.x_ref, x_target=x_target,
                 t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps,
             )
-        return _Plan(round=r, waypoint=w, arrival=arrival, final=final)
+        return _Plan(round=self.k + 1, waypoint=w, arrival=arrival, final=final)
+
+    def _maybe_replan(self) -> bool:
+        """Adaptive gamma (beyond the thesis; its conclusion names the over-approximation as open).
+
+        Once the leader's estimate rests on ``min_reports`` drifts, gamma is replaced by
+        gamma^k = max |w| over E(mu_k, k^2 Sigma_k) (eq. 4.13) for the configured
+        confidence k, and the remaining stops are re-planned from this stop:
+        t_eps = eps / gamma^k, N and t_f anew (eqs. 2.19-2.22) with t0 := t_k. h2 then
+        aims along the line from W_k (eq. 2.37 restarted). Off by default.
+        """
+        cfg = self.cfg
+        if not cfg.adaptive or self.estimate.n < cfg.min_reports or self.k >= self.sched.n_waypoints + self.k_base:
+            return False
+        from .disturbance_set import gamma_k
+        from .schedule import ScheduleError, waypoint_schedule
+
+        g = float(gamma_k(mu=self.estimate.mu, sigma=self.estimate.sigma, k=cfg.confidence_k))
+        if not (g > 0 and np.isfinite(g)):
+            return False
+        t_k = self.sched.time(self.k - self.k_base)
+        try:
+            new = waypoint_schedule(t0=t_k, t_target=self.sched.t_target, epsilon=cfg.epsilon, gamma=g)
+        except ScheduleError:
+            return False  # less than one t_eps left: keep the plan in force
+        assert self.aimed is not None
+        self.sched, self.k_base, self.x_ref = new, self.k, self.aimed.copy()
+        self.gamma_in_use = g
+        self.replans += 1
+        self.log.append(
+            f"adaptive gamma at stop {self.k}: gamma^{cfg.confidence_k:g} = {g:.4f} from {self.estimate.n} reports; "
+            f"t_eps = {new.t_eps:.4f} s, {new.n_waypoints} stops left, t_f = {new.t_f:.4f} s"
+        )
+        return True
 
     def _adopt(self, plan: _Plan) -> list:
         """Take plan as the next dive: send its frames, then hold (re-sending) or dive."""

@@ -112,7 +112,7 @@ def run(
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
             TextColumn("{task.fields[stops]} stops, {task.fields[live]} live"), TimeElapsedColumn(),
-            console=console, transient=True, disable=not console.is_terminal,
+            console=console, transient=True, disable=not console.is_terminal, redirect_stdout=False,
         ) as progress:
             task = progress.add_task(scn.name, total=scn.mission.t_target, stops=0, live=len(scn.agents))
 
@@ -120,8 +120,8 @@ def run(
                 progress.update(task, completed=min(p["t"], p["t_end"]), stops=p["stops"], live=p["live"])
 
             def say(text: str) -> None:
-                progress.console.print(text, markup=False, highlight=False, soft_wrap=True)
-                sys.stdout.flush()
+                # a line of its own on stdout, whole, so it can be copied or read by a script
+                print(text, flush=True)
 
             try:
                 record = launch(scn, opts, say=say, on_progress=on_progress)

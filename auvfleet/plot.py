@@ -183,9 +183,19 @@ def _label(agent_id: str, agent: Mapping[str, Any]) -> str:
     return f"a{agent_id}" + (" (leader)" if role == "leader" else "")
 
 
-def _new_figure(*, width: float, height: float) -> Figure:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)  # an Agg canvas of its own: no pyplot, no global backend
+def _new_figure(
+    *, width: float, height: float, left: float = 0.85, right: float = 0.2, bottom: float = 0.6,
+    top: float = 0.75, wspace: float = 0.2, hspace: float = 0.2,
+) -> Figure:
+    """A figure with an Agg canvas of its own (no pyplot, no global backend) and margins in inches.
+
+    Fixed margins instead of constrained layout: the layout solver doubled the
+    time of a savefig.
+    """
+    fig = Figure(figsize=(width, height))
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=left / width, right=1.0 - right / width, bottom=bottom / height,
+                        top=1.0 - top / height, wspace=wspace, hspace=hspace)
     return fig
 
 
@@ -265,7 +275,7 @@ def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
     target = np.asarray(_get(agent, "target", f"agents.{key}"), dtype=float)
     radius_f = gamma * t_f if t_f > 0 else 0.0
     zoom = radius_f > 0
-    fig = _new_figure(width=13.0 if zoom else 8.0, height=6.5)
+    fig = _new_figure(width=13.0 if zoom else 8.0, height=6.5, wspace=0.15)
     axes = fig.subplots(1, 2, width_ratios=[1.6, 1]) if zoom else [fig.subplots()]
     kw = dict(stops=stops, target=target, n_waypoints=n_waypoints, epsilon=epsilon, radius_f=radius_f)
     _draw_trajectory(axes[0], legend=True, **kw)
@@ -306,7 +316,7 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
     agents = _agents(record)
     _, _, u_max = _mission(record)
     n = len(agents)
-    fig = _new_figure(width=9.0, height=min(2.0 + 1.7 * n, 12.0) if n > 1 else 4.5)
+    fig = _new_figure(width=9.0, height=min(2.0 + 1.7 * n, 12.0) if n > 1 else 4.5, hspace=0.4)
     axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, sharey=True, squeeze=False)[:, 0])
     for row, ((key, agent), ax) in enumerate(zip(agents.items(), axes)):
         stops = _stops(agent, key)
@@ -362,7 +372,7 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
     """
     agents = _agents(record)
     conn = record.get("connectivity") or []
-    fig = _new_figure(width=12.0, height=7.0)
+    fig = _new_figure(width=12.0, height=7.0, right=2.6)  # the legend sits right of the map
     ax = fig.subplots()
     segments = []
     for n, snap in enumerate(conn):
@@ -449,9 +459,13 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
     _, gamma, _ = _mission(record)
     history = est.get("history") or []
 
-    fig = _new_figure(width=12.0, height=6.0)
-    grid = fig.add_gridspec(2, 2, width_ratios=[1.1, 1])
-    ax = fig.add_subplot(grid[:, 0])
+    width, height = 12.0, 6.5
+    fig = _new_figure(width=width, height=height)
+    # two grids: the ellipse map keeps room below for its legend, the error panels do not
+    map_grid = fig.add_gridspec(1, 1, left=0.8 / width, right=0.52, bottom=1.5 / height, top=1 - 0.75 / height)
+    err_grid = fig.add_gridspec(2, 1, left=0.62, right=1 - 0.2 / width, bottom=0.6 / height,
+                                top=1 - 0.75 / height, hspace=0.35)
+    ax = fig.add_subplot(map_grid[0, 0])
     ax.add_patch(Circle((0.0, 0.0), gamma, fill=True, facecolor="0.92", edgecolor="k", lw=1.0, ls="--",
                         gid=GID_GAMMA_DISC, label=f"over-approximation: ||w|| <= gamma = {gamma:g} m/s"))
     for kk in ELLIPSE_KS:
@@ -470,14 +484,14 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
     ax.set_ylabel("w_y (m/s)")
     ax.set_title("disturbance set at the end of the trajectory", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.1), fontsize=8, ncol=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.09), fontsize=8, ncol=2)
 
     t = np.array([h["t"] for h in history], dtype=float)
     for r, (field, gid, ylabel, title) in enumerate((
         ("e_sigma", GID_E_SIGMA, "e^Sigma_k ((m/s)^2)", "covariance error sigma_1(Sigma - Sigma_k)"),
         ("e_mu", GID_E_MU, "e^mu_k (m/s)", "mean error ||mu - mu_k||"),
     )):
-        axe = fig.add_subplot(grid[r, 1])
+        axe = fig.add_subplot(err_grid[r, 0])
         y = np.array([np.nan if h.get(field) is None else h[field] for h in history], dtype=float)
         axe.plot(t, y, "-o", ms=3, color="k", gid=gid)
         axe.set_ylabel(ylabel)
@@ -523,7 +537,7 @@ def plot_run(record: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
         if fig is None:
             continue
         path = out / name
-        fig.savefig(path, dpi=DPI)
+        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})  # zlib 3: ~as small, much faster
         written.append(path)
     return written
 

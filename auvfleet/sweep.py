@@ -325,7 +325,13 @@ class SweepResult:
     finished: int
     interrupted: bool
     wall_s: float
+    run_s: float = 0.0
     param_names: list[str] = field(default_factory=list)
+
+    @property
+    def missions_per_s(self) -> float:
+        """Finished missions over the time spent running them (pool start-up included)."""
+        return self.finished / self.run_s if self.run_s > 0 else 0.0
 
 
 def _check_spec(spec: SweepSpec) -> None:
@@ -653,6 +659,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     interrupted = False
     failure: BaseException | None = None
 
+    t_run = time.perf_counter()
     with bar:
         task_id = bar.add_task(f"sweep {scenario_name}", total=total)
         try:
@@ -662,6 +669,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
                 interrupted = _run_pool(chunks, results, bar, task_id, workers=n_workers, console=console)
         except BaseException as exc:  # noqa: BLE001 - write what finished, then re-raise
             failure = exc
+    run_s = time.perf_counter() - t_run
 
     results.sort(key=lambda t: (t[0], t[1]))
     rows = [r for _, _, r in results]
@@ -685,6 +693,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         "error_runs": sum(1 for r in rows if r["error"]),
         "interrupted": interrupted or failure is not None,
         "wall_s": wall,
+        "run_s": run_s,
         "confidence": 0.95,
         "interval": "wilson",
         "points": summary,
@@ -710,6 +719,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         finished=len(rows),
         interrupted=interrupted,
         wall_s=wall,
+        run_s=run_s,
         param_names=[n for n, _ in spec.params],
     )
 

@@ -1,0 +1,313 @@
+"""A docker-compose file for any scenario: one router, the world and one service per agent.
+
+``auvfleet compose SCENARIO -o docker/compose.yaml`` writes what :func:`compose_yaml`
+returns. Every service runs the same image (``docker/Dockerfile``, entrypoint
+``auvfleet``) with the command of one process of ``auvfleet run`` (DESIGN.md
+"Contracts"): ``router``, ``world`` and ``agent --id N``; the agents and the world
+are Zenoh clients of the router, which they reach by its service name
+(``tcp/router:PORT``) on the compose network.
+
+Conventions
+-----------
+- The compose file lives in ``docker/`` of the repository and the build context is
+  the repository root, ``..`` seen from there (keyword `context`). Compose resolves
+  relative paths against the compose file's directory.
+- A relative `scenario_path` is taken relative to the repository root (run
+  ``auvfleet compose`` from there), so its bind-mount source is ``../<path>``; an
+  absolute path is used unchanged. The file is mounted read-only at
+  ``/scenarios/<file name>`` in the world and in every agent, so any scenario works,
+  not only those baked into the image under ``/app/examples``. The mount uses the
+  long syntax with ``create_host_path: false``: a missing file is an error instead
+  of an empty directory that Docker creates in its place.
+- Records go to the named volume ``auvfleet-runs`` mounted at ``/runs``; the world
+  writes ``/runs/<name>/summary.json`` and ``events.jsonl`` and every process its own
+  log beside them (``world.log``, ``agent-<id>.log``).
+- The fleet name is the scenario's name, so two compose projects of the same
+  scenario must not share a router (each project has its own network anyway).
+
+The YAML text is written by a small emitter (:func:`dump_yaml`) so that the output
+is the same byte for byte on every machine and PyYAML is not needed at run time.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+from protocol.scenario import Scenario
+
+__all__ = [
+    "ComposeError",
+    "RUNS_VOLUME",
+    "SCENARIO_DIR",
+    "compose_spec",
+    "compose_yaml",
+    "dump_yaml",
+]
+
+#: Name of the docker volume that holds every run directory (mounted at /runs).
+RUNS_VOLUME = "auvfleet-runs"
+#: Where the scenario file is mounted inside the containers.
+SCENARIO_DIR = "/scenarios"
+_RUNS = "/runs"
+_ENV = {"PYTHONUNBUFFERED": "1"}
+
+
+class ComposeError(ValueError):
+    """A compose file that cannot be written: says which argument was wrong and why."""
+
+
+# --------------------------------------------------------------------------- #
+# The compose document
+# --------------------------------------------------------------------------- #
+
+
+def _run_dir(scenario: Scenario, out_dir: str | None) -> str:
+    text = out_dir if out_dir is not None else f"{_RUNS}/{scenario.name}"
+    return str(PurePosixPath(text)) if text else text
+
+
+def _check(*, scenario_path: Path, image: str, router_port: int, out_dir: str) -> None:
+    if not isinstance(router_port, int) or isinstance(router_port, bool) or not 1 <= router_port <= 65535:
+        raise ComposeError(f"router_port {router_port!r}: must be an integer port in 1..65535")
+    if not image or any(c.isspace() for c in image):
+        raise ComposeError(f"image {image!r}: must be a non-empty image reference without spaces")
+    if not scenario_path.name:
+        raise ComposeError(f"scenario_path {str(scenario_path)!r}: must name a file")
+    out = PurePosixPath(out_dir)
+    if not out.is_absolute() or ".." in out.parts or not (out == PurePosixPath(_RUNS) or PurePosixPath(_RUNS) in out.parents):
+        raise ComposeError(
+            f"out_dir {out_dir!r}: must be an absolute path inside the {_RUNS} volume "
+            f"(anything else is lost with the container)"
+        )
+
+
+def compose_spec(
+    scenario: Scenario,
+    *,
+    scenario_path: Path,
+    image: str = "auvfleet:latest",
+    router_port: int = 7447,
+    out_dir: str | None = None,
+    context: str = "..",
+) -> dict[str, Any]:
+    """The compose document for `scenario` as plain dicts and lists (what the YAML parses to).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario; one ``agent-<id>`` service per agent, in scenario order.
+    scenario_path : Path
+        The scenario file on the host: relative to the repository root, or absolute.
+    image : str
+        Image that every service runs (and builds from ``docker/Dockerfile``).
+    router_port : int
+        TCP port the router listens on inside the compose network.
+    out_dir : str, optional
+        Run directory inside the containers; default ``/runs/<scenario name>``.
+    context : str
+        The repository root (build context) relative to the compose file's directory.
+
+    Returns
+    -------
+    dict
+        Keys ``name``, ``services`` and ``volumes``.
+
+    Raises
+    ------
+    ComposeError
+        If the port, image, scenario path or run directory is unusable.
+    """
+    name = scenario.name
+    scenario_path = Path(scenario_path)
+    out_dir = _run_dir(scenario, out_dir)
+    _check(scenario_path=scenario_path, image=image, router_port=router_port, out_dir=out_dir)
+    fleet = scenario.fleet_name()
+    host = scenario_path.as_posix() if scenario_path.is_absolute() else f"{context.rstrip('/')}/{scenario_path.as_posix()}"
+    in_image = f"{SCENARIO_DIR}/{scenario_path.name}"
+    runs_mount = {"type": "volume", "source": "runs", "target": _RUNS}
+    scenario_mount = {
+        "type": "bind", "source": host, "target": in_image, "read_only": True,
+        "bind": {"create_host_path": False},
+    }
+    connect = ["--connect", f"tcp/router:{router_port}", "--fleet", fleet]
+
+    def service(command: list[str], *, mounts: list[dict[str, Any]] | None, depends: bool) -> dict[str, Any]:
+        body: dict[str, Any] = {
+            "image": image,
+            "build": {"context": context, "dockerfile": "docker/Dockerfile"},
+            "command": command,
+        }
+        if depends:
+            body["depends_on"] = ["router"]
+        body["environment"] = dict(_ENV)
+        if mounts:
+            body["volumes"] = mounts
+        body.update({"init": True, "restart": "no"})
+        return body
+
+    services: dict[str, Any] = {
+        "router": service(["router", "--listen", f"tcp/0.0.0.0:{router_port}"], mounts=None, depends=False),
+        "world": service(
+            ["world", in_image, *connect, "--out", out_dir, "--log-file", f"{out_dir}/world.log"],
+            mounts=[scenario_mount, runs_mount], depends=True,
+        ),
+    }
+    for agent_id in scenario.ids:
+        services[f"agent-{agent_id}"] = service(
+            ["agent", in_image, "--id", str(agent_id), *connect, "--log-file", f"{out_dir}/agent-{agent_id}.log"],
+            mounts=[scenario_mount, runs_mount], depends=True,
+        )
+    return {
+        "name": f"auvfleet-{name.lower()}",
+        "services": services,
+        "volumes": {"runs": {"name": RUNS_VOLUME}},
+    }
+
+
+def compose_yaml(
+    scenario: Scenario,
+    *,
+    scenario_path: Path,
+    image: str = "auvfleet:latest",
+    router_port: int = 7447,
+    out_dir: str | None = None,
+    context: str = "..",
+) -> str:
+    """The compose file for `scenario` as YAML text, with a header that says how to run it.
+
+    Same parameters as :func:`compose_spec`; ``yaml.safe_load`` of the text (after the
+    header comment) equals :func:`compose_spec` of the same arguments. The text is
+    deterministic: the same arguments give the same bytes.
+    """
+    spec = compose_spec(
+        scenario, scenario_path=scenario_path, image=image, router_port=router_port, out_dir=out_dir, context=context,
+    )
+    out = _run_dir(scenario, out_dir)
+    src = Path(scenario_path).as_posix()
+    header = [
+        f"# Generated by `auvfleet compose {src}`: do not edit, regenerate.",
+        f"# Scenario {scenario.name!s}: agents {scenario.ids} (leader {scenario.leader_id}), each its own container,",
+        "# plus the world simulator and a Zenoh router; the processes meet at tcp/router:"
+        f"{router_port}.",
+        "#",
+        "# Run from the repository root (builds the image on first use):",
+        "#   docker compose -f docker/compose.yaml up --abort-on-container-exit",
+        "# add --exit-code-from world to get the world's exit code (0 = mission complete).",
+        f"# The record is in the docker volume {RUNS_VOLUME} at {out}/ (summary.json, events.jsonl,",
+        "# world.log, agent-<id>.log); copy it out with",
+        f"#   docker compose -f docker/compose.yaml cp world:{out} runs/",
+        "# Remove the containers with `docker compose -f docker/compose.yaml down`.",
+    ]
+    parts = ["\n".join(header), dump_yaml({"name": spec["name"]}).rstrip("\n")]
+    services = [dump_yaml({k: v}, indent=2).rstrip("\n") for k, v in spec["services"].items()]
+    parts.append("services:\n" + "\n\n".join(services))
+    parts.append(dump_yaml({"volumes": spec["volumes"]}).rstrip("\n"))
+    return "\n\n".join(parts) + "\n"
+
+
+# --------------------------------------------------------------------------- #
+# A small block-style YAML emitter
+# --------------------------------------------------------------------------- #
+
+_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]*\Z")
+# Words that a YAML 1.1 parser (PyYAML, docker compose) reads as booleans or null.
+_RESERVED = frozenset("y n yes no true false on off null".split())
+
+
+def _quote(text: str) -> str:
+    """A double-quoted YAML scalar; everything but printable ASCII is escaped."""
+    out = ['"']
+    for ch in text:
+        code = ord(ch)
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif 0x20 <= code <= 0x7E:
+            out.append(ch)
+        elif code <= 0xFF:
+            out.append(f"\\x{code:02x}")
+        elif code <= 0xFFFF:
+            out.append(f"\\u{code:04x}")
+        else:
+            out.append(f"\\U{code:08x}")
+    out.append('"')
+    return "".join(out)
+
+
+def _key(key: Any) -> str:
+    if not isinstance(key, str):
+        raise TypeError(f"mapping key {key!r}: only str keys are supported, not {type(key).__name__}")
+    return key if _PLAIN_KEY.match(key) and key.lower() not in _RESERVED else _quote(key)
+
+
+def _scalar(value: Any) -> str:
+    if value is None:
+        return "null"
+    if value is True or value is False:
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return _quote(value)
+    raise TypeError(f"value {value!r}: only str, int, bool, None, dict and list are supported")
+
+
+def _inline(value: Any) -> str | None:
+    """The one-line form of `value`, or None if it needs a block."""
+    if isinstance(value, dict):
+        return "{}" if not value else None
+    if isinstance(value, (list, tuple)):
+        if all(not isinstance(v, (dict, list, tuple)) for v in value):
+            return "[" + ", ".join(_scalar(v) for v in value) + "]"
+        return None
+    return _scalar(value)
+
+
+def _block(value: Any, indent: int) -> list[str]:
+    pad = " " * indent
+    lines: list[str] = []
+    if isinstance(value, dict):
+        for k, v in value.items():
+            one = _inline(v)
+            if one is not None:
+                lines.append(f"{pad}{_key(k)}: {one}")
+            else:
+                lines.append(f"{pad}{_key(k)}:")
+                lines.extend(_block(v, indent + 2))
+    else:
+        for v in value:
+            one = _inline(v)
+            if one is not None:
+                lines.append(f"{pad}- {one}")
+            else:
+                sub = _block(v, indent + 2)
+                sub[0] = f"{pad}- {sub[0][indent + 2:]}"
+                lines.extend(sub)
+    return lines
+
+
+def dump_yaml(data: dict[str, Any], *, indent: int = 0) -> str:
+    """Write `data` as block-style YAML that ``yaml.safe_load`` reads back equal.
+
+    Mappings are blocks; lists of scalars are one-line flow sequences; strings are
+    always double-quoted (so ``"no"`` stays a string, not YAML 1.1's false); keys are
+    plain unless quoting is needed. Tuples are written as lists.
+
+    Parameters
+    ----------
+    data : dict
+        Nested dicts (str keys), lists, str, int, bool and None.
+    indent : int
+        Spaces before every line (to place the text inside an enclosing mapping).
+
+    Raises
+    ------
+    TypeError
+        For a value or key of another type (floats included: none is needed here).
+    """
+    if not isinstance(data, dict):
+        raise TypeError(f"top level must be a dict, not {type(data).__name__}")
+    if not data:
+        return " " * indent + "{}\n"
+    return "\n".join(_block(data, indent)) + "\n"
