@@ -211,8 +211,12 @@ def compose_yaml(
 # A small block-style YAML emitter
 # --------------------------------------------------------------------------- #
 
-_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]*\Z")
-# Words that a YAML 1.1 parser (PyYAML, docker compose) reads as booleans or null.
+# Plain (unquoted) scalars only where no YAML 1.1 or 1.2 parser can read anything but
+# the string: a letter or "/" (or "./", "../", "-", "--" before a letter) first, a
+# small character set, and not a word that reads as a boolean or null. ':' only in
+# block context and never last (a flow sequence would take it for a mapping).
+_PLAIN_FLOW = re.compile(r"(?:[A-Za-z/]|\.{1,2}/|--?[A-Za-z])[A-Za-z0-9_./@+=-]*\Z")
+_PLAIN_BLOCK = re.compile(r"(?:[A-Za-z/]|\.{1,2}/|--?[A-Za-z])[A-Za-z0-9_./@+=:-]*(?<!:)\Z")
 _RESERVED = frozenset("y n yes no true false on off null".split())
 
 
@@ -235,13 +239,18 @@ def _quote(text: str) -> str:
     return "".join(out)
 
 
+def _string(text: str, *, flow: bool) -> str:
+    plain = (_PLAIN_FLOW if flow else _PLAIN_BLOCK).match(text)
+    return text if plain and text.lower() not in _RESERVED else _quote(text)
+
+
 def _key(key: Any) -> str:
     if not isinstance(key, str):
         raise TypeError(f"mapping key {key!r}: only str keys are supported, not {type(key).__name__}")
-    return key if _PLAIN_KEY.match(key) and key.lower() not in _RESERVED else _quote(key)
+    return _string(key, flow=True)
 
 
-def _scalar(value: Any) -> str:
+def _scalar(value: Any, *, flow: bool = False) -> str:
     if value is None:
         return "null"
     if value is True or value is False:
@@ -249,7 +258,7 @@ def _scalar(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, str):
-        return _quote(value)
+        return _string(value, flow=flow)
     raise TypeError(f"value {value!r}: only str, int, bool, None, dict and list are supported")
 
 
@@ -259,7 +268,7 @@ def _inline(value: Any) -> str | None:
         return "{}" if not value else None
     if isinstance(value, (list, tuple)):
         if all(not isinstance(v, (dict, list, tuple)) for v in value):
-            return "[" + ", ".join(_scalar(v) for v in value) + "]"
+            return "[" + ", ".join(_scalar(v, flow=True) for v in value) + "]"
         return None
     return _scalar(value)
 
@@ -290,9 +299,10 @@ def _block(value: Any, indent: int) -> list[str]:
 def dump_yaml(data: dict[str, Any], *, indent: int = 0) -> str:
     """Write `data` as block-style YAML that ``yaml.safe_load`` reads back equal.
 
-    Mappings are blocks; lists of scalars are one-line flow sequences; strings are
-    always double-quoted (so ``"no"`` stays a string, not YAML 1.1's false); keys are
-    plain unless quoting is needed. Tuples are written as lists.
+    Mappings are blocks; lists of scalars are one-line flow sequences; a string is
+    plain only when no YAML 1.1 or 1.2 parser can read it as anything else, and
+    double-quoted otherwise (so ``"no"`` stays a string, not YAML 1.1's false, and
+    ``"7447"`` is not an int). Tuples are written as lists.
 
     Parameters
     ----------

@@ -648,7 +648,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         (p, scn, seed) for seed in range(spec.base_seed, spec.base_seed + spec.seeds) for p, scn in validated
     ]
     total = len(tasks)
-    size = max(1, min(16, total // (spec.workers * 8)))
+    # Small chunks: little queued work to drain on Ctrl-C; pickling one is ~1 ms next to a
+    # ~0.1 s mission, so the pool's per-chunk overhead stays negligible.
+    size = max(1, min(4, total // (spec.workers * 8)))
     chunks = _chunks(tasks, size=size)
     n_workers = min(spec.workers, len(chunks))
 
@@ -762,25 +764,29 @@ def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers
                     del inflight[f]
                     harvest(f)
         except KeyboardInterrupt:
-            running = [f for f in inflight if not f.cancel()]
-            n_running = sum(inflight[f] for f in running)
+            running = {f for f in inflight if not f.cancel()}
             console.print(
-                f"interrupted: cancelled queued missions; waiting for {n_running} running "
-                "(Ctrl-C again to abandon them)",
+                f"interrupted: cancelled queued missions; finishing the {sum(inflight[f] for f in running)} "
+                "already handed to workers (Ctrl-C again to abandon them)",
                 style="yellow",
             )
             try:
-                for f in running:
-                    try:
-                        harvest(f)
-                    except (CancelledError, BrokenProcessPool):
-                        pass
+                while running:
+                    done, running = wait(running, timeout=0.25, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        try:
+                            harvest(f)
+                        except (CancelledError, BrokenProcessPool):
+                            pass
             except KeyboardInterrupt:
                 abandon = True
             return True
     finally:
         if abandon:
             # Private, but the only handle on the workers; they are ours and mid-mission.
-            for proc in list(getattr(pool, "_processes", {}).values()):
+            procs = list(getattr(pool, "_processes", {}).values())
+            for proc in procs:
                 proc.terminate()
+            for proc in procs:
+                proc.join(timeout=2.0)
         pool.shutdown(wait=not abandon, cancel_futures=True)

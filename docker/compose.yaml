@@ -10,152 +10,152 @@
 #   docker compose -f docker/compose.yaml cp world:/runs/example3 runs/
 # Remove the containers with `docker compose -f docker/compose.yaml down`.
 
-name: "auvfleet-example3"
+name: auvfleet-example3
 
 services:
   router:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+      dockerfile: docker/Dockerfile
+    command: [router, --listen, "tcp/0.0.0.0:7447"]
     environment:
       PYTHONUNBUFFERED: "1"
     init: true
     restart: "no"
 
   world:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["world", "/scenarios/example3.toml", "--connect", "tcp/router:7447", "--fleet", "example3", "--out", "/runs/example3", "--log-file", "/runs/example3/world.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [world, /scenarios/example3.toml, --connect, "tcp/router:7447", --fleet, example3, --out, /runs/example3, --log-file, /runs/example3/world.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
   agent-1:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["agent", "/scenarios/example3.toml", "--id", "1", "--connect", "tcp/router:7447", "--fleet", "example3", "--log-file", "/runs/example3/agent-1.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [agent, /scenarios/example3.toml, --id, "1", --connect, "tcp/router:7447", --fleet, example3, --log-file, /runs/example3/agent-1.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
   agent-2:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["agent", "/scenarios/example3.toml", "--id", "2", "--connect", "tcp/router:7447", "--fleet", "example3", "--log-file", "/runs/example3/agent-2.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [agent, /scenarios/example3.toml, --id, "2", --connect, "tcp/router:7447", --fleet, example3, --log-file, /runs/example3/agent-2.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
   agent-3:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["agent", "/scenarios/example3.toml", "--id", "3", "--connect", "tcp/router:7447", "--fleet", "example3", "--log-file", "/runs/example3/agent-3.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [agent, /scenarios/example3.toml, --id, "3", --connect, "tcp/router:7447", --fleet, example3, --log-file, /runs/example3/agent-3.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
   agent-4:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["agent", "/scenarios/example3.toml", "--id", "4", "--connect", "tcp/router:7447", "--fleet", "example3", "--log-file", "/runs/example3/agent-4.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [agent, /scenarios/example3.toml, --id, "4", --connect, "tcp/router:7447", --fleet, example3, --log-file, /runs/example3/agent-4.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
   agent-5:
-    image: "auvfleet:latest"
+    image: auvfleet:latest
     build:
       context: ".."
-      dockerfile: "docker/Dockerfile"
-    command: ["agent", "/scenarios/example3.toml", "--id", "5", "--connect", "tcp/router:7447", "--fleet", "example3", "--log-file", "/runs/example3/agent-5.log"]
-    depends_on: ["router"]
+      dockerfile: docker/Dockerfile
+    command: [agent, /scenarios/example3.toml, --id, "5", --connect, "tcp/router:7447", --fleet, example3, --log-file, /runs/example3/agent-5.log]
+    depends_on: [router]
     environment:
       PYTHONUNBUFFERED: "1"
     volumes:
-      - type: "bind"
-        source: "../examples/example3.toml"
-        target: "/scenarios/example3.toml"
+      - type: bind
+        source: ../examples/example3.toml
+        target: /scenarios/example3.toml
         read_only: true
         bind:
           create_host_path: false
-      - type: "volume"
-        source: "runs"
-        target: "/runs"
+      - type: volume
+        source: runs
+        target: /runs
     init: true
     restart: "no"
 
 volumes:
   runs:
-    name: "auvfleet-runs"
+    name: auvfleet-runs

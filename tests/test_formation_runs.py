@@ -314,10 +314,12 @@ def test_flooding_survives_a_broken_tree_link_on_a_cycle(tree: str) -> None:
     assert treed["agents"]["4"]["status"] == "lost"
     for j in (1, 2, 3):
         assert treed["agents"][str(j)]["status"] == "arrived"
-    # when the fleet surfaced at a lost stop, agent 4 was in range of someone, not of its parent
+    # when the fleet surfaced at the first lost stop, agent 4 was in range of someone, not of
+    # its parent (later, navigating alone, it may drift out of everyone's range)
     parent = dissemination_tree(square(tree, away_from_parent=True), tree.split("-")[1])[4]
     stops4 = stops_by_k(treed, 4)
-    for k in treed["agents"]["4"]["lost_rounds"]:
+    assert treed["agents"]["4"]["lost_rounds"][0] == 1
+    for k in treed["agents"]["4"]["lost_rounds"][:1]:
         t_k = stops4[k]["t"]
         snap = [c for c in treed["connectivity"] if c["t"] == t_k and 4 in c["surfaced"]][-1]
         mates = {i for e in snap["edges"] if 4 in e for i in e if i != 4}

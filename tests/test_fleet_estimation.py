@@ -1,0 +1,123 @@
+"""Chapter 4 in the running system: per-dive w_bar, reports to the leader, adaptive gamma."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.config import AgentConfig
+from agents.core import AgentCore
+from agents.estimation import batch_covariance, batch_mean
+from auvfleet.engine import run_inproc
+from protocol.codec import encode
+from protocol.messages import ReportEntry, ReportFrame, Rx, Start, Step
+from protocol.scenario import load_scenario, parse_scenario
+
+from .conftest import EXAMPLES
+
+
+def _grid_scenario(n_side: int = 3, *, loss: float = 0.0, history: int = 4) -> dict:
+    agents = [{"id": 1, "role": "leader"}]
+    k = 2
+    for r in range(n_side):
+        for c in range(n_side):
+            if r == 0 and c == 0:
+                continue
+            agents.append({"id": k, "offset": [-40.0 * r, 40.0 * c]})
+            k += 1
+    return {
+        "name": "grid", "seed": 3,
+        "mission": {"t_target": 80.0, "epsilon": 10.0, "gamma": 2.5, "u_max": 20.0, "target": [500.0, 0.0]},
+        "current": {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]},
+        "radio": {"range": 60.0, "loss": loss},
+        "comms": {"report_history": history},
+        "agents": agents,
+    }
+
+
+def test_leader_estimate_rests_on_m_times_n_reports():
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml"))
+    n = rec["schedule"]["n_waypoints"]
+    assert rec["estimate"]["n_reports"] == 5 * n == 125
+    # every report is a real per-dive mean disturbance (eq. 4.3): the estimate equals the
+    # batch formulas (eqs. 4.4, 4.5) over the drifts the agents recorded
+    w = []
+    for a in rec["agents"].values():
+        for s in a["stops"][1:]:
+            dt = s["t"] - a["stops"][s["k"] - 1]["t_depart"]
+            w.append(np.asarray(s["drift"]) / dt)
+    assert len(w) == 125
+    np.testing.assert_allclose(rec["estimate"]["mu"], batch_mean(np.array(w)), atol=1e-9)
+    np.testing.assert_allclose(rec["estimate"]["sigma"], batch_covariance(np.array(w)), atol=1e-9)
+
+
+def test_reports_are_used_once_although_flooding_delivers_duplicates():
+    rec = run_inproc(parse_scenario(_grid_scenario()))
+    n = rec["schedule"]["n_waypoints"]
+    assert all(not a["lost_rounds"] for a in rec["agents"].values())
+    assert rec["estimate"]["n_reports"] == 9 * n
+    # the grid has several paths to the leader: it heard reports more often than it used them
+    assert rec["radio"]["frames_rx"] > 9 * n * 2
+
+
+def test_core_ingests_a_report_once():
+    scn = load_scenario(EXAMPLES / "example3.toml")
+    core = AgentCore(AgentConfig.from_scenario(scn, 1))
+    core.handle(Step(step=0, agent=1, events=[Start(t=0.0, x=(0.0, 0.0))]))
+    frame = encode(ReportFrame(src=2, entries=[ReportEntry(origin=4, round=1, w_bar=(0.5, 0.5), dt=4.0)]))
+    a1 = core.handle(Step(step=1, agent=1, events=[Rx(t=0.0, src=2, data=frame)]))
+    a2 = core.handle(Step(step=2, agent=1, events=[Rx(t=0.0, src=2, data=frame)]))
+    assert core.estimate.n == 1
+    assert [x.type for x in a1.actions] == ["estimate"] and a2.actions == []
+
+
+def test_late_reports_are_used_when_they_arrive():
+    """With lossy radio, reports re-sent from the agents' history reach the leader later."""
+    one = run_inproc(parse_scenario(_grid_scenario(loss=0.3, history=1)))
+    four = run_inproc(parse_scenario(_grid_scenario(loss=0.3, history=4)))
+    n = one["schedule"]["n_waypoints"]
+    assert one["estimate"]["n_reports"] < four["estimate"]["n_reports"] <= 9 * n
+    late = [e for e in four["estimate"]["history"]]
+    assert late[-1]["n"] == four["estimate"]["n_reports"]
+
+
+@pytest.mark.parametrize("which", ["e_mu", "e_sigma"])
+def test_fleet_estimate_beats_a_single_agent_over_the_same_stops(which):
+    """Figure 5.14 against 5.4: five reports per stop instead of one."""
+    fleet, single = [], []
+    base = load_scenario(EXAMPLES / "example3.toml")
+    solo = parse_scenario({**base.model_dump(mode="json"), "agents": [{"id": 1, "role": "leader"}],
+                           "radio": {"range": 90.0}})
+    for seed in range(20):
+        fleet.append(run_inproc(base, seed=seed)["estimate"][which])
+        single.append(run_inproc(solo, seed=seed)["estimate"][which])
+    assert np.mean(fleet) < 0.75 * np.mean(single), (np.mean(fleet), np.mean(single))
+
+
+def test_estimate_errors_recorded_per_stop():
+    rec = run_inproc(load_scenario(EXAMPLES / "example1.toml"))
+    h = rec["estimate"]["history"]
+    assert [e["k"] for e in h] == list(range(1, 19))
+    assert [e["n"] for e in h] == list(range(1, 19))
+    mu, sigma = np.array([-1.0, 1.0]), 0.25 * np.eye(2)
+    for e in h:
+        assert e["e_mu"] == pytest.approx(np.linalg.norm(mu - np.array(e["mu"])))
+        assert e["e_sigma"] == pytest.approx(np.linalg.svd(sigma - np.array(e["sigma"]), compute_uv=False)[0])
+
+
+def test_adaptive_gamma_replans_and_is_recorded():
+    scn = load_scenario(EXAMPLES / "example1.toml", overrides={"estimation.adaptive": True, "estimation.min_reports": 5})
+    off = run_inproc(load_scenario(EXAMPLES / "example1.toml"))
+    on = run_inproc(scn)
+    g_off = {e["gamma"] for e in off["estimate"]["history"]}
+    h = on["estimate"]["history"]
+    assert g_off == {2.5} and not any(e["replanned"] for e in off["estimate"]["history"])
+    assert all(e["gamma"] == 2.5 for e in h if e["n"] < 5)
+    replanned = [e for e in h if e["replanned"]]
+    assert replanned, "adaptive gamma never kicked in"
+    # gamma^2 of the estimate is close to the true gamma^2 = sqrt(2) + 1 (example 1)
+    assert abs(replanned[-1]["gamma"] - (2**0.5 + 1)) < 0.5
+    # a smaller gamma means a longer t_eps, hence fewer stops; the mission still ends at t_target
+    assert len(on["agents"]["1"]["stops"]) < len(off["agents"]["1"]["stops"])
+    assert on["agents"]["1"]["stops"][-1]["t"] == pytest.approx(140.0)
+    assert on["agents"]["1"]["status"] == "arrived"
