@@ -396,7 +396,7 @@ class WorldCore:
         if veh.model == "unicycle":
             from .unicycle import UnicycleParams, UnicycleState, integrate_dive
 
-            params = UnicycleParams(l=veh.l, u1_max=veh.u1_max or math.inf, u2_max=veh.u2_max, dt=veh.dt)
+            params = UnicycleParams(l=veh.l, u1_max=veh.u1_max or self.scn.mission.u_max, u2_max=veh.u2_max, dt=veh.dt)
             state, stats = integrate_dive(
                 UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
                 u_c=u, w=w, duration=duration, params=params,
