@@ -49,6 +49,7 @@ def v(x: Any) -> np.ndarray:
 
 
 W_CONST = [0.7, -1.1]
+SCHEDULE = waypoint_schedule(t0=0.0, t_target=140.0, epsilon=20.0, gamma=2.5)
 
 
 # --- the vehicle clock model -------------------------------------------------------------
@@ -111,8 +112,9 @@ def test_every_stop_is_w_plus_u_tau(resync: bool, tau: float, seed: int) -> None
         dt_true = s["t"] - prev["t_depart"]
         expected = v(s["waypoint"]) + v(s["u"]) * tau + v(s["current"]) * dt_true
         np.testing.assert_allclose(v(s["x"]), expected, rtol=0, atol=1e-8)
-        # the vehicle stayed under for what its clock said plus tau
-        assert dt_true == pytest.approx(s["t_local"] - prev["t_local"] - (prev["t_depart"] - prev["t"]) + tau, abs=1e-9)
+        # the vehicle stayed under for what its clock said (until the planned t_k) plus tau
+        local_depart = prev["t_local"] + (prev["t_depart"] - prev["t"])
+        assert dt_true == pytest.approx(SCHEDULE.time(s["k"]) - local_depart + tau, abs=1e-9)
 
 
 def test_no_drift_no_current_lands_exactly() -> None:
@@ -135,7 +137,7 @@ def test_skew_is_a_tau_of_minus_d_skew_over_one_plus_skew(skew: float, resync: b
     ss = stops(record)
     for prev, s in zip(ss, ss[1:]):
         d_true = s["t"] - prev["t_depart"]
-        d_local = s["t_local"] - (prev["t_local"] + (prev["t_depart"] - prev["t"]) * (1 + skew))
+        d_local = SCHEDULE.time(s["k"]) - (prev["t_local"] + (prev["t_depart"] - prev["t"]) * (1 + skew))
         assert d_true == pytest.approx(d_local / (1 + skew), abs=1e-9)
         np.testing.assert_allclose(v(s["x"]), v(s["waypoint"]) + v(s["u"]) * (d_true - d_local), rtol=0, atol=1e-9)
     # first dive: equivalent to a per-dive tau
@@ -148,7 +150,7 @@ def test_skew_is_a_tau_of_minus_d_skew_over_one_plus_skew(skew: float, resync: b
 def test_skew_without_resync_offset_grows_linearly() -> None:
     skew = 0.02
     record = run_inproc(single(clock={"skew": skew}, resync=False))
-    sch = waypoint_schedule(t0=0.0, t_target=140.0, epsilon=20.0, gamma=2.5)
+    sch = SCHEDULE
     for s in stops(record)[: sch.n_waypoints + 1]:
         assert s["t_local"] == pytest.approx(sch.time(s["k"]), abs=1e-9)  # the clock reads the plan
         assert s["t"] == pytest.approx(sch.time(s["k"]) / (1 + skew), abs=1e-9)  # true time runs behind

@@ -290,18 +290,26 @@ def test_bad_specs_are_refused(spec, why, tmp_path, monkeypatch):
 # -- Ctrl-C ---------------------------------------------------------------------------
 
 
-def _interrupt_on_wait(monkeypatch, *, after: int, again: bool = False):
-    """Deliver SIGINT to this (main) thread from inside the pool loop's wait, after `after` calls."""
-    real_wait = sw.wait
-    calls = {"n": 0}
+def _interrupt_on_wait(monkeypatch, *, again: bool = False):
+    """Deliver SIGINT to this (main) thread from the pool loop's wait() once a chunk is done.
 
-    def wait(*args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == after or (again and calls["n"] == after + 1):
+    With ``again``, a second SIGINT comes two wait() calls later: the first call of the
+    drain collects what is done, the second is interrupted while missions still run.
+    """
+    real_wait = sw.wait
+    state = {"calls": 0, "first": None}
+
+    def wait(fs, *args, **kwargs):
+        state["calls"] += 1
+        if state["first"] is None and any(f.done() for f in fs):
+            state["first"] = state["calls"]
             signal.raise_signal(signal.SIGINT)
-        return real_wait(*args, **kwargs)
+        elif again and state["first"] is not None and state["calls"] == state["first"] + 2:
+            signal.raise_signal(signal.SIGINT)
+        return real_wait(fs, *args, **kwargs)
 
     monkeypatch.setattr(sw, "wait", wait)
+    return state
 
 
 def _check_partial(result, full):
@@ -319,14 +327,16 @@ def _check_partial(result, full):
 
 
 def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers):
-    # a wait() call happens every 0.25 s at most: the 12th is seconds in, long before 400 missions end
-    _interrupt_on_wait(monkeypatch, after=12)
+    state = _interrupt_on_wait(monkeypatch)
     result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
+    assert state["first"] is not None
     _check_partial(result, two_workers)
+    # everything handed to the workers was finished: whole chunks only, more than was done at Ctrl-C
+    assert result.finished % 4 == 0 and result.finished >= 8
 
 
 def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_workers):
-    _interrupt_on_wait(monkeypatch, after=12, again=True)
+    _interrupt_on_wait(monkeypatch, again=True)
     result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
     _check_partial(result, two_workers)
 
