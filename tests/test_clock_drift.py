@@ -100,13 +100,12 @@ def test_tau_shifts_the_first_stop_by_u_tau(tau: float, current: dict[str, Any] 
 
 @pytest.mark.parametrize("resync", [True, False])
 @PROPERTY
-@given(tau=st.floats(min_value=-1.5, max_value=1.5), seed=st.integers(0, 1000))
+@given(tau=st.floats(min_value=-1.0, max_value=1.0), seed=st.integers(0, 1000))
 def test_every_stop_is_w_plus_u_tau(resync: bool, tau: float, seed: int) -> None:
     """At every stop x_k = W_k + u_k tau + omega_k (true dive length) (section 2.4)."""
     cur = {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]}
     record = run_inproc(single(clock={"tau": tau}, resync=resync, current=cur, seed=seed))
-    if not record["complete"]:
-        pytest.skip("accumulated lag ran past the world's horizon")
+    assert record["complete"]  # |tau| <= 1: 18 s of lag at most, inside the world's horizon
     ss = stops(record)
     for prev, s in zip(ss, ss[1:]):
         dt_true = s["t"] - prev["t_depart"]

@@ -232,10 +232,15 @@ def test_formation_one_dashed_segment_per_edge(rec3_kill: dict) -> None:
 
 
 def test_formation_graph_of_figure_5_5(rec3: dict) -> None:
-    """Example 3 keeps the graph {a1a2, a1a3, a2a4, a3a5}: 4 links at each of the 26 surfacings."""
+    """Example 3 keeps the graph {a1a2, a1a3, a2a4, a3a5} at each of its 26 surfacings."""
     fig = plot.formation_figure(rec3)
     assert len(rec3["connectivity"]) == 26
-    assert len(one(fig, plot.GID_LINKS).get_segments()) == 4 * 26
+    segments = {tuple(map(tuple, np.round(s, 9))) for s in one(fig, plot.GID_LINKS).get_segments()}
+    for snap in rec3["connectivity"]:
+        pos = snap["positions"]
+        for i, j in ((1, 2), (1, 3), (2, 4), (3, 5)):
+            seg = (tuple(np.round(pos[str(i)], 9)), tuple(np.round(pos[str(j)], 9)))
+            assert seg in segments, f"link a{i}a{j} at t = {snap['t']} not drawn"
     assert by_gid(fig, plot.GID_LOST) == [] and by_gid(fig, plot.GID_DEAD) == []
 
 
