@@ -505,7 +505,7 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
 
 
 # --------------------------------------------------------------------- files
-def plot_run(record: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
+def plot_run(record: Mapping[str, Any], out_dir: str | Path, *, dpi: int = DPI) -> list[Path]:
     """Write the figures of a run as PNGs in ``out_dir`` and return their paths.
 
     ``trajectory.png`` for a single agent or ``formation.png`` for several,
@@ -517,6 +517,8 @@ def plot_run(record: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
         The run record (summary.json).
     out_dir : str or Path
         Created if missing.
+    dpi : int, optional
+        Resolution of the PNGs.
 
     Returns
     -------
@@ -537,12 +539,12 @@ def plot_run(record: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
         if fig is None:
             continue
         path = out / name
-        fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})  # zlib 3: ~as small, much faster
+        fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 3})  # zlib 3: ~as small, much faster
         written.append(path)
     return written
 
 
-def plot_run_dir(run_dir: str | Path) -> list[Path]:
+def plot_run_dir(run_dir: str | Path, *, dpi: int = DPI) -> list[Path]:
     """Read ``run_dir/summary.json`` and write its figures beside it (``auvfleet plot RUN_DIR``).
 
     Raises
@@ -565,6 +567,6 @@ def plot_run_dir(run_dir: str | Path) -> list[Path]:
     if not isinstance(record, dict):
         raise InvalidRecord(f"{str(path)!r} must hold a JSON object (a run record), got {type(record).__name__}")
     try:
-        return plot_run(record, d)
+        return plot_run(record, d, dpi=dpi)
     except InvalidRecord as exc:
         raise InvalidRecord(f"{str(path)!r}: {exc}") from exc

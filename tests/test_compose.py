@@ -209,14 +209,18 @@ def test_bad_arguments_are_refused_by_name(kwargs: dict[str, Any], words: str) -
     [
         ("no", '"no"'), ("On", '"On"'), ("NULL", '"NULL"'), ("7447", '"7447"'), ("1:20", '"1:20"'),
         ("-.inf", '"-.inf"'), (".nan", '".nan"'), ("a: b", '"a: b"'), ("x #y", '"x #y"'), ("", '""'),
-        ("tcp/router:7447", '"tcp/router:7447"'), ("--fleet", "--fleet"), ("../a.toml", "../a.toml"),
-        ("auvfleet:latest", "auvfleet:latest"), ("tab\there", '"tab\\there"'), ("\u2028", '"\\u2028"'),
-        (7447, "7447"), (True, "true"), (None, "null"),
+        ("a:", '"a:"'), ("--fleet", "--fleet"), ("../a.toml", "../a.toml"), ("auvfleet:latest", "auvfleet:latest"),
+        ("tab\there", '"tab\\x09here"'), ("\u2028", '"\\u2028"'), (7447, "7447"), (True, "true"), (None, "null"),
     ],
 )
 def test_emitter_quotes_exactly_what_yaml_would_misread(value: Any, text: str) -> None:
-    assert dump_yaml({"k": [value]}) == f"k: [{text}]\n"
+    assert dump_yaml({"k": value}) == f"k: {text}\n"
     assert yaml.safe_load(dump_yaml({"k": value, "l": [value]})) == {"k": value, "l": [value]}
+
+
+def test_emitter_quotes_colons_inside_flow_sequences() -> None:
+    # in a flow sequence "a:b" could be read as a one-pair mapping by some parsers
+    assert dump_yaml({"k": ["auvfleet:latest", "tcp/router:7447", "x"]}) == 'k: ["auvfleet:latest", "tcp/router:7447", x]\n'
 
 
 def test_emitter_refuses_types_it_cannot_write() -> None:

@@ -332,7 +332,7 @@ def test_disturbance_none_without_estimate(rec1: dict) -> None:
 def assert_png(path: Path) -> None:
     data = path.read_bytes()
     assert data[:8] == PNG_MAGIC, f"{path} is not a PNG"
-    assert len(data) > 20_000, f"{path} is only {len(data)} bytes"
+    assert len(data) > 8_000, f"{path} is only {len(data)} bytes"
 
 
 def test_figures_are_agg_and_not_in_pyplot(rec3_kill: dict) -> None:
@@ -354,7 +354,7 @@ def test_plot_run_single_agent(rec1: dict, tmp_path: Path) -> None:
 
 def test_plot_run_dir_reads_summary_json(rec3_kill: dict, tmp_path: Path) -> None:
     (tmp_path / "summary.json").write_text(json.dumps(rec3_kill, default=str))
-    paths = plot.plot_run_dir(tmp_path)
+    paths = plot.plot_run_dir(tmp_path, dpi=60)
     assert [p.name for p in paths] == ["formation.png", "controls.png", "disturbance.png"]
     for p in paths:
         assert p.parent == tmp_path

@@ -137,6 +137,7 @@ def run_world(
             log.info("all agents alive; mission starts")
             publish(core.start())
         last_progress = 0.0
+        logged = {"n": 0}
         last_activity = time.monotonic()
         wall0 = time.monotonic()
         t_virtual0 = core.t
@@ -170,6 +171,12 @@ def run_world(
             handle(item)
             if item.tag == "ack":
                 last_activity = time.monotonic()
+            if core.rejected_world > logged["n"]:
+                for r in core.rejections[logged["n"]:logged["n"] + 20]:
+                    log.warning("rejected input (source %s): %s", r["source"], r["why"])
+                if core.rejected_world > logged["n"] + 20:
+                    log.warning("... %d more rejected inputs", core.rejected_world - logged["n"] - 20)
+                logged["n"] = core.rejected_world
         mission_s = time.perf_counter() - t_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})))
