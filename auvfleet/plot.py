@@ -345,7 +345,7 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
         if not dives:
             ax.text(0.5, 0.5, "no dives recorded", transform=ax.transAxes, ha="center", va="center")
         if row == 0 or clipped or lost:
-            ax.legend(loc="lower right", fontsize=7)
+            ax.legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("stop time t_k (s)")
     fig.suptitle(_title(record, "Control signal norms"))
     return fig

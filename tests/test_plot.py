@@ -67,6 +67,27 @@ def rec5_lost() -> dict:
     return rec
 
 
+# Figures are only read by the tests, so each is built once per module.
+@pytest.fixture(scope="module")
+def traj1(rec1: dict) -> Figure:
+    return plot.trajectory_figure(rec1, 1)
+
+
+@pytest.fixture(scope="module")
+def ctrl_kill(rec3_kill: dict) -> Figure:
+    return plot.control_figure(rec3_kill)
+
+
+@pytest.fixture(scope="module")
+def form_kill(rec3_kill: dict) -> Figure:
+    return plot.formation_figure(rec3_kill)
+
+
+@pytest.fixture(scope="module")
+def dist1(rec1: dict) -> Figure:
+    return plot.disturbance_figure(rec1)
+
+
 def by_gid(fig: Figure, gid: str) -> list:
     """Every artist of the figure whose gid is ``gid``."""
     return fig.findobj(lambda a: a.get_gid() == gid)
@@ -98,8 +119,8 @@ def png_size(path: Path) -> tuple[int, int]:
 # --- trajectory (figures 5.2, 5.3) ------------------------------------------------
 
 
-def test_trajectory_true_path_is_the_stops(rec1: dict) -> None:
-    fig = plot.trajectory_figure(rec1, 1)
+def test_trajectory_true_path_is_the_stops(rec1: dict, traj1: Figure) -> None:
+    fig = traj1
     stops = rec1["agents"]["1"]["stops"]
     xs = np.array([s["x"] for s in stops])
     for line in by_gid(fig, plot.GID_TRUE):  # main panel and final-approach zoom
@@ -114,9 +135,9 @@ def test_trajectory_planned_path_is_start_then_waypoints(rec1: dict) -> None:
     np.testing.assert_allclose(line_xy(by_gid(fig, plot.GID_PLANNED)[0]), expected)
 
 
-def test_trajectory_eps_discs_match_thesis_example_1(rec1: dict) -> None:
+def test_trajectory_eps_discs_match_thesis_example_1(rec1: dict, traj1: Figure) -> None:
     """17 discs of radius eps = 20 m, centred on W_k = k/N (500, 500) (h2, straight line)."""
-    fig = plot.trajectory_figure(rec1, 1)
+    fig = traj1
     main = fig.axes[0]
     discs = [p for p in main.patches if p.get_gid() == plot.GID_EPS_DISC]
     assert len(discs) == 17 == rec1["schedule"]["n_waypoints"]
@@ -127,9 +148,9 @@ def test_trajectory_eps_discs_match_thesis_example_1(rec1: dict) -> None:
     np.testing.assert_allclose(centres, np.outer(np.arange(1, 18) / 17.0, [500.0, 500.0]), atol=1e-9)
 
 
-def test_trajectory_final_approach_disc_is_gamma_t_f(rec1: dict) -> None:
+def test_trajectory_final_approach_disc_is_gamma_t_f(rec1: dict, traj1: Figure) -> None:
     """Section 5.1: the final-approach circle has radius gamma t_f = 2.5 x 4 = 10 m round the target."""
-    fig = plot.trajectory_figure(rec1, 1)
+    fig = traj1
     discs = by_gid(fig, plot.GID_FINAL_DISC)
     assert len(discs) == 2  # main panel and the zoom on the final approach
     for d in discs:
@@ -148,8 +169,8 @@ def test_trajectory_without_final_approach(rec2: dict) -> None:
     assert len(by_gid(fig, plot.GID_EPS_DISC)) == rec2["schedule"]["n_waypoints"] == 7
 
 
-def test_trajectory_is_a_readable_map(rec1: dict) -> None:
-    fig = plot.trajectory_figure(rec1, 1)
+def test_trajectory_is_a_readable_map(rec1: dict, traj1: Figure) -> None:
+    fig = traj1
     ax = fig.axes[0]
     assert ax.get_aspect() == 1.0
     assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
@@ -182,8 +203,8 @@ def test_missing_field_names_the_field(rec1: dict) -> None:
 # --- control norms (figures 5.2e-f, 5.7, 5.9) --------------------------------------
 
 
-def test_control_norms_are_the_record_u(rec3_kill: dict) -> None:
-    fig = plot.control_figure(rec3_kill)
+def test_control_norms_are_the_record_u(rec3_kill: dict, ctrl_kill: Figure) -> None:
+    fig = ctrl_kill
     lines = by_gid(fig, plot.GID_CONTROL)
     assert len(lines) == 5
     for key, line in zip(["1", "2", "3", "4", "5"], lines):
@@ -192,8 +213,8 @@ def test_control_norms_are_the_record_u(rec3_kill: dict) -> None:
         np.testing.assert_allclose(line.get_ydata(), [math.hypot(*s["u"]) for s in dives])
 
 
-def test_control_u_max_dashed_and_clipped_marked(rec3_kill: dict) -> None:
-    fig = plot.control_figure(rec3_kill)
+def test_control_u_max_dashed_and_clipped_marked(rec3_kill: dict, ctrl_kill: Figure) -> None:
+    fig = ctrl_kill
     limits = by_gid(fig, plot.GID_U_MAX)
     assert len(limits) == 5
     for line in limits:
@@ -217,8 +238,8 @@ def test_control_no_clipping_no_marks(rec1: dict) -> None:
 # --- formation (figures 5.6, 5.8, 5.10, 5.12, 5.15) --------------------------------
 
 
-def test_formation_one_dashed_segment_per_edge(rec3_kill: dict) -> None:
-    fig = plot.formation_figure(rec3_kill)
+def test_formation_one_dashed_segment_per_edge(rec3_kill: dict, form_kill: Figure) -> None:
+    fig = form_kill
     links = one(fig, plot.GID_LINKS)
     assert isinstance(links, LineCollection)
     assert all(ls[1] is not None for ls in links.get_linestyles()), "links must be dashed"
@@ -244,8 +265,8 @@ def test_formation_graph_of_figure_5_5(rec3: dict) -> None:
     assert by_gid(fig, plot.GID_LOST) == [] and by_gid(fig, plot.GID_DEAD) == []
 
 
-def test_formation_paths_dead_lost_and_targets(rec3_kill: dict) -> None:
-    fig = plot.formation_figure(rec3_kill)
+def test_formation_paths_dead_lost_and_targets(rec3_kill: dict, form_kill: Figure) -> None:
+    fig = form_kill
     for key, agent in rec3_kill["agents"].items():
         np.testing.assert_allclose(line_xy(one(fig, f"{plot.GID_TRUE}-{key}")), [s["x"] for s in agent["stops"]])
     dead = one(fig, plot.GID_DEAD)
@@ -282,8 +303,8 @@ def quad_form(points: np.ndarray, mu, sigma) -> np.ndarray:
     return np.einsum("ij,jk,ik->i", d, np.linalg.inv(np.asarray(sigma)), d)
 
 
-def test_disturbance_ellipses_are_e_mu_k2_sigma(rec1: dict) -> None:
-    fig = plot.disturbance_figure(rec1)
+def test_disturbance_ellipses_are_e_mu_k2_sigma(rec1: dict, dist1: Figure) -> None:
+    fig = dist1
     est = rec1["estimate"]
     true_lines = [l for k in plot.ELLIPSE_KS for l in by_gid(fig, f"{plot.GID_TRUE_ELLIPSE}-{k}")]
     est_lines = [l for k in plot.ELLIPSE_KS for l in by_gid(fig, f"{plot.GID_EST_ELLIPSE}-{k}")]
@@ -297,9 +318,9 @@ def test_disturbance_ellipses_are_e_mu_k2_sigma(rec1: dict) -> None:
         np.testing.assert_allclose(quad_form(line_xy(line), est["mu"], est["sigma"]), k * k, rtol=1e-6)
 
 
-def test_disturbance_gamma_disc_of_figure_5_1(rec1: dict) -> None:
+def test_disturbance_gamma_disc_of_figure_5_1(rec1: dict, dist1: Figure) -> None:
     """gamma = 2.5 >= |mu| + 2 sigma = 2.414 holds the k = 2 ellipse, not the k = 3 one (2.914)."""
-    fig = plot.disturbance_figure(rec1)
+    fig = dist1
     disc = one(fig, plot.GID_GAMMA_DISC)
     assert disc.radius == pytest.approx(2.5)
     np.testing.assert_allclose(disc.center, [0.0, 0.0])
@@ -315,9 +336,12 @@ def test_disturbance_error_panels_are_the_history(rec3: dict) -> None:
         line = one(fig, gid)
         np.testing.assert_allclose(line.get_xdata(), [h["t"] for h in hist])
         np.testing.assert_allclose(line.get_ydata(), [h[field] for h in hist])
-        assert "(s)" in line.axes.get_xlabel() or line.axes.get_xlabel() == ""
+        assert "(m/s)" in line.axes.get_ylabel()
+    assert "(s)" in one(fig, plot.GID_E_MU).axes.get_xlabel()
     assert fig.axes[0].get_aspect() == 1.0
-    assert "89 reports" in " ".join(legend_texts(fig.axes[0])) or rec3["estimate"]["n_reports"] != 89
+    n = rec3["estimate"]["n_reports"]
+    assert n == 5 * 25  # section 5.2.3: five new measurements at each of the N = 25 stops
+    assert f"({n} reports)" in " ".join(legend_texts(fig.axes[0]))
 
 
 def test_disturbance_none_without_estimate(rec1: dict) -> None:
