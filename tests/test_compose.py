@@ -238,10 +238,15 @@ _tree = st.recursive(
 )
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)
+_LOADERS = [yaml.SafeLoader] + ([yaml.CSafeLoader] if getattr(yaml, "__with_libyaml__", False) else [])
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(data=st.dictionaries(_text, _tree, max_size=5))
 def test_emitter_round_trips_through_safe_load(data: dict[str, Any]) -> None:
-    assert yaml.safe_load(dump_yaml(data)) == data
+    text = dump_yaml(data)
+    for loader in _LOADERS:  # the pure-Python parser and libyaml's
+        assert yaml.load(text, Loader=loader) == data, loader.__name__
 
 
 # --------------------------------------------------------------------------- #
