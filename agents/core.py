@@ -219,6 +219,9 @@ class AgentCore:
             return self._finish("arrived")
         if self.cfg.is_leader:
             plan = self._leader_plan()
+            if plan is None:
+                self.log.append(f"no stop of the schedule left at t={self.t:.3f}: mission time is over")
+                return self._finish("stopped")
             actions = self._adopt(plan)
             return [self._estimate_record(), *actions] if plan.replanned else actions
         self.mode = Mode.LISTENING
@@ -330,7 +333,9 @@ class AgentCore:
                 actions.append(SetTimer(at=nxt, tag="resend"))
             return actions
         if ev.tag == "hold":
-            return self._dive()
+            assert self.plan is not None
+            # one last transmission as it leaves, for agents that surfaced late
+            return list(self.plan.frames) + self._dive()
         self._reject(f"unknown timer tag {ev.tag!r}")
         return []
 
@@ -358,11 +363,11 @@ class AgentCore:
         return []
 
     # ------------------------------------------------------------------ planning
-    def _leader_plan(self) -> _Plan:
+    def _leader_plan(self) -> _Plan | None:
         replanned = self._maybe_replan()
         plan = self._law_plan(self.cfg.x_target)
-        if plan is None:  # pragma: no cover - the leader's own schedule always ends on a final dive
-            raise IllegalEvent(f"leader at stop {self.k} has no stop left in its schedule")
+        if plan is None:
+            return None
         if replanned:
             plan.replanned = True
         me = self.cfg.agent_id
@@ -391,6 +396,12 @@ class AgentCore:
         """
         sch = self.sched
         i = self.k + 1 - self.k_base  # index of the next stop in the schedule in force
+        # a vehicle that surfaced after the next stop's time (clock lag) skips the stops
+        # it can no longer make, keeping the schedule's times
+        while i <= sch.last_stop and sch.time(i) - self.t < MIN_DIVE:
+            self.log.append(f"stop {i} of the schedule (t={sch.time(i):.3f}) already passed at t={self.t:.3f}: skipped")
+            i += 1
+            self.k_base -= 1
         if i > sch.last_stop:
             return None
         arrival = sch.time(i)
@@ -458,8 +469,9 @@ class AgentCore:
         plan = self.plan
         assert plan is not None and self.x is not None
         if plan.arrival - self.t < MIN_DIVE:
+            # held past the arrival time: the plan cannot be flown (hold < t_eps is validated)
             self.log.append(f"no time left for round {plan.round} (t={self.t:.3f}, arrival {plan.arrival:.3f})")
-            return self._finish("lost" if self.alone else "arrived")
+            return self._finish("lost" if self.alone else "stopped")
         try:
             u_req = velocity_to(waypoint=plan.waypoint, x=self.x, t_now=self.t, t_arrival=plan.arrival)
         except ControlError as exc:  # pragma: no cover - guarded above

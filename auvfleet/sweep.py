@@ -35,7 +35,6 @@ import multiprocessing
 import os
 import re
 import signal
-import sys
 import time
 import types
 import typing
@@ -280,22 +279,26 @@ class SweepSpec:
         (name, values) pairs as returned by :func:`parse_set`; the grid is their
         Cartesian product. Empty: one point, the scenario as written.
     seeds : int
-        Runs per grid point, with seeds ``base_seed .. base_seed + seeds - 1``.
-    base_seed : int
+        Runs per grid point, with seeds ``seed_base .. seed_base + seeds - 1``.
+    seed_base : int
         The first seed.
     strategy, dissemination : str | None
         Defaults for points that do not sweep them; None means the scenario's own.
-    workers : int
-        Worker processes (1 runs in this process); default ``os.cpu_count()``.
+    workers : int | None
+        Worker processes (1 runs in this process); None or omitted: ``os.cpu_count()``.
     """
 
     scenario: str | Path
     params: list[tuple[str, list[Any]]] = field(default_factory=list)
     seeds: int = 1
-    base_seed: int = 0
+    seed_base: int = 0
     strategy: str | None = None
     dissemination: str | None = None
-    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    workers: int | None = field(default_factory=lambda: os.cpu_count() or 1)
+
+    def worker_count(self) -> int:
+        """``workers``, with None meaning every core."""
+        return (os.cpu_count() or 1) if self.workers is None else self.workers
 
 
 @dataclass(frozen=True)
@@ -325,8 +328,28 @@ class SweepResult:
     finished: int
     interrupted: bool
     wall_s: float
+    abandoned: int = 0
     run_s: float = 0.0
     param_names: list[str] = field(default_factory=list)
+
+    @property
+    def summary_text(self) -> str:
+        """A few lines for the terminal: each point's loss share and interval, and where the files are."""
+        lines = []
+        for p in self.points:
+            label = ", ".join(f"{_short(k)}={_fmt(v)}" for k, v in p["params"].items()) or "(scenario as written)"
+            if p["runs"]:
+                lo, hi = p["ci95"]
+                lines.append(
+                    f"{label}: {p['any_lost']}/{p['runs']} runs lost an agent "
+                    f"({100 * p['share']:.0f} %, 95 % CI {100 * lo:.0f}-{100 * hi:.0f} %)"
+                    + (f", {p['errors']} failed" if p["errors"] else "")
+                )
+            else:
+                lines.append(f"{label}: no finished runs")
+        state = "interrupted: " if self.interrupted else ""
+        lines.append(f"{state}{self.finished} of {self.total} missions; wrote {self.csv_path.parent}")
+        return "\n".join(lines)
 
     @property
     def missions_per_s(self) -> float:
@@ -348,9 +371,9 @@ def _check_spec(spec: SweepSpec) -> None:
                 raise SweepError(f"sweep: unknown {name} {bad}; choose from {list(SPECIAL_NAMES[name])}")
     if isinstance(spec.seeds, bool) or not isinstance(spec.seeds, int) or spec.seeds < 1:
         raise SweepError(f"sweep: seeds must be a positive integer count, got {spec.seeds!r}")
-    if isinstance(spec.base_seed, bool) or not isinstance(spec.base_seed, int) or spec.base_seed < 0:
-        raise SweepError(f"sweep: base_seed must be a non-negative integer, got {spec.base_seed!r}")
-    if isinstance(spec.workers, bool) or not isinstance(spec.workers, int) or spec.workers < 1:
+    if isinstance(spec.seed_base, bool) or not isinstance(spec.seed_base, int) or spec.seed_base < 0:
+        raise SweepError(f"sweep: seed_base must be a non-negative integer, got {spec.seed_base!r}")
+    if spec.workers is not None and (isinstance(spec.workers, bool) or not isinstance(spec.workers, int) or spec.workers < 1):
         raise SweepError(f"sweep: workers must be an integer >= 1, got {spec.workers!r}")
     for name in SPECIAL_NAMES:
         default = getattr(spec, name)
@@ -498,7 +521,8 @@ def _write_csv(path: Path, rows: list[dict[str, Any]], param_cols: list[str]) ->
     tmp.replace(path)
 
 
-def _summarise(points: list[SweepPoint], rows: list[dict[str, Any]], by_point: dict[int, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+def _summarise(points: list[SweepPoint], by_point: dict[int, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per grid point: runs, runs losing >= 1 agent, their share and its Wilson interval."""
     out = []
     for p in points:
         runs = by_point.get(p.index, [])
@@ -568,6 +592,7 @@ def _plot(path: Path, *, spec: SweepSpec, scenario_name: str, summary: list[dict
         ax.set_xlabel(_short(name))
         if not numeric:
             ax.set_xticks(xs_base, [_fmt(v) for v in values])
+            ax.set_xlim(-0.5, len(values) - 0.5)
         ax.set_ylim(-0.03, 1.03)
         ax.set_ylabel("share of runs losing >= 1 agent")
         ax.grid(True, alpha=0.3)
@@ -589,7 +614,7 @@ def _chunks(tasks: list[_Task], *, size: int) -> list[list[_Task]]:
     return [tasks[i : i + size] for i in range(0, len(tasks), size)]
 
 
-def _progress(enabled: bool, total: int, description: str):
+def _progress(enabled: bool):
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
     from rich.text import Text
@@ -645,20 +670,20 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     scenario_name = validated[0][1].name
     # Seed-major order: an interrupted sweep has about as many runs at every point.
     tasks: list[_Task] = [
-        (p, scn, seed) for seed in range(spec.base_seed, spec.base_seed + spec.seeds) for p, scn in validated
+        (p, scn, seed) for seed in range(spec.seed_base, spec.seed_base + spec.seeds) for p, scn in validated
     ]
     total = len(tasks)
     # Small chunks: little queued work to drain on Ctrl-C; pickling one is ~1 ms next to a
     # ~0.1 s mission, so the pool's per-chunk overhead stays negligible.
-    size = max(1, min(4, total // (spec.workers * 8)))
+    size = max(1, min(4, total // (spec.worker_count() * 8)))
     chunks = _chunks(tasks, size=size)
-    n_workers = min(spec.workers, len(chunks))
+    n_workers = min(spec.worker_count(), len(chunks))
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    console, bar = _progress(progress, total, f"sweep {scenario_name}")
+    console, bar = _progress(progress)
     results: list[tuple[int, int, dict[str, Any]]] = []
-    interrupted = False
+    interrupted, abandoned = False, 0
     failure: BaseException | None = None
 
     t_run = time.perf_counter()
@@ -666,9 +691,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         task_id = bar.add_task(f"sweep {scenario_name}", total=total)
         try:
             if n_workers <= 1:
-                interrupted = _run_serial(tasks, results, bar, task_id)
+                interrupted, abandoned = _run_serial(tasks, results, bar, task_id)
             else:
-                interrupted = _run_pool(chunks, results, bar, task_id, workers=n_workers, console=console)
+                interrupted, abandoned = _run_pool(chunks, results, bar, task_id, workers=n_workers, console=console)
         except BaseException as exc:  # noqa: BLE001 - write what finished, then re-raise
             failure = exc
     run_s = time.perf_counter() - t_run
@@ -679,7 +704,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     for idx, _, r in results:
         by_point.setdefault(idx, []).append(r)
     param_cols = [n for n, _ in spec.params if n not in SPECIAL_NAMES]
-    summary = _summarise(points, rows, by_point)
+    summary = _summarise(points, by_point)
     csv_path, png_path, summary_path = out / "sweep.csv", out / "sweep.png", out / "sweep_summary.json"
     _write_csv(csv_path, rows, param_cols)
     wall = time.perf_counter() - t_start
@@ -688,12 +713,13 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         "scenario_name": scenario_name,
         "parameters": [{"name": n, "values": list(v)} for n, v in spec.params],
         "seeds": spec.seeds,
-        "base_seed": spec.base_seed,
+        "seed_base": spec.seed_base,
         "workers": n_workers,
         "total_runs": total,
         "finished_runs": len(rows),
         "error_runs": sum(1 for r in rows if r["error"]),
         "interrupted": interrupted or failure is not None,
+        "abandoned_runs": abandoned,
         "wall_s": wall,
         "run_s": run_s,
         "confidence": 0.95,
@@ -707,7 +733,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         raise failure
     if interrupted:
         console.print(
-            f"sweep interrupted: {len(rows)} of {total} missions finished; wrote {csv_path.name}, "
+            f"sweep interrupted: {len(rows)} of {total} missions finished"
+            + (f" ({abandoned} abandoned mid-run)" if abandoned else "")
+            + f"; wrote {csv_path.name}, "
             f"{summary_path.name}, {png_path.name} to {out}",
             style="yellow",
         )
@@ -720,34 +748,66 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         total=total,
         finished=len(rows),
         interrupted=interrupted,
+        abandoned=abandoned,
         wall_s=wall,
         run_s=run_s,
         param_names=[n for n, _ in spec.params],
     )
 
 
-def _run_serial(tasks: list[_Task], results: list, bar, task_id) -> bool:
+def _run_serial(tasks: list[_Task], results: list, bar, task_id) -> tuple[bool, int]:
+    """Run in this process; return (interrupted, missions abandoned mid-run)."""
     try:
         for p, scn, seed in tasks:
             results.append((p.index, seed, _run_one(p, scn, seed)))
             bar.advance(task_id)
     except KeyboardInterrupt:
-        return True  # the mission that was running is dropped
-    return False
+        return True, 1  # the mission that was running is dropped
+    return False, 0
 
 
-def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers: int, console) -> bool:
+def _submit(pool: ProcessPoolExecutor, chunk: list[_Task], *, workers: int) -> Future:
+    """Submit a chunk; while the pool may still start a worker, with SIGINT ignored.
+
+    A spawned worker inherits an ignored SIGINT through exec, so a Ctrl-C sent to the
+    process group while it is still importing cannot kill it (which would break the
+    pool); :func:`_worker_init` keeps it ignored. The parent misses a Ctrl-C only if
+    one lands in those few milliseconds.
+    """
+    starting = len(getattr(pool, "_processes", None) or {}) < workers
+    if not starting:
+        return pool.submit(_run_chunk, chunk)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return pool.submit(_run_chunk, chunk)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers: int, console) -> tuple[bool, int]:
+    """Run in a spawn pool; return (interrupted, missions abandoned mid-run)."""
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
     # Keep two chunks per worker in flight: one running, one queued, so no worker idles
     # while the parent collects, and a Ctrl-C has little queued work to cancel.
     window = 2 * workers
     pending = iter(chunks)
-    inflight: dict[Future, int] = {}
+    inflight: dict[Future, int] = {}  # submitted and not yet collected -> missions in it
+    lost = 0
     abandon = False
 
-    def harvest(f: Future) -> None:
-        rows = f.result()
+    def collect(f: Future, *, draining: bool) -> None:
+        nonlocal lost
+        if f not in inflight:
+            return
+        try:
+            rows = f.result()
+        except (CancelledError, BrokenProcessPool):
+            if not draining:
+                raise
+            lost += inflight.pop(f)
+            return
+        del inflight[f]
         results.extend(rows)
         bar.advance(task_id, len(rows))
 
@@ -755,36 +815,36 @@ def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers
         try:
             while True:
                 while len(inflight) < window and (chunk := next(pending, None)) is not None:
-                    inflight[pool.submit(_run_chunk, chunk)] = len(chunk)
+                    inflight[_submit(pool, chunk, workers=workers)] = len(chunk)
                 if not inflight:
-                    return False
+                    return False, 0
                 # A timeout so that Ctrl-C is seen promptly while waiting.
                 done, _ = wait(list(inflight), timeout=0.25, return_when=FIRST_COMPLETED)
                 for f in done:
-                    del inflight[f]
-                    harvest(f)
+                    collect(f, draining=False)
         except KeyboardInterrupt:
-            running = {f for f in inflight if not f.cancel()}
+            for f in list(inflight):
+                if f.cancel():
+                    del inflight[f]
             console.print(
-                f"interrupted: cancelled queued missions; finishing the {sum(inflight[f] for f in running)} "
+                f"interrupted: cancelled queued missions; finishing the {sum(inflight.values())} "
                 "already handed to workers (Ctrl-C again to abandon them)",
                 style="yellow",
             )
             try:
-                while running:
-                    done, running = wait(running, timeout=0.25, return_when=FIRST_COMPLETED)
+                while inflight:
+                    done, _ = wait(list(inflight), timeout=0.25, return_when=FIRST_COMPLETED)
                     for f in done:
-                        try:
-                            harvest(f)
-                        except (CancelledError, BrokenProcessPool):
-                            pass
+                        collect(f, draining=True)
             except KeyboardInterrupt:
                 abandon = True
-            return True
+                for f in [f for f in inflight if f.done()]:
+                    collect(f, draining=True)
+            return True, lost + sum(inflight.values())
     finally:
         if abandon:
             # Private, but the only handle on the workers; they are ours and mid-mission.
-            procs = list(getattr(pool, "_processes", {}).values())
+            procs = list((getattr(pool, "_processes", None) or {}).values())
             for proc in procs:
                 proc.terminate()
             for proc in procs:

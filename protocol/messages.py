@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, Strict
 
 __all__ = [
     "Vec2",
@@ -41,9 +41,15 @@ __all__ = [
     "Frame",
 ]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+# Strict scalars: a wrong type is refused, never coerced ("5" is not a step number).
+# A strict float still takes an int (msgpack may carry 0 for 0.0).
+Finite = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
-AgentId = Annotated[int, Field(ge=1, le=1_000_000)]
+AgentId = Annotated[int, Strict(), Field(ge=1, le=1_000_000)]
+Count = Annotated[int, Strict(), Field(ge=0, le=2**53)]
+Flag = Annotated[bool, Strict()]
+Text = Annotated[str, Strict()]
+Blob = Annotated[bytes, Strict(), Field(max_length=65_536)]
 
 
 class _Msg(BaseModel):
@@ -73,7 +79,7 @@ class Rx(_Msg):
     type: Literal["rx"] = "rx"
     t: Finite
     src: AgentId
-    data: bytes = Field(max_length=65_536)
+    data: Blob
 
 
 class Timer(_Msg):
@@ -81,14 +87,14 @@ class Timer(_Msg):
 
     type: Literal["timer"] = "timer"
     t: Finite
-    tag: str = Field(max_length=32)
+    tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
 class Shutdown(_Msg):
     """The run is over (or aborted); the agent should finish and exit."""
 
     type: Literal["shutdown"] = "shutdown"
-    reason: str = Field(max_length=200)
+    reason: Annotated[str, Strict(), Field(max_length=200)]
 
 
 Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown], Field(discriminator="type")]
@@ -97,7 +103,7 @@ Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown], Field(discriminator="t
 class Step(_Msg):
     """One batch of events for one agent; answered by exactly one :class:`Ack`."""
 
-    step: Annotated[int, Field(ge=0)]
+    step: Count
     agent: AgentId
     events: list[Event] = Field(min_length=1, max_length=10_000)
 
@@ -108,7 +114,7 @@ class Tx(_Msg):
 
     type: Literal["tx"] = "tx"
     dst: AgentId | None = None
-    data: bytes = Field(max_length=65_536)
+    data: Blob
 
 
 class Dive(_Msg):
@@ -124,7 +130,7 @@ class SetTimer(_Msg):
 
     type: Literal["set_timer"] = "set_timer"
     at: Finite
-    tag: str = Field(max_length=32)
+    tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
 class StopRecord(_Msg):
@@ -136,29 +142,29 @@ class StopRecord(_Msg):
     """
 
     type: Literal["stop"] = "stop"
-    k: Annotated[int, Field(ge=0)]
+    k: Count
     t: Finite
     x: Vec2
     waypoint: Vec2 | None = None
     drift: Vec2 | None = None
     u: Vec2 | None = None
     u_requested: Vec2 | None = None
-    clipped: bool = False
-    lost: bool = False
-    rejoined: bool = False
-    alone: bool = False
+    clipped: Flag = False
+    lost: Flag = False
+    rejoined: Flag = False
+    alone: Flag = False
 
 
 class EstimateRecord(_Msg):
     """The disturbance estimate (eqs. 4.6, 4.7) held by the agent during stop k."""
 
     type: Literal["estimate"] = "estimate"
-    k: Annotated[int, Field(ge=0)]
-    n: Annotated[int, Field(ge=0)]
+    k: Count
+    n: Count
     mu: Vec2
     sigma: tuple[Vec2, Vec2]
     gamma: Finite | None = None
-    replanned: bool = False
+    replanned: Flag = False
 
 
 class Finish(_Msg):
@@ -176,11 +182,11 @@ Action = Annotated[
 class Ack(_Msg):
     """The agent's one answer to step ``step``: everything the events caused."""
 
-    step: Annotated[int, Field(ge=0)]
+    step: Count
     agent: AgentId
     actions: list[Action] = Field(default_factory=list, max_length=10_000)
-    pid: int | None = None
-    rejected: Annotated[int, Field(ge=0)] = 0
+    pid: Annotated[int, Strict(), Field(ge=0)] | None = None
+    rejected: Count = 0
 
 
 class Progress(_Msg):
@@ -188,9 +194,9 @@ class Progress(_Msg):
 
     t: Finite
     t_end: Finite
-    stops: int
-    live: int
-    done: bool = False
+    stops: Count
+    live: Count
+    done: Flag = False
 
 
 # ---------------------------------------------------------------- radio frames
@@ -205,19 +211,19 @@ class WaypointFrame(_Msg):
     src: AgentId
     origin: AgentId
     basis: AgentId
-    round: Annotated[int, Field(ge=1)]
+    round: Annotated[int, Strict(), Field(ge=1, le=2**53)]
     w: Vec2
     arrival: Finite
-    final: bool = False
+    final: Flag = False
 
 
 class ReportEntry(_Msg):
     """Agent ``origin``'s mean disturbance over dive ``round`` (eq. 4.3)."""
 
     origin: AgentId
-    round: Annotated[int, Field(ge=1)]
+    round: Annotated[int, Strict(), Field(ge=1, le=2**53)]
     w_bar: Vec2
-    dt: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    dt: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
 
 
 class ReportFrame(_Msg):

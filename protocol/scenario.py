@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -198,20 +198,35 @@ class Scenario(_Model):
     estimation: Estimation = Estimation()
     agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
 
-    @model_validator(mode="after")
-    def _formation(self) -> "Scenario":
-        ids = [a.id for a in self.agents]
+    @field_validator("agents")
+    @classmethod
+    def _formation(cls, agents: list[AgentSpec]) -> list[AgentSpec]:
+        ids = [a.id for a in agents]
         dup = sorted({i for i in ids if ids.count(i) > 1})
         if dup:
             raise ValueError(f"agent ids must be unique; repeated: {dup}")
-        leaders = [a.id for a in self.agents if a.role == "leader"]
-        if len(self.agents) == 1 and not leaders:
-            leaders = [self.agents[0].id]
+        leaders = [a.id for a in agents if a.role == "leader"]
+        if len(agents) == 1 and not leaders:
+            leaders = [agents[0].id]
         if len(leaders) != 1:
             raise ValueError(f"exactly one agent must have role = 'leader'; found {leaders or 'none'}")
-        for a in self.agents:
+        for a in agents:
             if a.role == "follower" and a.offset is None and a.start is None:
                 raise ValueError(f"agent {a.id}: a follower needs offset (c_Lj) or start")
+        return agents
+
+    @model_validator(mode="after")
+    def _schedule(self) -> "Scenario":
+        m = self.mission
+        t_eps = m.epsilon / m.gamma
+        horizon = m.t_target - m.t0
+        if t_eps > horizon * (1 + 1e-9):
+            raise ValueError(
+                f"mission: t_eps = epsilon/gamma = {t_eps:g} s is longer than the mission "
+                f"(t_target - t0 = {horizon:g} s): no waypoint; lower epsilon or raise gamma"
+            )
+        if self.comms.hold >= t_eps:
+            raise ValueError(f"comms.hold ({self.comms.hold:g} s) must be shorter than t_eps = {t_eps:g} s")
         return self
 
     # -- derived quantities (no I/O) -------------------------------------------

@@ -17,9 +17,8 @@ from hypothesis import strategies as st
 
 from agents.schedule import waypoint_schedule
 from auvfleet.engine import run_inproc
-from protocol.scenario import parse_scenario
+from protocol.scenario import Clock, parse_scenario
 from world.clock import VehicleClock
-from protocol.scenario import Clock
 
 TOL = 1e-9
 PROPERTY = settings(max_examples=20, deadline=None, derandomize=True)
@@ -229,10 +228,22 @@ def test_perfect_clocks_lose_nobody_with_zero_hold() -> None:
 
 
 def test_accumulating_lag_loses_the_follower_once_it_exceeds_the_last_resend() -> None:
-    """No resync: lag k * 0.3 s. The leader (hold 1.5 s, re-send every 0.5 s) last sends at
-    +1.0 s, so rounds 1-3 (lag <= 0.9 s) are heard and round 4 (lag 1.2 s) is not.
-    With resync the lag stays 0.3 s and nothing is lost."""
+    """No resync: lag k * 0.3 s. The leader (hold 1.5 s, re-send every 0.5 s) sends at +0,
+    +0.5, +1.0 and a last time as it dives at +1.5 s, so stops 1-5 (lag <= 1.5 s) hear it and
+    stop 6 (lag 1.8 s) does not. With resync the lag stays 0.3 s and nothing is lost."""
     free = run_inproc(trio(tau2=0.3, hold=1.5, resync=False))
-    assert lost(free, 2) and lost(free, 2)[0] == 4
+    assert lost(free, 2) and lost(free, 2)[0] == 6
     synced = run_inproc(trio(tau2=0.3, hold=1.5, resync=True))
     assert not lost(synced, 2)
+
+
+def test_abandoning_the_schedule_is_not_arrived() -> None:
+    # tau = 10 s > t_eps = 8 s: the vehicle surfaces at 18 s, after stop 2's time (16 s)
+    # It surfaces after the next stop's time each dive, skips the stops it can no longer
+    # make (keeping the schedule's times) and is out of stops at t = 146 > t_target.
+    record = run_inproc(single(clock={"tau": 10.0}))
+    agent = record["agents"]["1"]
+    times = [s["t"] for s in agent["stops"]]
+    assert times[:3] == [0.0, 18.0, 34.0]  # stop 2 (16 s) skipped, aimed at stop 3 (24 s) + 10 s lag
+    assert agent["status"] == "incomplete"
+    assert record["complete"]  # the run itself ended normally

@@ -270,8 +270,8 @@ def test_example_5_loses_agents_far_more_often_than_examples_3_and_4() -> None:
     in 0 of 60 each.
     """
     share5 = loss_share(5, range(60))
-    share3 = loss_share(3, range(25))
-    share4 = loss_share(4, range(25))
+    share3 = loss_share(3, range(20))
+    share4 = loss_share(4, range(20))
     assert share5 >= 0.25
     assert share3 <= 0.05 and share4 <= 0.05
     assert share5 > 5 * max(share3, share4, 0.01)

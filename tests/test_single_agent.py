@@ -87,14 +87,15 @@ chol_off = st.floats(min_value=-1.0, max_value=1.0, allow_nan=False)
 
 @st.composite
 def missions(draw: st.DrawFn) -> dict[str, Any]:
-    """Open-ended missions: eps, gamma, N in 1..30, a fractional remainder, any target."""
+    """Open-ended missions: eps, gamma, t0, N in 1..30, a fractional remainder, any start and target."""
     eps = draw(st.floats(min_value=1.0, max_value=50.0))
     gamma = draw(st.floats(min_value=0.2, max_value=5.0))
     n = draw(st.integers(min_value=1, max_value=30))
     frac = draw(st.sampled_from([0.0, 0.25, 0.5, 0.9]))
+    t0 = draw(st.sampled_from([0.0, 37.5, -20.0]))  # t0 != 0: the general law of ERRATA 3
     t_eps = eps / gamma
     return {
-        "epsilon": eps, "gamma": gamma, "t_target": t_eps * (n + frac),
+        "epsilon": eps, "gamma": gamma, "t0": t0, "t_target": t0 + t_eps * (n + frac),
         "start": (draw(coord), draw(coord)), "target": (draw(coord), draw(coord)),
     }
 

@@ -223,6 +223,22 @@ def test_sweep_row_matches_a_direct_run(two_workers):
     }
 
 
+def test_summary_text(two_workers):
+    lines = two_workers.summary_text.splitlines()
+    p10, p20 = two_workers.points
+    assert lines[0].startswith(f"epsilon=10.0: {p10['any_lost']}/{SEEDS} runs lost an agent")
+    assert lines[1].startswith(f"epsilon=20.0: {p20['any_lost']}/{SEEDS} runs lost an agent")
+    assert lines[-1] == f"{2 * SEEDS} of {2 * SEEDS} missions; wrote {two_workers.csv_path.parent}"
+
+
+def test_seed_base_and_default_workers(tmp_path):
+    spec = SweepSpec(EXAMPLE5, params=[parse_set("epsilon=20")], seeds=2, seed_base=5, workers=None)
+    assert spec.worker_count() >= 1
+    result = run_sweep(SweepSpec(EXAMPLE5, params=[parse_set("epsilon=20")], seeds=2, seed_base=5, workers=1),
+                       out_dir=tmp_path, progress=False)
+    assert [r["seed"] for r in result.rows] == [5, 6]
+
+
 def test_sweep_loses_more_beyond_the_range_bound(two_workers):
     share = {p["params"]["mission.epsilon"]: p["share"] for p in two_workers.points}
     assert share[20.0] >= share[10.0]
@@ -291,22 +307,24 @@ def test_bad_specs_are_refused(spec, why, tmp_path, monkeypatch):
 
 
 def _interrupt_on_wait(monkeypatch, *, again: bool = False):
-    """Deliver SIGINT to this (main) thread from the pool loop's wait() once a chunk is done.
+    """Deliver SIGINT to this (main) thread in the pool loop's wait() once a chunk was collected.
 
     With ``again``, a second SIGINT comes two wait() calls later: the first call of the
     drain collects what is done, the second is interrupted while missions still run.
     """
     real_wait = sw.wait
-    state = {"calls": 0, "first": None}
+    state = {"calls": 0, "first": None, "harvested": False}
 
     def wait(fs, *args, **kwargs):
         state["calls"] += 1
-        if state["first"] is None and any(f.done() for f in fs):
+        if state["first"] is None and state["harvested"]:
             state["first"] = state["calls"]
             signal.raise_signal(signal.SIGINT)
         elif again and state["first"] is not None and state["calls"] == state["first"] + 2:
             signal.raise_signal(signal.SIGINT)
-        return real_wait(fs, *args, **kwargs)
+        done, not_done = real_wait(fs, *args, **kwargs)
+        state["harvested"] = state["harvested"] or bool(done)
+        return done, not_done
 
     monkeypatch.setattr(sw, "wait", wait)
     return state
@@ -331,6 +349,7 @@ def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers
     result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
     assert state["first"] is not None
     _check_partial(result, two_workers)
+    assert result.abandoned == 0
     # everything handed to the workers was finished: whole chunks only, more than was done at Ctrl-C
     assert result.finished % 4 == 0 and result.finished >= 8
 
@@ -339,6 +358,8 @@ def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_work
     _interrupt_on_wait(monkeypatch, again=True)
     result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
     _check_partial(result, two_workers)
+    assert result.abandoned > 0
+    assert json.loads(result.summary_path.read_text())["abandoned_runs"] == result.abandoned
 
 
 def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
@@ -353,5 +374,5 @@ def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
 
     monkeypatch.setattr(sw, "_run_one", run_one)
     result = run_sweep(_spec(1, seeds=200), out_dir=tmp_path, progress=False)
-    assert result.finished == 5  # the mission running at Ctrl-C is dropped, nothing else
+    assert result.finished == 5 and result.abandoned == 1  # the mission running at Ctrl-C is dropped
     _check_partial(result, one_worker)

@@ -107,7 +107,16 @@ class WorldCore:
         from agents.schedule import waypoint_schedule  # pure; shared with the agents
 
         self.schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
-        self.t_end = m.t_target + 2 * self.schedule.t_eps + scenario.comms.listen_window + scenario.comms.hold + 1.0
+        # the latest instant a run may reach: the mission, a margin, and the worst clock error
+        stops = self.schedule.last_stop + 1
+        clock_slack = max(
+            abs(a.clock.offset) + stops * (abs(a.clock.tau) + 4 * a.clock.tau_std)
+            + abs(a.clock.skew) / (1 - abs(a.clock.skew)) * (m.t_target - m.t0)
+            for a in scenario.agents
+        )
+        self.t_end = (
+            m.t_target + 2 * self.schedule.t_eps + scenario.comms.listen_window + scenario.comms.hold + 1.0 + clock_slack
+        )
         self.vehicles: dict[int, _Vehicle] = {}
         for spec in scenario.agents:
             start = np.asarray(scenario.start(spec.id), dtype=float)
