@@ -352,7 +352,9 @@ def sweep(
     except (ScenarioError, ValueError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(2) from None
-    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}")
+    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", highlight=False)
+    if getattr(result, "interrupted", False):
+        raise typer.Exit(130)
 
 
 @app.command()
