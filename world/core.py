@@ -158,6 +158,10 @@ class WorldCore:
         return self._finished
 
     @property
+    def started(self) -> bool:
+        return self._started
+
+    @property
     def ready(self) -> bool:
         """True when no ack is outstanding and there is a next batch to send."""
         return self._started and not self._waiting and not self._finished
@@ -198,20 +202,20 @@ class WorldCore:
         """Take an agent's ack (bytes from its ack key). Bad input is rejected and counted."""
         v = self.vehicles.get(agent_id)
         if v is None:
-            self._reject(f"ack on the key of unknown agent {agent_id}", source=agent_id)
+            self.reject_input(f"ack on the key of unknown agent {agent_id}", source=agent_id)
             return
         try:
             ack = decode_ack(data)
         except DecodeError as exc:
-            self._reject(f"agent {agent_id}: {exc}", source=agent_id)
+            self.reject_input(f"agent {agent_id}: {exc}", source=agent_id)
             return
         if ack.agent != agent_id:
-            self._reject(f"ack says agent {ack.agent} but came on the key of agent {agent_id}", source=agent_id)
+            self.reject_input(f"ack says agent {ack.agent} but came on the key of agent {agent_id}", source=agent_id)
             return
         if agent_id not in self._waiting or ack.step != v.outstanding:
             if v.acked is not None and ack.step == v.step_seq - 1 and agent_id not in self._waiting:
                 return  # duplicate of an ack already taken (we re-sent the step)
-            self._reject(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})", source=agent_id)
+            self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})", source=agent_id)
             return
         v.acked = ack
         if ack.pid is not None:
@@ -316,7 +320,8 @@ class WorldCore:
         heapq.heappush(self._queue, (t, prio, self._seq, kind, agent, payload))
         self._seq += 1
 
-    def _reject(self, why: str, *, source: int | None) -> None:
+    def reject_input(self, why: str, *, source: int | None) -> None:
+        """Count and remember an input refused by a shell or the core (recorded in rejected_inputs)."""
         self.rejected_world += 1
         if len(self.rejections) < 1000:
             self.rejections.append({"t": self.t, "source": source, "why": why})
@@ -394,7 +399,7 @@ class WorldCore:
 
     def _dive(self, v: _Vehicle, u: np.ndarray, until: float) -> None:
         if not v.surfaced or v.departing:
-            self._reject(f"agent {v.id}: dive while not surfaced", source=v.id)
+            self.reject_input(f"agent {v.id}: dive while not surfaced", source=v.id)
             return
         t = self.t
         v.dives += 1

@@ -101,7 +101,7 @@ def run_world(
             try:
                 agent_id = keys.agent_id_from_key(item.key)
             except ValueError:
-                core._reject(f"message on unexpected key {item.key!r}", source=None)
+                core.reject_input(f"message on unexpected key {item.key!r}", source=None)
                 return
             if item.tag == "agent":
                 if item.kind == "put":
@@ -110,11 +110,11 @@ def run_world(
                         log.warning("agent %d is not in the scenario; ignored", agent_id)
                 elif agent_id in expected:
                     alive.discard(agent_id)
-                    if core._started:
+                    if core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id)
                 return
-            if item.tag == "ack" and core._started:
+            if item.tag == "ack" and core.started:
                 core.on_ack(agent_id, item.payload)
 
         # ---- readiness handshake
