@@ -130,8 +130,11 @@ def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
         time.sleep(0.05)
     info = json.loads(run_json.read_text())
     fleet = info["fleet"]
-    # let the mission start (world publishes progress once it runs)
-    time.sleep(1.5)
+    # fuzz only once the mission runs (before that the world ignores acks)
+    log = tmp_path / "world.log"
+    while not (log.exists() and "mission starts" in log.read_text()):
+        assert time.monotonic() < deadline, "mission did not start"
+        time.sleep(0.05)
     rng = random.Random(1234)
     sent = 0
     with Bus(make_config(mode="client", connect=[info["endpoint"]])) as bus:
