@@ -1,0 +1,487 @@
+"""Grid formations of 5, 25 and 100 agents: cost per stop, memory, start-up and radio frames.
+
+Every size flies the same mission: a near-square grid
+(:func:`agents.formation.grid_formation`, spacing 40 m, leader at the origin) with
+radio range 60 m, so grid neighbours including diagonals (56.6 m) are linked; the
+leader goes from (0, 0) at t0 = 0 to (500, 0) at t_target = 80 with epsilon = 10,
+gamma = 2.5 (t_eps = 4 s, N = 20 waypoints: 21 rounds of stops, k = 0..20),
+u_max = 20, and a normal-per-dive current of mean (-1, 1) and covariance 0.25 I.
+
+For each size it measures
+
+* over Zenoh (:func:`auvfleet.launcher.launch` in a fresh child interpreter, which
+  hosts the router; one process per agent plus the world): start-up (record
+  ``startup_s``), the mission's wall time per round (``mission_s / 21``), the peak
+  of the summed VmRSS of the world and agent processes (pids from the launcher's
+  run.json, sampled every 0.2 s) with the world's and the largest agent's own
+  peaks, and the launcher's peak apart. Afterwards it checks that none of the
+  run's processes is left;
+* in process (:func:`auvfleet.engine.run_inproc` in a fresh child interpreter,
+  warmed on a 2-agent run first), for each dissemination -- broadcast (flooding),
+  tree-bfs and tree-mst: wall time per round, the radio frames sent per round
+  (``radio.frames_tx / 21``; the same over Zenoh for the same seed) and the
+  child's peak RSS (VmHWM; ``resource.getrusage``'s ru_maxrss would include the
+  parent's high-water mark, which Linux carries over fork/exec).
+
+It prints a table and the growth of the per-round cost from one size to the next
+divided by the growth in agents: <= 1 means no worse than linear. Targets (from the
+issue): 100 agent processes complete the 20-stop mission on this machine, and the
+per-stop cost grows no worse than linearly.
+
+Run from the repository root::
+
+    .venv/bin/python -m bench.bench_fleet                          # 5, 25, 100; zenoh and in-process
+    .venv/bin/python -m bench.bench_fleet --sizes 5,25 --transport inproc
+    .venv/bin/python -m bench.bench_fleet --zenoh-dissemination broadcast,tree-mst
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from agents.formation import grid_formation
+from bench.bench_run import leftover_processes, load_average
+from protocol.scenario import DISSEMINATIONS, Scenario, load_scenario, parse_scenario
+
+__all__ = [
+    "grid_scenario_dict",
+    "grid_scenario",
+    "to_toml",
+    "write_scenario",
+    "RssSampler",
+    "measure_zenoh",
+    "measure_inproc",
+    "growth_ratios",
+    "main",
+]
+
+ROOT = Path(__file__).resolve().parents[1]
+SPACING_M = 40.0
+RADIO_RANGE_M = 60.0
+SAMPLE_EVERY_S = 0.2
+
+
+class BenchFleetError(RuntimeError):
+    """A benchmark step could not be measured (not: a target was missed)."""
+
+
+# ---------------------------------------------------------------- the scenario
+def grid_scenario_dict(n: int, *, dissemination: str, seed: int = 0) -> dict[str, Any]:
+    """The benchmark mission for ``n`` agents as a plain dict (TOML-shaped)."""
+    positions = grid_formation(n, spacing=SPACING_M)
+    agents: list[dict[str, Any]] = [{"id": 1, "role": "leader"}]
+    agents += [
+        {"id": k + 1, "role": "follower", "offset": [float(positions[k, 0]), float(positions[k, 1])]}
+        for k in range(1, n)
+    ]
+    return {
+        "name": f"grid{n}-{dissemination}",
+        "description": f"bench_fleet: {n} agents on a {SPACING_M:g} m grid, radio range {RADIO_RANGE_M:g} m",
+        "seed": seed,
+        "strategy": "h1",
+        "dissemination": dissemination,
+        "mission": {
+            "t0": 0.0, "t_target": 80.0, "epsilon": 10.0, "gamma": 2.5, "u_max": 20.0,
+            "start": [0.0, 0.0], "target": [500.0, 0.0],
+        },
+        "current": {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]},
+        "radio": {"range": RADIO_RANGE_M},
+        "agents": agents,
+    }
+
+
+def grid_scenario(n: int, *, dissemination: str, seed: int = 0) -> Scenario:
+    """:func:`grid_scenario_dict`, validated."""
+    return parse_scenario(grid_scenario_dict(n, dissemination=dissemination, seed=seed), source=f"grid{n}")
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else json.dumps(key)
+
+
+def _toml_value(value: Any, *, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"{where}: TOML has no {value!r} here")
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # JSON string escapes are valid TOML basic strings
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where=f"{where}[{i}]") for i, v in enumerate(value)) + "]"
+    raise TypeError(f"{where}: cannot write a {type(value).__name__} as TOML")
+
+
+def _is_table_array(value: Any) -> bool:
+    return isinstance(value, (list, tuple)) and bool(value) and all(isinstance(v, Mapping) for v in value)
+
+
+def to_toml(data: Mapping[str, Any], *, _prefix: str = "") -> str:
+    """Write a dict of scalars, arrays, tables and arrays of tables as TOML (no nulls)."""
+    lines: list[str] = []
+    for key, value in data.items():
+        if not isinstance(value, Mapping) and not _is_table_array(value):
+            lines.append(f"{_toml_key(key)} = {_toml_value(value, where=_prefix + key)}")
+    for key, value in data.items():
+        name = _prefix + _toml_key(key)
+        if isinstance(value, Mapping):
+            lines += ["", f"[{name}]", to_toml(value, _prefix=name + ".").rstrip("\n")]
+        elif _is_table_array(value):
+            for item in value:
+                lines += ["", f"[[{name}]]", to_toml(item, _prefix=name + ".").rstrip("\n")]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def write_scenario(data: Mapping[str, Any], path: Path) -> Scenario:
+    """Write ``data`` as a TOML scenario file and check that it reads back the same."""
+    path.write_text(to_toml(data), encoding="utf-8")
+    expected = parse_scenario(dict(data), source=str(path))
+    loaded = load_scenario(path)
+    if loaded != expected:
+        raise BenchFleetError(f"{path}: the TOML written does not read back as the scenario given")
+    return loaded
+
+
+# ---------------------------------------------------------------- memory
+def _vmrss_kb(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return None  # gone, or a zombie (no VmRSS line)
+
+
+class RssSampler(threading.Thread):
+    """Samples the summed VmRSS of a run's processes every ``period`` s; keeps the peak.
+
+    The pids come from ``run_json`` (the launcher writes it right after spawning);
+    the sampler waits for it. ``host`` is sampled apart (this process: the router).
+    """
+
+    def __init__(self, run_json: Path, *, period: float = SAMPLE_EVERY_S, host: int | None = None) -> None:
+        super().__init__(name="rss-sampler", daemon=True)
+        self.run_json, self.period, self.host = run_json, period, host
+        self.stop = threading.Event()
+        self.peak_kb = 0
+        self.peak_procs = 0
+        self.host_peak_kb = 0
+        self.samples = 0
+        self.pids: dict[str, int] = {}
+        self.each_peak_kb: dict[str, int] = {}  # name (world, agent-N) -> its own peak
+
+    def _read_pids(self) -> dict[str, int]:
+        while not self.stop.is_set():
+            try:
+                pids = json.loads(self.run_json.read_text(encoding="utf-8"))["pids"]
+                return {str(name): int(pid) for name, pid in pids.items()}
+            except (OSError, ValueError, KeyError):
+                self.stop.wait(0.02)  # not there yet, or half written
+        return {}
+
+    def run(self) -> None:
+        self.pids = self._read_pids()
+        while not self.stop.is_set():
+            sizes = {name: kb for name, pid in self.pids.items() if (kb := _vmrss_kb(pid)) is not None}
+            for name, kb in sizes.items():
+                self.each_peak_kb[name] = max(kb, self.each_peak_kb.get(name, 0))
+            if sum(sizes.values()) > self.peak_kb:
+                self.peak_kb, self.peak_procs = sum(sizes.values()), len(sizes)
+            if self.host is not None:
+                self.host_peak_kb = max(self.host_peak_kb, _vmrss_kb(self.host) or 0)
+            self.samples += 1
+            self.stop.wait(self.period)
+
+
+# ---------------------------------------------------------------- the runs
+def _rounds(record: Mapping[str, Any]) -> int:
+    """Rounds of stops, k = 0..N (plus the final approach's arrival when t_f > 0)."""
+    sch = record["schedule"]
+    return int(sch["n_waypoints"]) + 1 + (1 if sch["t_f"] > 0 else 0)
+
+
+def _tail(path: Path, lines: int = 8) -> str:
+    try:
+        return "\n".join(path.read_text(encoding="utf-8", errors="replace").splitlines()[-lines:])
+    except OSError:
+        return f"({path} missing)"
+
+
+def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) -> dict[str, Any]:
+    """Run this module with ``--role`` in a fresh interpreter; return the JSON it prints last."""
+    cmd = [sys.executable, "-m", "bench.bench_fleet", "--role", role, "--sizes", str(n),
+           "--dissemination", dissemination, *extra]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    if proc.returncode != 0 or not proc.stdout.strip():
+        raise BenchFleetError(f"{' '.join(cmd)} exited with code {proc.returncode}:\n{proc.stderr[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def measure_zenoh(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float) -> dict[str, Any]:
+    """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
+
+    The launcher (and the router it hosts) runs in the child, so its peak RSS is
+    this run's alone. Once the child is gone, the run's processes are looked for
+    again: none may be left.
+    """
+    fig = _child("zenoh", n, dissemination=dissemination,
+                 extra=["--work-dir", str(work_dir), "--startup-timeout", f"{startup_timeout:g}"])  # fmt: skip
+    run_info = json.loads((Path(fig["run_dir"]) / "run.json").read_text(encoding="utf-8"))
+    fig["leftover_pids"] = sorted(
+        set(fig["leftover_pids"]) | set(leftover_processes(run_info["pids"].values(), marker=run_info["fleet"]))
+    )
+    return fig
+
+
+def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float) -> None:
+    from auvfleet.launcher import LaunchOptions, launch
+
+    toml_path = work_dir / f"grid{n}-{dissemination}.toml"
+    scenario = write_scenario(grid_scenario_dict(n, dissemination=dissemination), toml_path)
+    run_dir = work_dir / f"zenoh-{n}-{dissemination}"
+    sampler = RssSampler(run_dir / "run.json", host=os.getpid())
+    sampler.start()
+    t0 = time.perf_counter()
+    try:
+        record = launch(
+            scenario, LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout),
+            say=lambda _text: None,
+        )
+    finally:
+        sampler.stop.set()
+        sampler.join()
+    wall = time.perf_counter() - t0
+    run_info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
+    left = leftover_processes(run_info["pids"].values(), marker=run_info["fleet"])
+    rounds = _rounds(record)
+    complete = bool(record.get("complete"))
+    fig: dict[str, Any] = {
+        "n": n, "dissemination": dissemination, "complete": complete, "aborted": record.get("aborted"),
+        "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
+        "mission_s": record.get("mission_s"), "rounds": rounds,
+        "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
+        "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
+        "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
+        "host_rss_peak_mb": sampler.host_peak_kb / 1024, "rss_samples": sampler.samples,
+        "world_rss_peak_mb": sampler.each_peak_kb.get("world", 0) / 1024,
+        "agent_rss_peak_mb": max((kb for name, kb in sampler.each_peak_kb.items() if name != "world"), default=0) / 1024,
+        "leftover_pids": left,
+    }
+    if not complete:
+        fig["world_log_tail"] = _tail(run_dir / "world.log")
+    print(json.dumps(fig))
+
+
+def measure_inproc(n: int, *, dissemination: str) -> dict[str, Any]:
+    """The grid mission with run_inproc in a fresh child interpreter (for a clean peak RSS)."""
+    fig = _child("inproc", n, dissemination=dissemination)
+    if not fig["complete"]:
+        raise BenchFleetError(f"the in-process run of {n} agents ({dissemination}) did not complete")
+    return fig
+
+
+def _inproc_child(n: int, *, dissemination: str) -> None:
+    from auvfleet.engine import run_inproc
+
+    run_inproc(grid_scenario(2, dissemination=dissemination))  # first-call costs out of the timing
+    record = run_inproc(grid_scenario(n, dissemination=dissemination))
+    rounds = _rounds(record)
+    print(json.dumps({
+        "n": n, "dissemination": dissemination, "complete": bool(record["complete"]),
+        "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record["wall_s"] * 1e3 / rounds,
+        "leader_stops": len(record["agents"]["1"]["stops"]),
+        "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
+        "rss_peak_mb": _vmhwm_kb() / 1024,
+        # ru_maxrss also counts the parent's high-water mark, which Linux carries over
+        # fork/exec (the launcher above grows large): shown for reference only.
+        "ru_maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,  # Linux: kB
+    }))
+
+
+def _vmhwm_kb() -> int:
+    """This process's peak RSS since exec (VmHWM of its own address space)."""
+    with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    raise BenchFleetError("/proc/self/status has no VmHWM line")
+
+
+def growth_ratios(per_stop: Mapping[int, float]) -> list[tuple[int, int, float]]:
+    """(a, b, (c_b / c_a) / (b / a)) for consecutive sizes a < b: <= 1 is no worse than linear."""
+    sizes = sorted(per_stop)
+    return [(a, b, (per_stop[b] / per_stop[a]) / (b / a)) for a, b in zip(sizes, sizes[1:])]
+
+
+# ---------------------------------------------------------------- report
+def _f(value: Any, spec: str, width: int) -> str:
+    return f"{'-':>{width}s}" if value is None else f"{value:{width}{spec}}"
+
+
+def _print_report(
+    zenoh: dict[tuple[int, str], dict[str, Any]], inproc: dict[tuple[int, str], dict[str, Any]],
+    *, sizes: Sequence[int], zenoh_diss: Sequence[str], load: str,
+) -> bool:
+    print(
+        f"grid formations, spacing {SPACING_M:g} m, radio range {RADIO_RANGE_M:g} m, 20 waypoints = 21 rounds; "
+        f"{os.cpu_count()} CPUs, load average {load} (after: {load_average()})"
+    )
+    if zenoh:
+        print("\nover Zenoh (one process per agent + world; router in the launcher):")
+        print(f"  {'agents':>6s} {'dissem.':>9s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
+              f"{'ms/stop':>8s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
+              f"{'MB/proc':>7s} {'world MB':>8s} {'max agent MB':>12s} {'launcher MB':>11s} {'left':>4s}")  # fmt: skip
+        for (n, d), z in sorted(zenoh.items()):
+            ip = inproc.get((n, d))
+            ratio = z["stop_ms"] / ip["stop_ms"] if ip and z["stop_ms"] else None
+            per_proc = z["rss_peak_mb"] / z["rss_procs"] if z["rss_procs"] else None
+            print(
+                f"  {n:6d} {d:>9s} {str(z['complete']):>8s} {_f(z['startup_s'], '.2f', 10)} "
+                f"{_f(z['mission_s'], '.2f', 9)} {_f(z['stop_ms'], '.1f', 8)} "
+                f"{_f(ip['stop_ms'] if ip else None, '.1f', 14)} {_f(ratio, '.2f', 12)} "
+                f"{z['rss_peak_mb']:9.0f} ({z['rss_procs']:3d}) {_f(per_proc, '.1f', 7)} "
+                f"{z['world_rss_peak_mb']:8.0f} {z['agent_rss_peak_mb']:12.0f} {z['host_rss_peak_mb']:11.0f} {len(z['leftover_pids']):4d}"
+            )
+    if inproc:
+        diss = sorted({d for _, d in inproc}, key=DISSEMINATIONS.index)
+        print("\nin process (run_inproc in a fresh interpreter; frames are the same over Zenoh):")
+        head = "".join(f" {d + ' ms/stop':>18s} {'frames/stop':>11s} {'RSS MB':>6s}" for d in diss)
+        print(f"  {'agents':>6s}{head}")
+        for n in sizes:
+            row = ""
+            for d in diss:
+                ip = inproc.get((n, d)) or {}
+                row += (
+                    f" {_f(ip.get('stop_ms'), '.2f', 18)} {_f(ip.get('frames_per_stop'), '.1f', 11)}"
+                    f" {_f(ip.get('rss_peak_mb'), '.0f', 6)}"
+                )
+            print(f"  {n:6d}{row}")
+    print("\ngrowth of the per-stop cost, (c_b / c_a) / (b / a); <= 1 is no worse than linear:")
+    linear_ok = True
+    if len(sizes) < 2:
+        print("  (needs two sizes or more)")
+    for label, table, keys in (
+        [("zenoh " + d, zenoh, [(n, d) for n in sizes]) for d in zenoh_diss]
+        + [("in-process " + d, inproc, [(n, d) for n in sizes]) for d in DISSEMINATIONS]
+    ):
+        per_stop = {n: table[(n, d)]["stop_ms"] for (n, d) in keys if (n, d) in table and table[(n, d)]["stop_ms"]}
+        if len(per_stop) < 2:
+            continue
+        ratios = growth_ratios(per_stop)
+        print(f"  {label:24s} " + "   ".join(f"{b}/{a}: {r:6.2f}" for a, b, r in ratios))
+        if label.startswith("zenoh"):
+            linear_ok &= all(r <= 1.0 for _, _, r in ratios)
+    print("\ntargets:" if zenoh else "\ntargets: need --transport zenoh or both")
+    ok = True
+    big = max(sizes)
+    for d in zenoh_diss:
+        z = zenoh.get((big, d))
+        if z is None:
+            continue
+        done = z["complete"] and z["processes"] == big + 1
+        ok &= done
+        print(f"  {big} agent processes complete the 20-stop mission ({d}): "
+              f"{'holds' if done else 'MISSED'} ({z['processes']} processes, complete={z['complete']}, "
+              f"aborted={z['aborted']})")  # fmt: skip
+    if zenoh:
+        print(f"  per-stop cost over Zenoh grows no worse than linearly: {'holds' if linear_ok else 'MISSED'}")
+        ok &= linear_ok
+        left = sorted({p for z in zenoh.values() for p in z["leftover_pids"]})
+        print(f"  every process gone after each run: {'yes' if not left else f'NO, still alive: {left}'}")
+    for z in zenoh.values():
+        if not z["complete"]:
+            print(f"\nrun of {z['n']} agents ({z['dissemination']}) incomplete: {z['aborted']}\n"
+                  f"  logs kept in {z['run_dir']}; world.log ends:\n{z['world_log_tail']}")  # fmt: skip
+    return ok
+
+
+def main(
+    *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
+    keep: bool, as_json: bool, strict: bool,
+) -> int:
+    load = load_average()
+    work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
+    zenoh: dict[tuple[int, str], dict[str, Any]] = {}
+    inproc: dict[tuple[int, str], dict[str, Any]] = {}
+    for n in sizes:
+        if transport in ("zenoh", "both"):
+            for d in zenoh_diss:
+                print(f"[{time.strftime('%H:%M:%S')}] zenoh: {n} agents, {d} (load {load_average()})",
+                      file=sys.stderr, flush=True)  # fmt: skip
+                zenoh[(n, d)] = measure_zenoh(n, dissemination=d, work_dir=work_dir, startup_timeout=startup_timeout)
+        if transport in ("inproc", "both"):
+            for d in DISSEMINATIONS:
+                print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {d}", file=sys.stderr, flush=True)
+                inproc[(n, d)] = measure_inproc(n, dissemination=d)
+    if as_json:
+        ok = True
+        print(json.dumps({
+            "sizes": list(sizes), "load": load, "cpus": os.cpu_count(),
+            "zenoh": [v for _, v in sorted(zenoh.items())], "inproc": [v for _, v in sorted(inproc.items())],
+        }))
+    else:
+        ok = _print_report(zenoh, inproc, sizes=sizes, zenoh_diss=zenoh_diss if zenoh else (), load=load)
+    failed = any(not z["complete"] for z in zenoh.values())
+    if keep or failed:
+        print(f"\nrun directories kept in {work_dir}", file=sys.stderr)
+    else:
+        shutil.rmtree(work_dir, ignore_errors=True)
+    return 1 if strict and not ok else 0
+
+
+def _csv(kind: type, text: str) -> list[Any]:
+    return [kind(part) for part in text.split(",") if part.strip()]
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="5,25,100", help="agent counts, comma-separated")
+    ap.add_argument("--transport", choices=["zenoh", "inproc", "both"], default="both")
+    ap.add_argument("--zenoh-dissemination", default="broadcast",
+                    help=f"disseminations to run over Zenoh, comma-separated ({', '.join(DISSEMINATIONS)})")
+    ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
+    ap.add_argument("--keep", action="store_true", help="keep the run directories")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--role", choices=["bench", "inproc", "zenoh"], default="bench", help=argparse.SUPPRESS)
+    ap.add_argument("--work-dir", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--dissemination", choices=DISSEMINATIONS, default="broadcast", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    sizes = _csv(int, args.sizes)
+    if args.role == "inproc":
+        _inproc_child(sizes[0], dissemination=args.dissemination)
+        sys.exit(0)
+    if args.role == "zenoh":
+        _zenoh_child(sizes[0], dissemination=args.dissemination, work_dir=args.work_dir,
+                     startup_timeout=args.startup_timeout)  # fmt: skip
+        sys.exit(0)
+    diss = _csv(str, args.zenoh_dissemination)
+    bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes if n < 1]
+    if bad:
+        ap.error(f"not a dissemination or agent count: {', '.join(bad)}")
+    try:
+        sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
+                      keep=args.keep, as_json=args.json, strict=args.strict))
+    except BenchFleetError as exc:
+        sys.exit(f"bench_fleet: {exc}")
