@@ -136,6 +136,8 @@ class AgentCore:
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
+        self._report_outbox: list[ReportEntry] = []  # reports to transmit at the end of the step
+        self._estimate_changed = False
 
     # ------------------------------------------------------------------ wire API
     def on_step_bytes(self, data: bytes) -> bytes | None:
@@ -173,6 +175,15 @@ class AgentCore:
                 continue
             self.t = getattr(event, "t", self.t)
             actions.extend(handler(self, event))
+        # Everything a step makes the agent report goes out as one frame (all its events
+        # share one instant, at which the vehicle is surfaced): flooding then costs
+        # O(M x hops) frames per round instead of one frame per report heard.
+        if self._report_outbox:
+            actions.extend(self._send_reports(self._report_outbox))
+            self._report_outbox = []
+        if self._estimate_changed:
+            actions.append(self._estimate_record())
+            self._estimate_changed = False
         return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
 
     def _reject(self, why: str) -> None:
@@ -206,9 +217,9 @@ class AgentCore:
         self.rejoined_at_stop = False
         actions: list = []
         if self.cfg.is_leader:
-            actions += self._ingest([entry])
+            self._ingest([entry])
         else:
-            actions += self._send_reports(self.my_reports)
+            self._queue_reports(self.my_reports)
         actions += self._at_stop()
         return actions
 
@@ -222,8 +233,9 @@ class AgentCore:
             if plan is None:
                 self.log.append(f"no stop of the schedule left at t={self.t:.3f}: mission time is over")
                 return self._finish("stopped")
-            actions = self._adopt(plan)
-            return [self._estimate_record(), *actions] if plan.replanned else actions
+            if plan.replanned:
+                self._estimate_changed = True
+            return self._adopt(plan)
         self.mode = Mode.LISTENING
         if self.cfg.listen_window <= 0:
             return self._on_window_closed()
@@ -282,14 +294,21 @@ class AgentCore:
 
     def _on_report(self, frame: ReportFrame) -> list:
         if self.cfg.is_leader:
-            return self._ingest(frame.entries)
+            self._ingest(frame.entries)
+            return []
         fresh = [
             e for e in frame.entries
             if e.origin != self.cfg.agent_id and ("report", e.origin, e.round, self.k) not in self.relayed
         ]
         for e in fresh:
             self.relayed.add(("report", e.origin, e.round, self.k))
-        return self._send_reports(fresh) if fresh else []
+        self._queue_reports(fresh)
+        return []
+
+    def _queue_reports(self, entries: list[ReportEntry]) -> None:
+        """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
+        queued = {(e.origin, e.round) for e in self._report_outbox}
+        self._report_outbox.extend(e for e in entries if (e.origin, e.round) not in queued)
 
     def _send_reports(self, entries: list[ReportEntry]) -> list:
         if not entries:
@@ -299,15 +318,17 @@ class AgentCore:
             return [Tx(dst=self.cfg.parent, data=data)] if self.cfg.parent is not None else []
         return [Tx(dst=None, data=data)]
 
-    def _ingest(self, entries: list[ReportEntry]) -> list:
-        """Fold new reports into the leader's estimate, each (origin, round) once (section 4.3)."""
-        fresh = [e for e in entries if (e.origin, e.round) not in self.ingested]
-        if not fresh:
-            return []
-        for e in fresh:
+    def _ingest(self, entries: list[ReportEntry]) -> None:
+        """Fold new reports into the leader's estimate, each (origin, round) once (section 4.3).
+
+        The estimate record goes out once, at the end of the step.
+        """
+        for e in entries:
+            if (e.origin, e.round) in self.ingested:
+                continue
             self.ingested.add((e.origin, e.round))
             self.estimate.update(np.asarray(e.w_bar))
-        return [self._estimate_record()]
+            self._estimate_changed = True
 
     def _estimate_record(self) -> EstimateRecord:
         est = self.estimate

@@ -16,7 +16,7 @@ from auvfleet.engine import run_inproc
 from protocol.codec import decode_frame
 from protocol.scenario import Radio, load_scenario, parse_scenario
 from world.record import comparable
-from world.relay import Relay
+from world.relay import Geometry, Relay
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TOL = 1e-9
@@ -178,10 +178,14 @@ def test_thesis_formation_tree_is_figure_5_5() -> None:
 # --- the relay (section 3.1.2): range, surfaced, counters -------------------------------------
 
 
+def _tx(relay: Relay, *, everyone, positions, surfaced, live, **kw: Any) -> Any:
+    return relay.transmit(geometry=Geometry.build(everyone, positions, surfaced, live), **kw)
+
+
 def test_relay_range_and_surfaced_gate() -> None:
     relay = Relay(Radio(range=10.0), seed=0)
     pos = {1: np.array([0.0, 0.0]), 2: np.array([6.0, 8.0]), 3: np.array([6.0, 8.1]), 4: np.array([1.0, 0.0])}
-    out = relay.transmit(
+    out = _tx(relay,
         t=3.0, src=1, dst=None, data=b"x" * 7, everyone=[1, 2, 3, 4], positions=pos,
         surfaced={1, 2, 3}, live={1, 2, 3, 4},
     )
@@ -190,14 +194,14 @@ def test_relay_range_and_surfaced_gate() -> None:
     assert (c.frames_tx, c.bytes_tx, c.attempts) == (1, 7, 3)
     assert (c.dropped_range, c.dropped_submerged, c.in_flight) == (1, 1, 1)
     # a submerged sender reaches nobody; a unicast is one attempt
-    assert relay.transmit(t=4.0, src=4, dst=1, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
-                          surfaced={1, 2, 3}, live={1, 2, 3, 4}) == []
-    assert relay.transmit(t=4.0, src=1, dst=3, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
-                          surfaced={1, 2, 3}, live={1, 2, 3}) == []
+    assert _tx(relay, t=4.0, src=4, dst=1, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
+                  surfaced={1, 2, 3}, live={1, 2, 3, 4}) == []
+    assert _tx(relay, t=4.0, src=1, dst=3, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
+                  surfaced={1, 2, 3}, live={1, 2, 3}) == []
     assert (c.attempts, c.dropped_submerged, c.dropped_range) == (5, 2, 2)
     # a dead receiver (liveliness gone) is counted apart
-    assert relay.transmit(t=4.0, src=1, dst=4, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
-                          surfaced={1, 2, 3, 4}, live={1, 2, 3}) == []
+    assert _tx(relay, t=4.0, src=1, dst=4, data=b"y", everyone=[1, 2, 3, 4], positions=pos,
+                  surfaced={1, 2, 3, 4}, live={1, 2, 3}) == []
     assert (c.attempts, c.dropped_dead) == (6, 1)
     relay.delivered(7)
     assert (c.frames_rx, c.bytes_rx, c.in_flight) == (1, 7, 0)

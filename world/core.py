@@ -30,7 +30,7 @@ from protocol.scenario import Scenario
 
 from .clock import VehicleClock
 from .currents import current_velocity
-from .relay import Relay
+from .relay import Geometry, Relay
 from .rng import keyed_rng
 
 __all__ = ["WorldCore", "Outgoing", "WorldError"]
@@ -354,8 +354,12 @@ class WorldCore:
     def _apply_batch(self) -> None:
         t = self.t
         everyone = self.ids
-        positions = {i: self.vehicles[i].x for i in everyone}
-        surfaced = {i for i in everyone if self.vehicles[i].surfaced}
+        geometry = Geometry.build(
+            everyone,
+            {i: self.vehicles[i].x for i in everyone},
+            {i for i in everyone if self.vehicles[i].surfaced},
+            self.live,
+        )
         for i in sorted(everyone):
             v = self.vehicles[i]
             ack, v.acked = v.acked, None
@@ -368,10 +372,10 @@ class WorldCore:
                 if kind == "tx":
                     if v.status == "dead":
                         continue
-                    for j, when in self.relay.transmit(
-                        t=t, src=i, dst=a.dst, data=a.data, everyone=everyone,
-                        positions=positions, surfaced=surfaced, live=self.live,
-                    ):
+                    if a.dst is not None and a.dst not in self.vehicles:
+                        self.reject_input(f"agent {i}: frame to unknown agent {a.dst}", source=i)
+                        continue
+                    for j, when in self.relay.transmit(t=t, src=i, dst=a.dst, data=a.data, geometry=geometry):
                         self._push(when, _PRIO_RADIO, "deliver", j, (i, a.data))
                 elif kind == "dive":
                     self._dive(v, np.asarray(a.u, dtype=float), a.until)

@@ -21,7 +21,7 @@ from protocol.scenario import Radio
 
 from .rng import keyed_rng
 
-__all__ = ["RadioCounters", "Relay"]
+__all__ = ["RadioCounters", "Relay", "Geometry"]
 
 
 @dataclass
@@ -49,6 +49,28 @@ class RadioCounters:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class Geometry:
+    """Who is where at one instant: agent ids, positions, surfaced and live masks (aligned)."""
+
+    ids: np.ndarray  # (M,) int
+    index: Mapping[int, int]
+    positions: np.ndarray  # (M, 2)
+    surfaced: np.ndarray  # (M,) bool
+    live: np.ndarray  # (M,) bool
+
+    @classmethod
+    def build(cls, ids: Iterable[int], positions: Mapping[int, np.ndarray], surfaced: set[int], live: set[int]) -> "Geometry":
+        ids_list = list(ids)
+        return cls(
+            ids=np.asarray(ids_list, dtype=np.int64),
+            index={i: n for n, i in enumerate(ids_list)},
+            positions=np.asarray([positions[i] for i in ids_list], dtype=float).reshape(-1, 2),
+            surfaced=np.asarray([i in surfaced for i in ids_list], dtype=bool),
+            live=np.asarray([i in live for i in ids_list], dtype=bool),
+        )
+
+
 class Relay:
     def __init__(self, radio: Radio, *, seed: int) -> None:
         self.radio = radio
@@ -60,50 +82,57 @@ class Relay:
     def in_range(self, a: np.ndarray, b: np.ndarray) -> bool:
         return math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= self.radio.range
 
-    def transmit(
-        self,
-        *,
-        t: float,
-        src: int,
-        dst: int | None,
-        data: bytes,
-        everyone: Iterable[int],
-        positions: Mapping[int, np.ndarray],
-        surfaced: set[int],
-        live: set[int],
-    ) -> list[tuple[int, float]]:
-        """Decide who hears a frame; return (receiver, true delivery time) pairs."""
+    def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
+        """Decide who hears a frame; return (receiver, true delivery time) pairs.
+
+        Vectorised over the candidate receivers: one frame costs O(M) array work.
+        """
         c = self.counters
+        g = geometry
         n = len(data)
         c.frames_tx += 1
         c.bytes_tx += n
         idx = self._tx_index.get(src, 0)
         self._tx_index[src] = idx + 1
-        candidates = [j for j in everyone if j != src] if dst is None else [dst]
-        c.attempts += len(candidates)
-        too_long = self.radio.max_frame_bytes and n > self.radio.max_frame_bytes
+        s = g.index[src]
+        if dst is None:
+            cand = np.ones(len(g.ids), dtype=bool)
+            cand[s] = False
+        else:
+            cand = np.zeros(len(g.ids), dtype=bool)
+            cand[g.index[dst]] = True
+        c.attempts += int(cand.sum())
         last = self._last_tx.get(src)
         too_soon = self.radio.min_interval > 0 and last is not None and t - last < self.radio.min_interval
         if not too_soon:
             self._last_tx[src] = t
+        dead = cand & ~g.live
+        c.dropped_dead += int(dead.sum())
+        rest = cand & g.live
+        if self.radio.max_frame_bytes and n > self.radio.max_frame_bytes:
+            c.dropped_length += int(rest.sum())
+            return []
+        if too_soon:
+            c.dropped_rate += int(rest.sum())
+            return []
+        if not g.surfaced[s]:
+            c.dropped_submerged += int(rest.sum())
+            return []
+        submerged = rest & ~g.surfaced
+        c.dropped_submerged += int(submerged.sum())
+        rest &= g.surfaced
+        d = g.positions - g.positions[s]
+        near = np.hypot(d[:, 0], d[:, 1]) <= self.radio.range
+        c.dropped_range += int((rest & ~near).sum())
+        rest &= near
         latency = self.radio.latency + (8.0 * n / self.radio.bitrate if self.radio.bitrate > 0 else 0.0)
         out: list[tuple[int, float]] = []
-        for j in candidates:
-            if j not in live:
-                c.dropped_dead += 1
-            elif too_long:
-                c.dropped_length += 1
-            elif too_soon:
-                c.dropped_rate += 1
-            elif src not in surfaced or j not in surfaced:
-                c.dropped_submerged += 1
-            elif not self.in_range(positions[src], positions[j]):
-                c.dropped_range += 1
-            elif self.radio.loss > 0 and keyed_rng(self.seed, "loss", src, idx, j).random() < self.radio.loss:
+        for j in g.ids[rest].tolist():
+            if self.radio.loss > 0 and keyed_rng(self.seed, "loss", src, idx, j).random() < self.radio.loss:
                 c.dropped_loss += 1
-            else:
-                c.in_flight += 1
-                out.append((j, t + latency))
+                continue
+            c.in_flight += 1
+            out.append((j, t + latency))
         return out
 
     def delivered(self, n_bytes: int) -> None:
