@@ -14,7 +14,26 @@ from protocol.scenario import Scenario, ScenarioError
 
 from .schedule import Schedule, waypoint_schedule
 
-__all__ = ["AgentConfig", "dissemination_tree"]
+__all__ = ["AgentConfig", "dissemination_tree", "hop_depths"]
+
+
+def hop_depths(scenario: Scenario) -> dict[int, int]:
+    """Hops from the leader in the nominal formation graph at the radio range (BFS).
+
+    Agents the leader cannot reach get depth M (farther than anyone reachable).
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    from .formation import range_adjacency
+
+    ids = scenario.ids
+    if len(ids) == 1:
+        return {ids[0]: 0}
+    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
+    hops = shortest_path(csr_matrix(adj.astype(float)), unweighted=True, indices=ids.index(scenario.leader_id))
+    return {i: (int(h) if np.isfinite(h) else len(ids)) for i, h in zip(ids, hops)}
 
 
 def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
@@ -55,6 +74,7 @@ class AgentConfig:
     on_lost: str
     parent: int | None = None
     children: tuple[int, ...] = ()
+    depth: dict[int, int] = field(default_factory=dict)  # hops from the leader (nominal graph)
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
@@ -103,6 +123,7 @@ class AgentConfig:
             on_lost=scenario.on_lost_for(agent_id),
             parent=parent,
             children=children,
+            depth=hop_depths(scenario),
             adaptive=scenario.estimation.adaptive,
             confidence_k=scenario.estimation.confidence_k,
             min_reports=scenario.estimation.min_reports,

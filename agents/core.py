@@ -32,7 +32,7 @@ from typing import Callable
 
 import numpy as np
 
-from protocol.codec import DecodeError, decode_frame, decode_step, encode
+from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
 from protocol.messages import (
     Ack,
     Dive,
@@ -242,6 +242,13 @@ class AgentCore:
         return [SetTimer(at=self.t + self.cfg.listen_window, tag="window")]
 
     def _on_rx(self, ev: Rx) -> list:
+        cfg = self.cfg
+        if not cfg.is_leader and not cfg.uses_tree and peek_frame_kind(ev.data) == "report":
+            # Reports are flooded towards the leader: only agents nearer the leader (in
+            # hops of the nominal graph) than the sender repeat them. A report from an
+            # agent as near or nearer is of no use here and is not even decoded.
+            if cfg.depth.get(ev.src, 0) <= cfg.depth.get(cfg.agent_id, 0):
+                return []
         try:
             frame = decode_frame(ev.data)
         except DecodeError as exc:

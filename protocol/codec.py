@@ -16,7 +16,7 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 from .messages import Ack, Frame, Progress, Step
 
-__all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress"]
+__all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress", "peek_frame_kind"]
 
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
 
@@ -75,3 +75,25 @@ def decode_frame(data: bytes) -> Any:
 
 def decode_progress(data: bytes) -> Progress:
     return _validate(_PROGRESS, _unpack(data), "progress")
+
+
+def peek_frame_kind(data: bytes) -> str | None:
+    """The ``kind`` of a radio frame, read without decoding the rest (None if not found).
+
+    Lets an agent skip frames it has no use for (a report flowing away from the
+    leader) without paying for the full validation. Anything it does use is still
+    fully decoded with :func:`decode_frame`.
+    """
+    try:
+        unpacker = msgpack.Unpacker(raw=False, max_buffer_size=MAX_MESSAGE_BYTES)
+        unpacker.feed(bytes(data))
+        n = unpacker.read_map_header()
+        for _ in range(min(n, 8)):
+            key = unpacker.unpack()
+            if key == "kind":
+                value = unpacker.unpack()
+                return value if isinstance(value, str) else None
+            unpacker.skip()
+    except Exception:
+        return None
+    return None

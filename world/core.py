@@ -471,22 +471,26 @@ class WorldCore:
             "agent": v.id,
         }
 
+    def _up_positions(self) -> tuple[list[int], np.ndarray]:
+        """Surfaced, live vehicles and their positions (for links in range)."""
+        up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
+        return up, np.asarray([self.vehicles[i].x for i in up], dtype=float).reshape(-1, 2)
+
     def _neighbors(self, i: int) -> list[int]:
-        vi = self.vehicles[i]
-        return [
-            j for j in self.ids
-            if j != i and self.vehicles[j].surfaced and self.vehicles[j].status != "dead"
-            and self.relay.in_range(vi.x, self.vehicles[j].x)
-        ]
+        """Agents surfaced and in range of agent i now (vectorised: O(M) per stop record)."""
+        up, pos = self._up_positions()
+        xi = self.vehicles[i].x
+        d = np.hypot(pos[:, 0] - xi[0], pos[:, 1] - xi[1])
+        return [j for j, dj in zip(up, d.tolist()) if j != i and dj <= self.scn.radio.range]
 
     def _snapshot_connectivity(self) -> None:
         if len(self.ids) < 2:
             return
-        up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
-        edges = [
-            [i, j] for a, i in enumerate(up) for j in up[a + 1:]
-            if self.relay.in_range(self.vehicles[i].x, self.vehicles[j].x)
-        ]
+        up, pos = self._up_positions()
+        diff = pos[:, None, :] - pos[None, :, :]
+        near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
+        a_idx, b_idx = np.nonzero(np.triu(near, k=1))
+        edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
         self.connectivity.append({
             "t": float(self.t),
             "surfaced": up,
