@@ -14,7 +14,27 @@ from protocol.scenario import Scenario, ScenarioError
 
 from .schedule import Schedule, waypoint_schedule
 
-__all__ = ["AgentConfig", "dissemination_tree", "hop_depths"]
+__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children"]
+
+
+def report_children(scenario: Scenario, agent_id: int, *, tree: dict[int, int | None] | None) -> tuple[int, ...]:
+    """The agents whose reports agent_id waits for before relaying its own (one frame per round).
+
+    Along a tree: its children. Flooded: its neighbours in the nominal graph that are one
+    hop farther from the leader.
+    """
+    if tree is not None:
+        return tuple(sorted(j for j, p in tree.items() if p == agent_id))
+    from .formation import range_adjacency
+
+    ids = scenario.ids
+    if len(ids) == 1:
+        return ()
+    depth = hop_depths(scenario)
+    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
+    me = ids.index(agent_id)
+    return tuple(sorted(j for n, j in enumerate(ids) if adj[me, n] and depth[j] == depth[agent_id] + 1))
 
 
 def hop_depths(scenario: Scenario) -> dict[int, int]:
@@ -75,6 +95,7 @@ class AgentConfig:
     parent: int | None = None
     children: tuple[int, ...] = ()
     depth: dict[int, int] = field(default_factory=dict)  # hops from the leader (nominal graph)
+    report_children: tuple[int, ...] = ()  # whose reports to wait for before relaying
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
@@ -99,6 +120,7 @@ class AgentConfig:
         schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
         parent: int | None = None
         children: tuple[int, ...] = ()
+        parents: dict[int, int | None] | None = None
         if dissemination.startswith("tree") and len(scenario.agents) > 1:
             parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
             parent = parents[agent_id]
@@ -124,6 +146,7 @@ class AgentConfig:
             parent=parent,
             children=children,
             depth=hop_depths(scenario),
+            report_children=report_children(scenario, agent_id, tree=parents),
             adaptive=scenario.estimation.adaptive,
             confidence_k=scenario.estimation.confidence_k,
             min_reports=scenario.estimation.min_reports,

@@ -136,7 +136,9 @@ class AgentCore:
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
-        self._report_outbox: list[ReportEntry] = []  # reports to transmit at the end of the step
+        self._report_outbox: list[ReportEntry] = []  # reports to transmit (see handle)
+        self._awaiting: set[int] = set()  # report children not yet heard from at this stop
+        self._reports_flushed = True
         self._estimate_changed = False
 
     # ------------------------------------------------------------------ wire API
@@ -175,12 +177,14 @@ class AgentCore:
                 continue
             self.t = getattr(event, "t", self.t)
             actions.extend(handler(self, event))
-        # Everything a step makes the agent report goes out as one frame (all its events
-        # share one instant, at which the vehicle is surfaced): flooding then costs
-        # O(M x hops) frames per round instead of one frame per report heard.
-        if self._report_outbox:
+        # Reports go out as one frame per stop: once the reports of the agents it waits
+        # for (its report children) are in, or at the end of the instant if some never
+        # come; anything heard after that is relayed at once. So a round costs about one
+        # report frame per agent, however deep the formation.
+        if self._report_outbox and (self._reports_flushed or not self._awaiting):
             actions.extend(self._send_reports(self._report_outbox))
             self._report_outbox = []
+            self._reports_flushed = True
         if self._estimate_changed:
             actions.append(self._estimate_record())
             self._estimate_changed = False
@@ -220,6 +224,10 @@ class AgentCore:
             self._ingest([entry])
         else:
             self._queue_reports(self.my_reports)
+            self._awaiting = set(self.cfg.report_children)
+            self._reports_flushed = False
+            if self._awaiting:
+                actions.append(SetTimer(at=self.t, tag="flush"))  # end of this instant
         actions += self._at_stop()
         return actions
 
@@ -310,6 +318,7 @@ class AgentCore:
         for e in fresh:
             self.relayed.add(("report", e.origin, e.round, self.k))
         self._queue_reports(fresh)
+        self._awaiting.difference_update(e.origin for e in frame.entries if e.round == self.k)
         return []
 
     def _queue_reports(self, entries: list[ReportEntry]) -> None:
@@ -349,6 +358,10 @@ class AgentCore:
         )
 
     def _on_timer(self, ev: Timer) -> list:
+        if ev.tag == "flush":
+            # the instant's radio is quiet: children still missing will not report now
+            self._awaiting.clear()
+            return []  # handle() sends the outbox
         if ev.tag == "window":
             return self._on_window_closed() if self.mode is Mode.LISTENING else []
         if self.mode is not Mode.HOLDING:
@@ -366,6 +379,12 @@ class AgentCore:
             return list(self.plan.frames) + self._dive()
         self._reject(f"unknown timer tag {ev.tag!r}")
         return []
+
+    def _on_flush_timer(self, ev: Timer) -> list:
+        if ev.tag != "flush":
+            self._reject(f"timer {ev.tag!r} in mode {self.mode.value}")
+            return []
+        return self._on_timer(ev)
 
     def _on_window_closed(self) -> list:
         """No waypoint when the window closed: lost for this round (section 5.2.2)."""
@@ -555,6 +574,8 @@ TRANSITIONS: dict[tuple[Mode, str], Handler] = {
     (Mode.STOPPED, "rx"): AgentCore._ignore,
     (Mode.LISTENING, "timer"): AgentCore._on_timer,
     (Mode.HOLDING, "timer"): AgentCore._on_timer,
+    (Mode.DIVING, "timer"): AgentCore._on_flush_timer,  # end-of-instant timers outlive the dive
+    (Mode.ARRIVED, "timer"): AgentCore._on_flush_timer,
     **{(m, "shutdown"): AgentCore._on_shutdown for m in Mode},
 }
 

@@ -12,7 +12,9 @@ transport.
 
 Within one instant, a vehicle that commands a dive is still surfaced until the
 instant is over: frames sent at that instant (zero latency) still reach it. Timers
-fire after all radio traffic of their instant. A dive cancels the vehicle's timers.
+fire after all radio traffic of their instant. A dive cancels the vehicle's timers,
+except an end-of-instant timer (set for "now"), which fires once the instant's radio
+is quiet while the vehicle is still at the surface.
 """
 
 from __future__ import annotations
@@ -295,8 +297,10 @@ class WorldCore:
                     events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
             elif kind == "timer":
                 epoch, tag = payload
-                if v.status == "dead" or epoch != v.timer_epoch or not v.surfaced or v.departing:
+                if v.status == "dead" or not v.surfaced:
                     continue
+                if epoch is not None and (epoch != v.timer_epoch or v.departing):
+                    continue  # cancelled by a dive
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
@@ -380,8 +384,13 @@ class WorldCore:
                 elif kind == "dive":
                     self._dive(v, np.asarray(a.u, dtype=float), a.until)
                 elif kind == "set_timer":
-                    if v.surfaced and not v.departing:
-                        when = max(v.clock.true_at(a.at), t)
+                    when = max(v.clock.true_at(a.at), t)
+                    if v.surfaced and when <= t:
+                        # an end-of-instant timer: fires once the radio of this instant is
+                        # quiet, even if the vehicle dives at this instant (it is surfaced
+                        # until the instant is over)
+                        self._push(t, _PRIO_TIMER, "timer", i, (None, a.tag))
+                    elif v.surfaced and not v.departing:
                         self._push(when, _PRIO_TIMER, "timer", i, (v.timer_epoch, a.tag))
                 elif kind == "stop":
                     self._record_stop(v, a)
