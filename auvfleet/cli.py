@@ -24,7 +24,7 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Formations of AUVs that fix position and talk only while surfaced (thesis as Zenoh processes).",
 )
-console = Console(stderr=True)
+console = Console(stderr=True, width=None if sys.stderr.isatty() else 160)
 out = Console(width=None if sys.stdout.isatty() else 160)
 
 
