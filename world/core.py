@@ -131,6 +131,8 @@ class WorldCore:
                 v.theta = scenario.vehicle.heading if scenario.vehicle.heading is not None else math.atan2(d[1], d[0])
             self.vehicles[spec.id] = v
         self.ids = sorted(self.vehicles)
+        self._currents = {i: scenario.current_for(i) for i in self.ids}
+        self._up_cache: tuple[list[int], np.ndarray] | None = None  # surfaced vehicles, this instant
         self.relay = Relay(scenario.radio, seed=self.seed)
         self._queue: list[tuple[float, int, int, str, int, Any]] = []
         self._seq = 0
@@ -234,6 +236,7 @@ class WorldCore:
             return
         prev = v.status
         v.status = "dead"
+        self._up_cache = None
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if agent_id in self._waiting:
             self._waiting.discard(agent_id)
@@ -340,6 +343,7 @@ class WorldCore:
 
     def _surface(self, v: _Vehicle) -> Fix:
         assert v.dive_x1 is not None
+        self._up_cache = None
         v.x = v.dive_x1.copy()
         v.surfaced = True
         v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
@@ -350,6 +354,7 @@ class WorldCore:
 
     def _end_instant(self) -> None:
         """Dives commanded during the instant now take effect."""
+        self._up_cache = None
         for v in self.vehicles.values():
             if v.departing:
                 v.departing = False
@@ -417,7 +422,7 @@ class WorldCore:
         t = self.t
         v.dives += 1
         duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives)
-        w = current_velocity(self.scn.current_for(v.id), seed=self.seed, agent_id=v.id, dive=v.dives)
+        w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
         v.max_u = max(v.max_u, float(np.hypot(*u)))
         veh = self.scn.vehicle
         if veh.model == "unicycle":
@@ -481,9 +486,11 @@ class WorldCore:
         }
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
-        """Surfaced, live vehicles and their positions (for links in range)."""
-        up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
-        return up, np.asarray([self.vehicles[i].x for i in up], dtype=float).reshape(-1, 2)
+        """Surfaced, live vehicles and their positions (for links in range), cached per change."""
+        if self._up_cache is None:
+            up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
+            self._up_cache = (up, np.asarray([self.vehicles[i].x for i in up], dtype=float).reshape(-1, 2))
+        return self._up_cache
 
     def _neighbors(self, i: int) -> list[int]:
         """Agents surfaced and in range of agent i now (vectorised: O(M) per stop record)."""
