@@ -6,6 +6,7 @@ spanning tree of the nominal formation graph (DESIGN.md, "One stop", step 3).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,9 @@ from .schedule import Schedule, waypoint_schedule
 __all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children"]
 
 
-def report_children(scenario: Scenario, agent_id: int, *, tree: dict[int, int | None] | None) -> tuple[int, ...]:
+def report_children(
+    scenario: Scenario, agent_id: int, *, tree: dict[int, int | None] | None, depth: dict[int, int] | None = None
+) -> tuple[int, ...]:
     """The agents whose reports agent_id waits for before relaying its own (one frame per round).
 
     Along a tree: its children. Flooded: its neighbours in the nominal graph that are one
@@ -30,11 +33,13 @@ def report_children(scenario: Scenario, agent_id: int, *, tree: dict[int, int | 
     ids = scenario.ids
     if len(ids) == 1:
         return ()
-    depth = hop_depths(scenario)
+    depth = depth if depth is not None else hop_depths(scenario)
     positions = np.array([scenario.offset(i) for i in ids], dtype=float)
-    adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
     me = ids.index(agent_id)
-    return tuple(sorted(j for n, j in enumerate(ids) if adj[me, n] and depth[j] == depth[agent_id] + 1))
+    d = positions - positions[me]
+    near = np.hypot(d[:, 0], d[:, 1]) <= min(scenario.radio.range, 1e12)
+    adj = {me: near}
+    return tuple(sorted(j for n, j in enumerate(ids) if n != me and adj[me][n] and depth[j] == depth[agent_id] + 1))
 
 
 def hop_depths(scenario: Scenario) -> dict[int, int]:
@@ -73,6 +78,29 @@ def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
         raise ScenarioError(f"{scenario.name}: dissemination tree-{kind}: {exc}") from None
 
 
+_SHARED: "OrderedDict[tuple[int, str], tuple[Scenario, dict]]" = OrderedDict()
+
+
+def _formation_facts(scenario: Scenario, dissemination: str) -> dict:
+    """Tree and hop depths of the nominal formation: the same for every agent of a run.
+
+    Memoised for the last few scenarios, so building M agents in one process (the
+    in-process engine) costs these graph computations once, not M times.
+    """
+    key = (id(scenario), dissemination)
+    hit = _SHARED.get(key)
+    if hit is not None and hit[0] is scenario:
+        return hit[1]
+    parents = None
+    if dissemination.startswith("tree") and len(scenario.agents) > 1:
+        parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
+    facts = {"parents": parents, "depth": hop_depths(scenario)}
+    _SHARED[key] = (scenario, facts)
+    while len(_SHARED) > 8:
+        _SHARED.popitem(last=False)
+    return facts
+
+
 @dataclass(frozen=True)
 class AgentConfig:
     agent_id: int
@@ -96,6 +124,7 @@ class AgentConfig:
     children: tuple[int, ...] = ()
     depth: dict[int, int] = field(default_factory=dict)  # hops from the leader (nominal graph)
     report_children: tuple[int, ...] = ()  # whose reports to wait for before relaying
+    tree_parent: dict[int, int | None] = field(default_factory=dict)  # the whole tree (trees only)
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
@@ -120,9 +149,9 @@ class AgentConfig:
         schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
         parent: int | None = None
         children: tuple[int, ...] = ()
-        parents: dict[int, int | None] | None = None
-        if dissemination.startswith("tree") and len(scenario.agents) > 1:
-            parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
+        facts = _formation_facts(scenario, dissemination)
+        parents: dict[int, int | None] | None = facts["parents"]
+        if parents is not None:
             parent = parents[agent_id]
             children = tuple(sorted(j for j, p in parents.items() if p == agent_id))
         return cls(
@@ -145,8 +174,9 @@ class AgentConfig:
             on_lost=scenario.on_lost_for(agent_id),
             parent=parent,
             children=children,
-            depth=hop_depths(scenario),
-            report_children=report_children(scenario, agent_id, tree=parents),
+            depth=facts["depth"],
+            report_children=report_children(scenario, agent_id, tree=parents, depth=facts["depth"]),
+            tree_parent=dict(parents or {}),
             adaptive=scenario.estimation.adaptive,
             confidence_k=scenario.estimation.confidence_k,
             min_reports=scenario.estimation.min_reports,

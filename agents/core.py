@@ -137,6 +137,7 @@ class AgentCore:
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
         self._report_outbox: list[ReportEntry] = []  # reports to transmit (see handle)
+        self._carried_outbox: list[bytes] = []  # children's report frames to forward (tree)
         self._awaiting: set[int] = set()  # report children not yet heard from at this stop
         self._reports_flushed = True
         self._estimate_changed = False
@@ -181,9 +182,10 @@ class AgentCore:
         # for (its report children) are in, or at the end of the instant if some never
         # come; anything heard after that is relayed at once. So a round costs about one
         # report frame per agent, however deep the formation.
-        if self._report_outbox and (self._reports_flushed or not self._awaiting):
-            actions.extend(self._send_reports(self._report_outbox))
+        if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
+            actions.extend(self._send_reports(self._report_outbox, self._carried_outbox))
             self._report_outbox = []
+            self._carried_outbox = []
             self._reports_flushed = True
         if self._estimate_changed:
             actions.append(self._estimate_record())
@@ -266,7 +268,7 @@ class AgentCore:
             self._reject(f"frame says src {frame.src} but came from agent {ev.src}")
             return []
         if frame.kind == "report":
-            return self._on_report(frame)
+            return self._on_report(frame, ev.data)
         return self._on_waypoint(frame)
 
     def _on_waypoint(self, frame: WaypointFrame) -> list:
@@ -307,9 +309,14 @@ class AgentCore:
         # flooding: repeat the leader's waypoint once (round, origin), eq. 3.14
         return (Tx(dst=None, data=encode(frame.model_copy(update={"src": me}))),)
 
-    def _on_report(self, frame: ReportFrame) -> list:
+    def _on_report(self, frame: ReportFrame, raw: bytes = b"") -> list:
         if self.cfg.is_leader:
-            self._ingest(frame.entries)
+            self._ingest(self._unpack_carried(frame))
+            return []
+        if self.cfg.uses_tree:
+            # forward the child's frame unopened (decoded once, by the leader)
+            self._carried_outbox.append(raw)
+            self._awaiting.discard(frame.src)
             return []
         fresh = [
             e for e in frame.entries
@@ -321,15 +328,37 @@ class AgentCore:
         self._awaiting.difference_update(e.origin for e in frame.entries if e.round == self.k)
         return []
 
+    def _unpack_carried(self, frame: ReportFrame, depth: int = 0) -> list[ReportEntry]:
+        """All entries of a report frame and of the frames it carries (the leader's side).
+
+        A carried frame must come from a child of the frame's sender in the tree; anything
+        else is rejected (and counted), not folded into the estimate.
+        """
+        entries = list(frame.entries)
+        if depth > len(self.cfg.ids):
+            self._reject(f"report frames nested deeper than the formation (from {frame.src})")
+            return entries
+        for blob in frame.carried:
+            try:
+                inner = decode_frame(blob)
+            except DecodeError as exc:
+                self._reject(f"carried frame from {frame.src}: {exc}")
+                continue
+            if inner.kind != "report" or self.cfg.tree_parent.get(inner.src) != frame.src:
+                self._reject(f"frame carried by {frame.src} is not a report of one of its children")
+                continue
+            entries.extend(self._unpack_carried(inner, depth + 1))
+        return entries
+
     def _queue_reports(self, entries: list[ReportEntry]) -> None:
         """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
         queued = {(e.origin, e.round) for e in self._report_outbox}
         self._report_outbox.extend(e for e in entries if (e.origin, e.round) not in queued)
 
-    def _send_reports(self, entries: list[ReportEntry]) -> list:
-        if not entries:
+    def _send_reports(self, entries: list[ReportEntry], carried: list[bytes] | None = None) -> list:
+        if not entries and not carried:
             return []
-        data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries))
+        data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries, carried=carried or []))
         if self.cfg.uses_tree:
             return [Tx(dst=self.cfg.parent, data=data)] if self.cfg.parent is not None else []
         return [Tx(dst=None, data=data)]

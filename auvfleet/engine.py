@@ -51,6 +51,7 @@ def run_inproc(
     world = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc")
     agents = build_agents(scenario, strategy=strategy, dissemination=dissemination)
     pending = dict(kill or {})
+    t_mission = time.perf_counter()
     out = world.start()
     while True:
         for i, data in out:
@@ -76,7 +77,9 @@ def run_inproc(
             on_progress(world.progress())
     for i, data in world.shutdown_steps():
         agents[i].on_step_bytes(data)
+    mission_s = time.perf_counter() - t_mission
     record = world.record()
     record["wall_s"] = time.perf_counter() - t_wall
+    record["mission_s"] = mission_s
     record["agent_logs"] = {str(i): a.log[-50:] for i, a in agents.items() if a.log}
     return record

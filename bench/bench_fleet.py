@@ -309,7 +309,7 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
     rounds = _rounds(record)
     print(json.dumps({
         "n": n, "dissemination": dissemination, "complete": bool(record["complete"]),
-        "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record["wall_s"] * 1e3 / rounds,
+        "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record.get("mission_s", record["wall_s"]) * 1e3 / rounds,
         "leader_stops": len(record["agents"]["1"]["stops"]),
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": _vmhwm_kb() / 1024,

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, Strict
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 __all__ = [
     "Vec2",
@@ -49,7 +49,7 @@ AgentId = Annotated[int, Strict(), Field(ge=1, le=1_000_000)]
 Count = Annotated[int, Strict(), Field(ge=0, le=2**53)]
 Flag = Annotated[bool, Strict()]
 Text = Annotated[str, Strict()]
-Blob = Annotated[bytes, Strict(), Field(max_length=65_536)]
+Blob = Annotated[bytes, Strict(), Field(max_length=1_048_576)]
 
 
 class _Msg(BaseModel):
@@ -227,11 +227,23 @@ class ReportEntry(_Msg):
 
 
 class ReportFrame(_Msg):
-    """Disturbance reports travelling towards the leader (section 4.3)."""
+    """Disturbance reports travelling towards the leader (section 4.3).
+
+    Along a tree, a parent forwards its children's report frames unopened in
+    ``carried`` (encoded ``ReportFrame`` bytes), so each report is decoded once, by
+    the leader, however deep the tree. Flooded reports travel as ``entries``.
+    """
 
     kind: Literal["report"] = "report"
     src: AgentId
-    entries: list[ReportEntry] = Field(min_length=1, max_length=4096)
+    entries: list[ReportEntry] = Field(default_factory=list, max_length=4096)
+    carried: list[Blob] = Field(default_factory=list, max_length=4096)
+
+    @model_validator(mode="after")
+    def _not_empty(self) -> "ReportFrame":
+        if not self.entries and not self.carried:
+            raise ValueError("a report frame carries at least one entry or frame")
+        return self
 
 
 Frame = Annotated[Union[WaypointFrame, ReportFrame], Field(discriminator="kind")]

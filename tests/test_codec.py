@@ -181,7 +181,7 @@ BAD: list[Any] = [
     pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": [{"origin": 1, "round": 1, "w_bar": [0.0, 0.0], "dt": 0.0}]}), id="report-dt-0"),
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [{"type": "stop", "k": -1, "t": 0.0, "x": [0.0, 0.0]}]}), id="stop-negative-k"),
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [], "rejected": -1}), id="negative-rejected"),
-    pytest.param(decode_step, packed({"step": 0, "agent": 1, "events": [{"type": "rx", "t": 0.0, "src": 2, "data": b"x" * 65_537}]}), id="rx-data-too-long"),
+    pytest.param(decode_step, packed({"step": 0, "agent": 1, "events": [{"type": "rx", "t": 0.0, "src": 2, "data": b"x" * (1_048_576 + 1)}]}), id="rx-data-too-long"),
     # the wrong decoder for the message
     pytest.param(decode_frame, GOOD_STEP, id="step-as-frame"),
     pytest.param(decode_step, GOOD_WP, id="frame-as-step"),

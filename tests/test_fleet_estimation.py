@@ -121,3 +121,25 @@ def test_adaptive_gamma_replans_and_is_recorded():
     assert len(on["agents"]["1"]["stops"]) < len(off["agents"]["1"]["stops"])
     assert on["agents"]["1"]["stops"][-1]["t"] == pytest.approx(140.0)
     assert on["agents"]["1"]["status"] == "arrived"
+
+
+def test_tree_parents_carry_child_frames_and_the_leader_checks_their_origin():
+    scn = load_scenario(EXAMPLES / "example3.toml")
+    core = AgentCore(AgentConfig.from_scenario(scn, 1, dissemination="tree-bfs"))
+    core.handle(Step(step=0, agent=1, events=[Start(t=0.0, x=(0.0, 0.0))]))
+    e = lambda o: ReportEntry(origin=o, round=1, w_bar=(0.5, 0.5), dt=4.0)  # noqa: E731
+    child_of_2 = encode(ReportFrame(src=4, entries=[e(4)]))
+    not_child_of_2 = encode(ReportFrame(src=5, entries=[e(5)]))  # 5 hangs under 3
+    frame = encode(ReportFrame(src=2, entries=[e(2)], carried=[child_of_2, not_child_of_2, b"\x00junk"]))
+    before = core.rejected
+    core.handle(Step(step=1, agent=1, events=[Rx(t=0.0, src=2, data=frame)]))
+    assert core.ingested == {(2, 1), (4, 1)}
+    assert core.rejected == before + 2
+
+
+def test_tree_reports_cost_one_frame_per_follower_per_round():
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml"), dissemination="tree-bfs")
+    n = rec["schedule"]["n_waypoints"]
+    assert rec["estimate"]["n_reports"] == 5 * n
+    # 4 waypoint frames (one per tree edge) and 4 report frames (one per follower) per round
+    assert rec["radio"]["frames_tx"] == 8 * n
