@@ -28,8 +28,6 @@ def report_children(
     """
     if tree is not None:
         return tuple(sorted(j for j, p in tree.items() if p == agent_id))
-    from .formation import range_adjacency
-
     ids = scenario.ids
     if len(ids) == 1:
         return ()
@@ -37,9 +35,8 @@ def report_children(
     positions = np.array([scenario.offset(i) for i in ids], dtype=float)
     me = ids.index(agent_id)
     d = positions - positions[me]
-    near = np.hypot(d[:, 0], d[:, 1]) <= min(scenario.radio.range, 1e12)
-    adj = {me: near}
-    return tuple(sorted(j for n, j in enumerate(ids) if n != me and adj[me][n] and depth[j] == depth[agent_id] + 1))
+    near = np.hypot(d[:, 0], d[:, 1]) <= min(scenario.radio.range, 1e12)  # eq. 3.1, one row
+    return tuple(sorted(j for n, j in enumerate(ids) if n != me and near[n] and depth[j] == depth[agent_id] + 1))
 
 
 def hop_depths(scenario: Scenario) -> dict[int, int]:
@@ -128,7 +125,6 @@ class AgentConfig:
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
-    extra: dict = field(default_factory=dict)
 
     @property
     def is_leader(self) -> bool:

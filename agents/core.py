@@ -3,8 +3,9 @@
 One :class:`AgentCore` per AUV. The world hands it :class:`~protocol.messages.Step`
 batches (a fix, radio frames, timers); it returns one :class:`~protocol.messages.Ack`
 with the actions they caused. Its modes and their transitions are the table
-:data:`TRANSITIONS`; an event that is not in the table for the current mode is an
-:class:`IllegalEvent` and leaves the state unchanged.
+:data:`TRANSITIONS`; an event that is not in the table for the current mode is a
+protocol error: it is rejected (logged and counted in ``rejected``, which reaches the
+run record) and leaves the state unchanged.
 
 Modes::
 
@@ -26,7 +27,6 @@ report into one estimate (eqs. 4.6, 4.7; section 4.3).
 from __future__ import annotations
 
 import enum
-import os
 from dataclasses import dataclass
 from typing import Callable
 
@@ -56,7 +56,7 @@ from .config import AgentConfig
 from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
 from .estimation import RecursiveEstimate
 
-__all__ = ["Mode", "IllegalEvent", "AgentCore", "TRANSITIONS"]
+__all__ = ["Mode", "AgentCore", "TRANSITIONS"]
 
 #: shortest dive the agent will accept for a waypoint (s): an arrival time closer than
 #: this is stale.
@@ -70,10 +70,6 @@ class Mode(enum.Enum):
     DIVING = "diving"
     ARRIVED = "arrived"
     STOPPED = "stopped"
-
-
-class IllegalEvent(RuntimeError):
-    """An event that the current mode does not accept (a protocol violation)."""
 
 
 @dataclass
@@ -111,7 +107,6 @@ class AgentCore:
         self.u_req_last: np.ndarray | None = None
         self.clipped_last = False
         self.dive_from: np.ndarray | None = None
-        self.dive_start = 0.0
         self.dive_final = False
         # the plan in force: schedule, the stop it starts from, and h2's reference point.
         # Adaptive gamma (Estimation.adaptive) replaces them at the leader.
@@ -557,7 +552,6 @@ class AgentCore:
         actions: list = [self._stop_record()]
         self.aimed = np.asarray(plan.waypoint, dtype=float)
         self.dive_from = self.x.copy()
-        self.dive_start = self.t
         self.plan_arrival_dt = plan.arrival - self.t
         self.dive_final = plan.final
         self.u_last, self.u_req_last, self.clipped_last = u, u_req, clipped
@@ -608,6 +602,3 @@ TRANSITIONS: dict[tuple[Mode, str], Handler] = {
     **{(m, "shutdown"): AgentCore._on_shutdown for m in Mode},
 }
 
-
-def default_pid() -> int:
-    return os.getpid()
