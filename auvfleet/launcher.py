@@ -178,10 +178,25 @@ def launch(
                 }, indent=1), encoding="utf-8")
                 kill_at: dict[str, float] = {}
                 armed = False
+                started = False  # a progress message came: the mission runs
                 world = procs["world"]
                 while world.poll() is None:
                     item = inbox.get(timeout=0.05)
+                    if not started and item is None:
+                        dead = [(n, p.returncode) for n, p in procs.items() if n != "world" and p.poll() is not None]
+                        if dead:
+                            name, rc = dead[0]
+                            reason = (f"{name} exited with code {rc} before the mission started "
+                                      f"(see {opts.out_dir / (name + '.stderr')})")
+                            say(f"error: {reason}")
+                            world.send_signal(signal.SIGINT)
+                            try:
+                                world.wait(timeout=10)
+                            except subprocess.TimeoutExpired:
+                                pass
+                            break
                     if item is not None:
+                        started = True
                         if not armed and opts.kill_after:
                             armed = True
                             t_mission = time.time()  # first progress: the mission is running
@@ -225,8 +240,9 @@ def launch(
         record = json.loads(summary.read_text(encoding="utf-8"))
     else:
         record = _partial_record(scenario, opts, reason or f"world exited with code {world_rc} without a record")
-    if reason and not record.get("aborted"):
-        record["aborted"] = reason
+    if reason:
+        world_said = record.get("aborted")
+        record["aborted"] = reason if not world_said or world_said == reason else f"{reason}; world: {world_said}"
         record["complete"] = False
     record["wall_s"] = time.time() - t_launch
     if record.get("started_at"):

@@ -184,3 +184,25 @@ def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
     for name, pid in info["pids"].items():
         assert not pid_alive(pid), f"{name} still running"
     assert proc.returncode != 0
+
+
+def test_an_agent_that_dies_at_start_up_stops_the_run_quickly(tmp_path, monkeypatch):
+    """An agent process that cannot even start (here: an unknown strategy flag) is reported at once."""
+    import auvfleet.launcher as launcher
+
+    real = launcher.agent_command
+
+    def broken(opts, agent_id, **kw):
+        cmd = real(opts, agent_id, **kw)
+        return cmd + ["--no-such-flag"] if agent_id == 2 else cmd
+
+    monkeypatch.setattr(launcher, "agent_command", broken)
+    said: list[str] = []
+    scn = load_scenario(EXAMPLES / "example3.toml")
+    t0 = time.monotonic()
+    rec = launch(scn, LaunchOptions(scenario_path=EXAMPLES / "example3.toml", out_dir=tmp_path), say=said.append)
+    assert time.monotonic() - t0 < 20  # not the 30 s start-up timeout
+    assert rec["complete"] is False
+    assert "agent-2 exited with code 2 before the mission started" in rec["aborted"]
+    assert any("agent-2 exited" in s for s in said)
+    _all_gone(rec)
