@@ -91,7 +91,13 @@ def _formation_facts(scenario: Scenario, dissemination: str) -> dict:
     parents = None
     if dissemination.startswith("tree") and len(scenario.agents) > 1:
         parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
-    facts = {"parents": parents, "depth": hop_depths(scenario)}
+    routing = scenario.comms.report_routing
+    if routing == "auto":
+        routing = "tree" if parents is not None else "flood"
+    report_parents = None
+    if routing == "tree" and len(scenario.agents) > 1:
+        report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs")
+    facts = {"parents": parents, "report_parents": report_parents, "depth": hop_depths(scenario)}
     _SHARED[key] = (scenario, facts)
     while len(_SHARED) > 8:
         _SHARED.popitem(last=False)
@@ -121,7 +127,8 @@ class AgentConfig:
     children: tuple[int, ...] = ()
     depth: dict[int, int] = field(default_factory=dict)  # hops from the leader (nominal graph)
     report_children: tuple[int, ...] = ()  # whose reports to wait for before relaying
-    tree_parent: dict[int, int | None] = field(default_factory=dict)  # the whole tree (trees only)
+    report_parent: int | None = None  # where reports go when they travel up a tree
+    tree_parent: dict[int, int | None] = field(default_factory=dict)  # the whole report tree, if any
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
@@ -132,7 +139,13 @@ class AgentConfig:
 
     @property
     def uses_tree(self) -> bool:
+        """Waypoints travel along the spanning tree (eq. 3.15)."""
         return self.dissemination.startswith("tree")
+
+    @property
+    def reports_on_tree(self) -> bool:
+        """Reports travel up a tree (else they are flooded towards the leader)."""
+        return bool(self.tree_parent)
 
     @classmethod
     def from_scenario(
@@ -171,8 +184,9 @@ class AgentConfig:
             parent=parent,
             children=children,
             depth=facts["depth"],
-            report_children=report_children(scenario, agent_id, tree=parents, depth=facts["depth"]),
-            tree_parent=dict(parents or {}),
+            report_children=report_children(scenario, agent_id, tree=facts["report_parents"], depth=facts["depth"]),
+            report_parent=(facts["report_parents"] or {}).get(agent_id),
+            tree_parent=dict(facts["report_parents"] or {}),
             adaptive=scenario.estimation.adaptive,
             confidence_k=scenario.estimation.confidence_k,
             min_reports=scenario.estimation.min_reports,

@@ -248,7 +248,7 @@ class AgentCore:
 
     def _on_rx(self, ev: Rx) -> list:
         cfg = self.cfg
-        if not cfg.is_leader and not cfg.uses_tree and peek_frame_kind(ev.data) == "report":
+        if not cfg.is_leader and not cfg.reports_on_tree and peek_frame_kind(ev.data) == "report":
             # Reports are flooded towards the leader: only agents nearer the leader (in
             # hops of the nominal graph) than the sender repeat them. A report from an
             # agent as near or nearer is of no use here and is not even decoded.
@@ -308,7 +308,7 @@ class AgentCore:
         if self.cfg.is_leader:
             self._ingest(self._unpack_carried(frame))
             return []
-        if self.cfg.uses_tree:
+        if self.cfg.reports_on_tree:
             # forward the child's frame unopened (decoded once, by the leader)
             self._carried_outbox.append(raw)
             self._awaiting.discard(frame.src)
@@ -354,8 +354,8 @@ class AgentCore:
         if not entries and not carried:
             return []
         data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries, carried=carried or []))
-        if self.cfg.uses_tree:
-            return [Tx(dst=self.cfg.parent, data=data)] if self.cfg.parent is not None else []
+        if self.cfg.reports_on_tree:
+            return [Tx(dst=self.cfg.report_parent, data=data)] if self.cfg.report_parent is not None else []
         return [Tx(dst=None, data=data)]
 
     def _ingest(self, entries: list[ReportEntry]) -> None:

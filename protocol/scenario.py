@@ -157,6 +157,11 @@ class Comms(_Model):
     resend_interval: Annotated[float, Field(gt=0, allow_inf_nan=False)] = 0.5
     report_history: Annotated[int, Field(ge=1, le=64)] = 4
     on_lost: Literal["continue", "stop"] = "continue"
+    #: how disturbance reports reach the leader: "auto" = up the dissemination tree, or
+    #: flooded towards the leader with broadcast; "tree" = up the BFS tree of the nominal
+    #: graph even with broadcast waypoints (cheaper for large fleets: parents forward
+    #: frames unopened); "flood" = flooded towards the leader (robust to broken links)
+    report_routing: Literal["auto", "flood", "tree"] = "auto"
 
 
 class Gps(_Model):

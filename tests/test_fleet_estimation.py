@@ -143,3 +143,18 @@ def test_tree_reports_cost_one_frame_per_follower_per_round():
     assert rec["estimate"]["n_reports"] == 5 * n
     # 4 waypoint frames (one per tree edge) and 4 report frames (one per follower) per round
     assert rec["radio"]["frames_tx"] == 8 * n
+
+
+@pytest.mark.parametrize("dissemination, routing, frames_per_round", [
+    ("broadcast", "tree", 5 + 4),   # waypoints flooded (5 relays), reports up the BFS tree (4)
+    ("tree-bfs", "flood", 4 + 4),   # waypoints along the tree (4), reports flooded towards the leader
+])
+def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, routing, frames_per_round):
+    scn = load_scenario(EXAMPLES / "example3.toml", overrides={"comms.report_routing": routing})
+    rec = run_inproc(scn, dissemination=dissemination)
+    n = rec["schedule"]["n_waypoints"]
+    assert rec["estimate"]["n_reports"] == 5 * n
+    assert rec["radio"]["frames_tx"] == frames_per_round * n
+    ref = run_inproc(load_scenario(EXAMPLES / "example3.toml"), dissemination=dissemination)
+    # the route of the reports changes the radio traffic, never the formation's motion
+    assert [s["x"] for s in rec["agents"]["5"]["stops"]] == [s["x"] for s in ref["agents"]["5"]["stops"]]
