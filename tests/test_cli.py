@@ -1,0 +1,71 @@
+"""The command line as a user runs it: plan, run --transport inproc, plot, errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from typer.testing import CliRunner
+
+from auvfleet.cli import app
+
+from .conftest import EXAMPLES
+
+runner = CliRunner()
+
+
+def test_plan_json_has_the_summary_schedule_keys():
+    res = runner.invoke(app, ["plan", str(EXAMPLES / "example1.toml"), "--json"])
+    assert res.exit_code == 0, res.output
+    p = json.loads(res.stdout)
+    assert p["schedule"] == {"t_eps": 8.0, "n_waypoints": 17, "t_f": 4.0}
+    r = p["reachability"]
+    assert r["condition1"] and r["condition2"] and r["condition3"]
+    # condition 2 (eq. 2.32): |x_T - x_0| / (t_N - t_0) + gamma H_16
+    h16 = sum(1 / i for i in range(1, 17))
+    assert math.isclose(r["h1_bound"], math.hypot(500, 500) / 136 + 2.5 * h16)
+    assert [row["k"] for row in p["gamma_table"]] == [1.0, 2.0, 3.0]
+    assert math.isclose(p["gamma_table"][1]["gamma"], 2**0.5 + 1)
+
+
+def test_plan_prints_graph_bounds_and_warns(tmp_path):
+    res = runner.invoke(app, ["plan", str(EXAMPLES / "example5.toml")])
+    assert res.exit_code == 0, res.output
+    out = res.stdout
+    assert "edges [[1, 2], [1, 3], [2, 4], [3, 5]]" in out
+    assert "1 connected component" in out
+    assert "eps < 35.3553" in out and "eps <= 9.6447" in out
+    assert "breaks the range bound" in out
+
+
+def test_plan_refuses_an_unreachable_target(tmp_path):
+    text = (EXAMPLES / "example1.toml").read_text().replace("u_max = 14.0", "u_max = 3.0")
+    path = tmp_path / "slow.toml"
+    path.write_text(text)
+    res = runner.invoke(app, ["plan", str(path)])
+    assert res.exit_code == 2
+    assert "target unreachable: condition 1" in res.output
+
+
+def test_invalid_scenario_is_refused_with_file_and_field(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text((EXAMPLES / "example3.toml").read_text().replace("gamma = 2.5", "gamma = -2.5"))
+    res = runner.invoke(app, ["run", str(path), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2
+    assert str(path) in res.output and "mission.gamma" in res.output
+    assert not (tmp_path / "r").exists()  # refused before anything started
+
+
+def test_run_inproc_writes_record_and_figures_then_plot_redraws(tmp_path):
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", str(EXAMPLES / "example3.toml"), "--transport", "inproc",
+                              "--strategy", "h2", "--dissemination", "tree-mst", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    rec = json.loads((out / "summary.json").read_text())
+    assert (rec["strategy"], rec["dissemination"], rec["transport"]) == ("h2", "tree-mst", "inproc")
+    assert {p.name for p in out.glob("*.png")} == {"formation.png", "controls.png", "disturbance.png"}
+    for p in out.glob("*.png"):
+        p.unlink()
+    res = runner.invoke(app, ["plot", str(out)])
+    assert res.exit_code == 0
+    assert {p.name for p in out.glob("*.png")} == {"formation.png", "controls.png", "disturbance.png"}
