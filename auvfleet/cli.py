@@ -116,8 +116,17 @@ def run(
         ) as progress:
             task = progress.add_task(scn.name, total=scn.mission.t_target, stops=0, live=len(scn.agents))
 
+            last_line = [time.monotonic()]
+
             def on_progress(p: dict[str, Any]) -> None:
                 progress.update(task, completed=min(p["t"], p["t_end"]), stops=p["stops"], live=p["live"])
+                if not console.is_terminal and time.monotonic() - last_line[0] >= 5.0:
+                    # no live bar without a terminal: a line every 5 s for long runs
+                    last_line[0] = time.monotonic()
+                    console.print(
+                        f"{scn.name}: t = {p['t']:.1f} / {p['t_end']:.0f} s, {p['stops']} stops, {p['live']} live",
+                        highlight=False,
+                    )
 
             def say(text: str) -> None:
                 # a line of its own on stdout, whole, so it can be copied or read by a script
