@@ -206,3 +206,14 @@ def test_an_agent_that_dies_at_start_up_stops_the_run_quickly(tmp_path, monkeypa
     assert "agent-2 exited with code 2 before the mission started" in rec["aborted"]
     assert any("agent-2 exited" in s for s in said)
     _all_gone(rec)
+
+
+def test_stress_scenario_same_record_over_both_transports(tmp_path):
+    """Loss, latency, holds with re-sends, clock errors and GPS noise: still one record."""
+    path = Path(__file__).parent / "data" / "stress.toml"
+    rec = _run(path, tmp_path)
+    assert rec["complete"]
+    r = rec["radio"]
+    assert r["dropped_loss"] > 0 and r["dropped_submerged"] > 0  # the options really acted
+    assert comparable(rec) == comparable(run_inproc(load_scenario(path)))
+    _all_gone(rec)
