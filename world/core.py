@@ -390,7 +390,7 @@ class WorldCore:
                     self._dive(v, np.asarray(a.u, dtype=float), a.until)
                 elif kind == "set_timer":
                     when = max(v.clock.true_at(a.at), t)
-                    if v.surfaced and when <= t:
+                    if v.surfaced and when <= t + 1e-9:  # "now", up to the clock's rounding
                         # an end-of-instant timer: fires once the radio of this instant is
                         # quiet, even if the vehicle dives at this instant (it is surfaced
                         # until the instant is over)
