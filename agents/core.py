@@ -213,7 +213,6 @@ class AgentCore:
         w_bar = (self.x - expected) / dt
         entry = ReportEntry(origin=self.cfg.agent_id, round=self.k, w_bar=_vec(w_bar), dt=dt)
         self.my_reports = (self.my_reports + [entry])[-self.cfg.report_history :]
-        self.relayed.add(("report", self.cfg.agent_id, self.k, self.k))
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         actions: list = []

@@ -280,7 +280,7 @@ class Scenario(_Model):
     def on_lost_for(self, agent_id: int) -> str:
         return self.agent(agent_id).on_lost or self.comms.on_lost
 
-    def fleet_name(self, seed: int | None = None) -> str:
+    def fleet_name(self) -> str:
         return self.name
 
 

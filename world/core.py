@@ -34,6 +34,7 @@ from .clock import VehicleClock
 from .currents import current_velocity
 from .relay import Geometry, Relay
 from .rng import keyed_rng
+from .unicycle import UnicycleParams, UnicycleState, integrate_dive
 
 __all__ = ["WorldCore", "Outgoing", "WorldError"]
 
@@ -77,6 +78,8 @@ class _Vehicle:
     stops: list[dict[str, Any]] = field(default_factory=list)
     saturations: int = 0
     max_u: float = 0.0
+    last_w: np.ndarray | None = None  # true current of the last dive (known to the world only)
+    last_dive_stats: dict[str, Any] | None = None  # unicycle integration of the last dive
 
     def position(self, t: float) -> np.ndarray:
         if self.surfaced or self.dive_v is None or self.dive_x0 is None:
@@ -132,6 +135,11 @@ class WorldCore:
             self.vehicles[spec.id] = v
         self.ids = sorted(self.vehicles)
         self._currents = {i: scenario.current_for(i) for i in self.ids}
+        veh = scenario.vehicle
+        self._unicycle = (
+            UnicycleParams(l=veh.l, u1_max=veh.u1_max or m.u_max, u2_max=veh.u2_max, dt=veh.dt)
+            if veh.model == "unicycle" else None
+        )
         self._up_cache: tuple[list[int], np.ndarray] | None = None  # surfaced vehicles, this instant
         self.relay = Relay(scenario.radio, seed=self.seed)
         self._queue: list[tuple[float, int, int, str, int, Any]] = []
@@ -424,26 +432,22 @@ class WorldCore:
         duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives)
         w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
         v.max_u = max(v.max_u, float(np.hypot(*u)))
-        veh = self.scn.vehicle
-        if veh.model == "unicycle":
-            from .unicycle import UnicycleParams, UnicycleState, integrate_dive
-
-            params = UnicycleParams(l=veh.l, u1_max=veh.u1_max or self.scn.mission.u_max, u2_max=veh.u2_max, dt=veh.dt)
+        if self._unicycle is not None:
             state, stats = integrate_dive(
                 UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
-                u_c=u, w=w, duration=duration, params=params,
+                u_c=u, w=w, duration=duration, params=self._unicycle,
             )
             v.theta = state.theta
             x1 = np.asarray(state.p, dtype=float)
             v.saturations += stats.saturated_u1 + stats.saturated_u2
-            v.last_dive_stats = stats.to_dict()  # type: ignore[attr-defined]
+            v.last_dive_stats = stats.to_dict()
         else:
             x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
         v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), u + w, t + duration, x1
         v.pending_until = until
         v.departing = True
         v.timer_epoch += 1
-        v.last_w = w  # type: ignore[attr-defined]
+        v.last_w = w
         self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
@@ -467,10 +471,10 @@ class WorldCore:
             "t_depart": None,
             "neighbors": self._neighbors(v.id),
         }
-        if getattr(v, "last_w", None) is not None and a.k > 0:
-            rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]  # type: ignore[attr-defined]
-        if getattr(v, "last_dive_stats", None) is not None and a.k > 0:
-            rec["unicycle"] = v.last_dive_stats  # type: ignore[attr-defined]
+        if v.last_w is not None and a.k > 0:
+            rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]
+        if v.last_dive_stats is not None and a.k > 0:
+            rec["unicycle"] = v.last_dive_stats
         v.stops.append(rec)
 
     def _record_estimate(self, v: _Vehicle, a: Any) -> None:

@@ -11,7 +11,6 @@ so the counters add up.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Iterable, Mapping
 
@@ -78,9 +77,6 @@ class Relay:
         self.counters = RadioCounters()
         self._last_tx: dict[int, float] = {}
         self._tx_index: dict[int, int] = {}
-
-    def in_range(self, a: np.ndarray, b: np.ndarray) -> bool:
-        return math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= self.radio.range
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
