@@ -15,7 +15,7 @@ from protocol.scenario import Scenario, ScenarioError
 
 from .schedule import Schedule, waypoint_schedule
 
-__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children"]
+__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children", "report_patience"]
 
 
 def report_children(
@@ -58,6 +58,31 @@ def hop_depths(scenario: Scenario) -> dict[int, int]:
     return {i: (int(h) if np.isfinite(h) else len(ids)) for i, h in zip(ids, hops)}
 
 
+def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -> dict[int, int]:
+    """How long (in end-of-instant slots) each agent waits for its report children.
+
+    The deepest agents give up first and the leader's neighbours last, so a frame sent
+    by an agent that stopped waiting still finds its parent waiting, and each agent
+    sends one report frame per round (TAG's depth-ordered slots, Madden et al. 2002).
+    Depth is the agent's depth in the report tree, or its hop depth when reports are
+    flooded; agents the leader cannot reach wait least.
+    """
+    if tree is not None:
+        level: dict[int, int] = {}
+        for i in tree:
+            chain, j = [], i
+            while j is not None and j not in level:
+                chain.append(j)
+                j = tree.get(j)
+            base = -1 if j is None else level[j]
+            for n, a in enumerate(reversed(chain)):
+                level[a] = base + 1 + n
+    else:
+        level = {i: d for i, d in depth.items() if d < len(depth)}
+    deepest = max(level.values(), default=0)
+    return {i: deepest - level[i] if i in level else 0 for i in depth}
+
+
 def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
     """Parent of each agent in the BFS or MST spanning tree of the nominal range graph.
 
@@ -97,7 +122,11 @@ def _formation_facts(scenario: Scenario, dissemination: str) -> dict:
     report_parents = None
     if routing == "tree" and len(scenario.agents) > 1:
         report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs")
-    facts = {"parents": parents, "report_parents": report_parents, "depth": hop_depths(scenario)}
+    depth = hop_depths(scenario)
+    facts = {
+        "parents": parents, "report_parents": report_parents, "depth": depth,
+        "report_patience": report_patience(report_parents, depth),
+    }
     _SHARED[key] = (scenario, facts)
     while len(_SHARED) > 8:
         _SHARED.popitem(last=False)
@@ -127,6 +156,7 @@ class AgentConfig:
     children: tuple[int, ...] = ()
     depth: dict[int, int] = field(default_factory=dict)  # hops from the leader (nominal graph)
     report_children: tuple[int, ...] = ()  # whose reports to wait for before relaying
+    report_patience: int = 0  # end-of-instant slots to wait for them (report_patience())
     report_parent: int | None = None  # where reports go when they travel up a tree
     tree_parent: dict[int, int | None] = field(default_factory=dict)  # the whole report tree, if any
     adaptive: bool = False
@@ -185,6 +215,7 @@ class AgentConfig:
             children=children,
             depth=facts["depth"],
             report_children=report_children(scenario, agent_id, tree=facts["report_parents"], depth=facts["depth"]),
+            report_patience=facts["report_patience"][agent_id],
             report_parent=(facts["report_parents"] or {}).get(agent_id),
             tree_parent=dict(facts["report_parents"] or {}),
             adaptive=scenario.estimation.adaptive,

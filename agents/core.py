@@ -33,16 +33,17 @@ from typing import Callable
 import numpy as np
 
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
+from protocol.reports import Reports
 from protocol.messages import (
     Ack,
     Dive,
     EstimateRecord,
     Finish,
     Fix,
-    ReportEntry,
     ReportFrame,
     Rx,
     SetTimer,
+    CancelTimer,
     Shutdown,
     Start,
     Step,
@@ -121,20 +122,21 @@ class AgentCore:
         self.rejoined_at_stop = False
         self.lost_rounds: list[int] = []
         self.rejoined_rounds: list[int] = []
-        self.my_reports: list[ReportEntry] = []
-        self.relayed: set[tuple] = set()  # (kind, origin, round, stop) already relayed
+        self.my_reports = Reports.empty()  # this agent's last report_history reports
+        self.relayed: set[int] = set()  # keys (Reports.keys) of the reports relayed since the last fix
         self.estimate = RecursiveEstimate()
-        self.ingested: set[tuple[int, int]] = set()  # (origin, round) folded into the estimate
+        self.ingested: set[int] = set()  # keys of the reports folded into the estimate
         self.hold_until = 0.0
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
-        self._report_outbox: list[ReportEntry] = []  # reports to transmit (see handle)
+        self._report_outbox = Reports.empty()  # reports to transmit (see handle)
         self._carried_outbox: list[bytes] = []  # children's report frames to forward (tree)
         self._awaiting: set[int] = set()  # report children not yet heard from at this stop
         self._reports_flushed = True
+        self._flush_pending = False  # a "flush" timer is set and has not fired
         self._estimate_changed = False
 
     # ------------------------------------------------------------------ wire API
@@ -179,9 +181,13 @@ class AgentCore:
         # report frame per agent, however deep the formation.
         if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
             actions.extend(self._send_reports(self._report_outbox, self._carried_outbox))
-            self._report_outbox = []
+            self._report_outbox = Reports.empty()
             self._carried_outbox = []
             self._reports_flushed = True
+        if self._flush_pending and not self._awaiting:
+            # every report child was heard: no need to be woken at the end of the instant
+            actions.append(CancelTimer(tag="flush"))
+            self._flush_pending = False
         if self._estimate_changed:
             actions.append(self._estimate_record())
             self._estimate_changed = False
@@ -211,19 +217,22 @@ class AgentCore:
         # (eq. 4.3); with no clipping that is delta_k / dt.
         expected = self.dive_from + self.u_last * dt
         w_bar = (self.x - expected) / dt
-        entry = ReportEntry(origin=self.cfg.agent_id, round=self.k, w_bar=_vec(w_bar), dt=dt)
-        self.my_reports = (self.my_reports + [entry])[-self.cfg.report_history :]
+        entry = Reports.one(origin=self.cfg.agent_id, round=self.k, w_bar=w_bar, dt=dt)
+        self.my_reports = (self.my_reports + entry).tail(self.cfg.report_history)
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         actions: list = []
         if self.cfg.is_leader:
-            self._ingest([entry])
+            self._ingest(entry)
         else:
+            self.relayed = set()  # a new stop: the history goes out again
             self._queue_reports(self.my_reports)
             self._awaiting = set(self.cfg.report_children)
             self._reports_flushed = False
             if self._awaiting:
-                actions.append(SetTimer(at=self.t, tag="flush"))  # end of this instant
+                # end of this instant, after the deeper agents gave up waiting
+                actions.append(SetTimer(at=self.t, tag="flush", patience=self.cfg.report_patience))
+                self._flush_pending = True
         actions += self._at_stop()
         return actions
 
@@ -312,23 +321,23 @@ class AgentCore:
             self._carried_outbox.append(raw)
             self._awaiting.discard(frame.src)
             return []
-        fresh = [
-            e for e in frame.entries
-            if e.origin != self.cfg.agent_id and ("report", e.origin, e.round, self.k) not in self.relayed
-        ]
-        for e in fresh:
-            self.relayed.add(("report", e.origin, e.round, self.k))
-        self._queue_reports(fresh)
-        self._awaiting.difference_update(e.origin for e in frame.entries if e.round == self.k)
+        # flooded: relay each (origin, round) once per stop (vectorised over the frame)
+        entries = frame.entries
+        fresh = entries.not_in(self.relayed, skip_origin=self.cfg.agent_id)
+        if fresh:
+            self.relayed.update(fresh.key_list())
+            self._queue_reports(fresh)
+        if self._awaiting:
+            self._awaiting.difference_update(entries.origin[entries.round == self.k].tolist())
         return []
 
-    def _unpack_carried(self, frame: ReportFrame, depth: int = 0) -> list[ReportEntry]:
+    def _unpack_carried(self, frame: ReportFrame, depth: int = 0) -> Reports:
         """All entries of a report frame and of the frames it carries (the leader's side).
 
         A carried frame must come from a child of the frame's sender in the tree; anything
         else is rejected (and counted), not folded into the estimate.
         """
-        entries = list(frame.entries)
+        entries = frame.entries
         if depth > len(self.cfg.ids):
             self._reject(f"report frames nested deeper than the formation (from {frame.src})")
             return entries
@@ -341,15 +350,14 @@ class AgentCore:
             if inner.kind != "report" or self.cfg.tree_parent.get(inner.src) != frame.src:
                 self._reject(f"frame carried by {frame.src} is not a report of one of its children")
                 continue
-            entries.extend(self._unpack_carried(inner, depth + 1))
+            entries = entries + self._unpack_carried(inner, depth + 1)
         return entries
 
-    def _queue_reports(self, entries: list[ReportEntry]) -> None:
+    def _queue_reports(self, entries: Reports) -> None:
         """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
-        queued = {(e.origin, e.round) for e in self._report_outbox}
-        self._report_outbox.extend(e for e in entries if (e.origin, e.round) not in queued)
+        self._report_outbox = self._report_outbox + entries.not_in(set(self._report_outbox.key_list()))
 
-    def _send_reports(self, entries: list[ReportEntry], carried: list[bytes] | None = None) -> list:
+    def _send_reports(self, entries: Reports, carried: list[bytes] | None = None) -> list:
         if not entries and not carried:
             return []
         data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries, carried=carried or []))
@@ -357,17 +365,18 @@ class AgentCore:
             return [Tx(dst=self.cfg.report_parent, data=data)] if self.cfg.report_parent is not None else []
         return [Tx(dst=None, data=data)]
 
-    def _ingest(self, entries: list[ReportEntry]) -> None:
+    def _ingest(self, entries: Reports) -> None:
         """Fold new reports into the leader's estimate, each (origin, round) once (section 4.3).
 
+        New reports are folded in the order they arrived (eqs. 4.6, 4.7, one at a time).
         The estimate record goes out once, at the end of the step.
         """
-        for e in entries:
-            if (e.origin, e.round) in self.ingested:
-                continue
-            self.ingested.add((e.origin, e.round))
-            self.estimate.update(np.asarray(e.w_bar))
-            self._estimate_changed = True
+        new = entries.not_in(self.ingested)
+        if not new:
+            return
+        self.ingested.update(new.key_list())
+        self.estimate.update_many(new.w_bar)
+        self._estimate_changed = True
 
     def _estimate_record(self) -> EstimateRecord:
         est = self.estimate
@@ -384,6 +393,7 @@ class AgentCore:
         if ev.tag == "flush":
             # the instant's radio is quiet: children still missing will not report now
             self._awaiting.clear()
+            self._flush_pending = False
             return []  # handle() sends the outbox
         if ev.tag == "window":
             return self._on_window_closed() if self.mode is Mode.LISTENING else []

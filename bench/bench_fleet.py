@@ -279,7 +279,7 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     fig: dict[str, Any] = {
         "n": n, "dissemination": dissemination, "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
-        "mission_s": record.get("mission_s"), "rounds": rounds,
+        "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
         "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
@@ -350,15 +350,16 @@ def _print_report(
     if zenoh:
         print("\nover Zenoh (one process per agent + world; router in the launcher):")
         print(f"  {'agents':>6s} {'dissem.':>9s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
-              f"{'ms/stop':>8s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
+              f"{'ms/stop':>8s} {'world CPU %':>11s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
               f"{'MB/proc':>7s} {'world MB':>8s} {'max agent MB':>12s} {'launcher MB':>11s} {'left':>4s}")  # fmt: skip
         for (n, d), z in sorted(zenoh.items()):
             ip = inproc.get((n, d))
             ratio = z["stop_ms"] / ip["stop_ms"] if ip and z["stop_ms"] else None
             per_proc = z["rss_peak_mb"] / z["rss_procs"] if z["rss_procs"] else None
+            cpu = 100 * z["world_cpu_s"] / z["mission_s"] if z.get("world_cpu_s") is not None and z["mission_s"] else None
             print(
                 f"  {n:6d} {d:>9s} {str(z['complete']):>8s} {_f(z['startup_s'], '.2f', 10)} "
-                f"{_f(z['mission_s'], '.2f', 9)} {_f(z['stop_ms'], '.1f', 8)} "
+                f"{_f(z['mission_s'], '.2f', 9)} {_f(z['stop_ms'], '.1f', 8)} {_f(cpu, '.0f', 11)} "
                 f"{_f(ip['stop_ms'] if ip else None, '.1f', 14)} {_f(ratio, '.2f', 12)} "
                 f"{z['rss_peak_mb']:9.0f} ({z['rss_procs']:3d}) {_f(per_proc, '.1f', 7)} "
                 f"{z['world_rss_peak_mb']:8.0f} {z['agent_rss_peak_mb']:12.0f} {z['host_rss_peak_mb']:11.0f} {len(z['leftover_pids']):4d}"

@@ -15,7 +15,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, Strict, model_validator
+
+from .reports import Reports, ReportsError
 
 __all__ = [
     "Vec2",
@@ -29,6 +31,7 @@ __all__ = [
     "Tx",
     "Dive",
     "SetTimer",
+    "CancelTimer",
     "StopRecord",
     "EstimateRecord",
     "Finish",
@@ -126,10 +129,25 @@ class Dive(_Msg):
 
 
 class SetTimer(_Msg):
-    """Wake me at local time ``at`` while I stay surfaced (cancelled by a dive)."""
+    """Wake me at local time ``at`` while I stay surfaced (cancelled by a dive).
+
+    Timers due at the same instant fire in increasing ``patience``, each group once
+    the radio traffic caused by the groups before it is quiet. Agents waiting for
+    reports use it as depth-ordered time-outs (a deeper agent gives up first, so its
+    frame still reaches a parent that is waiting), as in TAG's depth slots (Madden et
+    al., OSDI 2002).
+    """
 
     type: Literal["set_timer"] = "set_timer"
     at: Finite
+    tag: Annotated[str, Strict(), Field(max_length=32)]
+    patience: Annotated[int, Strict(), Field(ge=0, le=2**16)] = 0
+
+
+class CancelTimer(_Msg):
+    """Cancel every timer with this ``tag`` that I set before this action and that has not fired."""
+
+    type: Literal["cancel_timer"] = "cancel_timer"
     tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
@@ -175,7 +193,7 @@ class Finish(_Msg):
 
 
 Action = Annotated[
-    Union[Tx, Dive, SetTimer, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
+    Union[Tx, Dive, SetTimer, CancelTimer, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
 ]
 
 
@@ -226,22 +244,48 @@ class ReportEntry(_Msg):
     dt: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
 
 
+def _reports_in(value: object) -> Reports:
+    """Packed rows from the wire (bytes), a Reports table, or ReportEntry models (in code)."""
+    try:
+        if isinstance(value, Reports):
+            return value
+        if isinstance(value, (bytes, bytearray, memoryview)):
+            return Reports.from_bytes(bytes(value))
+        if isinstance(value, (list, tuple)) and all(isinstance(e, ReportEntry) for e in value):
+            return Reports.from_rows(value)
+    except ReportsError as exc:
+        raise ValueError(str(exc)) from None
+    raise ValueError(f"reports are packed bytes, not {type(value).__name__}")
+
+
+#: the rows of a report frame, packed (protocol.reports): validated and merged vectorised
+PackedReports = Annotated[
+    Reports,
+    PlainValidator(_reports_in),
+    PlainSerializer(lambda r: r.to_bytes(), return_type=bytes),
+]
+
+
 class ReportFrame(_Msg):
     """Disturbance reports travelling towards the leader (section 4.3).
 
+    ``entries`` are the reports themselves, packed 32 bytes a row
+    (:class:`protocol.reports.Reports`; iterating it yields :class:`ReportEntry`).
     Along a tree, a parent forwards its children's report frames unopened in
     ``carried`` (encoded ``ReportFrame`` bytes), so each report is decoded once, by
     the leader, however deep the tree. Flooded reports travel as ``entries``.
     """
 
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, arbitrary_types_allowed=True)
+
     kind: Literal["report"] = "report"
     src: AgentId
-    entries: list[ReportEntry] = Field(default_factory=list, max_length=4096)
+    entries: PackedReports = Field(default_factory=Reports.empty)
     carried: list[Blob] = Field(default_factory=list, max_length=4096)
 
     @model_validator(mode="after")
     def _not_empty(self) -> "ReportFrame":
-        if not self.entries and not self.carried:
+        if not len(self.entries) and not self.carried:
             raise ValueError("a report frame carries at least one entry or frame")
         return self
 

@@ -8,6 +8,7 @@ import math
 from typing import Any, Callable
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -15,6 +16,12 @@ from pydantic import BaseModel
 
 from protocol import messages as M
 from protocol.codec import DecodeError, decode_ack, decode_frame, decode_progress, decode_step, encode
+from protocol.reports import ENTRY_DTYPE, Reports
+
+
+def raw_rows(*rows: tuple) -> bytes:
+    """Packed report rows, unchecked (origin, round, (wx, wy), dt): what a faulty sender could put on the air."""
+    return np.array(list(rows), dtype=ENTRY_DTYPE).tobytes()
 
 PROPERTY = settings(max_examples=150, deadline=None, derandomize=True)
 
@@ -39,6 +46,7 @@ GOOD: list[tuple[Callable[[bytes], Any], BaseModel]] = [
     (decode_ack, M.Ack(step=1, agent=1, actions=[M.Tx(dst=None, data=encode(WP)), M.Tx(dst=5, data=encode(REPORT))])),
     (decode_ack, M.Ack(step=2, agent=2, actions=[STOP, M.Dive(u=(3.0, 4.0), until=32.0)], pid=4242, rejected=3)),
     (decode_ack, M.Ack(step=3, agent=2, actions=[M.SetTimer(at=10.5, tag="resend")])),
+    (decode_ack, M.Ack(step=3, agent=2, actions=[M.SetTimer(at=10.5, tag="flush", patience=7), M.CancelTimer(tag="flush")])),
     (decode_ack, M.Ack(step=4, agent=1, actions=[
         M.EstimateRecord(k=4, n=20, mu=(-1.0, 1.0), sigma=((0.25, 0.0), (0.0, 0.25)), gamma=2.5, replanned=True),
         M.EstimateRecord(k=5, n=0, mu=(0.0, 0.0), sigma=((0.0, 0.0), (0.0, 0.0))),
@@ -62,7 +70,7 @@ def test_good_table_covers_every_message_type() -> None:
             seen.add(type(m))
             for name in type(m).model_fields:
                 walk(getattr(m, name))
-        elif isinstance(m, (list, tuple)):
+        elif isinstance(m, (list, tuple, Reports)):
             for x in m:
                 walk(x)
 
@@ -156,7 +164,8 @@ BAD: list[Any] = [
     pytest.param(decode_frame, packed({**WP.model_dump(), "arrival": math.inf}), id="frame-arrival-inf"),
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [{"type": "dive", "u": [math.nan, 0.0], "until": 1.0}]}), id="dive-nan"),
     pytest.param(decode_progress, packed({"t": math.nan, "t_end": 1.0, "stops": 0, "live": 1}), id="progress-nan"),
-    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": [{"origin": 1, "round": 1, "w_bar": [0.0, 0.0], "dt": math.inf}]}), id="report-dt-inf"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 1, (0.0, 0.0), math.inf))}), id="report-dt-inf"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 1, (0.0, 0.0), 1.0), (2, 1, (math.nan, 0.0), 1.0))}), id="report-w-nan"),
     # unknown fields and tags
     pytest.param(decode_step, step_with(extra=1), id="unknown-field"),
     pytest.param(decode_step, event(colour="red"), id="unknown-event-field"),
@@ -177,8 +186,13 @@ BAD: list[Any] = [
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [{"type": "tx", "dst": 0, "data": b""}]}), id="tx-dst-0"),
     pytest.param(decode_frame, packed({**WP.model_dump(), "src": 0}), id="frame-src-0"),
     pytest.param(decode_frame, packed({**WP.model_dump(), "round": 0}), id="frame-round-0"),
-    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": []}), id="report-no-entries"),
-    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": [{"origin": 1, "round": 1, "w_bar": [0.0, 0.0], "dt": 0.0}]}), id="report-dt-0"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": b""}), id="report-no-entries"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 1, (0.0, 0.0), 0.0))}), id="report-dt-0"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((0, 1, (0.0, 0.0), 1.0))}), id="report-origin-0"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1_000_001, 1, (0.0, 0.0), 1.0))}), id="report-origin-too-big"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 0, (0.0, 0.0), 1.0))}), id="report-round-0"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 1, (0.0, 0.0), 1.0))[:-1]}), id="report-torn-row"),
+    pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": [{"origin": 1, "round": 1, "w_bar": [0.0, 0.0], "dt": 1.0}]}), id="report-rows-not-packed"),
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [{"type": "stop", "k": -1, "t": 0.0, "x": [0.0, 0.0]}]}), id="stop-negative-k"),
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [], "rejected": -1}), id="negative-rejected"),
     pytest.param(decode_step, packed({"step": 0, "agent": 1, "events": [{"type": "rx", "t": 0.0, "src": 2, "data": b"x" * (1_048_576 + 1)}]}), id="rx-data-too-long"),
@@ -268,7 +282,8 @@ opt_vec = st.none() | vec2
 actions = st.one_of(
     st.builds(M.Tx, dst=st.none() | agent_id, data=blob),
     st.builds(M.Dive, u=vec2, until=finite),
-    st.builds(M.SetTimer, at=finite, tag=tag),
+    st.builds(M.SetTimer, at=finite, tag=tag, patience=st.integers(0, 2**16)),
+    st.builds(M.CancelTimer, tag=tag),
     st.builds(M.StopRecord, k=count, t=finite, x=vec2, waypoint=opt_vec, drift=opt_vec, u=opt_vec,
               u_requested=opt_vec, clipped=st.booleans(), lost=st.booleans(), rejoined=st.booleans(), alone=st.booleans()),
     st.builds(M.EstimateRecord, k=count, n=count, mu=vec2, sigma=st.tuples(vec2, vec2), gamma=st.none() | finite,

@@ -133,7 +133,7 @@ def test_tree_parents_carry_child_frames_and_the_leader_checks_their_origin():
     frame = encode(ReportFrame(src=2, entries=[e(2)], carried=[child_of_2, not_child_of_2, b"\x00junk"]))
     before = core.rejected
     core.handle(Step(step=1, agent=1, events=[Rx(t=0.0, src=2, data=frame)]))
-    assert core.ingested == {(2, 1), (4, 1)}
+    assert sorted(divmod(k, 2**32) for k in core.ingested) == [(2, 1), (4, 1)]
     assert core.rejected == before + 2
 
 
@@ -158,3 +158,43 @@ def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, 
     ref = run_inproc(load_scenario(EXAMPLES / "example3.toml"), dissemination=dissemination)
     # the route of the reports changes the radio traffic, never the formation's motion
     assert [s["x"] for s in rec["agents"]["5"]["stops"]] == [s["x"] for s in ref["agents"]["5"]["stops"]]
+
+
+def grid(n: int, dissemination: str):
+    """The benchmark grid (bench/README.md): 40 m spacing, range 60 m, so diagonal links break now and then."""
+    from agents.formation import grid_formation
+    from protocol.scenario import parse_scenario
+
+    pos = grid_formation(n, spacing=40.0)
+    agents = [{"id": 1, "role": "leader"}] + [
+        {"id": k + 1, "role": "follower", "offset": [float(pos[k, 0]), float(pos[k, 1])]} for k in range(1, n)
+    ]
+    return parse_scenario({
+        "name": f"grid{n}", "seed": 0, "strategy": "h1", "dissemination": dissemination,
+        "mission": {"t0": 0.0, "t_target": 80.0, "epsilon": 10.0, "gamma": 2.5, "u_max": 20.0,
+                    "start": [0.0, 0.0], "target": [500.0, 0.0]},
+        "current": {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]},
+        "radio": {"range": 60.0}, "agents": agents,
+    }, source=f"grid{n}")
+
+
+def test_flooded_reports_cost_one_frame_per_follower_per_round_even_when_links_break():
+    # Agents waiting for a report child that is out of range give up deepest first
+    # (SetTimer.patience), so the frame of an agent that gave up still finds its parent
+    # waiting: one waypoint relay per agent and one report frame per follower a round.
+    rec = run_inproc(grid(25, "broadcast"))
+    rounds = rec["schedule"]["n_waypoints"]
+    made = sum(len(a["stops"]) - 1 for a in rec["agents"].values())
+    assert made == 25 * rounds
+    assert rec["radio"]["frames_tx"] <= (25 + 24) * rounds
+    assert rec["radio"]["dropped_range"] > 0  # links did break
+    assert rec["estimate"]["n_reports"] >= made - 5  # and the reports still reach the leader
+
+
+def test_report_patience_is_depth_from_the_bottom():
+    from agents.config import report_patience
+
+    tree = {1: None, 2: 1, 3: 2, 4: 1, 5: 3}
+    assert report_patience(tree, {i: 0 for i in tree}) == {1: 3, 2: 2, 3: 1, 4: 2, 5: 0}
+    # flooded: hop depth; an agent the leader cannot reach (depth M) waits least
+    assert report_patience(None, {1: 0, 2: 1, 3: 2, 4: 4}) == {1: 2, 2: 1, 3: 0, 4: 0}

@@ -12,7 +12,8 @@ transport.
 
 Within one instant, a vehicle that commands a dive is still surfaced until the
 instant is over: frames sent at that instant (zero latency) still reach it. Timers
-fire after all radio traffic of their instant. A dive cancels the vehicle's timers,
+fire after all radio traffic of their instant, in increasing ``patience`` (each group
+after the radio the groups before it caused). A dive cancels the vehicle's timers,
 except an end-of-instant timer (set for "now"), which fires once the instant's radio
 is quiet while the vehicle is still at the surface.
 """
@@ -80,6 +81,7 @@ class _Vehicle:
     max_u: float = 0.0
     last_w: np.ndarray | None = None  # true current of the last dive (known to the world only)
     last_dive_stats: dict[str, Any] | None = None  # unicycle integration of the last dive
+    cancelled: dict[str, int] = field(default_factory=dict)  # tag -> timers queued before this seq are off
 
     def position(self, t: float) -> np.ndarray:
         if self.surfaced or self.dive_v is None or self.dive_x0 is None:
@@ -290,7 +292,7 @@ class WorldCore:
         events: dict[int, list] = {}
         surfaced_now = False
         while self._queue and self._queue[0][0] == t and self._queue[0][1] == prio:
-            _, _, _, kind, agent, payload = heapq.heappop(self._queue)
+            _, _, seq, kind, agent, payload = heapq.heappop(self._queue)
             v = self.vehicles[agent]
             if kind == "surface":
                 if v.status == "dead":
@@ -312,6 +314,8 @@ class WorldCore:
                     continue
                 if epoch is not None and (epoch != v.timer_epoch or v.departing):
                     continue  # cancelled by a dive
+                if seq < v.cancelled.get(tag, -1):
+                    continue  # cancelled by the agent
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
@@ -402,9 +406,11 @@ class WorldCore:
                         # an end-of-instant timer: fires once the radio of this instant is
                         # quiet, even if the vehicle dives at this instant (it is surfaced
                         # until the instant is over)
-                        self._push(t, _PRIO_TIMER, "timer", i, (None, a.tag))
+                        self._push(t, _PRIO_TIMER + a.patience, "timer", i, (None, a.tag))
                     elif v.surfaced and not v.departing:
-                        self._push(when, _PRIO_TIMER, "timer", i, (v.timer_epoch, a.tag))
+                        self._push(when, _PRIO_TIMER + a.patience, "timer", i, (v.timer_epoch, a.tag))
+                elif kind == "cancel_timer":
+                    v.cancelled[a.tag] = self._seq
                 elif kind == "stop":
                     self._record_stop(v, a)
                 elif kind == "estimate":

@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["build_record", "VOLATILE_KEYS", "comparable"]
 
 #: fields that legitimately differ between two runs of the same scenario and seed
-VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections")
+VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections")
 
 
 def _dist(a: list[float] | np.ndarray, b: tuple[float, float]) -> float:

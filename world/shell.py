@@ -133,6 +133,7 @@ def run_world(
                 handle(item)
         started_at = time.time()
         t_mission = time.perf_counter()
+        cpu_mission = time.process_time()
         if not core.done:
             log.info("all agents alive; mission starts")
             publish(core.start())
@@ -178,11 +179,13 @@ def run_world(
                     log.warning("... %d more rejected inputs", core.rejected_world - logged["n"] - 20)
                 logged["n"] = core.rejected_world
         mission_s = time.perf_counter() - t_mission
+        mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})))
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
+        record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
         write_record(record, out_dir, core.log)
         log.info("record written to %s (complete=%s)", out_dir / "summary.json", record["complete"])

@@ -1,0 +1,67 @@
+"""protocol.reports: the packed report table (set algebra the agents rely on)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.messages import ReportEntry
+from protocol.reports import ENTRY_DTYPE, Reports, ReportsError
+
+
+def table(*pairs: tuple[int, int]) -> Reports:
+    return Reports.from_rows(ReportEntry(origin=o, round=r, w_bar=(o / 10, -r / 10), dt=4.0) for o, r in pairs)
+
+
+def pairs(r: Reports) -> list[tuple[int, int]]:
+    return [(e.origin, e.round) for e in r]
+
+
+def test_rows_round_trip_through_bytes() -> None:
+    r = table((4, 2), (5, 2), (1_000_000, 2**32 - 1))
+    back = Reports.from_bytes(r.to_bytes())
+    assert back == r and len(back.to_bytes()) == 3 * ENTRY_DTYPE.itemsize == 96
+    assert list(back)[0] == ReportEntry(origin=4, round=2, w_bar=(0.4, -0.2), dt=4.0)
+
+
+def test_keys_tell_origin_and_round_apart() -> None:
+    r = table((1, 2), (2, 1), (1, 1))
+    assert len(set(r.keys.tolist())) == 3
+    assert [divmod(int(k), 2**32) for k in r.keys] == [(1, 2), (2, 1), (1, 1)]
+
+
+def test_not_in_drops_known_keys_and_repeats_keeping_first_order() -> None:
+    r = table((7, 1), (3, 1), (7, 1), (5, 2), (3, 1))
+    known = set(table((5, 2)).key_list())
+    assert pairs(r.not_in(known)) == [(7, 1), (3, 1)]
+    assert pairs(r.not_in(set())) == [(7, 1), (3, 1), (5, 2)]
+    assert pairs(r.not_in(set(), skip_origin=7)) == [(3, 1), (5, 2)]
+    assert pairs(table().not_in(known)) == []
+
+
+def test_tail_and_concatenation() -> None:
+    r = table((1, 1), (1, 2)) + table((1, 3))
+    assert pairs(r.tail(2)) == [(1, 2), (1, 3)] and pairs(r.tail(5)) == pairs(r)
+    assert pairs(Reports.empty() + r) == pairs(r) and not Reports.empty()
+
+
+def test_the_table_is_read_only() -> None:
+    r = table((1, 1))
+    with pytest.raises(ValueError):
+        r.table["dt"][0] = -1.0
+
+
+@pytest.mark.parametrize("row", [
+    (0, 1, (0.0, 0.0), 1.0), (1, 0, (0.0, 0.0), 1.0), (1, 1, (np.inf, 0.0), 1.0),
+    (1, 1, (0.0, 0.0), 0.0), (1, 1, (0.0, 0.0), -2.0), (1, 1, (0.0, 0.0), np.nan), (1_000_001, 1, (0.0, 0.0), 1.0),
+])
+def test_invalid_rows_are_refused_naming_the_row(row: tuple) -> None:
+    good = (2, 1, (0.5, 0.5), 4.0)
+    data = np.array([good, row], dtype=ENTRY_DTYPE).tobytes()
+    with pytest.raises(ReportsError, match="report 1:"):
+        Reports.from_bytes(data)
+
+
+def test_torn_bytes_are_refused() -> None:
+    with pytest.raises(ReportsError, match="whole number"):
+        Reports.from_bytes(table((1, 1)).to_bytes()[:-3])
