@@ -44,6 +44,7 @@ from protocol.messages import (
     Rx,
     SetTimer,
     CancelTimer,
+    Listen,
     Shutdown,
     Start,
     Step,
@@ -137,6 +138,7 @@ class AgentCore:
         self._awaiting: set[int] = set()  # report children not yet heard from at this stop
         self._reports_flushed = True
         self._flush_pending = False  # a "flush" timer is set and has not fired
+        self._listening: tuple[bool, bool] | None = None  # (waypoints, reports) told to the radio
         self._estimate_changed = False
 
     # ------------------------------------------------------------------ wire API
@@ -191,7 +193,36 @@ class AgentCore:
         if self._estimate_changed:
             actions.append(self._estimate_record())
             self._estimate_changed = False
+        listen = self._listen_update()
+        if listen is not None:
+            actions.append(listen)
         return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
+
+    def _listen_update(self) -> Listen | None:
+        """Tell the radio to drop what this agent would ignore now (no step for it).
+
+        Waypoint frames matter only to a follower listening for its next waypoint
+        (_on_waypoint); flooded reports only from agents farther from the leader
+        (_on_rx's hop gradient); nothing once stopped (TRANSITIONS). Exactly what the
+        handlers ignore, so the run is the same, with fewer steps.
+        """
+        cfg = self.cfg
+        waypoints = not cfg.is_leader and self.mode is Mode.LISTENING
+        reports = self.mode is not Mode.STOPPED
+        srcs = None
+        if self._listening is None and not cfg.is_leader and not cfg.reports_on_tree:
+            me = cfg.depth.get(cfg.agent_id, 0)
+            srcs = [j for j in cfg.ids if cfg.depth.get(j, 0) > me]
+        if self._listening == (waypoints, reports) and srcs is None:
+            return None
+        first = self._listening is None
+        old = self._listening or (True, True)
+        self._listening = (waypoints, reports)
+        return Listen(
+            waypoints=waypoints if first or waypoints != old[0] else None,
+            reports=reports if first or reports != old[1] else None,
+            report_srcs=srcs,
+        )
 
     def _reject(self, why: str) -> None:
         self.rejected += 1

@@ -280,6 +280,8 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
         "n": n, "dissemination": dissemination, "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
+        "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
+        "frames_rx": record["radio"]["frames_rx"],
         "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
@@ -311,6 +313,8 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
         "n": n, "dissemination": dissemination, "complete": bool(record["complete"]),
         "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record.get("mission_s", record["wall_s"]) * 1e3 / rounds,
         "leader_stops": len(record["agents"]["1"]["stops"]),
+        "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
+        "frames_rx": record["radio"]["frames_rx"],
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": _vmhwm_kb() / 1024,
         # ru_maxrss also counts the parent's high-water mark, which Linux carries over
@@ -378,6 +382,7 @@ def _print_report(
                     f" {_f(ip.get('rss_peak_mb'), '.0f', 6)}"
                 )
             print(f"  {n:6d}{row}")
+    _print_work(zenoh, inproc, sizes=sizes)
     print("\ngrowth of the per-stop cost, (c_b / c_a) / (b / a); <= 1 is no worse than linear:")
     linear_ok = True
     if len(sizes) < 2:
@@ -415,6 +420,29 @@ def _print_report(
             print(f"\nrun of {z['n']} agents ({z['dissemination']}) incomplete: {z['aborted']}\n"
                   f"  logs kept in {z['run_dir']}; world.log ends:\n{z['world_log_tail']}")  # fmt: skip
     return ok
+
+
+def _print_work(
+    zenoh: dict[tuple[int, str], dict[str, Any]], inproc: dict[tuple[int, str], dict[str, Any]], *, sizes: Sequence[int]
+) -> None:
+    """Where the per-stop cost goes: steps (ack round trips) per agent and stop, and the cost of one step."""
+    keys = sorted(set(zenoh) | set(inproc), key=lambda k: (DISSEMINATIONS.index(k[1]), k[0]))
+    if not keys:
+        return
+    print("\nwork per stop (the same over Zenoh and in process): steps are world -> agent -> ack round trips")
+    print(f"  {'dissem.':>9s} {'agents':>6s} {'steps/agent':>11s} {'batches':>7s} {'frames rx/agent':>15s} "
+          f"{'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
+    for n, d in keys:
+        fig = inproc.get((n, d)) or zenoh.get((n, d)) or {}
+        rounds = fig.get("rounds")
+        if not rounds or fig.get("steps") is None:
+            continue
+        z, ip = zenoh.get((n, d)), inproc.get((n, d))
+        per_step = lambda f: f["stop_ms"] * 1e3 * rounds / f["steps"] if f and f.get("stop_ms") and f.get("steps") else None  # noqa: E731
+        print(
+            f"  {d:>9s} {n:6d} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
+            f"{fig['frames_rx'] / rounds / n:15.2f} {_f(per_step(z), '.0f', 13)} {_f(per_step(ip), '.0f', 14)}"
+        )
 
 
 def main(

@@ -32,6 +32,7 @@ __all__ = [
     "Dive",
     "SetTimer",
     "CancelTimer",
+    "Listen",
     "StopRecord",
     "EstimateRecord",
     "Finish",
@@ -151,6 +152,22 @@ class CancelTimer(_Msg):
     tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
+class Listen(_Msg):
+    """Which radio frames wake me from now on (the modem's receive filter).
+
+    Frames of a kind I do not listen to, or reports from a source not in
+    ``report_srcs``, are still received (the radio counts them delivered, and
+    ``rx_filtered``) but dropped before they reach me, so they cost no step. An
+    agent declares only what it would ignore anyway. Until its first ``Listen`` it
+    hears everything from anyone; a field left None keeps its setting.
+    """
+
+    type: Literal["listen"] = "listen"
+    waypoints: Flag | None = None
+    reports: Flag | None = None
+    report_srcs: list[AgentId] | None = Field(default=None, max_length=1_000_000)
+
+
 class StopRecord(_Msg):
     """What the agent knows of stop k: fix, waypoint aimed for, drift, the dive's control.
 
@@ -193,7 +210,7 @@ class Finish(_Msg):
 
 
 Action = Annotated[
-    Union[Tx, Dive, SetTimer, CancelTimer, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
+    Union[Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
 ]
 
 

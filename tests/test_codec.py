@@ -47,6 +47,7 @@ GOOD: list[tuple[Callable[[bytes], Any], BaseModel]] = [
     (decode_ack, M.Ack(step=2, agent=2, actions=[STOP, M.Dive(u=(3.0, 4.0), until=32.0)], pid=4242, rejected=3)),
     (decode_ack, M.Ack(step=3, agent=2, actions=[M.SetTimer(at=10.5, tag="resend")])),
     (decode_ack, M.Ack(step=3, agent=2, actions=[M.SetTimer(at=10.5, tag="flush", patience=7), M.CancelTimer(tag="flush")])),
+    (decode_ack, M.Ack(step=4, agent=2, actions=[M.Listen(waypoints=False, reports=True, report_srcs=[3, 4]), M.Listen()])),
     (decode_ack, M.Ack(step=4, agent=1, actions=[
         M.EstimateRecord(k=4, n=20, mu=(-1.0, 1.0), sigma=((0.25, 0.0), (0.0, 0.25)), gamma=2.5, replanned=True),
         M.EstimateRecord(k=5, n=0, mu=(0.0, 0.0), sigma=((0.0, 0.0), (0.0, 0.0))),
@@ -284,6 +285,8 @@ actions = st.one_of(
     st.builds(M.Dive, u=vec2, until=finite),
     st.builds(M.SetTimer, at=finite, tag=tag, patience=st.integers(0, 2**16)),
     st.builds(M.CancelTimer, tag=tag),
+    st.builds(M.Listen, waypoints=st.none() | st.booleans(), reports=st.none() | st.booleans(),
+              report_srcs=st.none() | st.lists(agent_id, max_size=5)),
     st.builds(M.StopRecord, k=count, t=finite, x=vec2, waypoint=opt_vec, drift=opt_vec, u=opt_vec,
               u_requested=opt_vec, clipped=st.booleans(), lost=st.booleans(), rejoined=st.booleans(), alone=st.booleans()),
     st.builds(M.EstimateRecord, k=count, n=count, mu=vec2, sigma=st.tuples(vec2, vec2), gamma=st.none() | finite,

@@ -75,3 +75,54 @@ def test_without_the_cancel_both_timers_fire() -> None:
     answer(w, out, {2: [SetTimer(at=t[2] + 1.0, tag="flush"), SetTimer(at=t[2] + 1.0, tag="flush")]})
     out = w.advance()
     assert events(out) == {2: [("timer", "flush"), ("timer", "flush")]}
+
+
+def test_a_frame_the_receiver_does_not_listen_to_is_counted_delivered_but_costs_no_step() -> None:
+    from protocol.messages import Listen, ReportEntry, ReportFrame, WaypointFrame
+
+    w, out, t = started()
+    wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=10.0))
+    rep = encode(ReportFrame(src=1, entries=[ReportEntry(origin=1, round=1, w_bar=(0.0, 0.0), dt=4.0)]))
+    # example 3's chevron at range 90 m: 1 hears 2 and 3; 2 hears 1 and 4
+    answer(w, out, {
+        1: [Tx(dst=None, data=wp), Tx(dst=None, data=rep)],
+        3: [Listen(reports=True, report_srcs=[4, 5])],    # reports only from 4 and 5
+        4: [Listen(waypoints=False, reports=False)],      # hears neither
+    })
+    out = w.advance()
+    got = events(out)
+    assert got == {2: [("rx", 1), ("rx", 1)], 3: [("rx", 1)]}  # 2 has no filter; 3 drops 1's report
+    answer(w, out, {2: [Tx(dst=None, data=wp)]})
+    got = events(w.advance())
+    assert got == {1: [("rx", 2)]}  # 4 heard it too, but costs no step
+    radio = w.relay.counters
+    assert radio.frames_rx == 6 and radio.rx_filtered == 2
+    assert radio.outcomes() == radio.attempts
+
+
+def test_the_receive_filter_changes_nothing_but_the_steps(monkeypatch) -> None:
+    """Agents filter only what they would ignore: the record is the same without the filter."""
+    import copy
+
+    from agents.core import AgentCore
+    from auvfleet.engine import run_inproc
+    from world.record import comparable
+
+    def run(path: Path, dissemination: str | None = None) -> dict:
+        rec = copy.deepcopy(comparable(run_inproc(load_scenario(path), dissemination=dissemination)))
+        return rec
+
+    for path, diss in [(EXAMPLES / "example5.toml", "broadcast"), (EXAMPLES / "example3.toml", "tree-bfs"),
+                       (Path(__file__).parent / "data" / "stress.toml", None)]:
+        filtered = run(path, diss)
+        with monkeypatch.context() as m:
+            m.setattr(AgentCore, "_listen_update", lambda self: None)
+            unfiltered = run(path, diss)
+        if diss == "broadcast" or diss is None:
+            assert filtered["mission"]["steps"] < unfiltered["mission"]["steps"]
+            assert filtered["radio"]["rx_filtered"] > 0
+        for rec in (filtered, unfiltered):
+            rec["radio"].pop("rx_filtered")
+            rec["mission"].pop("steps")
+            rec["mission"].pop("batches")
+        assert filtered == unfiltered, path.name

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.codec import DecodeError, decode_ack, encode
+from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
 from protocol.messages import Ack, Fix, Rx, Shutdown, Start, Step, Timer
 from protocol.scenario import Scenario
 
@@ -82,6 +82,18 @@ class _Vehicle:
     last_w: np.ndarray | None = None  # true current of the last dive (known to the world only)
     last_dive_stats: dict[str, Any] | None = None  # unicycle integration of the last dive
     cancelled: dict[str, int] = field(default_factory=dict)  # tag -> timers queued before this seq are off
+    # receive filter (Listen): waypoint frames, report frames, report sources (None: any)
+    hear_waypoints: bool = True
+    hear_reports: bool = True
+    report_srcs: frozenset[int] | None = None
+
+    def hears(self, kind: str | None, src: int) -> bool:
+        """Does this frame wake the agent (its Listen filter)? Frames of unknown kind always do."""
+        if kind == "waypoint":
+            return self.hear_waypoints
+        if kind == "report":
+            return self.hear_reports and (self.report_srcs is None or src in self.report_srcs)
+        return True
 
     def position(self, t: float) -> np.ndarray:
         if self.surfaced or self.dive_v is None or self.dive_x0 is None:
@@ -157,6 +169,8 @@ class WorldCore:
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
+        self.batches = 0  # advance() calls that sent steps: the causal waves of the run
+        self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
 
     # ---------------------------------------------------------------- queries
     @property
@@ -300,14 +314,17 @@ class WorldCore:
                 events.setdefault(agent, []).append(self._surface(v))
                 surfaced_now = True
             elif kind == "deliver":
-                src, data = payload
+                src, data, frame_kind = payload
                 if v.status == "dead":
                     self.relay.dropped_at_delivery(dead=True)
                 elif not v.surfaced:
                     self.relay.dropped_at_delivery(dead=False)
                 else:
                     self.relay.delivered(len(data))
-                    events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
+                    if v.hears(frame_kind, src):
+                        events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
+                    else:
+                        self.relay.filtered()
             elif kind == "timer":
                 epoch, tag = payload
                 if v.status == "dead" or not v.surfaced:
@@ -320,6 +337,8 @@ class WorldCore:
         if surfaced_now:
             self._snapshot_connectivity()
         out = [self._send(self.vehicles[i], evs) for i, evs in sorted(events.items())]
+        if out:
+            self.batches += 1
         if not out:
             self._check_finished()
         return out
@@ -331,6 +350,7 @@ class WorldCore:
         v.outstanding = v.step_seq
         v.outstanding_bytes = data
         v.step_seq += 1
+        self.steps_sent += 1
         v.acked = None
         self._waiting.add(v.id)
         return (v.id, data)
@@ -396,8 +416,11 @@ class WorldCore:
                     if a.dst is not None and a.dst not in self.vehicles:
                         self.reject_input(f"agent {i}: frame to unknown agent {a.dst}", source=i)
                         continue
+                    frame_kind = None
                     for j, when in self.relay.transmit(t=t, src=i, dst=a.dst, data=a.data, geometry=geometry):
-                        self._push(when, _PRIO_RADIO, "deliver", j, (i, a.data))
+                        if frame_kind is None:
+                            frame_kind = peek_frame_kind(a.data) or ""  # for the receivers' filters
+                        self._push(when, _PRIO_RADIO, "deliver", j, (i, a.data, frame_kind))
                 elif kind == "dive":
                     self._dive(v, np.asarray(a.u, dtype=float), a.until)
                 elif kind == "set_timer":
@@ -409,6 +432,13 @@ class WorldCore:
                         self._push(t, _PRIO_TIMER + a.patience, "timer", i, (None, a.tag))
                     elif v.surfaced and not v.departing:
                         self._push(when, _PRIO_TIMER + a.patience, "timer", i, (v.timer_epoch, a.tag))
+                elif kind == "listen":
+                    if a.waypoints is not None:
+                        v.hear_waypoints = a.waypoints
+                    if a.reports is not None:
+                        v.hear_reports = a.reports
+                    if a.report_srcs is not None:
+                        v.report_srcs = frozenset(a.report_srcs)
                 elif kind == "cancel_timer":
                     v.cancelled[a.tag] = self._seq
                 elif kind == "stop":

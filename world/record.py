@@ -99,6 +99,9 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "t0": m.t0, "t_target": m.t_target, "epsilon": m.epsilon, "gamma": m.gamma, "u_max": m.u_max,
             "leader": scn.leader_id, "radio_range": None if math.isinf(scn.radio.range) else scn.radio.range,
             "vehicle": scn.vehicle.model, "t_end": w.t,
+            # the world's work: steps sent to agents (each one ack round trip) and the
+            # batches (causal waves) they went out in; the start batch included
+            "steps": w.steps_sent, "batches": w.batches + (1 if w.started else 0),
         },
         "agents": agents,
         "estimate": estimate,

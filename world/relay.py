@@ -37,6 +37,8 @@ class RadioCounters:
     dropped_rate: int = 0
     dropped_dead: int = 0
     in_flight: int = 0
+    rx_filtered: int = 0  # of frames_rx: dropped by the receiver's own filter (Listen), no step
+
 
     def outcomes(self) -> int:
         return (
@@ -135,6 +137,10 @@ class Relay:
         self.counters.in_flight -= 1
         self.counters.frames_rx += 1
         self.counters.bytes_rx += n_bytes
+
+    def filtered(self) -> None:
+        """A delivered frame the receiver said it does not listen to."""
+        self.counters.rx_filtered += 1
 
     def dropped_at_delivery(self, *, dead: bool) -> None:
         self.counters.in_flight -= 1
