@@ -124,7 +124,7 @@ class AgentCore:
         self.lost_rounds: list[int] = []
         self.rejoined_rounds: list[int] = []
         self.my_reports = Reports.empty()  # this agent's last report_history reports
-        self.relayed: set[int] = set()  # keys (Reports.keys) of the reports relayed since the last fix
+        self.relayed: set[int] = set()  # keys (Reports.key_list) of the reports relayed since the last fix
         self.estimate = RecursiveEstimate()
         self.ingested: set[int] = set()  # keys of the reports folded into the estimate
         self.hold_until = 0.0

@@ -3,10 +3,12 @@
 A flooded report frame carries every report its sender relays this round: in a
 formation of M agents that is O(M) rows per frame, and the fleet moves far more rows
 than frames. Each row is therefore not a message model of its own but a fixed-size
-little-endian record (origin u32, round u32, w_bar 2 x f64, dt f64: 32 bytes), and a
-whole frame's rows are validated, de-duplicated and merged with numpy in a handful of
-vectorised operations. :class:`~protocol.messages.ReportEntry` stays the one-row
-model for building frames by hand and for reading them (iteration yields it).
+little-endian record (origin u32, round u32, w_bar 2 x f64, dt f64: 32 bytes,
+:data:`ENTRY_DTYPE`), and a whole frame's rows are validated, de-duplicated and
+merged with a few array operations. In memory a table is an (n, 4) uint64 array (the
+same bytes): plain integer arrays concatenate and index far faster than structured
+ones. :class:`~protocol.messages.ReportEntry` stays the one-row model for building
+frames by hand and for reading them (iteration yields it).
 """
 
 from __future__ import annotations
@@ -19,9 +21,12 @@ __all__ = ["ENTRY_DTYPE", "MAX_ENTRIES", "Reports", "ReportsError"]
 
 #: one report: agent ``origin``'s mean disturbance ``w_bar`` over dive ``round`` of length ``dt``
 ENTRY_DTYPE = np.dtype([("origin", "<u4"), ("round", "<u4"), ("w_bar", "<f8", (2,)), ("dt", "<f8")])
+_ROW = ENTRY_DTYPE.itemsize  # 32 bytes = 4 x u64 words: [round << 32 | origin, w_x, w_y, dt]
 #: rows in one frame (1 MiB of rows)
 MAX_ENTRIES = 32768
 _MAX_AGENT = 1_000_000
+_LOW32 = np.uint64(0xFFFFFFFF)
+_ROUND_1 = np.uint64(1 << 32)  # the smallest key with round >= 1
 
 
 class ReportsError(ValueError):
@@ -31,28 +36,28 @@ class ReportsError(ValueError):
 class Reports:
     """An immutable table of reports; ``keys`` identify a report by (origin, round)."""
 
-    __slots__ = ("table", "_keys")
+    __slots__ = ("words", "_keys")
 
-    def __init__(self, table: np.ndarray) -> None:
-        if table.dtype != ENTRY_DTYPE or table.ndim != 1:
-            raise ReportsError("a report table is a 1-d array of ENTRY_DTYPE")
-        table.flags.writeable = False
-        self.table = table
-        self._keys: np.ndarray | None = None
+    def __init__(self, words: np.ndarray) -> None:
+        if words.dtype != np.uint64 or words.ndim != 2 or words.shape[1] != 4:
+            raise ReportsError("a report table is an (n, 4) uint64 array")
+        words.flags.writeable = False
+        self.words = words
+        self._keys: list[int] | None = None
 
     # ------------------------------------------------------------ building
     @classmethod
     def empty(cls) -> "Reports":
-        return cls(np.zeros(0, dtype=ENTRY_DTYPE))
+        return cls(np.zeros((0, 4), dtype=np.uint64))
 
     @classmethod
     def from_bytes(cls, data: bytes) -> "Reports":
         """Parse and validate packed rows (what travels in a frame)."""
-        if len(data) % ENTRY_DTYPE.itemsize:
-            raise ReportsError(f"{len(data)} bytes is not a whole number of {ENTRY_DTYPE.itemsize}-byte reports")
-        table = np.frombuffer(bytes(data), dtype=ENTRY_DTYPE)
-        _check(table)
-        return cls(table)
+        if len(data) % _ROW:
+            raise ReportsError(f"{len(data)} bytes is not a whole number of {_ROW}-byte reports")
+        words = np.frombuffer(bytes(data), dtype="<u8").reshape(-1, 4)
+        _check(words)
+        return cls(words)
 
     @classmethod
     def from_rows(cls, rows: Iterable[Any]) -> "Reports":
@@ -61,49 +66,44 @@ class Reports:
         table = np.zeros(len(rows), dtype=ENTRY_DTYPE)
         for n, r in enumerate(rows):
             table[n] = (r.origin, r.round, tuple(r.w_bar), r.dt)
-        _check(table)
-        return cls(table)
+        return cls.from_bytes(table.tobytes())
 
     @classmethod
     def one(cls, *, origin: int, round: int, w_bar: np.ndarray, dt: float) -> "Reports":
         table = np.zeros(1, dtype=ENTRY_DTYPE)
         table[0] = (origin, round, (float(w_bar[0]), float(w_bar[1])), dt)
-        _check(table)
-        return cls(table)
+        return cls.from_bytes(table.tobytes())
 
     def to_bytes(self) -> bytes:
-        return self.table.tobytes()
+        return self.words.tobytes()
 
     # ------------------------------------------------------------ columns
     @property
     def origin(self) -> np.ndarray:
-        return self.table["origin"]
+        return (self.words[:, 0] & _LOW32).astype(np.int64)
 
     @property
     def round(self) -> np.ndarray:
-        return self.table["round"]
+        return (self.words[:, 0] >> np.uint64(32)).astype(np.int64)
 
     @property
     def w_bar(self) -> np.ndarray:
-        return self.table["w_bar"]
+        """(n, 2) float64: the mean disturbances."""
+        return self.words[:, 1:3].view(np.float64)
 
     @property
-    def keys(self) -> np.ndarray:
-        """origin << 32 | round, as int64: one number per (origin, round)."""
+    def dt(self) -> np.ndarray:
+        return self.words[:, 3].view(np.float64)
+
+    def key_list(self) -> list[int]:
+        """One int per row, round << 32 | origin: equal exactly for equal (origin, round)."""
         if self._keys is None:
-            self._keys = (self.table["origin"].astype(np.int64) << 32) | self.table["round"].astype(np.int64)
+            self._keys = self.words[:, 0].tolist()
         return self._keys
 
     # ------------------------------------------------------------ set algebra
-    def select(self, mask: np.ndarray) -> "Reports":
-        return Reports(self.table[mask])
-
-    def key_list(self) -> list[int]:
-        """:attr:`keys` as Python ints (for set lookups, cheaper than numpy at frame sizes)."""
-        return self.keys.tolist()
-
     def not_in(self, known: set[int], *, skip_origin: int | None = None) -> "Reports":
-        """The rows whose (origin, round) is not in ``known``, each key once (the first kept).
+        """The rows whose key is not in ``known``, each key once (the first kept).
 
         Rows from ``skip_origin`` are left out too.
         """
@@ -111,38 +111,35 @@ class Reports:
         seen: set[int] = set()
         skip = -1 if skip_origin is None else int(skip_origin)
         for n, k in enumerate(self.key_list()):
-            if k not in known and k not in seen and k >> 32 != skip:
+            if k not in known and k not in seen and k & 0xFFFFFFFF != skip:
                 seen.add(k)
                 keep.append(n)
-        if len(keep) == len(self.table):
+        if len(keep) == len(self.words):
             return self
-        return Reports(self.table[keep])
+        return Reports(self.words[keep])
 
     def tail(self, n: int) -> "Reports":
-        return self if len(self) <= n else Reports(self.table[len(self) - n :])
+        return self if len(self) <= n else Reports(self.words[len(self) - n :])
 
     def __add__(self, other: "Reports") -> "Reports":
         if not len(other):
             return self
         if not len(self):
             return other
-        return Reports(np.concatenate((self.table, other.table)))
+        return Reports(np.concatenate((self.words, other.words)))
 
     # ------------------------------------------------------------ container
     def __len__(self) -> int:
-        return len(self.table)
+        return len(self.words)
 
     def __bool__(self) -> bool:
-        return len(self.table) > 0
+        return len(self.words) > 0
 
     def __iter__(self) -> Iterator[Any]:
         from .messages import ReportEntry
 
-        for row in self.table:
-            yield ReportEntry(
-                origin=int(row["origin"]), round=int(row["round"]),
-                w_bar=(float(row["w_bar"][0]), float(row["w_bar"][1])), dt=float(row["dt"]),
-            )
+        for o, r, w, dt in zip(self.origin.tolist(), self.round.tolist(), self.w_bar.tolist(), self.dt.tolist()):
+            yield ReportEntry(origin=o, round=r, w_bar=(w[0], w[1]), dt=dt)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Reports):
@@ -153,23 +150,32 @@ class Reports:
         return hash(self.to_bytes())
 
     def __repr__(self) -> str:
-        return f"Reports({len(self)} rows: {[(int(o), int(r)) for o, r in zip(self.origin[:8], self.round[:8])]}{' ...' if len(self) > 8 else ''})"
+        pairs = list(zip(self.origin[:8].tolist(), self.round[:8].tolist()))
+        return f"Reports({len(self)} rows: {pairs}{' ...' if len(self) > 8 else ''})"
 
 
-def _check(table: np.ndarray) -> None:
-    """Every row valid, or ReportsError naming the first bad one (vectorised)."""
-    if len(table) > MAX_ENTRIES:
-        raise ReportsError(f"{len(table)} reports in one table (at most {MAX_ENTRIES})")
-    if not len(table):
+def _check(words: np.ndarray) -> None:
+    """Every row valid, or ReportsError naming the first bad one (a few reductions when all are)."""
+    n = len(words)
+    if n > MAX_ENTRIES:
+        raise ReportsError(f"{n} reports in one table (at most {MAX_ENTRIES})")
+    if not n:
         return
+    key = words[:, 0]
+    origin = key & _LOW32
+    floats = words[:, 1:].view(np.float64)  # w_x, w_y, dt
+    if (
+        key.min() >= _ROUND_1 and 1 <= origin.min() and origin.max() <= _MAX_AGENT
+        and floats[:, 2].min() > 0 and np.isfinite(floats).all()
+    ):
+        return
+    rnd = key >> np.uint64(32)
     bad = (
-        (table["origin"] < 1) | (table["origin"] > _MAX_AGENT) | (table["round"] < 1)
-        | ~np.isfinite(table["w_bar"]).all(axis=1) | ~np.isfinite(table["dt"]) | ~(table["dt"] > 0)
+        (origin < 1) | (origin > _MAX_AGENT) | (rnd < 1)
+        | ~np.isfinite(floats).all(axis=1) | ~(floats[:, 2] > 0)
     )
-    if bad.any():
-        n = int(np.argmax(bad))
-        r = table[n]
-        raise ReportsError(
-            f"report {n}: origin {int(r['origin'])}, round {int(r['round'])}, w_bar {r['w_bar'].tolist()}, "
-            f"dt {float(r['dt'])} (origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
-        )
+    i = int(np.argmax(bad))
+    raise ReportsError(
+        f"report {i}: origin {int(origin[i])}, round {int(rnd[i])}, w_bar {floats[i, :2].tolist()}, "
+        f"dt {float(floats[i, 2])} (origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
+    )

@@ -133,7 +133,7 @@ def test_tree_parents_carry_child_frames_and_the_leader_checks_their_origin():
     frame = encode(ReportFrame(src=2, entries=[e(2)], carried=[child_of_2, not_child_of_2, b"\x00junk"]))
     before = core.rejected
     core.handle(Step(step=1, agent=1, events=[Rx(t=0.0, src=2, data=frame)]))
-    assert sorted(divmod(k, 2**32) for k in core.ingested) == [(2, 1), (4, 1)]
+    assert sorted(divmod(k, 2**32)[::-1] for k in core.ingested) == [(2, 1), (4, 1)]  # keys: round << 32 | origin
     assert core.rejected == before + 2
 
 

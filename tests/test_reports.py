@@ -26,8 +26,8 @@ def test_rows_round_trip_through_bytes() -> None:
 
 def test_keys_tell_origin_and_round_apart() -> None:
     r = table((1, 2), (2, 1), (1, 1))
-    assert len(set(r.keys.tolist())) == 3
-    assert [divmod(int(k), 2**32) for k in r.keys] == [(1, 2), (2, 1), (1, 1)]
+    assert len(set(r.key_list())) == 3
+    assert [divmod(k, 2**32)[::-1] for k in r.key_list()] == [(1, 2), (2, 1), (1, 1)]
 
 
 def test_not_in_drops_known_keys_and_repeats_keeping_first_order() -> None:
@@ -48,7 +48,7 @@ def test_tail_and_concatenation() -> None:
 def test_the_table_is_read_only() -> None:
     r = table((1, 1))
     with pytest.raises(ValueError):
-        r.table["dt"][0] = -1.0
+        r.words[0, 3] = 0
 
 
 @pytest.mark.parametrize("row", [

@@ -537,7 +537,7 @@ class WorldCore:
         up, pos = self._up_positions()
         xi = self.vehicles[i].x
         d = np.hypot(pos[:, 0] - xi[0], pos[:, 1] - xi[1])
-        return [j for j, dj in zip(up, d.tolist()) if j != i and dj <= self.scn.radio.range]
+        return [up[n] for n in np.flatnonzero(d <= self.scn.radio.range).tolist() if up[n] != i]
 
     def _snapshot_connectivity(self) -> None:
         if len(self.ids) < 2:
