@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
-from protocol.reports import Reports
+from protocol.reports import Reports, receipt_bits, receipt_keys
 from protocol.messages import (
     Ack,
     Dive,
@@ -127,6 +127,7 @@ class AgentCore:
         self.relayed: set[int] = set()  # keys (Reports.key_list) of the reports relayed since the last fix
         self.estimate = RecursiveEstimate()
         self.ingested: set[int] = set()  # keys of the reports folded into the estimate
+        self._acked: set[int] = set()  # keys the leader's last receipt acknowledges: not re-sent
         self.hold_until = 0.0
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
@@ -182,7 +183,7 @@ class AgentCore:
         # come; anything heard after that is relayed at once. So a round costs about one
         # report frame per agent, however deep the formation.
         if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
-            actions.extend(self._send_reports(self._report_outbox, self._carried_outbox))
+            actions.extend(self._send_reports(self._report_outbox.not_in(self._acked), self._carried_outbox))
             self._report_outbox = Reports.empty()
             self._carried_outbox = []
             self._reports_flushed = True
@@ -318,6 +319,7 @@ class AgentCore:
         c_j = np.asarray(cfg.offsets[cfg.agent_id])
         c_b = np.asarray(cfg.offsets[frame.basis])
         w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
+        self._acked = receipt_keys(cfg.ids, frame.acked_to, frame.acked)
         frames = self._relay_waypoint(frame, w_j)
         if self.alone:
             self.alone = False
@@ -335,6 +337,7 @@ class AgentCore:
                         WaypointFrame(
                             src=me, origin=frame.origin, basis=me, round=frame.round,
                             w=_vec(w_j), arrival=frame.arrival, final=frame.final,
+                            acked_to=frame.acked_to, acked=frame.acked,
                         )
                     ),
                 )
@@ -354,7 +357,7 @@ class AgentCore:
             return []
         # flooded: relay each (origin, round) once per stop (vectorised over the frame)
         entries = frame.entries
-        fresh = entries.not_in(self.relayed, skip_origin=self.cfg.agent_id)
+        fresh = entries.not_in(self.relayed, self._acked, skip_origin=self.cfg.agent_id)
         if fresh:
             self.relayed.update(fresh.key_list())
             self._queue_reports(fresh)
@@ -482,9 +485,12 @@ class AgentCore:
         if replanned:
             plan.replanned = True
         me = self.cfg.agent_id
+        # the receipt: which reports of the last report_history rounds the leader holds
+        rounds = range(max(1, self.k - self.cfg.report_history + 1), self.k + 1)
         frame = WaypointFrame(
             src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
             arrival=plan.arrival, final=plan.final,
+            acked_to=self.k, acked=receipt_bits(self.cfg.ids, self.ingested, rounds) if len(self.cfg.ids) > 1 else [],
         )
         if self.cfg.uses_tree:
             plan.frames = tuple(

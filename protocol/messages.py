@@ -240,6 +240,8 @@ class WaypointFrame(_Msg):
 
     The receiver j computes its own waypoint as W^j = w + c_Lj - c_L,basis: with
     flooding basis is the leader (eq. 3.14), along a tree it is the parent (eq. 3.15).
+    It also carries the leader's receipt for the reports of the last rounds
+    (``acked``), so agents stop re-sending those (section 4.3's history, trimmed).
     """
 
     kind: Literal["waypoint"] = "waypoint"
@@ -250,6 +252,11 @@ class WaypointFrame(_Msg):
     w: Vec2
     arrival: Finite
     final: Flag = False
+    # the leader's receipt for the reports it holds: acked[i] is a bitmap over the
+    # fleet's sorted agent ids (bit n of byte n // 8, least significant first) for
+    # round acked_to - len(acked) + 1 + i; nobody re-sends a report it acknowledges
+    acked_to: Annotated[int, Strict(), Field(ge=0, le=2**53)] = 0
+    acked: list[Blob] = Field(default_factory=list, max_length=64)
 
 
 class ReportEntry(_Msg):

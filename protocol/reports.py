@@ -17,7 +17,7 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-__all__ = ["ENTRY_DTYPE", "MAX_ENTRIES", "Reports", "ReportsError"]
+__all__ = ["ENTRY_DTYPE", "MAX_ENTRIES", "Reports", "ReportsError", "receipt_bits", "receipt_keys", "report_key"]
 
 #: one report: agent ``origin``'s mean disturbance ``w_bar`` over dive ``round`` of length ``dt``
 ENTRY_DTYPE = np.dtype([("origin", "<u4"), ("round", "<u4"), ("w_bar", "<f8", (2,)), ("dt", "<f8")])
@@ -102,16 +102,17 @@ class Reports:
         return self._keys
 
     # ------------------------------------------------------------ set algebra
-    def not_in(self, known: set[int], *, skip_origin: int | None = None) -> "Reports":
-        """The rows whose key is not in ``known``, each key once (the first kept).
+    def not_in(self, known: set[int], *more: set[int], skip_origin: int | None = None) -> "Reports":
+        """The rows whose key is in none of the ``known`` sets, each key once (the first kept).
 
         Rows from ``skip_origin`` are left out too.
         """
         keep: list[int] = []
         seen: set[int] = set()
         skip = -1 if skip_origin is None else int(skip_origin)
+        other = more[0] if len(more) == 1 else set().union(*more) if more else set()
         for n, k in enumerate(self.key_list()):
-            if k not in known and k not in seen and k & 0xFFFFFFFF != skip:
+            if k not in known and k not in other and k not in seen and k & 0xFFFFFFFF != skip:
                 seen.add(k)
                 keep.append(n)
         if len(keep) == len(self.words):
@@ -179,3 +180,31 @@ def _check(words: np.ndarray) -> None:
         f"report {i}: origin {int(origin[i])}, round {int(rnd[i])}, w_bar {floats[i, :2].tolist()}, "
         f"dt {float(floats[i, 2])} (origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
     )
+
+
+def report_key(origin: int, round: int) -> int:
+    """The key of report (origin, round), as in :meth:`Reports.key_list`."""
+    return (int(round) << 32) | int(origin)
+
+
+def receipt_bits(ids: tuple[int, ...], have: set[int], rounds: range) -> list[bytes]:
+    """One bitmap per round over the sorted ``ids``: bit n set when (ids[n], round) is in ``have``."""
+    out = []
+    for r in rounds:
+        bits = np.fromiter((report_key(i, r) in have for i in ids), dtype=bool, count=len(ids))
+        out.append(np.packbits(bits, bitorder="little").tobytes())
+    return out
+
+
+def receipt_keys(ids: tuple[int, ...], acked_to: int, acked: list[bytes]) -> set[int]:
+    """The report keys a receipt acknowledges (bits beyond the fleet, or short maps, are ignored)."""
+    ids_arr = np.asarray(ids, dtype=np.int64)
+    keys: set[int] = set()
+    first = acked_to - len(acked) + 1
+    for n, bitmap in enumerate(acked):
+        r = first + n
+        if r < 1:
+            continue
+        bits = np.unpackbits(np.frombuffer(bitmap, dtype=np.uint8), bitorder="little")[: len(ids)].astype(bool)
+        keys.update(((r << 32) | ids_arr[: len(bits)][bits]).tolist())
+    return keys

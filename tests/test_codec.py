@@ -58,6 +58,8 @@ GOOD: list[tuple[Callable[[bytes], Any], BaseModel]] = [
     (decode_frame, WP),
     (decode_frame, M.WaypointFrame(src=1, origin=1, basis=1, round=18, w=(500.0, 500.0), arrival=140.0, final=True)),
     (decode_frame, REPORT),
+    (decode_frame, M.WaypointFrame(src=1, origin=1, basis=1, round=5, w=(1.0, 2.0), arrival=40.0,
+                                   acked_to=4, acked=[b"\x1f", b"\x00", b"\x17"])),
     (decode_progress, M.Progress(t=12.0, t_end=140.0, stops=30, live=5)),
     (decode_progress, M.Progress(t=140.0, t_end=140.0, stops=90, live=4, done=True)),
 ]
@@ -187,6 +189,9 @@ BAD: list[Any] = [
     pytest.param(decode_ack, packed({"step": 0, "agent": 1, "actions": [{"type": "tx", "dst": 0, "data": b""}]}), id="tx-dst-0"),
     pytest.param(decode_frame, packed({**WP.model_dump(), "src": 0}), id="frame-src-0"),
     pytest.param(decode_frame, packed({**WP.model_dump(), "round": 0}), id="frame-round-0"),
+    pytest.param(decode_frame, packed({**WP.model_dump(), "acked": [b"\x01"] * 65}), id="receipt-too-long"),
+    pytest.param(decode_frame, packed({**WP.model_dump(), "acked": ["ff"]}), id="receipt-not-bytes"),
+    pytest.param(decode_frame, packed({**WP.model_dump(), "acked_to": -1}), id="receipt-negative-round"),
     pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": b""}), id="report-no-entries"),
     pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((1, 1, (0.0, 0.0), 0.0))}), id="report-dt-0"),
     pytest.param(decode_frame, packed({"kind": "report", "src": 1, "entries": raw_rows((0, 1, (0.0, 0.0), 1.0))}), id="report-origin-0"),

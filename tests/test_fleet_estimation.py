@@ -198,3 +198,20 @@ def test_report_patience_is_depth_from_the_bottom():
     assert report_patience(tree, {i: 0 for i in tree}) == {1: 3, 2: 2, 3: 1, 4: 2, 5: 0}
     # flooded: hop depth; an agent the leader cannot reach (depth M) waits least
     assert report_patience(None, {1: 0, 2: 1, 3: 2, 4: 4}) == {1: 2, 2: 1, 3: 0, 4: 0}
+
+
+@pytest.mark.parametrize("name, dissemination, bytes_ratio", [
+    ("example5.toml", "broadcast", 0.9), ("example3.toml", "tree-bfs", 0.8),
+    ("../tests/data/stress.toml", None, 1.0),  # lossy radio: fewer receipts get through
+])
+def test_the_leaders_receipt_saves_bytes_and_changes_no_estimate(monkeypatch, name, dissemination, bytes_ratio):
+    # Waypoints carry the leader's receipt for the reports it holds; agents stop
+    # re-sending those. Only what the leader already folded in is left out, so the
+    # estimate and every trajectory are the same as when everything is re-sent.
+    scn = load_scenario(EXAMPLES / name)
+    with_receipt = run_inproc(scn, dissemination=dissemination)
+    monkeypatch.setattr("agents.core.receipt_keys", lambda *args: set())
+    without = run_inproc(scn, dissemination=dissemination)
+    assert with_receipt["estimate"] == without["estimate"]
+    assert with_receipt["agents"] == without["agents"]
+    assert with_receipt["radio"]["bytes_tx"] < bytes_ratio * without["radio"]["bytes_tx"]

@@ -65,3 +65,25 @@ def test_invalid_rows_are_refused_naming_the_row(row: tuple) -> None:
 def test_torn_bytes_are_refused() -> None:
     with pytest.raises(ReportsError, match="whole number"):
         Reports.from_bytes(table((1, 1)).to_bytes()[:-3])
+
+
+def test_a_receipt_names_exactly_the_reports_held() -> None:
+    from protocol.reports import receipt_bits, receipt_keys, report_key
+
+    ids = tuple(range(1, 12))  # 11 agents: two bytes per round, the last one partly used
+    have = {report_key(o, r) for o, r in [(1, 3), (11, 3), (5, 4), (9, 2), (2, 7)]}
+    maps = receipt_bits(ids, have, range(2, 5))
+    assert [len(m) for m in maps] == [2, 2, 2]
+    # (2, 7) is outside the rounds asked for
+    assert receipt_keys(ids, 4, maps) == {report_key(o, r) for o, r in [(1, 3), (11, 3), (5, 4), (9, 2)]}
+    # a receipt whose first round would be before round 1 skips those maps
+    assert receipt_keys(ids, 1, maps) == {report_key(5, 1)}
+    assert receipt_keys(ids, 0, []) == set()
+
+
+def test_a_receipt_over_ids_that_are_not_contiguous() -> None:
+    from protocol.reports import receipt_bits, receipt_keys, report_key
+
+    ids = (3, 40, 41, 1000)
+    have = {report_key(40, 1), report_key(1000, 1)}
+    assert receipt_keys(ids, 1, receipt_bits(ids, have, range(1, 2))) == have
