@@ -35,8 +35,12 @@ def report_children(
     positions = np.array([scenario.offset(i) for i in ids], dtype=float)
     me = ids.index(agent_id)
     d = positions - positions[me]
-    near = np.hypot(d[:, 0], d[:, 1]) <= min(scenario.radio.range, 1e12)  # eq. 3.1, one row
-    return tuple(sorted(j for n, j in enumerate(ids) if n != me and near[n] and depth[j] == depth[agent_id] + 1))
+    dist = np.hypot(d[:, 0], d[:, 1])
+    r = min(scenario.radio.range, 1e12)
+    deeper = [n for n, j in enumerate(ids) if n != me and dist[n] <= r and depth[j] == depth[agent_id] + 1]  # eq. 3.1
+    # wait for the links eq. 3.19 keeps in range (|c_ij| + 2 eps <= r); the others may break
+    sure = [n for n in deeper if dist[n] + 2 * scenario.mission.epsilon <= r]
+    return tuple(sorted(ids[n] for n in (sure or deeper)))
 
 
 def hop_depths(scenario: Scenario) -> dict[int, int]:

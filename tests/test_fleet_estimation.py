@@ -160,7 +160,7 @@ def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, 
     assert [s["x"] for s in rec["agents"]["5"]["stops"]] == [s["x"] for s in ref["agents"]["5"]["stops"]]
 
 
-def grid(n: int, dissemination: str):
+def grid(n: int, dissemination: str, epsilon: float = 10.0):
     """The benchmark grid (bench/README.md): 40 m spacing, range 60 m, so diagonal links break now and then."""
     from agents.formation import grid_formation
     from protocol.scenario import parse_scenario
@@ -171,7 +171,7 @@ def grid(n: int, dissemination: str):
     ]
     return parse_scenario({
         "name": f"grid{n}", "seed": 0, "strategy": "h1", "dissemination": dissemination,
-        "mission": {"t0": 0.0, "t_target": 80.0, "epsilon": 10.0, "gamma": 2.5, "u_max": 20.0,
+        "mission": {"t0": 0.0, "t_target": 80.0, "epsilon": epsilon, "gamma": 2.5, "u_max": 20.0,
                     "start": [0.0, 0.0], "target": [500.0, 0.0]},
         "current": {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]},
         "radio": {"range": 60.0}, "agents": agents,
@@ -215,3 +215,14 @@ def test_the_leaders_receipt_saves_bytes_and_changes_no_estimate(monkeypatch, na
     assert with_receipt["estimate"] == without["estimate"]
     assert with_receipt["agents"] == without["agents"]
     assert with_receipt["radio"]["bytes_tx"] < bytes_ratio * without["radio"]["bytes_tx"]
+
+
+def test_flooded_report_children_are_the_deeper_neighbours_over_links_eq_3_19_keeps():
+    from agents.config import report_children
+
+    # 3 x 3 grid, 40 m spacing, range 60 m: agent 2 at (0, 40) has two neighbours one hop
+    # deeper, 3 at 40 m and 6 on the diagonal (56.6 m). With eps = 10, 40 + 2 eps <= 60:
+    # only the link to 3 is sure to hold, so 2 waits for 3 alone.
+    assert report_children(grid(9, "broadcast"), 2, tree=None) == (3,)
+    # with eps = 11 no link is sure: it waits for both
+    assert report_children(grid(9, "broadcast", epsilon=11.0), 2, tree=None) == (3, 6)
