@@ -242,6 +242,11 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
             f"collision bound (eq. 3.18): eps < {_fmt(cb, 4)}   range bound (eq. 3.19): eps <= {_fmt(rb, 4)}   "
             f"(eps = {m.epsilon:g})", highlight=False,
         )
+        for kind, tree in p.get("trees", {}).items():
+            out.print(
+                f"tree-{kind}: {len(tree['links'])} links, {len(tree['unsure_links'])} longer than r - 2 eps "
+                f"(may break)", highlight=False,
+            )
     g = p.get("gamma_table")
     if g:
         t = Table(title=f"disturbance bounds for the scenario's current (gamma = {m.gamma:g}: "

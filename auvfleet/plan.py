@@ -67,6 +67,16 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
             warnings.append(f"eps = {m.epsilon:g} breaks the range bound (eq. 3.19): eps <= {rb:.4g}")
         if rep["components"] > 1:
             warnings.append(f"the nominal formation graph has {rep['components']} connected components")
+        out["trees"] = _trees(scenario, positions, r)
+        diss = scenario.dissemination
+        if diss.startswith("tree") and diss[5:] in out["trees"]:
+            unsure = out["trees"][diss[5:]]["unsure_links"]
+            if unsure:
+                warnings.append(
+                    f"{diss}: {len(unsure)} tree link(s) longer than r - 2 eps = {r - 2 * m.epsilon:g} m "
+                    f"({', '.join(f'{a}-{b}' for a, b in unsure[:8])}{' ...' if len(unsure) > 8 else ''}) "
+                    "may break when both ends drift apart, and every agent below them is lost for that round"
+                )
     cur = scenario.current
     if cur.model != "none":
         from agents.disturbance_set import gamma_table
@@ -79,3 +89,30 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
     out["warnings"] = warnings
     out["errors"] = errors
     return out
+
+
+def _trees(scenario: Scenario, positions: np.ndarray, r: float) -> dict[str, Any]:
+    """The BFS and MST dissemination trees (eq. 3.15) and their links not sure to hold.
+
+    Agents stay within eps of their waypoints, so a link of nominal length |c_ij| stays
+    in range while |c_ij| + 2 eps <= r (the per-link form of eq. 3.19); longer tree
+    links may break, and a broken tree link loses the whole subtree for that round.
+    """
+    from agents.formation import FormationDisconnected, spanning_tree
+
+    ids = scenario.ids
+    index = {i: n for n, i in enumerate(ids)}
+    eps = scenario.mission.epsilon
+    trees: dict[str, Any] = {}
+    for kind in ("bfs", "mst"):
+        try:
+            parents = spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id, kind=kind)
+        except FormationDisconnected:
+            continue
+        links = sorted((p, c) for c, p in parents.items() if p is not None)
+        length = {lk: float(np.hypot(*(positions[index[lk[0]]] - positions[index[lk[1]]]))) for lk in links}
+        trees[kind] = {
+            "links": [list(lk) for lk in links],
+            "unsure_links": [lk for lk in links if length[lk] + 2 * eps > r + 1e-9],
+        }
+    return trees

@@ -69,3 +69,24 @@ def test_run_inproc_writes_record_and_figures_then_plot_redraws(tmp_path):
     res = runner.invoke(app, ["plot", str(out)])
     assert res.exit_code == 0
     assert {p.name for p in out.glob("*.png")} == {"formation.png", "controls.png", "disturbance.png"}
+
+
+def test_plan_names_the_tree_links_that_may_break(tmp_path):
+    # Example 3's chevron: every tree link is 70.7 m, longer than r - 2 eps = 70 m.
+    text = (EXAMPLES / "example3.toml").read_text()
+    assert 'dissemination = "broadcast"' in text
+    res = runner.invoke(app, ["plan", str(EXAMPLES / "example3.toml"), "--json"])
+    p = json.loads(res.stdout)
+    assert p["trees"]["bfs"]["links"] == [[1, 2], [1, 3], [2, 4], [3, 5]]
+    assert len(p["trees"]["bfs"]["unsure_links"]) == 4
+    assert not any("tree link" in w for w in p["warnings"])  # broadcast: no tree in use
+    path = tmp_path / "tree.toml"
+    path.write_text(text.replace('dissemination = "broadcast"', 'dissemination = "tree-bfs"'))
+    res = runner.invoke(app, ["plan", str(path)])
+    assert res.exit_code == 0, res.output
+    assert "tree-bfs: 4 links, 4 longer than r - 2 eps" in res.stdout
+    assert "4 tree link(s) longer than r - 2 eps = 70 m (1-2, 1-3, 2-4, 3-5)" in res.stdout
+    # with eps = 5 every link is sure (70.7 + 10 <= 90): no warning
+    path.write_text(path.read_text().replace("epsilon = 10.0", "epsilon = 5.0"))
+    p = json.loads(runner.invoke(app, ["plan", str(path), "--json"]).stdout)
+    assert p["trees"]["bfs"]["unsure_links"] == [] and not any("tree link" in w for w in p["warnings"])
