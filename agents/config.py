@@ -15,7 +15,7 @@ from protocol.scenario import Scenario, ScenarioError
 
 from .schedule import Schedule, waypoint_schedule
 
-__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children", "report_patience"]
+__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children", "report_patience", "tree_range"]
 
 
 def report_children(
@@ -87,21 +87,35 @@ def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -
     return {i: deepest - level[i] if i in level else 0 for i in depth}
 
 
-def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
-    """Parent of each agent in the BFS or MST spanning tree of the nominal range graph.
+def tree_range(scenario: Scenario) -> float:
+    """The longest link a dissemination tree may use: r, or r - 2 eps with ``comms.tree_links = "sure"``."""
+    r = scenario.radio.range
+    if scenario.comms.tree_links == "sure":
+        r -= 2 * scenario.mission.epsilon
+    return r
 
-    Raises ScenarioError when the nominal formation is not connected at the radio range.
+
+def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
+    """Parent of each agent in the BFS or MST spanning tree of the nominal graph (eq. 3.15).
+
+    The graph has the links no longer than :func:`tree_range`. Raises ScenarioError
+    when they do not connect the formation.
     """
     from .formation import FormationDisconnected, spanning_tree
 
     ids = scenario.ids
     positions = np.array([scenario.offset(i) for i in ids], dtype=float)
-    try:
-        return spanning_tree(
-            ids, positions, radio_range=scenario.radio.range, root=scenario.leader_id, kind=kind
+    r = tree_range(scenario)
+    sure = scenario.comms.tree_links == "sure"
+    if r <= 0:
+        raise ScenarioError(
+            f"{scenario.name}: comms.tree_links = \"sure\" leaves no link: r - 2 eps = {r:g} m"
         )
+    try:
+        return spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id, kind=kind)
     except FormationDisconnected as exc:
-        raise ScenarioError(f"{scenario.name}: dissemination tree-{kind}: {exc}") from None
+        how = f' with comms.tree_links = "sure" (links up to r - 2 eps = {r:g} m)' if sure else ""
+        raise ScenarioError(f"{scenario.name}: dissemination tree-{kind}{how}: {exc}") from None
 
 
 _SHARED: "OrderedDict[tuple[int, str], tuple[Scenario, dict]]" = OrderedDict()

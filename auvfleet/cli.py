@@ -243,6 +243,9 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
             f"(eps = {m.epsilon:g})", highlight=False,
         )
         for kind, tree in p.get("trees", {}).items():
+            if tree.get("error"):
+                out.print(f"tree-{kind}: cannot be built: {tree['error']}", highlight=False)
+                continue
             out.print(
                 f"tree-{kind}: {len(tree['links'])} links, {len(tree['unsure_links'])} longer than r - 2 eps "
                 f"(may break)", highlight=False,

@@ -71,11 +71,14 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
         diss = scenario.dissemination
         if diss.startswith("tree") and diss[5:] in out["trees"]:
             unsure = out["trees"][diss[5:]]["unsure_links"]
+            if out["trees"][diss[5:]].get("error"):
+                errors.append(out["trees"][diss[5:]]["error"])
             if unsure:
                 warnings.append(
                     f"{diss}: {len(unsure)} tree link(s) longer than r - 2 eps = {r - 2 * m.epsilon:g} m "
                     f"({', '.join(f'{a}-{b}' for a, b in unsure[:8])}{' ...' if len(unsure) > 8 else ''}) "
-                    "may break when both ends drift apart, and every agent below them is lost for that round"
+                    "may break when both ends drift apart, and every agent below them is lost for that round "
+                    '(comms.tree_links = "sure" builds the tree from the links that hold, if they connect the formation)'
                 )
     cur = scenario.current
     if cur.model != "none":
@@ -97,17 +100,20 @@ def _trees(scenario: Scenario, positions: np.ndarray, r: float) -> dict[str, Any
     Agents stay within eps of their waypoints, so a link of nominal length |c_ij| stays
     in range while |c_ij| + 2 eps <= r (the per-link form of eq. 3.19); longer tree
     links may break, and a broken tree link loses the whole subtree for that round.
+    The trees are the ones the agents build (``comms.tree_links``); one that cannot be
+    built says why.
     """
-    from agents.formation import FormationDisconnected, spanning_tree
+    from agents.config import dissemination_tree
+    from protocol.scenario import ScenarioError
 
-    ids = scenario.ids
-    index = {i: n for n, i in enumerate(ids)}
+    index = {i: n for n, i in enumerate(scenario.ids)}
     eps = scenario.mission.epsilon
     trees: dict[str, Any] = {}
     for kind in ("bfs", "mst"):
         try:
-            parents = spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id, kind=kind)
-        except FormationDisconnected:
+            parents = dissemination_tree(scenario, kind)
+        except ScenarioError as exc:
+            trees[kind] = {"links": [], "unsure_links": [], "error": str(exc)}
             continue
         links = sorted((p, c) for c, p in parents.items() if p is not None)
         length = {lk: float(np.hypot(*(positions[index[lk[0]]] - positions[index[lk[1]]]))) for lk in links}

@@ -162,6 +162,11 @@ class Comms(_Model):
     #: graph even with broadcast waypoints (cheaper for large fleets: parents forward
     #: frames unopened); "flood" = flooded towards the leader (robust to broken links)
     report_routing: Literal["auto", "flood", "tree"] = "auto"
+    #: the links a dissemination tree may use: "range" = any link of the formation graph at
+    #: range r (the thesis's tree, eq. 3.15); "sure" = only links with |c_ij| + 2 eps <= r,
+    #: which stay in range while every agent is within eps of its waypoint (refused when
+    #: they do not connect the formation)
+    tree_links: Literal["range", "sure"] = "range"
 
 
 class Gps(_Model):

@@ -90,3 +90,12 @@ def test_plan_names_the_tree_links_that_may_break(tmp_path):
     path.write_text(path.read_text().replace("epsilon = 10.0", "epsilon = 5.0"))
     p = json.loads(runner.invoke(app, ["plan", str(path), "--json"]).stdout)
     assert p["trees"]["bfs"]["unsure_links"] == [] and not any("tree link" in w for w in p["warnings"])
+
+
+def test_plan_refuses_a_tree_that_cannot_be_built(tmp_path):
+    path = tmp_path / "sure.toml"
+    text = (EXAMPLES / "example3.toml").read_text().replace('dissemination = "broadcast"', 'dissemination = "tree-mst"')
+    path.write_text(text.replace("[radio]", '[comms]\ntree_links = "sure"\n\n[radio]'))
+    res = runner.invoke(app, ["plan", str(path)])
+    assert res.exit_code == 2
+    assert 'dissemination tree-mst with comms.tree_links = "sure" (links up to r - 2 eps = 70 m)' in res.output

@@ -160,7 +160,7 @@ def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, 
     assert [s["x"] for s in rec["agents"]["5"]["stops"]] == [s["x"] for s in ref["agents"]["5"]["stops"]]
 
 
-def grid(n: int, dissemination: str, epsilon: float = 10.0):
+def grid(n: int, dissemination: str, epsilon: float = 10.0, **comms):
     """The benchmark grid (bench/README.md): 40 m spacing, range 60 m, so diagonal links break now and then."""
     from agents.formation import grid_formation
     from protocol.scenario import parse_scenario
@@ -174,7 +174,7 @@ def grid(n: int, dissemination: str, epsilon: float = 10.0):
         "mission": {"t0": 0.0, "t_target": 80.0, "epsilon": epsilon, "gamma": 2.5, "u_max": 20.0,
                     "start": [0.0, 0.0], "target": [500.0, 0.0]},
         "current": {"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]},
-        "radio": {"range": 60.0}, "agents": agents,
+        "radio": {"range": 60.0}, "comms": comms, "agents": agents,
     }, source=f"grid{n}")
 
 
@@ -226,3 +226,26 @@ def test_flooded_report_children_are_the_deeper_neighbours_over_links_eq_3_19_ke
     assert report_children(grid(9, "broadcast"), 2, tree=None) == (3,)
     # with eps = 11 no link is sure: it waits for both
     assert report_children(grid(9, "broadcast", epsilon=11.0), 2, tree=None) == (3, 6)
+
+
+def test_a_tree_of_sure_links_keeps_the_grid_together_where_the_range_tree_does_not():
+    # The BFS tree at range 60 m takes the 56.6 m diagonals, which break when both ends
+    # drift (56.6 + 2 eps > 60); built from the links eq. 3.19 keeps (40 m), nothing is lost.
+    def lost(rec):
+        return sum(len(a["lost_rounds"]) for a in rec["agents"].values())
+
+    at_range = run_inproc(grid(25, "tree-bfs"))
+    sure = run_inproc(grid(25, "tree-bfs", tree_links="sure"))
+    assert lost(at_range) > 50
+    assert lost(sure) == 0
+    assert all(a["status"] == "arrived" for a in sure["agents"].values())
+    assert sure["estimate"]["n_reports"] == 25 * sure["schedule"]["n_waypoints"]
+
+
+def test_a_tree_of_sure_links_that_cannot_connect_the_formation_is_refused():
+    from protocol.scenario import ScenarioError
+
+    scn = load_scenario(EXAMPLES / "example3.toml", overrides={"comms.tree_links": "sure"})
+    with pytest.raises(ScenarioError, match=r'tree_links = "sure" \(links up to r - 2 eps = 70 m\)'):
+        AgentConfig.from_scenario(scn, 2, dissemination="tree-bfs")
+    AgentConfig.from_scenario(scn, 2, dissemination="broadcast")  # no tree: nothing to refuse
