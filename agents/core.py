@@ -128,6 +128,7 @@ class AgentCore:
         self.estimate = RecursiveEstimate()
         self.ingested: set[int] = set()  # keys of the reports folded into the estimate
         self._acked: set[int] = set()  # keys the leader's last receipt acknowledges: not re-sent
+        self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
         self.hold_until = 0.0
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
@@ -319,7 +320,7 @@ class AgentCore:
         c_j = np.asarray(cfg.offsets[cfg.agent_id])
         c_b = np.asarray(cfg.offsets[frame.basis])
         w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
-        self._acked = receipt_keys(cfg.ids, frame.acked_to, frame.acked)
+        self._acked = receipt_keys(self._fleet, frame.acked_to, frame.acked)
         frames = self._relay_waypoint(frame, w_j)
         if self.alone:
             self.alone = False
@@ -490,7 +491,7 @@ class AgentCore:
         frame = WaypointFrame(
             src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
             arrival=plan.arrival, final=plan.final,
-            acked_to=self.k, acked=receipt_bits(self.cfg.ids, self.ingested, rounds) if len(self.cfg.ids) > 1 else [],
+            acked_to=self.k, acked=receipt_bits(self._fleet, self.ingested, rounds) if len(self.cfg.ids) > 1 else [],
         )
         if self.cfg.uses_tree:
             plan.frames = tuple(
