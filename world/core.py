@@ -155,6 +155,8 @@ class WorldCore:
             if veh.model == "unicycle" else None
         )
         self._up_cache: tuple[list[int], np.ndarray] | None = None  # surfaced vehicles, this instant
+        self._geometry: Geometry | None = None  # the relay's view, rebuilt when someone surfaces, dives or dies
+        self._batch_ids: list[int] = []  # the agents stepped in the batch in flight
         self.relay = Relay(scenario.radio, seed=self.seed)
         self._queue: list[tuple[float, int, int, str, int, Any]] = []
         self._seq = 0
@@ -219,6 +221,7 @@ class WorldCore:
         self._started = True
         self._batch_t = self.t
         out: list[Outgoing] = []
+        self._batch_ids = sorted(self.ids)
         for i in self.ids:
             v = self.vehicles[i]
             fix = self._gps_fix(v)
@@ -261,6 +264,7 @@ class WorldCore:
         prev = v.status
         v.status = "dead"
         self._up_cache = None
+        self._geometry = None
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if agent_id in self._waiting:
             self._waiting.discard(agent_id)
@@ -336,6 +340,7 @@ class WorldCore:
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
+        self._batch_ids = sorted(events)
         out = [self._send(self.vehicles[i], evs) for i, evs in sorted(events.items())]
         if out:
             self.batches += 1
@@ -376,6 +381,7 @@ class WorldCore:
     def _surface(self, v: _Vehicle) -> Fix:
         assert v.dive_x1 is not None
         self._up_cache = None
+        self._geometry = None
         v.x = v.dive_x1.copy()
         v.surfaced = True
         v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
@@ -387,6 +393,7 @@ class WorldCore:
     def _end_instant(self) -> None:
         """Dives commanded during the instant now take effect."""
         self._up_cache = None
+        self._geometry = None
         for v in self.vehicles.values():
             if v.departing:
                 v.departing = False
@@ -394,14 +401,16 @@ class WorldCore:
 
     def _apply_batch(self) -> None:
         t = self.t
-        everyone = self.ids
-        geometry = Geometry.build(
-            everyone,
-            {i: self.vehicles[i].x for i in everyone},
-            {i for i in everyone if self.vehicles[i].surfaced},
-            self.live,
-        )
-        for i in sorted(everyone):
+        if self._geometry is None:
+            everyone = self.ids
+            self._geometry = Geometry.build(
+                everyone,
+                {i: self.vehicles[i].x for i in everyone},
+                {i for i in everyone if self.vehicles[i].surfaced},
+                self.live,
+            )
+        geometry = self._geometry
+        for i in self._batch_ids:
             v = self.vehicles[i]
             ack, v.acked = v.acked, None
             if ack is None:
