@@ -21,7 +21,9 @@ The leader plans W_{k+1} with h1 (eq. 2.27), h2 (eq. 2.34) or the final approach
 (eq. 3.15); followers compute W^j = w + c_Lj - c_L,basis and dive with
 u = (W^j - x^j) / (t_{k+1} - now). Each agent measures its mean disturbance
 w_bar_k = delta_k / dt (eq. 4.3) and reports it towards the leader, who folds every
-report into one estimate (eqs. 4.6, 4.7; section 4.3).
+report into one estimate (eqs. 4.6, 4.7; section 4.3). The leader's waypoints carry a
+receipt for the reports it holds, which nobody re-sends; each ack may also tell the
+radio which frames this agent would ignore now (``Listen``), so they cost no step.
 """
 
 from __future__ import annotations
@@ -33,18 +35,17 @@ from typing import Callable
 import numpy as np
 
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
-from protocol.reports import Reports, receipt_bits, receipt_keys
 from protocol.messages import (
     Ack,
+    CancelTimer,
     Dive,
     EstimateRecord,
     Finish,
     Fix,
+    Listen,
     ReportFrame,
     Rx,
     SetTimer,
-    CancelTimer,
-    Listen,
     Shutdown,
     Start,
     Step,
@@ -53,6 +54,7 @@ from protocol.messages import (
     Tx,
     WaypointFrame,
 )
+from protocol.reports import Reports, receipt_bits, receipt_keys
 
 from .config import AgentConfig
 from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
