@@ -13,6 +13,8 @@ frames by hand and for reading them (iteration yields it).
 
 from __future__ import annotations
 
+import math
+import struct
 from typing import Any, Iterable, Iterator
 
 import numpy as np
@@ -26,6 +28,7 @@ _ROW = ENTRY_DTYPE.itemsize  # 32 bytes = 4 x u64 words: [round << 32 | origin, 
 MAX_ENTRIES = 32768
 _MAX_AGENT = 1_000_000
 _LOW32 = np.uint64(0xFFFFFFFF)
+_ONE_ROW = struct.Struct("<IIddd")  # the layout of ENTRY_DTYPE
 _ROUND_1 = np.uint64(1 << 32)  # the smallest key with round >= 1
 
 
@@ -70,9 +73,18 @@ class Reports:
 
     @classmethod
     def one(cls, *, origin: int, round: int, w_bar: np.ndarray, dt: float) -> "Reports":
-        table = np.zeros(1, dtype=ENTRY_DTYPE)
-        table[0] = (origin, round, (float(w_bar[0]), float(w_bar[1])), dt)
-        return cls.from_bytes(table.tobytes())
+        """A one-row table (an agent's own report of a stop), checked like any other row."""
+        wx, wy, dt = float(w_bar[0]), float(w_bar[1]), float(dt)
+        origin, round = int(origin), int(round)
+        if not (
+            1 <= origin <= _MAX_AGENT and 1 <= round < 2**32
+            and math.isfinite(wx) and math.isfinite(wy) and math.isfinite(dt) and dt > 0
+        ):
+            raise ReportsError(
+                f"report 0: origin {origin}, round {round}, w_bar {[wx, wy]}, dt {dt} "
+                f"(origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
+            )
+        return cls(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
 
     def to_bytes(self) -> bytes:
         return self.words.tobytes()

@@ -87,3 +87,18 @@ def test_a_receipt_over_ids_that_are_not_contiguous() -> None:
     ids = (3, 40, 41, 1000)
     have = {report_key(40, 1), report_key(1000, 1)}
     assert receipt_keys(ids, 1, receipt_bits(ids, have, range(1, 2))) == have
+
+
+def test_one_row_is_the_same_bytes_as_a_table_of_one() -> None:
+    w = np.array([0.3, -0.2])
+    one = Reports.one(origin=7, round=3, w_bar=w, dt=4.0)
+    assert one == table_of(7, 3, (0.3, -0.2), 4.0) and list(one)[0].w_bar == (0.3, -0.2)
+    for bad in [dict(origin=0, round=1), dict(origin=1, round=0), dict(origin=1, round=1, dt=0.0),
+                dict(origin=1, round=1, w_bar=np.array([np.nan, 0.0]))]:
+        kw = {"w_bar": w, "dt": 4.0, **bad}
+        with pytest.raises(ReportsError, match="report 0:"):
+            Reports.one(**kw)
+
+
+def table_of(origin: int, rnd: int, w: tuple[float, float], dt: float) -> Reports:
+    return Reports.from_rows([ReportEntry(origin=origin, round=rnd, w_bar=w, dt=dt)])
