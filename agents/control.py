@@ -28,7 +28,7 @@ class ControlError(ValueError):
 
 def _vec(x: ArrayLike, name: str) -> np.ndarray:
     v = np.asarray(x, dtype=float).reshape(2)
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         raise ControlError(f"{name} must be finite, got {v.tolist()}")
     return v
 

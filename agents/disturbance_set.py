@@ -69,7 +69,7 @@ def _mean(value: ArrayLike, *, name: str = "mu") -> np.ndarray:
         raise InvalidCovariance(f"{name} must be a 2-vector of numbers, got {value!r}") from exc
     if arr.shape != (_DIM,):
         raise InvalidCovariance(f"{name} must have shape (2,), got shape {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InvalidCovariance(f"{name} must be finite, got {arr.tolist()!r}")
     return arr
 
@@ -96,7 +96,7 @@ def _eig(sigma: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         raise InvalidCovariance(f"sigma must be a 2x2 matrix of numbers, got {sigma!r}") from exc
     if s.shape != (_DIM, _DIM):
         raise InvalidCovariance(f"sigma must have shape (2, 2), got shape {s.shape}: {sigma!r}")
-    if not np.all(np.isfinite(s)):
+    if not np.isfinite(s).all():
         raise InvalidCovariance(f"sigma must be finite, got {s.tolist()!r}")
     scale = float(np.max(np.abs(s)))
     if abs(s[0, 1] - s[1, 0]) > _SYM_RTOL * scale:

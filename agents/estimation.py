@@ -46,7 +46,7 @@ def _vector(value: ArrayLike, *, name: str) -> np.ndarray:
         raise InvalidMeasurement(f"{name} must be a 2-vector of numbers, got {value!r}") from exc
     if arr.shape != (_DIM,):
         raise InvalidMeasurement(f"{name} must have shape (2,), got shape {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InvalidMeasurement(f"{name} must be finite, got {arr.tolist()!r}")
     return arr
 
@@ -59,7 +59,7 @@ def _matrix(value: ArrayLike, *, name: str) -> np.ndarray:
         raise InvalidMeasurement(f"{name} must be a 2x2 matrix of numbers, got {value!r}") from exc
     if arr.shape != (_DIM, _DIM):
         raise InvalidMeasurement(f"{name} must have shape (2, 2), got shape {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise InvalidMeasurement(f"{name} must be finite, got {arr.tolist()!r}")
     return arr
 
@@ -76,8 +76,8 @@ def _samples(value: ArrayLike, *, name: str, allow_empty: bool) -> np.ndarray:
         raise InvalidMeasurement(f"{name} must have shape (n, 2), got shape {arr.shape}")
     if arr.shape[0] == 0:
         raise InvalidMeasurement(f"{name} must hold at least one sample, got none")
-    bad = ~np.all(np.isfinite(arr), axis=1)
-    if np.any(bad):
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise InvalidMeasurement(f"{name}[{row}] must be finite, got {arr[row].tolist()!r}")
     return arr

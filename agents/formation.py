@@ -98,7 +98,7 @@ def _as_positions(positions: ArrayLike) -> NDArray[np.float64]:
         raise ValueError(f"positions must have shape (M, 2), got shape {array.shape}")
     if array.shape[0] == 0:
         raise ValueError("positions is empty: a formation needs at least one agent")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         rows = sorted({int(k) for k in np.argwhere(~np.isfinite(array))[:, 0]})
         raise ValueError(f"positions has non-finite entries in rows {rows}")
     return array

@@ -412,7 +412,7 @@ def _tan_half_decay(a: float, kt: float) -> float:
 
 def _as_vector(value: ArrayLike, *, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (2,) or not np.isfinite(arr).all():
         raise ValueError(f"{name} must be a finite 2-vector, got {value!r}")
     return arr
 
