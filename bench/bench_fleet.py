@@ -443,6 +443,19 @@ def _print_work(
             f"  {d:>9s} {n:6d} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
             f"{fig['frames_rx'] / rounds / n:15.2f} {_f(per_step(z), '.0f', 13)} {_f(per_step(ip), '.0f', 14)}"
         )
+    # the growth of the per-stop cost splits exactly into steps per agent x cost per step
+    print("  growth split, (c_b / c_a) / (b / a) = (steps per agent b / a) x (cost per step b / a):")
+    for label, table in (("zenoh", zenoh), ("in-process", inproc)):
+        for d in DISSEMINATIONS:
+            have = [n for n in sorted(sizes) if (n, d) in table and table[(n, d)].get("steps") and table[(n, d)]["stop_ms"]]
+            parts = []
+            for a, b in zip(have, have[1:]):
+                fa, fb = table[(a, d)], table[(b, d)]
+                steps = (fb["steps"] / fb["rounds"] / b) / (fa["steps"] / fa["rounds"] / a)
+                cost = (fb["stop_ms"] * fb["rounds"] / fb["steps"]) / (fa["stop_ms"] * fa["rounds"] / fa["steps"])
+                parts.append(f"{b}/{a}: {steps:.2f} x {cost:.2f} = {steps * cost:.2f}")
+            if parts:
+                print(f"    {label + ' ' + d:24s} " + "   ".join(parts))
 
 
 def main(
