@@ -71,18 +71,9 @@ def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -
     Depth is the agent's depth in the report tree, or its hop depth when reports are
     flooded; agents the leader cannot reach wait least.
     """
-    if tree is not None:
-        level: dict[int, int] = {}
-        for i in tree:
-            chain, j = [], i
-            while j is not None and j not in level:
-                chain.append(j)
-                j = tree.get(j)
-            base = -1 if j is None else level[j]
-            for n, a in enumerate(reversed(chain)):
-                level[a] = base + 1 + n
-    else:
-        level = {i: d for i, d in depth.items() if d < len(depth)}
+    from .formation import tree_depth
+
+    level = tree_depth(tree) if tree is not None else {i: d for i, d in depth.items() if d < len(depth)}
     deepest = max(level.values(), default=0)
     return {i: deepest - level[i] if i in level else 0 for i in depth}
 

@@ -211,20 +211,18 @@ class AgentCore:
         handlers ignore, so the run is the same, with fewer steps.
         """
         cfg = self.cfg
-        waypoints = not cfg.is_leader and self.mode is Mode.LISTENING
-        reports = self.mode is not Mode.STOPPED
+        want = (not cfg.is_leader and self.mode is Mode.LISTENING, self.mode is not Mode.STOPPED)
+        if want == self._listening:
+            return None
+        old = self._listening or (None, None)  # nothing told yet: say everything
         srcs = None
         if self._listening is None and not cfg.is_leader and not cfg.reports_on_tree:
             me = cfg.depth.get(cfg.agent_id, 0)
             srcs = [j for j in cfg.ids if cfg.depth.get(j, 0) > me]
-        if self._listening == (waypoints, reports) and srcs is None:
-            return None
-        first = self._listening is None
-        old = self._listening or (True, True)
-        self._listening = (waypoints, reports)
+        self._listening = want
         return Listen(
-            waypoints=waypoints if first or waypoints != old[0] else None,
-            reports=reports if first or reports != old[1] else None,
+            waypoints=want[0] if want[0] != old[0] else None,
+            reports=want[1] if want[1] != old[1] else None,
             report_srcs=srcs,
         )
 

@@ -69,10 +69,11 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
             warnings.append(f"the nominal formation graph has {rep['components']} connected components")
         out["trees"] = _trees(scenario, positions, r)
         diss = scenario.dissemination
-        if diss.startswith("tree") and diss[5:] in out["trees"]:
-            unsure = out["trees"][diss[5:]]["unsure_links"]
-            if out["trees"][diss[5:]].get("error"):
-                errors.append(out["trees"][diss[5:]]["error"])
+        tree = out["trees"].get(diss.split("-", 1)[1]) if diss.startswith("tree-") else None
+        if tree is not None:
+            unsure = tree["unsure_links"]
+            if tree.get("error"):
+                errors.append(tree["error"])
             if unsure:
                 warnings.append(
                     f"{diss}: {len(unsure)} tree link(s) longer than r - 2 eps = {r - 2 * m.epsilon:g} m "

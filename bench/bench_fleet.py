@@ -422,6 +422,13 @@ def _print_report(
     return ok
 
 
+def _us_per_step(fig: Mapping[str, Any] | None) -> float | None:
+    """The cost of one step (us): the per-stop cost over the steps of a stop."""
+    if not fig or not fig.get("stop_ms") or not fig.get("steps"):
+        return None
+    return fig["stop_ms"] * 1e3 * fig["rounds"] / fig["steps"]
+
+
 def _print_work(
     zenoh: dict[tuple[int, str], dict[str, Any]], inproc: dict[tuple[int, str], dict[str, Any]], *, sizes: Sequence[int]
 ) -> None:
@@ -438,10 +445,9 @@ def _print_work(
         if not rounds or fig.get("steps") is None:
             continue
         z, ip = zenoh.get((n, d)), inproc.get((n, d))
-        per_step = lambda f: f["stop_ms"] * 1e3 * rounds / f["steps"] if f and f.get("stop_ms") and f.get("steps") else None  # noqa: E731
         print(
             f"  {d:>9s} {n:6d} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
-            f"{fig['frames_rx'] / rounds / n:15.2f} {_f(per_step(z), '.0f', 13)} {_f(per_step(ip), '.0f', 14)}"
+            f"{fig['frames_rx'] / rounds / n:15.2f} {_f(_us_per_step(z), '.0f', 13)} {_f(_us_per_step(ip), '.0f', 14)}"
         )
     # the growth of the per-stop cost splits exactly into steps per agent x cost per step
     print("  growth split, (c_b / c_a) / (b / a) = (steps per agent b / a) x (cost per step b / a):")
@@ -452,7 +458,7 @@ def _print_work(
             for a, b in zip(have, have[1:]):
                 fa, fb = table[(a, d)], table[(b, d)]
                 steps = (fb["steps"] / fb["rounds"] / b) / (fa["steps"] / fa["rounds"] / a)
-                cost = (fb["stop_ms"] * fb["rounds"] / fb["steps"]) / (fa["stop_ms"] * fa["rounds"] / fa["steps"])
+                cost = _us_per_step(fb) / _us_per_step(fa)
                 parts.append(f"{b}/{a}: {steps:.2f} x {cost:.2f} = {steps * cost:.2f}")
             if parts:
                 print(f"    {label + ' ' + d:24s} " + "   ".join(parts))

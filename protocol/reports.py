@@ -65,11 +65,11 @@ class Reports:
     @classmethod
     def from_rows(cls, rows: Iterable[Any]) -> "Reports":
         """From objects with ``origin``, ``round``, ``w_bar`` and ``dt`` (ReportEntry models)."""
-        rows = list(rows)
-        table = np.zeros(len(rows), dtype=ENTRY_DTYPE)
-        for n, r in enumerate(rows):
-            table[n] = (r.origin, r.round, tuple(r.w_bar), r.dt)
-        return cls.from_bytes(table.tobytes())
+        try:
+            data = b"".join(_ONE_ROW.pack(r.origin, r.round, r.w_bar[0], r.w_bar[1], r.dt) for r in rows)
+        except struct.error as exc:  # an origin or round beyond 32 bits
+            raise ReportsError(f"a report does not fit the packed row: {exc}") from None
+        return cls.from_bytes(data)
 
     @classmethod
     def one(cls, *, origin: int, round: int, w_bar: np.ndarray, dt: float) -> "Reports":
@@ -80,10 +80,7 @@ class Reports:
             1 <= origin <= _MAX_AGENT and 1 <= round < 2**32
             and math.isfinite(wx) and math.isfinite(wy) and math.isfinite(dt) and dt > 0
         ):
-            raise ReportsError(
-                f"report 0: origin {origin}, round {round}, w_bar {[wx, wy]}, dt {dt} "
-                f"(origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
-            )
+            raise _row_error(0, origin, round, [wx, wy], dt)
         return cls(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
 
     def to_bytes(self) -> bytes:
@@ -188,9 +185,13 @@ def _check(words: np.ndarray) -> None:
         | ~np.isfinite(floats).all(axis=1) | ~(floats[:, 2] > 0)
     )
     i = int(np.argmax(bad))
-    raise ReportsError(
-        f"report {i}: origin {int(origin[i])}, round {int(rnd[i])}, w_bar {floats[i, :2].tolist()}, "
-        f"dt {float(floats[i, 2])} (origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
+    raise _row_error(i, int(origin[i]), int(rnd[i]), floats[i, :2].tolist(), float(floats[i, 2]))
+
+
+def _row_error(n: int, origin: int, rnd: int, w_bar: list[float], dt: float) -> ReportsError:
+    return ReportsError(
+        f"report {n}: origin {origin}, round {rnd}, w_bar {w_bar}, dt {dt} "
+        f"(origin 1..{_MAX_AGENT}, round >= 1, finite w_bar, dt > 0 and finite)"
     )
 
 

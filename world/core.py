@@ -171,7 +171,7 @@ class WorldCore:
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
-        self.batches = 0  # advance() calls that sent steps: the causal waves of the run
+        self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
 
     # ---------------------------------------------------------------- queries
@@ -221,7 +221,8 @@ class WorldCore:
         self._started = True
         self._batch_t = self.t
         out: list[Outgoing] = []
-        self._batch_ids = sorted(self.ids)
+        self._batch_ids = list(self.ids)
+        self.batches += 1
         for i in self.ids:
             v = self.vehicles[i]
             fix = self._gps_fix(v)
@@ -263,8 +264,7 @@ class WorldCore:
             return
         prev = v.status
         v.status = "dead"
-        self._up_cache = None
-        self._geometry = None
+        self._moved()
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if agent_id in self._waiting:
             self._waiting.discard(agent_id)
@@ -341,10 +341,10 @@ class WorldCore:
         if surfaced_now:
             self._snapshot_connectivity()
         self._batch_ids = sorted(events)
-        out = [self._send(self.vehicles[i], evs) for i, evs in sorted(events.items())]
+        out = [self._send(self.vehicles[i], events[i]) for i in self._batch_ids]
         if out:
             self.batches += 1
-        if not out:
+        else:
             self._check_finished()
         return out
 
@@ -380,8 +380,7 @@ class WorldCore:
 
     def _surface(self, v: _Vehicle) -> Fix:
         assert v.dive_x1 is not None
-        self._up_cache = None
-        self._geometry = None
+        self._moved()
         v.x = v.dive_x1.copy()
         v.surfaced = True
         v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
@@ -392,12 +391,16 @@ class WorldCore:
 
     def _end_instant(self) -> None:
         """Dives commanded during the instant now take effect."""
-        self._up_cache = None
-        self._geometry = None
+        self._moved()
         for v in self.vehicles.values():
             if v.departing:
                 v.departing = False
                 v.surfaced = False
+
+    def _moved(self) -> None:
+        """Someone surfaced, dived or died: the views of who is where are stale."""
+        self._up_cache = None
+        self._geometry = None
 
     def _apply_batch(self) -> None:
         t = self.t
@@ -425,10 +428,8 @@ class WorldCore:
                     if a.dst is not None and a.dst not in self.vehicles:
                         self.reject_input(f"agent {i}: frame to unknown agent {a.dst}", source=i)
                         continue
-                    frame_kind = None
+                    frame_kind = peek_frame_kind(a.data)  # for the receivers' Listen filters
                     for j, when in self.relay.transmit(t=t, src=i, dst=a.dst, data=a.data, geometry=geometry):
-                        if frame_kind is None:
-                            frame_kind = peek_frame_kind(a.data) or ""  # for the receivers' filters
                         self._push(when, _PRIO_RADIO, "deliver", j, (i, a.data, frame_kind))
                 elif kind == "dive":
                     self._dive(v, np.asarray(a.u, dtype=float), a.until)

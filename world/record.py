@@ -100,8 +100,8 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "leader": scn.leader_id, "radio_range": None if math.isinf(scn.radio.range) else scn.radio.range,
             "vehicle": scn.vehicle.model, "t_end": w.t,
             # the world's work: steps sent to agents (each one ack round trip) and the
-            # batches (causal waves) they went out in; the start batch included
-            "steps": w.steps_sent, "batches": w.batches + (1 if w.started else 0),
+            # batches (causal waves) they went out in
+            "steps": w.steps_sent, "batches": w.batches,
         },
         "agents": agents,
         "estimate": estimate,

@@ -39,7 +39,6 @@ class RadioCounters:
     in_flight: int = 0
     rx_filtered: int = 0  # of frames_rx: dropped by the receiver's own filter (Listen), no step
 
-
     def outcomes(self) -> int:
         return (
             self.frames_rx + self.dropped_range + self.dropped_loss + self.dropped_submerged

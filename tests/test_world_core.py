@@ -1,4 +1,4 @@
-"""The world core's timers within one instant: patience order and cancellation.
+"""The world core driven by hand: timers within one instant (patience order, cancellation) and the receive filter.
 
 Drives :class:`world.core.WorldCore` directly with hand-written acks, so what the
 world hands each agent is observed batch by batch.
