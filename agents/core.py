@@ -96,6 +96,10 @@ def _vec(v: np.ndarray | None) -> tuple[float, float] | None:
 class AgentCore:
     """The sans-IO onboard software of one AUV."""
 
+    #: ask the world to gather the report children's frames into one step (Listen.gather).
+    #: Off only to show that it changes no outcome (tests).
+    gather = True
+
     def __init__(self, config: AgentConfig, *, pid: int | None = None) -> None:
         self.cfg = config
         self.pid = pid
@@ -181,6 +185,8 @@ class AgentCore:
                 continue
             self.t = getattr(event, "t", self.t)
             actions.extend(handler(self, event))
+        if self.cfg.is_leader and self._estimate_changed:
+            actions = self._restamp_receipt(actions)
         # Reports go out as one frame per stop: once the reports of the agents it waits
         # for (its report children) are in, or at the end of the instant if some never
         # come; anything heard after that is relayed at once. So a round costs about one
@@ -215,15 +221,19 @@ class AgentCore:
         if want == self._listening:
             return None
         old = self._listening or (None, None)  # nothing told yet: say everything
-        srcs = None
-        if self._listening is None and not cfg.is_leader and not cfg.reports_on_tree:
-            me = cfg.depth.get(cfg.agent_id, 0)
-            srcs = [j for j in cfg.ids if cfg.depth.get(j, 0) > me]
+        srcs = gather = None
+        if self._listening is None:
+            if not cfg.is_leader and not cfg.reports_on_tree:
+                me = cfg.depth.get(cfg.agent_id, 0)
+                srcs = [j for j in cfg.ids if cfg.depth.get(j, 0) > me]
+            if self.gather and cfg.report_children:
+                gather = list(cfg.report_children)  # the reports waited for at each stop (_on_fix), in one step
         self._listening = want
         return Listen(
             waypoints=want[0] if want[0] != old[0] else None,
             reports=want[1] if want[1] != old[1] else None,
             report_srcs=srcs,
+            gather=gather,
         )
 
     def _reject(self, why: str) -> None:
@@ -485,21 +495,38 @@ class AgentCore:
             return None
         if replanned:
             plan.replanned = True
-        me = self.cfg.agent_id
+        plan.frames = self._leader_frames(plan)
+        return plan
+
+    def _leader_frames(self, plan: _Plan) -> tuple[Tx, ...]:
+        """The leader's waypoint frames for plan, with its receipt as it stands now."""
+        cfg = self.cfg
+        if len(cfg.ids) == 1:
+            return ()
+        me = cfg.agent_id
         # the receipt: which reports of the last report_history rounds the leader holds
-        rounds = range(max(1, self.k - self.cfg.report_history + 1), self.k + 1)
+        rounds = range(max(1, self.k - cfg.report_history + 1), self.k + 1)
         frame = WaypointFrame(
             src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
             arrival=plan.arrival, final=plan.final,
-            acked_to=self.k, acked=receipt_bits(self._fleet, self.ingested, rounds) if len(self.cfg.ids) > 1 else [],
+            acked_to=self.k, acked=receipt_bits(self._fleet, self.ingested, rounds),
         )
-        if self.cfg.uses_tree:
-            plan.frames = tuple(
-                Tx(dst=c, data=encode(frame)) for c in self.cfg.children
-            )
-        elif len(self.cfg.ids) > 1:
-            plan.frames = (Tx(dst=None, data=encode(frame)),)
-        return plan
+        if cfg.uses_tree:
+            return tuple(Tx(dst=c, data=encode(frame)) for c in cfg.children)
+        return (Tx(dst=None, data=encode(frame)),)
+
+    def _restamp_receipt(self, actions: list) -> list:
+        """The leader heard reports in this step: its waypoint frames leave with them acknowledged.
+
+        A frame is transmitted when the step's ack is applied, so its receipt is the
+        leader's holding at the end of the step (with gathering, the whole round).
+        """
+        plan = self.plan
+        if plan is None or not plan.frames:
+            return actions
+        fresh = dict(zip(map(id, plan.frames), self._leader_frames(plan)))
+        plan.frames = tuple(fresh.values())
+        return [fresh.get(id(a), a) for a in actions]
 
     def _alone_plan(self) -> _Plan | None:
         plan = self._law_plan(self.cfg.x_target)

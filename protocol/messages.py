@@ -160,12 +160,20 @@ class Listen(_Msg):
     ``rx_filtered``) but dropped before they reach me, so they cost no step. An
     agent declares only what it would ignore anyway. Until its first ``Listen`` it
     hears everything from anyone; a field left None keeps its setting.
+
+    ``gather`` asks the world to hand me, at each surfacing, my fix and the report
+    frames of these agents (my report children) in one step: my inputs of that
+    instant are held until a report frame from each of them has arrived, or until the
+    instant's radio is quiet. Held inputs are delivered in the order they arrived, at
+    the same virtual instant, so the agent sees the same events in the same order in
+    fewer steps. An empty list turns gathering off.
     """
 
     type: Literal["listen"] = "listen"
     waypoints: Flag | None = None
     reports: Flag | None = None
     report_srcs: list[AgentId] | None = Field(default=None, max_length=1_000_000)
+    gather: list[AgentId] | None = Field(default=None, max_length=1_000_000)
 
 
 class StopRecord(_Msg):

@@ -1,4 +1,4 @@
-"""The world core driven by hand: timers within one instant (patience order, cancellation) and the receive filter.
+"""The world core driven by hand: timers within one instant (patience order, cancellation), the receive filter, gathering.
 
 Drives :class:`world.core.WorldCore` directly with hand-written acks, so what the
 world hands each agent is observed batch by batch.
@@ -112,6 +112,7 @@ def test_the_receive_filter_changes_nothing_but_the_steps(monkeypatch) -> None:
         rec = copy.deepcopy(comparable(run_inproc(load_scenario(path), dissemination=dissemination)))
         return rec
 
+    monkeypatch.setattr(AgentCore, "gather", False)  # Listen also carries the gather: compared apart below
     for path, diss in [(EXAMPLES / "example5.toml", "broadcast"), (EXAMPLES / "example3.toml", "tree-bfs"),
                        (Path(__file__).parent / "data" / "stress.toml", None)]:
         filtered = run(path, diss)
@@ -126,3 +127,102 @@ def test_the_receive_filter_changes_nothing_but_the_steps(monkeypatch) -> None:
             rec["mission"].pop("steps")
             rec["mission"].pop("batches")
         assert filtered == unfiltered, path.name
+
+
+def line_surfaced(*, gather: list[int], waypoints: bool = False) -> tuple[WorldCore, list[Outgoing]]:
+    """Three agents on a line (1 -- 2 -- 3, 40 m apart, range 60 m) all surfacing at t = 4.
+
+    Agent 2 asks to gather the reports of ``gather`` and does not listen to waypoints
+    (what a diving follower tells the radio). Returns the first batch at t = 4.
+    """
+    from protocol.messages import Dive, Listen
+    from protocol.scenario import parse_scenario
+
+    scn = parse_scenario({
+        "name": "line3", "seed": 0,
+        "mission": {"t0": 0.0, "t_target": 40.0, "epsilon": 10.0, "gamma": 2.5, "u_max": 20.0, "start": [0.0, 0.0],
+                    "target": [100.0, 0.0]},
+        "radio": {"range": 60.0},
+        "agents": [{"id": 1, "role": "leader"}, {"id": 2, "offset": [40.0, 0.0]}, {"id": 3, "offset": [80.0, 0.0]}],
+    }, source="line3")
+    w = WorldCore(scn)
+    out = w.start()
+    dive = [Dive(u=(0.0, 0.0), until=4.0)]
+    answer(w, out, {1: dive, 2: [Listen(waypoints=waypoints, gather=gather), *dive], 3: dive})
+    return w, w.advance()
+
+
+def test_a_gathering_agent_gets_its_fix_with_its_childrens_reports_in_one_step() -> None:
+    from protocol.messages import ReportEntry, ReportFrame, WaypointFrame
+
+    w, out = line_surfaced(gather=[3])
+    assert w.t == 4.0
+    assert events(out) == {1: [("fix", None)], 3: [("fix", None)]}  # 2's fix waits for 3's report
+    wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=8.0))
+    rep = encode(ReportFrame(src=3, entries=[ReportEntry(origin=3, round=1, w_bar=(0.0, 0.0), dt=4.0)]))
+    answer(w, out, {1: [Tx(dst=None, data=wp)], 3: [Tx(dst=None, data=rep)]})
+    out = w.advance()
+    # one step: the fix, then the frames in the order they arrived; the waypoint is not
+    # filtered, since agent 2 has not seen its fix yet
+    assert events(out) == {2: [("fix", None), ("rx", 1), ("rx", 3)]}
+    assert w.relay.counters.rx_filtered == 0
+
+
+def test_a_gather_that_cannot_complete_is_handed_over_when_the_radio_is_quiet_before_any_timer() -> None:
+    from protocol.messages import WaypointFrame
+
+    w, out = line_surfaced(gather=[3])
+    wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=8.0))
+    answer(w, out, {1: [Tx(dst=None, data=wp), SetTimer(at=4.0, tag="flush", patience=0)]})  # 3 says nothing
+    out = w.advance()
+    assert events(out) == {2: [("fix", None), ("rx", 1)]}  # 3's report never came: released, still at t = 4
+    assert w.t == 4.0
+    answer(w, out, {})
+    assert events(w.advance()) == {1: [("timer", "flush")]}
+
+
+def test_without_a_gather_the_fix_comes_at_once_and_the_mode_filter_applies() -> None:
+    from protocol.messages import WaypointFrame
+
+    w, out = line_surfaced(gather=[])
+    assert events(out) == {1: [("fix", None)], 2: [("fix", None)], 3: [("fix", None)]}
+    wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=8.0))
+    answer(w, out, {1: [Tx(dst=None, data=wp)]})
+    assert w.advance() == []  # 2 filters the waypoint: no step for it
+    assert w.relay.counters.rx_filtered == 1
+
+
+def test_gathering_changes_no_outcome_and_saves_steps(monkeypatch) -> None:
+    """The same events in the same order in fewer steps: every agent, stop and estimate is the same.
+
+    Only the step and batch counts change, and the bytes: the leader's receipt is
+    stamped when its waypoint leaves, which with gathering is after the whole round's
+    reports, so fewer reports are re-sent. Frames sent and delivered are the same.
+    """
+    import copy
+
+    from agents.core import AgentCore
+    from auvfleet.engine import run_inproc
+    from world.record import comparable
+
+    def run(path: Path, dissemination: str | None = None) -> dict:
+        return copy.deepcopy(comparable(run_inproc(load_scenario(path), dissemination=dissemination)))
+
+    for path, diss in [(EXAMPLES / "example5.toml", "broadcast"), (EXAMPLES / "example3.toml", "tree-mst"),
+                       (EXAMPLES / "example4.toml", "tree-bfs"), (Path(__file__).parent / "data" / "stress.toml", None)]:
+        gathered = run(path, diss)
+        with monkeypatch.context() as m:
+            m.setattr(AgentCore, "gather", False)
+            apart = run(path, diss)
+        g, a = gathered["mission"], apart["mission"]
+        if path.name == "stress.toml":  # latency: nothing arrives at the instant of surfacing
+            assert g["steps"] <= a["steps"]
+        else:
+            assert g["steps"] < a["steps"], path.name
+        assert gathered["radio"]["bytes_tx"] <= apart["radio"]["bytes_tx"], path.name
+        for rec in (gathered, apart):
+            for key in ("steps", "batches"):
+                rec["mission"].pop(key)
+            for key in ("bytes_tx", "bytes_rx", "rx_filtered"):
+                rec["radio"].pop(key)
+        assert gathered == apart, path.name

@@ -16,6 +16,12 @@ fire after all radio traffic of their instant, in increasing ``patience`` (each 
 after the radio the groups before it caused). A dive cancels the vehicle's timers,
 except an end-of-instant timer (set for "now"), which fires once the instant's radio
 is quiet while the vehicle is still at the surface.
+
+An agent may ask to *gather* its report children's frames (``Listen.gather``): from
+its surfacing on, its inputs are held until a report frame from each has arrived, or
+until the instant's radio is quiet, and then handed over in one step, in the order
+they arrived. Nothing moves in virtual time; the agent sees the same events in fewer
+steps, which is what a step costs (one process wake-up and round trip).
 """
 
 from __future__ import annotations
@@ -86,13 +92,22 @@ class _Vehicle:
     hear_waypoints: bool = True
     hear_reports: bool = True
     report_srcs: frozenset[int] | None = None
+    # gathering (Listen.gather): whose report frames to wait for after surfacing
+    gather: frozenset[int] = frozenset()
+    held: list | None = None  # inputs held at this instant, the fix first (None: not holding)
+    gather_wait: set[int] = field(default_factory=set)
 
     def hears(self, kind: str | None, src: int) -> bool:
-        """Does this frame wake the agent (its Listen filter)? Frames of unknown kind always do."""
+        """Does this frame wake the agent (its Listen filter)? Frames of unknown kind always do.
+
+        While its fix is held the agent has not seen it, so the filters that follow its
+        mode (waypoints, reports) say nothing yet: only the fixed source filter applies.
+        """
+        held = self.held is not None
         if kind == "waypoint":
-            return self.hear_waypoints
+            return self.hear_waypoints or held
         if kind == "report":
-            return self.hear_reports and (self.report_srcs is None or src in self.report_srcs)
+            return (self.hear_reports or held) and (self.report_srcs is None or src in self.report_srcs)
         return True
 
     def position(self, t: float) -> np.ndarray:
@@ -157,6 +172,7 @@ class WorldCore:
         self._up_cache: tuple[list[int], np.ndarray] | None = None  # surfaced vehicles, this instant
         self._geometry: Geometry | None = None  # the relay's view, rebuilt when someone surfaces, dives or dies
         self._batch_ids: list[int] = []  # the agents stepped in the batch in flight
+        self._held: set[int] = set()  # agents whose inputs are held for a gather at this instant
         self.relay = Relay(scenario.radio, seed=self.seed)
         self._queue: list[tuple[float, int, int, str, int, Any]] = []
         self._seq = 0
@@ -198,6 +214,8 @@ class WorldCore:
 
     @property
     def next_time(self) -> float | None:
+        if self._held:
+            return self.t  # the held inputs are handed over before anything else
         return self._queue[0][0] if self._queue else None
 
     def outstanding(self) -> list[Outgoing]:
@@ -266,6 +284,9 @@ class WorldCore:
         v.status = "dead"
         self._moved()
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
+        if v.held is not None:
+            v.held = None
+            self._held.discard(agent_id)
         if agent_id in self._waiting:
             self._waiting.discard(agent_id)
             v.acked = None
@@ -295,9 +316,24 @@ class WorldCore:
         """Pop every event of the next instant and return the steps to send."""
         if not self.ready:
             raise WorldError("advance() while waiting for acks or after the end")
-        if not self._queue:
-            self._finished = True
-            return []
+        while True:
+            if self._held and not self._radio_now():
+                return self._release_held()  # the instant's radio is quiet: hand over what waits
+            if not self._queue:
+                self._finished = True
+                return []
+            out = self._advance_once()
+            if out or not self._held:
+                if not out:
+                    self._check_finished()
+                return out
+            # every input of this batch went to agents that are gathering: go on
+
+    def _radio_now(self) -> bool:
+        """Is radio (or a surfacing) still queued at the current instant?"""
+        return bool(self._queue) and self._queue[0][0] == self.t and self._queue[0][1] == _PRIO_RADIO
+
+    def _advance_once(self) -> list[Outgoing]:
         t = self._queue[0][0]
         if t > self._batch_t:
             self._end_instant()
@@ -315,8 +351,14 @@ class WorldCore:
             if kind == "surface":
                 if v.status == "dead":
                     continue
-                events.setdefault(agent, []).append(self._surface(v))
+                fix = self._surface(v)
                 surfaced_now = True
+                if v.gather:  # hold the fix until the report children's frames are in
+                    self._held.add(agent)
+                    v.gather_wait = set(v.gather)
+                    v.held = [fix]
+                else:
+                    events.setdefault(agent, []).append(fix)
             elif kind == "deliver":
                 src, data, frame_kind = payload
                 if v.status == "dead":
@@ -325,10 +367,16 @@ class WorldCore:
                     self.relay.dropped_at_delivery(dead=False)
                 else:
                     self.relay.delivered(len(data))
-                    if v.hears(frame_kind, src):
+                    if not v.hears(frame_kind, src):
+                        self.relay.filtered()
+                    elif v.held is None:
                         events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
                     else:
-                        self.relay.filtered()
+                        v.held.append(Rx(t=v.clock.local(t), src=src, data=data))
+                        if frame_kind == "report":
+                            v.gather_wait.discard(src)
+                        if not v.gather_wait:  # all gathered: hand over now, in arrival order
+                            events.setdefault(agent, []).extend(self._unhold(v))
             elif kind == "timer":
                 epoch, tag = payload
                 if v.status == "dead" or not v.surfaced:
@@ -340,12 +388,30 @@ class WorldCore:
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
+        return self._send_batch(events)
+
+    def _unhold(self, v: _Vehicle) -> list:
+        held, v.held = v.held or [], None
+        self._held.discard(v.id)
+        return held
+
+    def _release_held(self) -> list[Outgoing]:
+        """The instant's radio is quiet: every agent still gathering gets what it holds."""
+        events = {}
+        for i in sorted(self._held):
+            held = self._unhold(self.vehicles[i])
+            if held:
+                events[i] = held
+        out = self._send_batch(events)
+        if not out:
+            self._check_finished()
+        return out
+
+    def _send_batch(self, events: dict[int, list]) -> list[Outgoing]:
         self._batch_ids = sorted(events)
         out = [self._send(self.vehicles[i], events[i]) for i in self._batch_ids]
         if out:
             self.batches += 1
-        else:
-            self._check_finished()
         return out
 
     # ---------------------------------------------------------------- internals
@@ -449,6 +515,11 @@ class WorldCore:
                         v.hear_reports = a.reports
                     if a.report_srcs is not None:
                         v.report_srcs = frozenset(a.report_srcs)
+                    if a.gather is not None:
+                        unknown = sorted(set(a.gather) - set(self.vehicles))
+                        if unknown:
+                            self.reject_input(f"agent {i}: gather from unknown agents {unknown}", source=i)
+                        v.gather = frozenset(a.gather) - set(unknown)
                 elif kind == "cancel_timer":
                     v.cancelled[a.tag] = self._seq
                 elif kind == "stop":
@@ -461,7 +532,7 @@ class WorldCore:
         self._check_finished()
 
     def _check_finished(self) -> None:
-        if self._waiting or self._finished:
+        if self._waiting or self._finished or self._held:
             return
         if not self._queue:
             self._finished = True
