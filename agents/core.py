@@ -54,7 +54,7 @@ from protocol.messages import (
     Tx,
     WaypointFrame,
 )
-from protocol.reports import Reports, receipt_bits, receipt_keys
+from protocol.reports import NO_RECEIPT, Receipt, Reports, fleet_index, read_receipt, receipt_bits
 
 from .config import AgentConfig
 from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
@@ -133,8 +133,9 @@ class AgentCore:
         self.relayed: set[int] = set()  # keys (Reports.key_list) of the reports relayed since the last fix
         self.estimate = RecursiveEstimate()
         self.ingested: set[int] = set()  # keys of the reports folded into the estimate
-        self._acked: set[int] = set()  # keys the leader's last receipt acknowledges: not re-sent
+        self._acked: Receipt = NO_RECEIPT  # the leader's last receipt: what it names is not re-sent
         self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
+        self._fleet_index = fleet_index(self._fleet)
         self.hold_until = 0.0
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
@@ -192,7 +193,7 @@ class AgentCore:
         # come; anything heard after that is relayed at once. So a round costs about one
         # report frame per agent, however deep the formation.
         if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
-            actions.extend(self._send_reports(self._report_outbox.not_in(self._acked), self._carried_outbox))
+            actions.extend(self._send_reports(self._report_outbox.not_in(set(), receipt=self._acked), self._carried_outbox))
             self._report_outbox = Reports.empty()
             self._carried_outbox = []
             self._reports_flushed = True
@@ -299,7 +300,10 @@ class AgentCore:
 
     def _on_rx(self, ev: Rx) -> list:
         cfg = self.cfg
-        if not cfg.is_leader and not cfg.reports_on_tree and peek_frame_kind(ev.data) == "report":
+        kind = peek_frame_kind(ev.data)
+        if kind == "waypoint" and (cfg.is_leader or self.mode is not Mode.LISTENING):
+            return []  # a duplicate, or the leader's own frame back (_on_waypoint): not even decoded
+        if kind == "report" and not cfg.is_leader and not cfg.reports_on_tree:
             # Reports are flooded towards the leader: only agents nearer the leader (in
             # hops of the nominal graph) than the sender repeat them. A report from an
             # agent as near or nearer is of no use here and is not even decoded.
@@ -322,7 +326,7 @@ class AgentCore:
         if frame.origin != cfg.leader_id or frame.basis not in cfg.offsets:
             self._reject(f"waypoint from {frame.src}: origin {frame.origin} / basis {frame.basis} not valid")
             return []
-        if cfg.is_leader or self.mode is not Mode.LISTENING:
+        if cfg.is_leader or self.mode is not Mode.LISTENING:  # (_on_rx skips these undecoded)
             return []  # the leader's own frame coming back, or a duplicate: nothing to do
         if frame.round <= self.k or frame.arrival - self.t < MIN_DIVE:
             self.log.append(f"stale waypoint round {frame.round} (at stop {self.k}, t={self.t:.3f})")
@@ -330,7 +334,7 @@ class AgentCore:
         c_j = np.asarray(cfg.offsets[cfg.agent_id])
         c_b = np.asarray(cfg.offsets[frame.basis])
         w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
-        self._acked = receipt_keys(self._fleet, frame.acked_to, frame.acked)
+        self._acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
         frames = self._relay_waypoint(frame, w_j)
         if self.alone:
             self.alone = False
@@ -368,7 +372,7 @@ class AgentCore:
             return []
         # flooded: relay each (origin, round) once per stop (vectorised over the frame)
         entries = frame.entries
-        fresh = entries.not_in(self.relayed, self._acked, skip_origin=self.cfg.agent_id)
+        fresh = entries.not_in(self.relayed, skip_origin=self.cfg.agent_id, receipt=self._acked)
         if fresh:
             self.relayed.update(fresh.key_list())
             self._queue_reports(fresh)

@@ -19,7 +19,10 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-__all__ = ["ENTRY_DTYPE", "MAX_ENTRIES", "Reports", "ReportsError", "receipt_bits", "receipt_keys", "report_key"]
+__all__ = [
+    "ENTRY_DTYPE", "MAX_ENTRIES", "NO_RECEIPT", "Receipt", "Reports", "ReportsError", "fleet_index", "read_receipt",
+    "receipt_bits", "receipt_keys", "report_key",
+]
 
 #: one report: agent ``origin``'s mean disturbance ``w_bar`` over dive ``round`` of length ``dt``
 ENTRY_DTYPE = np.dtype([("origin", "<u4"), ("round", "<u4"), ("w_bar", "<f8", (2,)), ("dt", "<f8")])
@@ -111,17 +114,23 @@ class Reports:
         return self._keys
 
     # ------------------------------------------------------------ set algebra
-    def not_in(self, known: set[int], *more: set[int], skip_origin: int | None = None) -> "Reports":
+    def not_in(
+        self, known: set[int], *more: set[int], skip_origin: int | None = None, receipt: "Receipt | None" = None
+    ) -> "Reports":
         """The rows whose key is in none of the ``known`` sets, each key once (the first kept).
 
-        Rows from ``skip_origin`` are left out too.
+        Rows from ``skip_origin``, and rows the leader's ``receipt`` acknowledges, are left
+        out too.
         """
         keep: list[int] = []
         seen: set[int] = set()
         skip = -1 if skip_origin is None else int(skip_origin)
         other = more[0] if len(more) == 1 else set().union(*more) if more else set()
+        acked = receipt.has if receipt is not None and receipt else None
         for n, k in enumerate(self.key_list()):
             if k not in known and k not in other and k not in seen and k & 0xFFFFFFFF != skip:
+                if acked is not None and acked(k):
+                    continue
                 seen.add(k)
                 keep.append(n)
         if len(keep) == len(self.words):
@@ -209,15 +218,48 @@ def receipt_bits(ids: tuple[int, ...], have: set[int], rounds: range) -> list[by
     return out
 
 
+class Receipt:
+    """The leader's receipt as a follower holds it: one bitmap (a Python int) per round.
+
+    Reading it costs an ``int.from_bytes`` per round and each lookup a shift, so a
+    follower pays for the rows it checks rather than for a set of every acknowledged key.
+    """
+
+    __slots__ = ("index", "first", "masks")
+
+    def __init__(self, index: dict[int, int], first: int, masks: list[int]) -> None:
+        self.index = index  # agent id -> its bit (the sorted fleet's order)
+        self.first = first  # the round of masks[0]
+        self.masks = masks
+
+    def __bool__(self) -> bool:
+        return any(self.masks)
+
+    def has(self, key: int) -> bool:
+        """Does it acknowledge the report of this key (:func:`report_key`)?"""
+        r = (key >> 32) - self.first
+        if not 0 <= r < len(self.masks):
+            return False
+        bit = self.index.get(key & 0xFFFFFFFF)
+        return bit is not None and (self.masks[r] >> bit) & 1 == 1
+
+
+def fleet_index(ids: tuple[int, ...]) -> dict[int, int]:
+    """Agent id -> bit of the receipts, for the sorted fleet ``ids``."""
+    return {i: n for n, i in enumerate(ids)}
+
+
+def read_receipt(index: dict[int, int], acked_to: int, acked: list[bytes]) -> Receipt:
+    """The receipt of a waypoint frame (bits beyond the fleet are never looked up; rounds < 1 are ignored)."""
+    first = acked_to - len(acked) + 1
+    masks = [int.from_bytes(m, "little") if first + n >= 1 else 0 for n, m in enumerate(acked)]
+    return Receipt(index, first, masks)
+
+
+NO_RECEIPT = Receipt({}, 1, [])
+
+
 def receipt_keys(ids: tuple[int, ...], acked_to: int, acked: list[bytes]) -> set[int]:
     """The report keys a receipt acknowledges (bits beyond the fleet, or short maps, are ignored)."""
-    ids_arr = np.asarray(ids, dtype=np.int64)
-    keys: set[int] = set()
-    first = acked_to - len(acked) + 1
-    for n, bitmap in enumerate(acked):
-        r = first + n
-        if r < 1:
-            continue
-        bits = np.unpackbits(np.frombuffer(bitmap, dtype=np.uint8), bitorder="little")[: len(ids)].astype(bool)
-        keys.update(((r << 32) | ids_arr[: len(bits)][bits]).tolist())
-    return keys
+    rec = read_receipt(fleet_index(ids), acked_to, acked)
+    return {report_key(i, rec.first + r) for r in range(len(rec.masks)) for i in ids if rec.has(report_key(i, rec.first + r))}

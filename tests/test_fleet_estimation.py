@@ -210,7 +210,9 @@ def test_the_leaders_receipt_saves_bytes_and_changes_no_estimate(monkeypatch, na
     # estimate and every trajectory are the same as when everything is re-sent.
     scn = load_scenario(EXAMPLES / name)
     with_receipt = run_inproc(scn, dissemination=dissemination)
-    monkeypatch.setattr("agents.core.receipt_keys", lambda *args: set())
+    from protocol.reports import NO_RECEIPT
+
+    monkeypatch.setattr("agents.core.read_receipt", lambda *args: NO_RECEIPT)
     without = run_inproc(scn, dissemination=dissemination)
     assert with_receipt["estimate"] == without["estimate"]
     assert with_receipt["agents"] == without["agents"]

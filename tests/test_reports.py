@@ -102,3 +102,16 @@ def test_one_row_is_the_same_bytes_as_a_table_of_one() -> None:
 
 def table_of(origin: int, rnd: int, w: tuple[float, float], dt: float) -> Reports:
     return Reports.from_rows([ReportEntry(origin=origin, round=rnd, w_bar=w, dt=dt)])
+
+
+def test_rows_a_receipt_names_are_left_out_and_the_rest_kept_in_order() -> None:
+    from protocol.reports import NO_RECEIPT, fleet_index, read_receipt, receipt_bits, report_key
+
+    ids = (3, 40, 41, 1000)
+    have = {report_key(40, 1), report_key(1000, 2), report_key(3, 2)}
+    receipt = read_receipt(fleet_index(ids), 2, receipt_bits(ids, have, range(1, 3)))
+    rows = table((40, 1), (41, 1), (1000, 2), (3, 3), (7, 2), (3, 2))  # 7 is not in the fleet
+    kept = rows.not_in(set(), receipt=receipt)
+    assert list(zip(kept.origin.tolist(), kept.round.tolist())) == [(41, 1), (3, 3), (7, 2)]
+    assert rows.not_in(set(), receipt=NO_RECEIPT) == rows
+    assert not NO_RECEIPT and receipt
