@@ -65,6 +65,7 @@ __all__ = [
     "measure_zenoh",
     "measure_inproc",
     "growth_ratios",
+    "mean_degree",
     "main",
 ]
 
@@ -429,6 +430,20 @@ def _us_per_step(fig: Mapping[str, Any] | None) -> float | None:
     return fig["stop_ms"] * 1e3 * fig["rounds"] / fig["steps"]
 
 
+def mean_degree(n: int) -> float:
+    """Links per agent of the bench's nominal formation graph at the radio range (2 |E| / n).
+
+    Flooding's work per agent follows it: every broadcast is heard by each neighbour.
+    On a grid it grows towards 8 as the share of agents on the edge falls.
+    """
+    from agents.formation import range_adjacency
+
+    if n < 2:
+        return 0.0
+    adj = range_adjacency(grid_formation(n, spacing=SPACING_M), radio_range=RADIO_RANGE_M)
+    return float(adj.sum()) / n
+
+
 def _print_work(
     zenoh: dict[tuple[int, str], dict[str, Any]], inproc: dict[tuple[int, str], dict[str, Any]], *, sizes: Sequence[int]
 ) -> None:
@@ -437,8 +452,8 @@ def _print_work(
     if not keys:
         return
     print("\nwork per stop (the same over Zenoh and in process): steps are world -> agent -> ack round trips")
-    print(f"  {'dissem.':>9s} {'agents':>6s} {'steps/agent':>11s} {'batches':>7s} {'frames rx/agent':>15s} "
-          f"{'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
+    print(f"  {'dissem.':>9s} {'agents':>6s} {'links/agent':>11s} {'steps/agent':>11s} {'batches':>7s} "
+          f"{'frames rx/agent':>15s} {'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
     for n, d in keys:
         fig = inproc.get((n, d)) or zenoh.get((n, d)) or {}
         rounds = fig.get("rounds")
@@ -446,7 +461,7 @@ def _print_work(
             continue
         z, ip = zenoh.get((n, d)), inproc.get((n, d))
         print(
-            f"  {d:>9s} {n:6d} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
+            f"  {d:>9s} {n:6d} {mean_degree(n):11.2f} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
             f"{fig['frames_rx'] / rounds / n:15.2f} {_f(_us_per_step(z), '.0f', 13)} {_f(_us_per_step(ip), '.0f', 14)}"
         )
     # the growth of the per-stop cost splits exactly into steps per agent x cost per step

@@ -527,3 +527,12 @@ def test_module_is_pure_math():
     assert "zenoh" not in source
     assert "open(" not in source
     assert set(module.__all__) <= set(dir(module))
+
+
+@pytest.mark.parametrize("n, edges", [(5, 8), (25, 72), (100, 342)])
+def test_bench_grid_links_per_agent_are_the_kings_graph(n, edges):
+    # 40 m spacing, range 60 m: grid and diagonal neighbours. 5 agents: a 3 + 2 grid;
+    # a full c x c grid has 2 c (c - 1) straight and 2 (c - 1)^2 diagonal links
+    from bench.bench_fleet import mean_degree
+
+    assert mean_degree(n) == pytest.approx(2 * edges / n)
