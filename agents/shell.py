@@ -74,7 +74,9 @@ def run_agent(
     step_key = keys.step_key(fleet, agent_id)
     ack_key = keys.ack_key(fleet, agent_id)
     log.info("agent %d (%s) fleet %s connecting to %s", agent_id, "leader" if cfg.is_leader else "follower", fleet, ",".join(connect))
-    with Bus(make_config(mode="client", connect=list(connect))) as bus:
+    # wait for the router as long as for the world: it may be the world itself, still starting
+    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000))
+    with Bus(config) as bus:
         stop_signal = {"sig": None}
 
         def on_signal(signum, frame):  # noqa: ARG001 - signal API

@@ -44,6 +44,11 @@ class Transport(str, Enum):
     inproc = "inproc"
 
 
+class RouterHost(str, Enum):
+    launcher = "launcher"
+    world = "world"
+
+
 def _load(path: Path, *, strategy: str | None = None, dissemination: str | None = None) -> Scenario:
     """Load and fully validate a scenario (incl. the tree) before any process starts."""
     try:
@@ -81,6 +86,9 @@ def run(
     plots: bool = typer.Option(True, help="draw the figures into the run directory"),
     startup_timeout: float = typer.Option(30.0, help="seconds to wait for the agents to come up"),
     external_timeout: float = typer.Option(120.0, help="seconds to wait for --external-agent processes"),
+    router: RouterHost = typer.Option(
+        RouterHost.launcher, help="who hosts the Zenoh router (zenoh): this launcher, or the world process itself"
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
@@ -107,7 +115,7 @@ def run(
         opts = LaunchOptions(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
-            startup_timeout=startup_timeout, external_timeout=external_timeout,
+            startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
         )
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
@@ -267,7 +275,10 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
 @app.command()
 def world(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
-    connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
+    connect: List[str] = typer.Option([], help="router endpoint, e.g. tcp/127.0.0.1:7447"),
+    listen: List[str] = typer.Option(
+        [], help="be the fleet's router yourself, listening here (agents --connect to it) instead of --connect"
+    ),
     fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
     out_dir: Path = typer.Option(..., "--out", help="where to write summary.json and events.jsonl"),
     seed: Optional[int] = typer.Option(None),
@@ -279,6 +290,9 @@ def world(
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
 ) -> None:
     """The world simulator process (true state, currents, clocks, GPS, radio relay, record)."""
+    if not connect and not listen:
+        console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT, or --listen ENDPOINT to be the router")
+        raise typer.Exit(2)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     from agents.shell import setup_logging
     from world.shell import run_world
@@ -286,7 +300,7 @@ def world(
     setup_logging(name="world", level=log_level, log_file=log_file)
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
-        dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout,
+        dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
     )
     raise typer.Exit(rc)
 

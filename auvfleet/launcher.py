@@ -1,7 +1,9 @@
 """``auvfleet run``: start a router, the world and one process per agent; watch; gather the record.
 
 The launcher hosts the Zenoh router inside its own process on a free loopback port
-(the pip package ships no zenohd; nothing else to install), starts the world and
+(the pip package ships no zenohd; nothing else to install), or with ``router =
+"world"`` lets the world process be the router (it listens, everyone else connects
+to it: one link less for every step and ack), starts the world and
 the agents with :mod:`subprocess` (never fork after zenoh is loaded), shows
 progress, and on Ctrl-C or the world's death stops everything, leaves no process
 behind and still writes a valid (partial) record.
@@ -17,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -29,6 +32,10 @@ __all__ = ["LaunchOptions", "launch", "agent_command", "world_command", "LaunchE
 
 class LaunchError(RuntimeError):
     """The fleet could not be started or run."""
+
+
+class _NoHub(Exception):
+    """The world's router could not be reached (the reason is already said)."""
 
 
 @dataclass
@@ -44,6 +51,7 @@ class LaunchOptions:
     startup_timeout: float = 30.0
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
+    router: str = "launcher"  # who hosts the fleet's router: "launcher" or "world" (one link less per message)
 
 
 def _cli() -> list[str]:
@@ -60,8 +68,9 @@ def _common(opts: LaunchOptions) -> list[str]:
 
 
 def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_timeout: float) -> list[str]:
+    where = ["--listen", endpoint] if opts.router == "world" else ["--connect", endpoint]
     cmd = _cli() + [
-        "world", str(opts.scenario_path), "--connect", endpoint, "--fleet", fleet,
+        "world", str(opts.scenario_path), *where, "--fleet", fleet,
         "--out", str(opts.out_dir), "--log-level", opts.log_level,
         "--startup-timeout", f"{startup_timeout:g}",
     ] + _common(opts)
@@ -77,6 +86,35 @@ def agent_command(opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: s
         "agent", str(opts.scenario_path), "--id", str(agent_id), "--connect", endpoint, "--fleet", fleet,
         "--log-file", str(opts.out_dir / f"agent-{agent_id}.log"), "--log-level", opts.log_level,
     ] + _common(opts)
+
+
+@contextmanager
+def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None]):
+    """A client session to the world's own router, retried while the world starts.
+
+    Gives up (``_NoHub``, the reason said) as soon as the world exits, or after the
+    start-up timeout.
+    """
+    from protocol.transport import BusOpenError, open_client
+
+    deadline = time.monotonic() + opts.startup_timeout
+    while True:
+        try:
+            cm = open_client([endpoint], connect_timeout_ms=500)
+            session = cm.__enter__()
+            break
+        except BusOpenError as exc:
+            gone = world.poll() is not None
+            if gone or time.monotonic() > deadline:
+                why = (f"world exited with code {world.returncode}" if gone
+                       else f"no router after {opts.startup_timeout:g} s: {exc}")
+                reason = f"the world's router did not come up ({why}; see {opts.out_dir / 'world.log'})"
+                say(f"error: {reason}")
+                raise _NoHub(reason) from None
+    try:
+        yield session
+    finally:
+        cm.__exit__(None, None, None)
 
 
 def _terminate(procs: dict[str, subprocess.Popen], *, grace: float = 3.0) -> None:
@@ -148,29 +186,47 @@ def launch(
     reason: str | None = None
     inbox = Inbox()
     startup_timeout = opts.external_timeout if opts.external else opts.startup_timeout
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def start_world() -> None:
+        wlog = open(opts.out_dir / "world.log", "ab")
+        logs.append(wlog)
+        procs["world"] = subprocess.Popen(
+            world_command(opts, endpoint=endpoint, fleet=fleet, startup_timeout=startup_timeout),
+            stdout=wlog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+            start_new_session=True,
+        )
+
+    def start_agents() -> None:
+        for i in scenario.ids:
+            cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet)
+            if i in opts.external:
+                say(f"start agent {i}: {shlex.join(cmd)}")
+                continue
+            alog = open(opts.out_dir / f"agent-{i}.stderr", "ab")
+            logs.append(alog)
+            procs[f"agent-{i}"] = subprocess.Popen(
+                cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                start_new_session=True,
+            )
+
     try:
-        with open_router([endpoint]) as router:
-            sub = router.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+        with ExitStack() as stack:
+            if opts.router == "world":
+                # the world is the router: start it and the agents (their open retries while
+                # it starts), then connect to it; if that fails, stop them all
+                stack.callback(_terminate, procs)
+                start_world()
+                start_agents()
+                hub = stack.enter_context(_connect_to_world(procs["world"], endpoint, opts, say))
+            else:
+                hub = stack.enter_context(open_router([endpoint]))
+            sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
             try:
-                env = dict(os.environ, PYTHONUNBUFFERED="1")
-                wlog = open(opts.out_dir / "world.log", "ab")
-                logs.append(wlog)
-                procs["world"] = subprocess.Popen(
-                    world_command(opts, endpoint=endpoint, fleet=fleet, startup_timeout=startup_timeout),
-                    stdout=wlog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                    start_new_session=True,
-                )
-                for i in scenario.ids:
-                    cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet)
-                    if i in opts.external:
-                        say(f"start agent {i}: {shlex.join(cmd)}")
-                        continue
-                    alog = open(opts.out_dir / f"agent-{i}.stderr", "ab")
-                    logs.append(alog)
-                    procs[f"agent-{i}"] = subprocess.Popen(
-                        cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                        start_new_session=True,
-                    )
+                if "world" not in procs:
+                    start_world()
+                if opts.router != "world":
+                    start_agents()
                 (opts.out_dir / "run.json").write_text(json.dumps({
                     "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
                     "pids": {name: p.pid for name, p in procs.items()},
@@ -231,6 +287,8 @@ def launch(
                     except subprocess.TimeoutExpired:
                         pass
                 _terminate(procs)
+    except _NoHub as exc:
+        reason = str(exc)
     finally:
         for fh in logs:
             fh.close()

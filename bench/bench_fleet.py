@@ -239,7 +239,9 @@ def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) 
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def measure_zenoh(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float) -> dict[str, Any]:
+def measure_zenoh(
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "launcher"
+) -> dict[str, Any]:
     """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
 
     The launcher (and the router it hosts) runs in the child, so its peak RSS is
@@ -247,7 +249,8 @@ def measure_zenoh(n: int, *, dissemination: str, work_dir: Path, startup_timeout
     again: none may be left.
     """
     fig = _child("zenoh", n, dissemination=dissemination,
-                 extra=["--work-dir", str(work_dir), "--startup-timeout", f"{startup_timeout:g}"])  # fmt: skip
+                 extra=["--work-dir", str(work_dir), "--startup-timeout", f"{startup_timeout:g}",
+                        "--router", router])  # fmt: skip
     run_info = json.loads((Path(fig["run_dir"]) / "run.json").read_text(encoding="utf-8"))
     fig["leftover_pids"] = sorted(
         set(fig["leftover_pids"]) | set(leftover_processes(run_info["pids"].values(), marker=run_info["fleet"]))
@@ -255,7 +258,7 @@ def measure_zenoh(n: int, *, dissemination: str, work_dir: Path, startup_timeout
     return fig
 
 
-def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float) -> None:
+def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str) -> None:
     from auvfleet.launcher import LaunchOptions, launch
 
     toml_path = work_dir / f"grid{n}-{dissemination}.toml"
@@ -266,7 +269,8 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     t0 = time.perf_counter()
     try:
         record = launch(
-            scenario, LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout),
+            scenario,
+            LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout, router=router),
             say=lambda _text: None,
         )
     finally:
@@ -278,7 +282,7 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     rounds = _rounds(record)
     complete = bool(record.get("complete"))
     fig: dict[str, Any] = {
-        "n": n, "dissemination": dissemination, "complete": complete, "aborted": record.get("aborted"),
+        "n": n, "dissemination": dissemination, "router": router, "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
         "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
@@ -353,7 +357,8 @@ def _print_report(
         f"{os.cpu_count()} CPUs, load average {load} (after: {load_average()})"
     )
     if zenoh:
-        print("\nover Zenoh (one process per agent + world; router in the launcher):")
+        host = next(iter(zenoh.values())).get("router", "launcher")
+        print(f"\nover Zenoh (one process per agent + world; router in the {host}):")
         print(f"  {'agents':>6s} {'dissem.':>9s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
               f"{'ms/stop':>8s} {'world CPU %':>11s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
               f"{'MB/proc':>7s} {'world MB':>8s} {'max agent MB':>12s} {'launcher MB':>11s} {'left':>4s}")  # fmt: skip
@@ -481,7 +486,7 @@ def _print_work(
 
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
-    keep: bool, as_json: bool, strict: bool,
+    keep: bool, as_json: bool, strict: bool, router: str = "launcher",
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
@@ -492,7 +497,9 @@ def main(
             for d in zenoh_diss:
                 print(f"[{time.strftime('%H:%M:%S')}] zenoh: {n} agents, {d} (load {load_average()})",
                       file=sys.stderr, flush=True)  # fmt: skip
-                zenoh[(n, d)] = measure_zenoh(n, dissemination=d, work_dir=work_dir, startup_timeout=startup_timeout)
+                zenoh[(n, d)] = measure_zenoh(
+                    n, dissemination=d, work_dir=work_dir, startup_timeout=startup_timeout, router=router
+                )
         if transport in ("inproc", "both"):
             for d in DISSEMINATIONS:
                 print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {d}", file=sys.stderr, flush=True)
@@ -524,6 +531,8 @@ if __name__ == "__main__":
     ap.add_argument("--zenoh-dissemination", default="broadcast",
                     help=f"disseminations to run over Zenoh, comma-separated ({', '.join(DISSEMINATIONS)})")
     ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
+    ap.add_argument("--router", choices=["launcher", "world"], default="launcher",
+                    help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
     ap.add_argument("--keep", action="store_true", help="keep the run directories")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
@@ -537,7 +546,7 @@ if __name__ == "__main__":
         sys.exit(0)
     if args.role == "zenoh":
         _zenoh_child(sizes[0], dissemination=args.dissemination, work_dir=args.work_dir,
-                     startup_timeout=args.startup_timeout)  # fmt: skip
+                     startup_timeout=args.startup_timeout, router=args.router)  # fmt: skip
         sys.exit(0)
     diss = _csv(str, args.zenoh_dissemination)
     bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes if n < 1]
@@ -545,6 +554,6 @@ if __name__ == "__main__":
         ap.error(f"not a dissemination or agent count: {', '.join(bad)}")
     try:
         sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
-                      keep=args.keep, as_json=args.json, strict=args.strict))
+                      keep=args.keep, as_json=args.json, strict=args.strict, router=args.router))
     except BenchFleetError as exc:
         sys.exit(f"bench_fleet: {exc}")

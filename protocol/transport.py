@@ -47,6 +47,7 @@ __all__ = [
     "free_loopback_port",
     "loopback_endpoint",
     "make_config",
+    "open_client",
     "open_router",
     "run_router",
     "validate_endpoint",
@@ -493,6 +494,30 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
         session = zenoh.open(config)
     except zenoh.ZError as err:
         raise BusOpenError(f"could not open a router listening on {list(listen)}: {err}") from err
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@contextmanager
+def open_client(connect: Sequence[str], *, lease_ms: int | None = 1000,
+                connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS) -> Iterator[zenoh.Session]:
+    """Open a client session to the router at ``connect``, closed on exit.
+
+    ``open`` keeps retrying for ``connect_timeout_ms`` (a router that is still
+    starting, such as a world process that is its fleet's router).
+
+    Raises
+    ------
+    BusOpenError
+        If no router answered in time.
+    """
+    config = make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as err:
+        raise BusOpenError(f"could not connect to a router at {list(connect)}: {err}") from err
     try:
         yield session
     finally:

@@ -99,3 +99,9 @@ def test_plan_refuses_a_tree_that_cannot_be_built(tmp_path):
     res = runner.invoke(app, ["plan", str(path)])
     assert res.exit_code == 2
     assert 'dissemination tree-mst with comms.tree_links = "sure" (links up to r - 2 eps = 70 m)' in res.output
+
+
+def test_the_world_needs_a_router_to_connect_to_or_to_be(tmp_path):
+    res = runner.invoke(app, ["world", str(EXAMPLES / "example3.toml"), "--fleet", "f1", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "--connect" in res.output and "--listen" in res.output

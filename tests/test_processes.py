@@ -217,3 +217,33 @@ def test_stress_scenario_same_record_over_both_transports(tmp_path):
     assert r["dropped_loss"] > 0 and r["dropped_submerged"] > 0  # the options really acted
     assert comparable(rec) == comparable(run_inproc(load_scenario(path)))
     _all_gone(rec)
+
+
+def test_the_world_as_router_gives_the_same_record_and_survives_a_kill(tmp_path):
+    """router = "world": agents and launcher connect to the world's own session."""
+    path = Path(__file__).parent / "data" / "stress.toml"
+    rec = _run(path, tmp_path / "stress", router="world")
+    assert rec["complete"]
+    assert comparable(rec) == comparable(run_inproc(load_scenario(path)))
+    _all_gone(rec)
+    rec = _run(EXAMPLES / "example3.toml", tmp_path / "kill", router="world", speed=40.0, kill_after={5: 0.8})
+    assert rec["agents"]["5"]["status"] == "dead"
+    assert all(rec["agents"][i]["status"] == "arrived" for i in "1234")
+    _all_gone(rec)
+
+
+def test_a_world_router_that_cannot_start_is_reported_at_once(tmp_path, monkeypatch):
+    import auvfleet.launcher as launcher
+
+    real = launcher.world_command
+    monkeypatch.setattr(launcher, "world_command", lambda opts, **kw: real(opts, **kw) + ["--no-such-flag"])
+    said: list[str] = []
+    t0 = time.monotonic()
+    rec = launch(load_scenario(EXAMPLES / "example3.toml"),
+                 LaunchOptions(scenario_path=EXAMPLES / "example3.toml", out_dir=tmp_path, router="world"),
+                 say=said.append)
+    assert time.monotonic() - t0 < 15  # not the 30 s start-up timeout
+    assert rec["complete"] is False
+    assert "the world's router did not come up (world exited with code 2" in rec["aborted"]
+    assert any("world's router" in s for s in said)
+    _all_gone(rec)

@@ -68,13 +68,23 @@ def run_world(
     speed: float | None = None,
     startup_timeout: float = 30.0,
     stall_timeout: float = 60.0,
+    listen: Sequence[str] = (),
 ) -> int:
-    """Run the world process. Returns the exit code (0 when the record is complete)."""
+    """Run the world process. Returns the exit code (0 when the record is complete).
+
+    With ``listen`` the world's own session is the fleet's router (the agents and the
+    launcher connect to it): a step and its ack then cross one link each way instead
+    of two. Otherwise it is a client of the router at ``connect``.
+    """
     keys.validate_fleet(fleet)
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh")
     expected = set(core.ids)
     alive: set[int] = set()
-    with Bus(make_config(mode="client", connect=list(connect))) as bus:
+    if listen:
+        config = make_config(mode="router", listen=list(listen), connect=list(connect))
+    else:
+        config = make_config(mode="client", connect=list(connect))
+    with Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
         def on_signal(signum, frame):  # noqa: ARG001 - signal API
