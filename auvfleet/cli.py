@@ -87,7 +87,7 @@ def run(
     startup_timeout: float = typer.Option(30.0, help="seconds to wait for the agents to come up"),
     external_timeout: float = typer.Option(120.0, help="seconds to wait for --external-agent processes"),
     router: RouterHost = typer.Option(
-        RouterHost.launcher, help="who hosts the Zenoh router (zenoh): this launcher, or the world process itself"
+        RouterHost.world, help="who hosts the Zenoh router (zenoh): the world process itself, or this launcher"
     ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""

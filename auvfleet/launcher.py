@@ -1,9 +1,10 @@
 """``auvfleet run``: start a router, the world and one process per agent; watch; gather the record.
 
-The launcher hosts the Zenoh router inside its own process on a free loopback port
-(the pip package ships no zenohd; nothing else to install), or with ``router =
-"world"`` lets the world process be the router (it listens, everyone else connects
-to it: one link less for every step and ack), starts the world and
+The world process is the fleet's Zenoh router, listening on a free loopback port (the
+pip package ships no zenohd; nothing else to install): everyone else connects to it,
+so every step and ack crosses one link. With ``router = "launcher"`` the launcher
+hosts the router inside its own process instead and the world is a client like the
+agents (the topology of a docker-compose fleet). The launcher starts the world and
 the agents with :mod:`subprocess` (never fork after zenoh is loaded), shows
 progress, and on Ctrl-C or the world's death stops everything, leaves no process
 behind and still writes a valid (partial) record.
@@ -51,7 +52,7 @@ class LaunchOptions:
     startup_timeout: float = 30.0
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
-    router: str = "launcher"  # who hosts the fleet's router: "launcher" or "world" (one link less per message)
+    router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
 
 
 def _cli() -> list[str]:
@@ -92,8 +93,9 @@ def agent_command(opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: s
 def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None]):
     """A client session to the world's own router, retried while the world starts.
 
-    Gives up (``_NoHub``, the reason said) as soon as the world exits, or after the
-    start-up timeout.
+    Yields None if the world has already exited (a short run can be over before the
+    launcher connects; its record says how it went). Gives up (``_NoHub``, the reason
+    said) after the start-up timeout.
     """
     from protocol.transport import BusOpenError, open_client
 
@@ -104,11 +106,12 @@ def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOption
             session = cm.__enter__()
             break
         except BusOpenError as exc:
-            gone = world.poll() is not None
-            if gone or time.monotonic() > deadline:
-                why = (f"world exited with code {world.returncode}" if gone
-                       else f"no router after {opts.startup_timeout:g} s: {exc}")
-                reason = f"the world's router did not come up ({why}; see {opts.out_dir / 'world.log'})"
+            if world.poll() is not None:
+                yield None
+                return
+            if time.monotonic() > deadline:
+                reason = (f"the world's router did not come up (no router after {opts.startup_timeout:g} s: {exc}; "
+                          f"see {opts.out_dir / 'world.log'})")
                 say(f"error: {reason}")
                 raise _NoHub(reason) from None
     try:
@@ -210,28 +213,33 @@ def launch(
                 start_new_session=True,
             )
 
+    def write_run_json() -> None:
+        (opts.out_dir / "run.json").write_text(json.dumps({
+            "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
+            "pids": {name: p.pid for name, p in procs.items()},
+            "external": list(opts.external),
+        }, indent=1), encoding="utf-8")
+
+    sub = None
     try:
         with ExitStack() as stack:
-            if opts.router == "world":
-                # the world is the router: start it and the agents (their open retries while
-                # it starts), then connect to it; if that fails, stop them all
-                stack.callback(_terminate, procs)
-                start_world()
-                start_agents()
-                hub = stack.enter_context(_connect_to_world(procs["world"], endpoint, opts, say))
-            else:
-                hub = stack.enter_context(open_router([endpoint]))
-            sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+            stack.callback(_terminate, procs)  # whatever happens, no process is left
             try:
-                if "world" not in procs:
+                if opts.router == "world":
+                    # the world is the router: start it and the agents (their open retries
+                    # while it starts), then connect to it (None: the run is already over)
                     start_world()
-                if opts.router != "world":
                     start_agents()
-                (opts.out_dir / "run.json").write_text(json.dumps({
-                    "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
-                    "pids": {name: p.pid for name, p in procs.items()},
-                    "external": list(opts.external),
-                }, indent=1), encoding="utf-8")
+                    write_run_json()
+                    hub = stack.enter_context(_connect_to_world(procs["world"], endpoint, opts, say))
+                    if hub is not None:
+                        sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+                else:
+                    hub = stack.enter_context(open_router([endpoint]))
+                    sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+                    start_world()
+                    start_agents()
+                    write_run_json()
                 kill_at: dict[str, float] = {}
                 armed = False
                 started = False  # a progress message came: the mission runs
@@ -239,7 +247,10 @@ def launch(
                 while world.poll() is None:
                     item = inbox.get(timeout=0.05)
                     if not started and item is None:
-                        dead = [(n, p.returncode) for n, p in procs.items() if n != "world" and p.poll() is not None]
+                        # an agent that failed at start-up (exit 0 is one the world already shut
+                        # down: a short run can be over before the launcher hears of it)
+                        dead = [(n, p.returncode) for n, p in procs.items()
+                                if n != "world" and p.poll() is not None and p.returncode != 0]
                         if dead:
                             name, rc = dead[0]
                             reason = (f"{name} exited with code {rc} before the mission started "
@@ -278,7 +289,8 @@ def launch(
                     except subprocess.TimeoutExpired:
                         pass
             finally:
-                sub.undeclare()
+                if sub is not None:
+                    sub.undeclare()
                 # agents exit on the world's shutdown or when its token vanishes; make sure.
                 deadline = time.monotonic() + 3.0
                 for p in procs.values():

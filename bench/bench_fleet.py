@@ -240,7 +240,7 @@ def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) 
 
 
 def measure_zenoh(
-    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "launcher"
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world"
 ) -> dict[str, Any]:
     """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
 
@@ -357,7 +357,7 @@ def _print_report(
         f"{os.cpu_count()} CPUs, load average {load} (after: {load_average()})"
     )
     if zenoh:
-        host = next(iter(zenoh.values())).get("router", "launcher")
+        host = next(iter(zenoh.values())).get("router", "world")
         print(f"\nover Zenoh (one process per agent + world; router in the {host}):")
         print(f"  {'agents':>6s} {'dissem.':>9s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
               f"{'ms/stop':>8s} {'world CPU %':>11s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
@@ -486,7 +486,7 @@ def _print_work(
 
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
-    keep: bool, as_json: bool, strict: bool, router: str = "launcher",
+    keep: bool, as_json: bool, strict: bool, router: str = "world",
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
@@ -531,7 +531,7 @@ if __name__ == "__main__":
     ap.add_argument("--zenoh-dissemination", default="broadcast",
                     help=f"disseminations to run over Zenoh, comma-separated ({', '.join(DISSEMINATIONS)})")
     ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
-    ap.add_argument("--router", choices=["launcher", "world"], default="launcher",
+    ap.add_argument("--router", choices=["world", "launcher"], default="world",
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
     ap.add_argument("--keep", action="store_true", help="keep the run directories")
     ap.add_argument("--json", action="store_true", help="print one JSON object")

@@ -10,11 +10,12 @@ Each repeat runs, back to back so that they share the machine's state:
    shutdown, exit).
 2. The same scenario in this process with :func:`auvfleet.engine.run_inproc`
    (same cores, same codec, no Zenoh).
-3. The Zenoh round-trip floor: :func:`bench.bench_transport.main`, a 64-byte
-   client -> router -> client -> router -> client round trip.
+3. The Zenoh round-trip floor: :func:`bench.bench_transport.main`, a 64-byte round
+   trip over the same topology as the run (``--router world``, the default: one
+   process is the router and the other its client; ``--router launcher``: two
+   clients of a router of their own).
 
-One stop costs the world one step to each agent and one ack back, both through the
-router: one round trip. So ``mission_s / stops`` over Zenoh, divided by the floor,
+One stop costs the world one step to each agent and one ack back: one round trip. So ``mission_s / stops`` over Zenoh, divided by the floor,
 says how close the mission loop is to what the transport allows; divided by the
 in-process cost per stop it says what the processes add. Ratios are formed within
 a repeat, then the median over repeats is printed.
@@ -112,9 +113,9 @@ def leftover_processes(pids: Iterable[int], *, marker: str) -> list[int]:
     return sorted(left)
 
 
-def _cli_run(scenario: Path, out_dir: Path) -> dict[str, float]:
+def _cli_run(scenario: Path, out_dir: Path, router: str = "world") -> dict[str, float]:
     """One ``auvfleet run --no-plots`` through the console script, timed end to end."""
-    cmd = [str(console_script()), "run", str(scenario), "--no-plots", "--out", str(out_dir)]
+    cmd = [str(console_script()), "run", str(scenario), "--no-plots", "--out", str(out_dir), "--router", router]
     t_wall = time.time()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, capture_output=True, text=True)
@@ -139,9 +140,9 @@ def _cli_run(scenario: Path, out_dir: Path) -> dict[str, float]:
     }
 
 
-def measure_repeat(scenario: Path, *, out_dir: Path, round_trips: int) -> dict[str, float]:
+def measure_repeat(scenario: Path, *, out_dir: Path, round_trips: int, router: str = "world") -> dict[str, float]:
     """One repeat: the CLI run, the in-process run and the round-trip floor, back to back."""
-    fig = _cli_run(scenario, out_dir)
+    fig = _cli_run(scenario, out_dir, router)
     inproc = run_inproc(load_scenario(scenario))
     inproc_stops = count_stops(inproc)
     if not inproc.get("complete") or inproc_stops != fig["stops"]:
@@ -149,7 +150,9 @@ def measure_repeat(scenario: Path, *, out_dir: Path, round_trips: int) -> dict[s
             f"in-process run of {scenario}: complete={inproc.get('complete')}, "
             f"{inproc_stops} stops against {fig['stops']:.0f} over Zenoh"
         )
-    floor = bench_transport.main(round_trips=round_trips, warmup=100, size=64)
+    floor = bench_transport.main(
+        round_trips=round_trips, warmup=100, size=64, router="ping" if router == "world" else "separate"
+    )
     fig["zenoh_stop_us"] = fig["mission_s"] / fig["stops"] * 1e6
     fig["inproc_stop_us"] = inproc["wall_s"] / inproc_stops * 1e6
     fig["zenoh_over_inproc"] = fig["zenoh_stop_us"] / fig["inproc_stop_us"]
@@ -169,7 +172,7 @@ ROWS = (
     ("zenoh_stop_us", "per stop, zenoh", "us", "mission_s / stop records"),
     ("inproc_stop_us", "per stop, in-process", "us", "run_inproc wall_s / stop records"),
     ("zenoh_over_inproc", "zenoh / in-process", "x", "per-stop cost ratio"),
-    ("floor_us", "round-trip floor", "us", "bench_transport median, 64 B"),
+    ("floor_us", "round-trip floor", "us", "bench_transport median, 64 B, the run's topology"),
     ("stop_over_floor", "per stop / floor", "x", "one stop = one round trip"),
 )
 
@@ -182,7 +185,7 @@ def _fmt(value: float, unit: str) -> str:
     return f"{value:8.0f}"
 
 
-def main(*, scenario: Path, repeat: int, round_trips: int, as_json: bool, strict: bool) -> int:
+def main(*, scenario: Path, repeat: int, round_trips: int, as_json: bool, strict: bool, router: str = "world") -> int:
     if repeat < 1:
         raise ValueError(f"--repeat must be at least 1, got {repeat}")
     scenario = scenario.resolve()
@@ -191,20 +194,20 @@ def main(*, scenario: Path, repeat: int, round_trips: int, as_json: bool, strict
     repeats: list[dict[str, float]] = []
     tmp = Path(tempfile.mkdtemp(prefix="bench_run_"))  # kept when a run fails: its logs are there
     for r in range(repeat):
-        repeats.append(measure_repeat(scenario, out_dir=tmp / f"r{r}", round_trips=round_trips))
+        repeats.append(measure_repeat(scenario, out_dir=tmp / f"r{r}", round_trips=round_trips, router=router))
     shutil.rmtree(tmp, ignore_errors=True)
     med = {key: statistics.median(f[key] for f in repeats) for key in repeats[0]}
     floor_ok = med["stop_over_floor"] <= FLOOR_TARGET
     startup_ok = med["startup_s"] < STARTUP_TARGET_S
     if as_json:
         print(json.dumps({
-            "scenario": str(scenario), "repeat": repeat, "load": load_before, "cpus": os.cpu_count(),
+            "scenario": str(scenario), "repeat": repeat, "router": router, "load": load_before, "cpus": os.cpu_count(),
             "median": med, "repeats": repeats,
             "targets": {"stop_within_5x_floor": floor_ok, "startup_under_2s": startup_ok},
         }))
     else:
         print(
-            f"{scenario}: {repeat} repeats, {int(med['stops'])} stop records per run, "
+            f"{scenario}: {repeat} repeats, {int(med['stops'])} stop records per run, router in the {router}, "
             f"{os.cpu_count()} CPUs, load average {load_before} (after: {load_average()})"
         )
         print(f"  {'':28s} {'median':>8s} {'min':>8s} {'max':>8s}")
@@ -233,9 +236,10 @@ if __name__ == "__main__":
     ap.add_argument("-n", "--round-trips", type=int, default=1000, help="timed round trips for the floor, per repeat")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--router", choices=["world", "launcher"], default="world", help="auvfleet run --router")
     args = ap.parse_args()
     try:
         sys.exit(main(scenario=args.scenario, repeat=args.repeat, round_trips=args.round_trips,
-                      as_json=args.json, strict=args.strict))
+                      as_json=args.json, strict=args.strict, router=args.router))
     except BenchRunError as exc:
         sys.exit(f"bench_run: {exc}")

@@ -1,11 +1,17 @@
-"""Round-trip time of a small payload between two client processes via a router.
+"""Round-trip time of a small payload between two processes over Zenoh.
 
-The path is the one every agent report takes: client -> router -> client, and
-back (ping -> router -> pong -> router -> ping). The router is hosted in this
-process with :func:`protocol.transport.open_router`; the two clients are
-subprocesses of this same script (``--role ping`` / ``--role pong``), each a
-:class:`protocol.transport.Bus`, so the figure includes the Inbox's callback
-thread and queue hop on both sides.
+Two topologies, as ``auvfleet run --router`` has them:
+
+* ``--router ping`` (the default, as the launcher runs a fleet): the pinging
+  process's own session is the router, like the world's, and the pong process is
+  its client: ping -> pong -> ping, one link each way;
+* ``--router separate``: a router hosted in this process with
+  :func:`protocol.transport.open_router` and two client processes, ping -> router
+  -> pong -> router -> ping (the launcher-hosted router, or docker-compose).
+
+Ping and pong are subprocesses of this same script (``--role ping`` / ``--role
+pong``), each a :class:`protocol.transport.Bus`, so the figure includes the
+Inbox's callback thread and queue hop on both sides.
 
 Run from the repository root::
 
@@ -22,6 +28,7 @@ import statistics
 import subprocess
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config, open_router
@@ -41,9 +48,10 @@ def _pong(endpoint: str) -> None:
             bus.publish(PONG_KEY, item.payload)
 
 
-def _ping(endpoint: str, *, round_trips: int, warmup: int, size: int) -> None:
+def _ping(endpoint: str, *, round_trips: int, warmup: int, size: int, router: bool = False) -> None:
     samples_ns: list[int] = []
-    with Bus(make_config(mode="client", connect=[endpoint])) as bus:
+    config = make_config(mode="router", listen=[endpoint]) if router else make_config(mode="client", connect=[endpoint])
+    with Bus(config) as bus:
         bus.subscribe(PONG_KEY, "pong")
         bus.watch_liveliness(READY_KEY, "ready")
         ready = bus.inbox.get(timeout=10.0)
@@ -70,7 +78,7 @@ def _percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[rank - 1]
 
 
-def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64) -> dict[str, float]:
+def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64, router: str = "ping") -> dict[str, float]:
     """Run the benchmark and return its figures in microseconds.
 
     Parameters
@@ -81,6 +89,8 @@ def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64) -> dict[
         Untimed round trips first (route caches, first-message costs).
     size : int
         Payload bytes (at least 8: a sequence number leads it).
+    router : {"ping", "separate"}
+        The ping process is the router, or a router of its own sits between them.
 
     Returns
     -------
@@ -89,16 +99,20 @@ def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64) -> dict[
     """
     if size < 8 or round_trips < 1 or warmup < 0:
         raise ValueError(f"need size >= 8, round_trips >= 1, warmup >= 0; got {size}, {round_trips}, {warmup}")
+    if router not in ("ping", "separate"):
+        raise ValueError(f"router must be 'ping' or 'separate', got {router!r}")
     endpoint = loopback_endpoint(free_loopback_port())
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     script = ["-m", "bench.bench_transport"]
-    with open_router([endpoint]):
-        pong = subprocess.Popen([sys.executable, *script, "--role", "pong", "--endpoint", endpoint], env=env, cwd=ROOT)
+    with ExitStack() as stack:
+        if router == "separate":
+            stack.enter_context(open_router([endpoint]))
         ping = subprocess.Popen(
             [sys.executable, *script, "--role", "ping", "--endpoint", endpoint,
-             "-n", str(round_trips), "--warmup", str(warmup), "--size", str(size)],
+             "-n", str(round_trips), "--warmup", str(warmup), "--size", str(size), "--router", router],
             env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
+        pong = subprocess.Popen([sys.executable, *script, "--role", "pong", "--endpoint", endpoint], env=env, cwd=ROOT)
         try:
             out, _ = ping.communicate(timeout=60 + round_trips * 0.01)
             pong.wait(timeout=10)
@@ -127,15 +141,19 @@ if __name__ == "__main__":
     parser.add_argument("-n", "--round-trips", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=100)
     parser.add_argument("--size", type=int, default=64, help="payload bytes")
+    parser.add_argument("--router", choices=["ping", "separate"], default="ping",
+                        help="the ping process is the router (as the world is), or a separate router")
     args = parser.parse_args()
     if args.role == "pong":
         _pong(args.endpoint)
     elif args.role == "ping":
-        _ping(args.endpoint, round_trips=args.round_trips, warmup=args.warmup, size=args.size)
+        _ping(args.endpoint, round_trips=args.round_trips, warmup=args.warmup, size=args.size,
+              router=args.router == "ping")
     else:
-        figures = main(round_trips=args.round_trips, warmup=args.warmup, size=args.size)
+        figures = main(round_trips=args.round_trips, warmup=args.warmup, size=args.size, router=args.router)
+        path = "ping->pong->ping" if args.router == "ping" else "ping->router->pong->router->ping"
         print(
-            f"round trip, {args.size}-byte payload, client->router->client->router->client, "
+            f"round trip, {args.size}-byte payload, {path}, "
             f"{int(figures['n'])} samples (after {args.warmup} warm-up), {os.cpu_count()} CPUs:"
         )
         print(

@@ -1,8 +1,8 @@
 """Multi-process tests over real Zenoh on loopback: they prove the shells, not the math.
 
-Every test starts its own router (inside the launcher, on a free 127.0.0.1 port,
-multicast scouting off), is bounded in time, and checks that no process it started
-is left behind.
+Every test starts its own router (the world process, or the launcher, on a free
+127.0.0.1 port, multicast scouting off), is bounded in time, and checks that no
+process it started is left behind.
 """
 
 from __future__ import annotations
@@ -219,14 +219,14 @@ def test_stress_scenario_same_record_over_both_transports(tmp_path):
     _all_gone(rec)
 
 
-def test_the_world_as_router_gives_the_same_record_and_survives_a_kill(tmp_path):
-    """router = "world": agents and launcher connect to the world's own session."""
+def test_a_router_in_the_launcher_gives_the_same_record_and_survives_a_kill(tmp_path):
+    """router = "launcher" (the world a client like the agents, as in docker-compose)."""
     path = Path(__file__).parent / "data" / "stress.toml"
-    rec = _run(path, tmp_path / "stress", router="world")
+    rec = _run(path, tmp_path / "stress", router="launcher")
     assert rec["complete"]
     assert comparable(rec) == comparable(run_inproc(load_scenario(path)))
     _all_gone(rec)
-    rec = _run(EXAMPLES / "example3.toml", tmp_path / "kill", router="world", speed=40.0, kill_after={5: 0.8})
+    rec = _run(EXAMPLES / "example3.toml", tmp_path / "kill", router="launcher", speed=40.0, kill_after={5: 0.8})
     assert rec["agents"]["5"]["status"] == "dead"
     assert all(rec["agents"][i]["status"] == "arrived" for i in "1234")
     _all_gone(rec)
@@ -244,6 +244,22 @@ def test_a_world_router_that_cannot_start_is_reported_at_once(tmp_path, monkeypa
                  say=said.append)
     assert time.monotonic() - t0 < 15  # not the 30 s start-up timeout
     assert rec["complete"] is False
-    assert "the world's router did not come up (world exited with code 2" in rec["aborted"]
-    assert any("world's router" in s for s in said)
+    assert "world exited with code 2 without a record" in rec["aborted"]
+    _all_gone(rec)
+
+
+def test_a_run_over_before_the_launcher_connects_to_the_world_is_complete(tmp_path, monkeypatch):
+    """The world (the router) can finish a short run before the launcher's session is up."""
+    import auvfleet.launcher as launcher
+
+    real = launcher._connect_to_world
+
+    def late(world, *args, **kw):
+        world.wait(timeout=60)  # connect only once the world has finished
+        return real(world, *args, **kw)
+
+    monkeypatch.setattr(launcher, "_connect_to_world", late)
+    rec = _run(EXAMPLES / "example1.toml", tmp_path)
+    assert rec["complete"], rec.get("aborted")
+    assert comparable(rec) == comparable(run_inproc(load_scenario(EXAMPLES / "example1.toml")))
     _all_gone(rec)
