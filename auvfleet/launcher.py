@@ -102,7 +102,7 @@ def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOption
     deadline = time.monotonic() + opts.startup_timeout
     while True:
         try:
-            cm = open_client([endpoint], connect_timeout_ms=500)
+            cm = open_client([endpoint], connect_timeout_ms=100)  # short: notice a world that is gone
             session = cm.__enter__()
             break
         except BusOpenError as exc:

@@ -60,9 +60,9 @@ SampleKindName = Literal["put", "delete"]
 #: failing; long enough for a router that is still importing and starting.
 DEFAULT_CONNECT_TIMEOUT_MS = 10_000
 
-# Retry quickly at first so that a client started just before its router is up
-# within a few hundred milliseconds of the router, then back off a little.
-_CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}
+# Retry quickly at first so that a client started with (or just before) its router, such
+# as an agent of a world that is its fleet's router, is up within about 50-250 ms of it.
+_CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 250, "period_increase_factor": 1.5}
 
 _HOSTNAME = re.compile(
     r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
