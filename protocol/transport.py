@@ -489,15 +489,9 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
     """
     if not listen:
         raise ValueError("a router needs at least one listen endpoint")
-    config = make_config(mode="router", listen=listen, lease_ms=lease_ms)
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as err:
-        raise BusOpenError(f"could not open a router listening on {list(listen)}: {err}") from err
-    try:
+    with _session(make_config(mode="router", listen=listen, lease_ms=lease_ms),
+                  f"could not open a router listening on {list(listen)}") as session:
         yield session
-    finally:
-        session.close()
 
 
 @contextmanager
@@ -513,11 +507,18 @@ def open_client(connect: Sequence[str], *, lease_ms: int | None = 1000,
     BusOpenError
         If no router answered in time.
     """
-    config = make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms)
+    with _session(make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms),
+                  f"could not connect to a router at {list(connect)}") as session:
+        yield session
+
+
+@contextmanager
+def _session(config: zenoh.Config, failed: str) -> Iterator[zenoh.Session]:
+    """A session opened from config and always closed; BusOpenError(failed: why) if it cannot open."""
     try:
         session = zenoh.open(config)
     except zenoh.ZError as err:
-        raise BusOpenError(f"could not connect to a router at {list(connect)}: {err}") from err
+        raise BusOpenError(f"{failed}: {err}") from err
     try:
         yield session
     finally:
