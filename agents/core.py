@@ -22,8 +22,10 @@ The leader plans W_{k+1} with h1 (eq. 2.27), h2 (eq. 2.34) or the final approach
 u = (W^j - x^j) / (t_{k+1} - now). Each agent measures its mean disturbance
 w_bar_k = delta_k / dt (eq. 4.3) and reports it towards the leader, who folds every
 report into one estimate (eqs. 4.6, 4.7; section 4.3). The leader's waypoints carry a
-receipt for the reports it holds, which nobody re-sends; each ack may also tell the
-radio which frames this agent would ignore now (``Listen``), so they cost no step.
+receipt for the reports it holds (stamped as the frame leaves, at the end of the
+step), which nobody re-sends; each ack may also tell the radio which frames this agent
+would ignore now (``Listen``), so they cost no step, and whose reports it waits for at
+each stop (``Listen.gather``), so that its fix and those reports come in one step.
 """
 
 from __future__ import annotations
