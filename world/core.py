@@ -323,7 +323,7 @@ class WorldCore:
                 self._finished = True
                 return []
             out = self._advance_once()
-            if out or not self._held:
+            if out or not self._held or self._finished:
                 if not out:
                     self._check_finished()
                 return out
