@@ -145,6 +145,7 @@ class AgentCore:
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
         self._report_outbox = Reports.empty()  # reports to transmit (see handle)
+        self._outbox_keys: set[int] = set()  # their keys
         self._carried_outbox: list[bytes] = []  # children's report frames to forward (tree)
         self._awaiting: set[int] = set()  # report children not yet heard from at this stop
         self._reports_flushed = True
@@ -197,6 +198,7 @@ class AgentCore:
         if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
             actions.extend(self._send_reports(self._report_outbox.not_in(set(), receipt=self._acked), self._carried_outbox))
             self._report_outbox = Reports.empty()
+            self._outbox_keys = set()
             self._carried_outbox = []
             self._reports_flushed = True
         if self._flush_pending and not self._awaiting:
@@ -406,7 +408,10 @@ class AgentCore:
 
     def _queue_reports(self, entries: Reports) -> None:
         """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
-        self._report_outbox = self._report_outbox + entries.not_in(set(self._report_outbox.key_list()))
+        new = entries.not_in(self._outbox_keys)
+        if new:
+            self._outbox_keys.update(new.key_list())
+            self._report_outbox = self._report_outbox + new
 
     def _send_reports(self, entries: Reports, carried: list[bytes] | None = None) -> list:
         if not entries and not carried:

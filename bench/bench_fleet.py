@@ -286,7 +286,7 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
         "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
-        "frames_rx": record["radio"]["frames_rx"],
+        "frames_rx": record["radio"]["frames_rx"], "bytes_rx": record["radio"]["bytes_rx"],
         "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
@@ -319,7 +319,7 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
         "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record.get("mission_s", record["wall_s"]) * 1e3 / rounds,
         "leader_stops": len(record["agents"]["1"]["stops"]),
         "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
-        "frames_rx": record["radio"]["frames_rx"],
+        "frames_rx": record["radio"]["frames_rx"], "bytes_rx": record["radio"]["bytes_rx"],
         "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": _vmhwm_kb() / 1024,
         # ru_maxrss also counts the parent's high-water mark, which Linux carries over
@@ -458,7 +458,7 @@ def _print_work(
         return
     print("\nwork per stop (the same over Zenoh and in process): steps are world -> agent -> ack round trips")
     print(f"  {'dissem.':>9s} {'agents':>6s} {'links/agent':>11s} {'steps/agent':>11s} {'batches':>7s} "
-          f"{'frames rx/agent':>15s} {'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
+          f"{'frames rx/agent':>15s} {'KB rx/agent':>11s} {'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
     for n, d in keys:
         fig = inproc.get((n, d)) or zenoh.get((n, d)) or {}
         rounds = fig.get("rounds")
@@ -467,7 +467,8 @@ def _print_work(
         z, ip = zenoh.get((n, d)), inproc.get((n, d))
         print(
             f"  {d:>9s} {n:6d} {mean_degree(n):11.2f} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
-            f"{fig['frames_rx'] / rounds / n:15.2f} {_f(_us_per_step(z), '.0f', 13)} {_f(_us_per_step(ip), '.0f', 14)}"
+            f"{fig['frames_rx'] / rounds / n:15.2f} {_f(fig.get('bytes_rx', 0) / rounds / n / 1e3, '.2f', 11)} "
+            f"{_f(_us_per_step(z), '.0f', 13)} {_f(_us_per_step(ip), '.0f', 14)}"
         )
     # the growth of the per-stop cost splits exactly into steps per agent x cost per step
     print("  growth split, (c_b / c_a) / (b / a) = (steps per agent b / a) x (cost per step b / a):")
