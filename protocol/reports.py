@@ -122,20 +122,32 @@ class Reports:
         Rows from ``skip_origin``, and rows the leader's ``receipt`` acknowledges, are left
         out too.
         """
+        keys = self.key_list()
+        skip = -1 if skip_origin is None else int(skip_origin)
+        drop = known if not more else known.union(*more)
+        if receipt is not None and receipt:
+            # the receipt's bits, looked up inline (Receipt.has, without a call per row)
+            first, masks, index, rounds = receipt.first, receipt.masks, receipt.index, len(receipt.masks)
+        else:
+            first, masks, index, rounds = 0, (), {}, 0
         keep: list[int] = []
         seen: set[int] = set()
-        skip = -1 if skip_origin is None else int(skip_origin)
-        other = more[0] if len(more) == 1 else set().union(*more) if more else set()
-        acked = receipt.has if receipt is not None and receipt else None
-        for n, k in enumerate(self.key_list()):
-            if k not in known and k not in other and k not in seen and k & 0xFFFFFFFF != skip:
-                if acked is not None and acked(k):
+        for n, k in enumerate(keys):
+            if k in drop or k in seen:
+                continue
+            origin = k & 0xFFFFFFFF
+            if origin == skip:
+                continue
+            r = (k >> 32) - first
+            if 0 <= r < rounds:
+                bit = index.get(origin)
+                if bit is not None and (masks[r] >> bit) & 1:
                     continue
-                seen.add(k)
-                keep.append(n)
-        if len(keep) == len(self.words):
+            seen.add(k)
+            keep.append(n)
+        if len(keep) == len(keys):
             return self
-        return Reports(self.words[keep])
+        return Reports(self.words.take(keep, axis=0))  # take: a third of the cost of words[keep] on small tables
 
     def tail(self, n: int) -> "Reports":
         return self if len(self) <= n else Reports(self.words[len(self) - n :])
