@@ -535,6 +535,9 @@ class AgentCore:
         plan = self.plan
         if plan is None or not plan.frames:
             return actions
+        ids = {id(f) for f in plan.frames}
+        if self.mode is not Mode.HOLDING and not any(id(a) in ids for a in actions):
+            return actions  # its frames have left and will not be sent again: nothing to stamp
         fresh = dict(zip(map(id, plan.frames), self._leader_frames(plan)))
         plan.frames = tuple(fresh.values())
         return [fresh.get(id(a), a) for a in actions]

@@ -20,7 +20,7 @@ import signal
 import subprocess
 import sys
 import time
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -89,11 +89,12 @@ def agent_command(opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: s
     ] + _common(opts)
 
 
-@contextmanager
-def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None]):
-    """A client session to the world's own router, retried while the world starts.
+def _connect_to_world(
+    world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None], stack: ExitStack
+) -> Any:
+    """A client session to the world's own router (closed with ``stack``), retried while the world starts.
 
-    Yields None if the world has already exited (a short run can be over before the
+    Returns None if the world has already exited (a short run can be over before the
     launcher connects; its record says how it went). Gives up (``_NoHub``, the reason
     said) after the start-up timeout.
     """
@@ -102,22 +103,15 @@ def _connect_to_world(world: subprocess.Popen, endpoint: str, opts: LaunchOption
     deadline = time.monotonic() + opts.startup_timeout
     while True:
         try:
-            cm = open_client([endpoint], connect_timeout_ms=100)  # short: notice a world that is gone
-            session = cm.__enter__()
-            break
+            return stack.enter_context(open_client([endpoint], connect_timeout_ms=100))  # short: notice a world gone
         except BusOpenError as exc:
             if world.poll() is not None:
-                yield None
-                return
+                return None
             if time.monotonic() > deadline:
                 reason = (f"the world's router did not come up (no router after {opts.startup_timeout:g} s: {exc}; "
                           f"see {opts.out_dir / 'world.log'})")
                 say(f"error: {reason}")
                 raise _NoHub(reason) from None
-    try:
-        yield session
-    finally:
-        cm.__exit__(None, None, None)
 
 
 def _terminate(procs: dict[str, subprocess.Popen], *, grace: float = 3.0) -> None:
@@ -213,7 +207,10 @@ def launch(
                 start_new_session=True,
             )
 
-    def write_run_json() -> None:
+    def start_all() -> None:
+        """The world, the agents, and run.json with their pids."""
+        start_world()
+        start_agents()
         (opts.out_dir / "run.json").write_text(json.dumps({
             "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
             "pids": {name: p.pid for name, p in procs.items()},
@@ -223,23 +220,18 @@ def launch(
     sub = None
     try:
         with ExitStack() as stack:
-            stack.callback(_terminate, procs)  # whatever happens, no process is left
             try:
                 if opts.router == "world":
                     # the world is the router: start it and the agents (their open retries
                     # while it starts), then connect to it (None: the run is already over)
-                    start_world()
-                    start_agents()
-                    write_run_json()
-                    hub = stack.enter_context(_connect_to_world(procs["world"], endpoint, opts, say))
-                    if hub is not None:
-                        sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+                    start_all()
+                    hub = _connect_to_world(procs["world"], endpoint, opts, say, stack)
                 else:
                     hub = stack.enter_context(open_router([endpoint]))
+                if hub is not None:
                     sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
-                    start_world()
-                    start_agents()
-                    write_run_json()
+                if opts.router != "world":
+                    start_all()  # after subscribing: no progress message is missed
                 kill_at: dict[str, float] = {}
                 armed = False
                 started = False  # a progress message came: the mission runs

@@ -229,6 +229,16 @@ def _tail(path: Path, lines: int = 8) -> str:
         return f"({path} missing)"
 
 
+def _work(record: Mapping[str, Any], rounds: int) -> dict[str, Any]:
+    """The run's work from its record (the same over Zenoh and in process): steps, batches, frames, bytes."""
+    mission, radio = record["mission"], record["radio"]
+    return {
+        "steps": mission["steps"], "batches": mission["batches"],
+        "frames_rx": radio["frames_rx"], "bytes_rx": radio["bytes_rx"],
+        "frames_tx": radio["frames_tx"], "frames_per_stop": radio["frames_tx"] / rounds,
+    }
+
+
 def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) -> dict[str, Any]:
     """Run this module with ``--role`` in a fresh interpreter; return the JSON it prints last."""
     cmd = [sys.executable, "-m", "bench.bench_fleet", "--role", role, "--sizes", str(n),
@@ -285,10 +295,8 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
         "n": n, "dissemination": dissemination, "router": router, "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
-        "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
-        "frames_rx": record["radio"]["frames_rx"], "bytes_rx": record["radio"]["bytes_rx"],
+        **_work(record, rounds),
         "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
-        "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
         "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
         "host_rss_peak_mb": sampler.host_peak_kb / 1024, "rss_samples": sampler.samples,
         "world_rss_peak_mb": sampler.each_peak_kb.get("world", 0) / 1024,
@@ -318,9 +326,7 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
         "n": n, "dissemination": dissemination, "complete": bool(record["complete"]),
         "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record.get("mission_s", record["wall_s"]) * 1e3 / rounds,
         "leader_stops": len(record["agents"]["1"]["stops"]),
-        "steps": record["mission"]["steps"], "batches": record["mission"]["batches"],
-        "frames_rx": record["radio"]["frames_rx"], "bytes_rx": record["radio"]["bytes_rx"],
-        "frames_tx": record["radio"]["frames_tx"], "frames_per_stop": record["radio"]["frames_tx"] / rounds,
+        **_work(record, rounds),
         "rss_peak_mb": _vmhwm_kb() / 1024,
         # ru_maxrss also counts the parent's high-water mark, which Linux carries over
         # fork/exec (the launcher above grows large): shown for reference only.

@@ -126,7 +126,7 @@ class Reports:
         skip = -1 if skip_origin is None else int(skip_origin)
         drop = known if not more else known.union(*more)
         if receipt is not None and receipt:
-            # the receipt's bits, looked up inline (Receipt.has, without a call per row)
+            # the receipt's bits: round r of the row, the bit of its origin
             first, masks, index, rounds = receipt.first, receipt.masks, receipt.index, len(receipt.masks)
         else:
             first, masks, index, rounds = 0, (), {}, 0
@@ -233,8 +233,9 @@ def receipt_bits(ids: tuple[int, ...], have: set[int], rounds: range) -> list[by
 class Receipt:
     """The leader's receipt as a follower holds it: one bitmap (a Python int) per round.
 
-    Reading it costs an ``int.from_bytes`` per round and each lookup a shift, so a
-    follower pays for the rows it checks rather than for a set of every acknowledged key.
+    Reading it costs an ``int.from_bytes`` per round and each lookup (in
+    :meth:`Reports.not_in`) a shift, so a follower pays for the rows it checks rather
+    than for a set of every acknowledged key.
     """
 
     __slots__ = ("index", "first", "masks")
@@ -246,14 +247,6 @@ class Receipt:
 
     def __bool__(self) -> bool:
         return any(self.masks)
-
-    def has(self, key: int) -> bool:
-        """Does it acknowledge the report of this key (:func:`report_key`)?"""
-        r = (key >> 32) - self.first
-        if not 0 <= r < len(self.masks):
-            return False
-        bit = self.index.get(key & 0xFFFFFFFF)
-        return bit is not None and (self.masks[r] >> bit) & 1 == 1
 
 
 def fleet_index(ids: tuple[int, ...]) -> dict[int, int]:
@@ -274,4 +267,4 @@ NO_RECEIPT = Receipt({}, 1, [])
 def receipt_keys(ids: tuple[int, ...], acked_to: int, acked: list[bytes]) -> set[int]:
     """The report keys a receipt acknowledges (bits beyond the fleet, or short maps, are ignored)."""
     rec = read_receipt(fleet_index(ids), acked_to, acked)
-    return {report_key(i, rec.first + r) for r in range(len(rec.masks)) for i in ids if rec.has(report_key(i, rec.first + r))}
+    return {report_key(i, rec.first + r) for r, mask in enumerate(rec.masks) for n, i in enumerate(ids) if mask >> n & 1}

@@ -369,10 +369,12 @@ class WorldCore:
                     self.relay.delivered(len(data))
                     if not v.hears(frame_kind, src):
                         self.relay.filtered()
-                    elif v.held is None:
-                        events.setdefault(agent, []).append(Rx(t=v.clock.local(t), src=src, data=data))
+                        continue
+                    rx = Rx(t=v.clock.local(t), src=src, data=data)
+                    if v.held is None:
+                        events.setdefault(agent, []).append(rx)
                     else:
-                        v.held.append(Rx(t=v.clock.local(t), src=src, data=data))
+                        v.held.append(rx)
                         if frame_kind == "report":
                             v.gather_wait.discard(src)
                         if not v.gather_wait:  # all gathered: hand over now, in arrival order
