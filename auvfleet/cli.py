@@ -72,6 +72,13 @@ def _default_out(scn: Scenario) -> Path:
 
 
 # ---------------------------------------------------------------------- run
+def _check_timeout(option: str, seconds: float | None) -> None:
+    """A timeout given on the command line is a positive, finite number of seconds (or exit 2)."""
+    if seconds is not None and not (seconds > 0 and math.isfinite(seconds)):
+        console.print(f"[red]error:[/red] {option} must be a positive number of seconds, got {seconds:g}")
+        raise typer.Exit(2)
+
+
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
@@ -84,7 +91,9 @@ def run(
     external_agent: List[int] = typer.Option([], "--external-agent", help="leave this agent for you to start"),
     log_level: str = typer.Option("info", help="log level of the processes"),
     plots: bool = typer.Option(True, help="draw the figures into the run directory"),
-    startup_timeout: float = typer.Option(30.0, help="seconds to wait for the agents to come up"),
+    startup_timeout: Optional[float] = typer.Option(
+        None, help="seconds to wait for the agents to come up (default: 30 + 2 x agents / CPU cores)"
+    ),
     external_timeout: float = typer.Option(120.0, help="seconds to wait for --external-agent processes"),
     router: RouterHost = typer.Option(
         RouterHost.world, help="who hosts the Zenoh router (zenoh): the world process itself, or this launcher"
@@ -95,6 +104,8 @@ def run(
     if speed is not None and not (speed > 0 and math.isfinite(speed)):
         console.print("[red]error:[/red] --speed must be a positive number")
         raise typer.Exit(2)
+    _check_timeout("--startup-timeout", startup_timeout)
+    _check_timeout("--external-timeout", external_timeout)
     out_dir = out_dir or _default_out(scn)
     t0 = time.time()
     if transport is Transport.inproc:
@@ -285,7 +296,9 @@ def world(
     strategy: Optional[Strategy] = typer.Option(None),
     dissemination: Optional[Dissemination] = typer.Option(None),
     speed: Optional[float] = typer.Option(None, help="pace virtual time at X times wall time"),
-    startup_timeout: float = typer.Option(30.0, help="seconds to wait for every agent's token"),
+    startup_timeout: Optional[float] = typer.Option(
+        None, help="seconds to wait for every agent's token (default: 30 + 2 x agents / CPU cores)"
+    ),
     log_level: str = typer.Option("info"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
 ) -> None:
@@ -293,6 +306,7 @@ def world(
     if not connect and not listen:
         console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT, or --listen ENDPOINT to be the router")
         raise typer.Exit(2)
+    _check_timeout("--startup-timeout", startup_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     from agents.shell import setup_logging
     from world.shell import run_world

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -49,7 +49,7 @@ class LaunchOptions:
     speed: float | None = None
     external: Sequence[int] = ()
     log_level: str = "info"
-    startup_timeout: float = 30.0
+    startup_timeout: float | None = None  # None: world.shell.default_startup_timeout(agents)
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
@@ -82,11 +82,17 @@ def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_tim
     return cmd
 
 
-def agent_command(opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: str) -> list[str]:
-    return _cli() + [
+def agent_command(
+    opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: str, world_timeout: float | None = None
+) -> list[str]:
+    """The command of one agent process; ``world_timeout``: how long it waits for the router and world."""
+    cmd = _cli() + [
         "agent", str(opts.scenario_path), "--id", str(agent_id), "--connect", endpoint, "--fleet", fleet,
         "--log-file", str(opts.out_dir / f"agent-{agent_id}.log"), "--log-level", opts.log_level,
     ] + _common(opts)
+    if world_timeout is not None:
+        cmd += ["--world-timeout", f"{world_timeout:g}"]
+    return cmd
 
 
 def _connect_to_world(
@@ -100,6 +106,7 @@ def _connect_to_world(
     """
     from protocol.transport import BusOpenError, open_client
 
+    assert opts.startup_timeout is not None  # resolved by launch()
     deadline = time.monotonic() + opts.startup_timeout
     while True:
         try:
@@ -170,7 +177,11 @@ def launch(
     from protocol.codec import DecodeError, decode_progress
     from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
 
+    from world.shell import default_startup_timeout
+
     t_launch = time.time()
+    if opts.startup_timeout is None:
+        opts = replace(opts, startup_timeout=default_startup_timeout(len(scenario.agents)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(opts.external) - set(scenario.ids))
     if unknown:
@@ -196,10 +207,11 @@ def launch(
 
     def start_agents() -> None:
         for i in scenario.ids:
-            cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet)
             if i in opts.external:
-                say(f"start agent {i}: {shlex.join(cmd)}")
+                say(f"start agent {i}: {shlex.join(agent_command(opts, i, endpoint=endpoint, fleet=fleet))}")
                 continue
+            # it waits for the world's router as long as the launcher does (both start together)
+            cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout))
             alog = open(opts.out_dir / f"agent-{i}.stderr", "ab")
             logs.append(alog)
             procs[f"agent-{i}"] = subprocess.Popen(

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -207,12 +208,15 @@ class Scenario(_Model):
     vehicle: Vehicle = Vehicle()
     estimation: Estimation = Estimation()
     agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
+    #: (the agents list it was built from, id -> spec, leader id): agent() and leader_id
+    #: in O(1); rebuilt when a model_copy brings another agents list
+    _index: tuple[list[AgentSpec], dict[int, AgentSpec], int] | None = PrivateAttr(default=None)
 
     @field_validator("agents")
     @classmethod
     def _formation(cls, agents: list[AgentSpec]) -> list[AgentSpec]:
-        ids = [a.id for a in agents]
-        dup = sorted({i for i in ids if ids.count(i) > 1})
+        counts = Counter(a.id for a in agents)
+        dup = sorted(i for i, n in counts.items() if n > 1)
         if dup:
             raise ValueError(f"agent ids must be unique; repeated: {dup}")
         leaders = [a.id for a in agents if a.role == "leader"]
@@ -244,18 +248,23 @@ class Scenario(_Model):
     def ids(self) -> list[int]:
         return [a.id for a in self.agents]
 
+    def _agent_index(self) -> tuple[list[AgentSpec], dict[int, AgentSpec], int]:
+        index = self._index
+        if index is None or index[0] is not self.agents:
+            leader = next((a.id for a in self.agents if a.role == "leader"), self.agents[0].id)
+            index = (self.agents, {a.id: a for a in self.agents}, leader)
+            self._index = index
+        return index
+
     @property
     def leader_id(self) -> int:
-        for a in self.agents:
-            if a.role == "leader":
-                return a.id
-        return self.agents[0].id
+        return self._agent_index()[2]
 
     def agent(self, agent_id: int) -> AgentSpec:
-        for a in self.agents:
-            if a.id == agent_id:
-                return a
-        raise KeyError(f"unknown agent {agent_id}; scenario {self.name} has {self.ids}")
+        try:
+            return self._agent_index()[1][agent_id]
+        except (KeyError, TypeError):
+            raise KeyError(f"unknown agent {agent_id}; scenario {self.name} has {self.ids}") from None
 
     def offset(self, agent_id: int) -> tuple[float, float]:
         """c_Lj: agent j's place relative to the leader (zero for the leader)."""

@@ -105,3 +105,26 @@ def test_the_world_needs_a_router_to_connect_to_or_to_be(tmp_path):
     res = runner.invoke(app, ["world", str(EXAMPLES / "example3.toml"), "--fleet", "f1", "--out", str(tmp_path)])
     assert res.exit_code == 2
     assert "--connect" in res.output and "--listen" in res.output
+
+
+def test_a_timeout_that_is_not_a_positive_number_is_refused(tmp_path):
+    res = runner.invoke(app, ["run", str(EXAMPLES / "example1.toml"), "--startup-timeout", "0", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "--startup-timeout must be a positive number" in res.output
+    res = runner.invoke(app, ["world", str(EXAMPLES / "example3.toml"), "--fleet", "f1", "--out", str(tmp_path),
+                              "--listen", "tcp/127.0.0.1:7447", "--startup-timeout", "-5"])
+    assert res.exit_code == 2 and "--startup-timeout must be a positive number" in res.output
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_the_default_start_up_allowance_grows_with_the_fleet(tmp_path):
+    """30 s for a small fleet; a 100-agent fleet on 2 cores gets the 45 s it was measured to need, and more."""
+    from auvfleet.launcher import LaunchOptions, agent_command
+    from world.shell import default_startup_timeout
+
+    assert default_startup_timeout(1, cores=2) == 31.0
+    assert default_startup_timeout(100, cores=2) == 130.0 > 45.0
+    assert default_startup_timeout(100, cores=8) < default_startup_timeout(100, cores=2)
+    opts = LaunchOptions(scenario_path=EXAMPLES / "example3.toml", out_dir=tmp_path)
+    cmd = agent_command(opts, 2, endpoint="tcp/127.0.0.1:7447", fleet="f1", world_timeout=130.0)
+    assert cmd[cmd.index("--world-timeout") + 1] == "130"
+    assert "--world-timeout" not in agent_command(opts, 2, endpoint="tcp/127.0.0.1:7447", fleet="f1")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import signal
 import time
 from pathlib import Path
@@ -27,7 +28,22 @@ from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
 
-__all__ = ["run_world", "write_record"]
+__all__ = ["default_startup_timeout", "run_world", "write_record"]
+
+#: start-up CPU of one agent process on this kind of machine (interpreter, numpy,
+#: pydantic, scipy, zenoh, its config): about 0.9 s, measured; twice that is allowed
+_STARTUP_CPU_S = 2.0
+
+
+def default_startup_timeout(n_agents: int, *, cores: int | None = None) -> float:
+    """Seconds to allow a fleet of ``n_agents`` processes to come up: 30 s + 2 s x agents / cores.
+
+    Processes started together share the cores while they import: 100 agents on 2
+    cores took 45 s to come up here, so a fixed 30 s fails a large fleet that is only
+    slow, not stuck. One or two agents keep about 30 s.
+    """
+    cores = cores or os.cpu_count() or 1
+    return 30.0 + _STARTUP_CPU_S * max(0, int(n_agents)) / max(1, cores)
 
 log = logging.getLogger("auvfleet.world")
 
@@ -66,7 +82,7 @@ def run_world(
     strategy: str | None = None,
     dissemination: str | None = None,
     speed: float | None = None,
-    startup_timeout: float = 30.0,
+    startup_timeout: float | None = None,
     stall_timeout: float = 60.0,
     listen: Sequence[str] = (),
 ) -> int:
@@ -77,6 +93,8 @@ def run_world(
     of two. Otherwise it is a client of the router at ``connect``.
     """
     keys.validate_fleet(fleet)
+    if startup_timeout is None:
+        startup_timeout = default_startup_timeout(len(scenario.agents))
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh")
     expected = set(core.ids)
     alive: set[int] = set()
