@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import os
 import queue
 import re
 import signal
@@ -33,7 +34,15 @@ from dataclasses import dataclass
 from types import FrameType, TracebackType
 from typing import Any, Literal
 
-import zenoh
+# Zenoh's Rust runtimes, read once at its first session: every runtime (rx, tx, accept,
+# net) handed over to one application worker thread. With 100 agent processes on 2 cores
+# the default (a pool of threads per runtime) only adds thread switches: measured, the
+# round trip floor falls from about 229 to 183-204 us and a fleet step costs 4-6 % less
+# (bench/README.md). A ZENOH_RUNTIME already set by the user is kept.
+ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
+os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+
+import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
 __all__ = [
     "Bus",

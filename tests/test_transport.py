@@ -485,3 +485,31 @@ def test_run_router_stops_on_sigterm(spawn: Spawner) -> None:
     out, err = proc.communicate(timeout=3)
     assert proc.returncode == 0, err
     assert out.split() == ["stopped"]
+
+
+_THREADS = textwrap.dedent("""
+    import glob, json, os, sys
+    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+    with Bus(make_config(mode="router", listen=[loopback_endpoint(free_loopback_port())])) as bus:
+        bus.subscribe("t/x", "x")
+        names = sorted(open(t + "/comm").read().strip() for t in glob.glob(f"/proc/{os.getpid()}/task/*"))
+    print(json.dumps({"env": os.environ.get("ZENOH_RUNTIME"), "threads": names}))
+""")
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc thread names")
+@pytest.mark.parametrize("user_setting", [None, "(app: (worker_threads: 2))"])
+def test_zenoh_runs_on_one_worker_thread_unless_the_user_says_otherwise(user_setting):
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if user_setting is not None:
+        env["ZENOH_RUNTIME"] = user_setting
+    env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
+    out = subprocess.run([sys.executable, "-c", _THREADS], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    zenoh_threads = [n for n in got["threads"] if n.split("-")[0] in ("app", "rx", "tx", "net", "acc")]
+    if user_setting is None:
+        assert zenoh_threads == ["app-0"]  # rx, tx, accept and net handed over to it
+    else:
+        assert got["env"] == user_setting
+        assert {"app-0", "app-1"} <= set(zenoh_threads)  # the user's runtime, not ours
