@@ -308,6 +308,30 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     print(json.dumps(fig))
 
 
+#: what a step carries besides its frames (msgpack envelope, fix, timers), for the floor's payload
+STEP_ENVELOPE_B = 120
+
+
+def measure_floor(n: int, runs: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The transport floor (bench.bench_echo) of ``n`` processes for each Zenoh run of that size.
+
+    Each run's own mean batch (steps / batches) and mean step size (its frames' bytes per
+    step plus STEP_ENVELOPE_B) are timed on one set of ``n`` echo processes. Keyed by
+    dissemination.
+    """
+    from bench.bench_echo import echo_floor
+
+    configs = [
+        (max(1.0, r["steps"] / max(1, r["batches"])), int(r["bytes_rx"] / max(1, r["steps"])) + STEP_ENVELOPE_B)
+        for r in runs
+    ]
+    try:
+        figs = echo_floor(n, configs=configs)
+    except (RuntimeError, ValueError) as exc:
+        raise BenchFleetError(f"transport floor of {n} processes: {exc}") from None
+    return {r["dissemination"]: fig for r, fig in zip(runs, figs)}
+
+
 def measure_inproc(n: int, *, dissemination: str) -> dict[str, Any]:
     """The grid mission with run_inproc in a fresh child interpreter (for a clean peak RSS)."""
     fig = _child("inproc", n, dissemination=dissemination)
@@ -464,7 +488,8 @@ def _print_work(
         return
     print("\nwork per stop (the same over Zenoh and in process): steps are world -> agent -> ack round trips")
     print(f"  {'dissem.':>9s} {'agents':>6s} {'links/agent':>11s} {'steps/agent':>11s} {'batches':>7s} "
-          f"{'frames rx/agent':>15s} {'KB rx/agent':>11s} {'zenoh us/step':>13s} {'inproc us/step':>14s}")  # fmt: skip
+          f"{'frames rx/agent':>15s} {'KB rx/agent':>11s} {'zenoh us/step':>13s} {'floor us/step':>13s} "
+          f"{'inproc us/step':>14s}")  # fmt: skip
     for n, d in keys:
         fig = inproc.get((n, d)) or zenoh.get((n, d)) or {}
         rounds = fig.get("rounds")
@@ -474,7 +499,8 @@ def _print_work(
         print(
             f"  {d:>9s} {n:6d} {mean_degree(n):11.2f} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
             f"{fig['frames_rx'] / rounds / n:15.2f} {_f(fig.get('bytes_rx', 0) / rounds / n / 1e3, '.2f', 11)} "
-            f"{_f(_us_per_step(z), '.0f', 13)} {_f(_us_per_step(ip), '.0f', 14)}"
+            f"{_f(_us_per_step(z), '.0f', 13)} {_f(((z or {}).get('floor') or {}).get('us_per_step'), '.0f', 13)} "
+            f"{_f(_us_per_step(ip), '.0f', 14)}"
         )
     # the growth of the per-stop cost splits exactly into steps per agent x cost per step
     print("  growth split, (c_b / c_a) / (b / a) = (steps per agent b / a) x (cost per step b / a):")
@@ -489,11 +515,40 @@ def _print_work(
                 parts.append(f"{b}/{a}: {steps:.2f} x {cost:.2f} = {steps * cost:.2f}")
             if parts:
                 print(f"    {label + ' ' + d:24s} " + "   ".join(parts))
+    _print_floor_split(zenoh, sizes=sizes)
+
+
+def above_floor_ms(fig: Mapping[str, Any]) -> float | None:
+    """A Zenoh run's per-stop cost above its transport floor: stop_ms - floor us/step x steps per stop."""
+    floor = fig.get("floor")
+    if not floor or not fig.get("stop_ms") or not fig.get("steps"):
+        return None
+    return fig["stop_ms"] - floor["us_per_step"] * 1e-3 * fig["steps"] / fig["rounds"]
+
+
+def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: Sequence[int]) -> None:
+    """The Zenoh per-stop growth split into the floor's (N echo processes) and the rest (auvfleet's work)."""
+    rows = []
+    for d in DISSEMINATIONS:
+        have = [n for n in sorted(sizes) if above_floor_ms(zenoh.get((n, d), {})) is not None]
+        for a, b in zip(have, have[1:]):
+            fa, fb = zenoh[(a, d)], zenoh[(b, d)]
+            floor_a = fa["stop_ms"] - above_floor_ms(fa)
+            floor_b = fb["stop_ms"] - above_floor_ms(fb)
+            rows.append(
+                f"    zenoh {d:18s} {b}/{a}: whole {fb['stop_ms'] / fa['stop_ms'] / (b / a):.2f}, "
+                f"floor {floor_b / floor_a / (b / a):.2f} (echo us/step {fa['floor']['us_per_step']:.0f} -> "
+                f"{fb['floor']['us_per_step']:.0f}), above the floor {above_floor_ms(fb) / above_floor_ms(fa) / (b / a):.2f}"
+            )
+    if rows:
+        print("  growth split at the transport floor, (c_b / c_a) / (b / a) of: the whole per-stop cost, the floor's part"
+              "\n  (the same steps through as many echo processes doing nothing) and the part above it:")
+        print("\n".join(rows))
 
 
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
-    keep: bool, as_json: bool, strict: bool, router: str = "world",
+    keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True,
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
@@ -507,6 +562,10 @@ def main(
                 zenoh[(n, d)] = measure_zenoh(
                     n, dissemination=d, work_dir=work_dir, startup_timeout=startup_timeout, router=router
                 )
+            if floor:
+                print(f"[{time.strftime('%H:%M:%S')}] transport floor: {n} echo processes", file=sys.stderr, flush=True)
+                for d, fig in measure_floor(n, [zenoh[(n, d)] for d in zenoh_diss]).items():
+                    zenoh[(n, d)]["floor"] = fig
         if transport in ("inproc", "both"):
             for d in DISSEMINATIONS:
                 print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {d}", file=sys.stderr, flush=True)
@@ -540,6 +599,8 @@ if __name__ == "__main__":
     ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
     ap.add_argument("--router", choices=["world", "launcher"], default="world",
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
+    ap.add_argument("--no-floor", dest="floor", action="store_false",
+                    help="skip the transport floor (bench_echo) at each size over Zenoh")
     ap.add_argument("--keep", action="store_true", help="keep the run directories")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
@@ -561,6 +622,7 @@ if __name__ == "__main__":
         ap.error(f"not a dissemination or agent count: {', '.join(bad)}")
     try:
         sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
-                      keep=args.keep, as_json=args.json, strict=args.strict, router=args.router))
+                      keep=args.keep, as_json=args.json, strict=args.strict, router=args.router,
+                      floor=args.floor))
     except BenchFleetError as exc:
         sys.exit(f"bench_fleet: {exc}")

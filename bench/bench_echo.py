@@ -1,0 +1,164 @@
+"""The fleet's transport floor: N echo processes stepped in batches, as the world steps agents.
+
+One driver process is the router (as the world is its fleet's router) and N client
+processes each echo every step they get, doing nothing else. The driver sends a step
+to a batch of ``--batch`` of them and waits for all their acks before the next batch,
+round after round, like the world's mission loop. What it measures is what Zenoh and
+N Python processes on this machine cost per step with none of auvfleet's work: the
+wall time per step, and the CPU per step of the echo processes and of the driver.
+
+bench_fleet runs it at each fleet size with that run's own batch size and step size,
+so a fleet's per-step cost can be read against the floor of the same number of
+processes (``--floor``): the part of the growth that is the machine's, not the code's.
+
+Run from the repository root::
+
+    .venv/bin/python -m bench.bench_echo --agents 25 --batch 5
+    .venv/bin/python -m bench.bench_echo --agents 100 --batch 10 --payload 2400
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+
+__all__ = ["echo_floor", "main"]
+
+ROOT = Path(__file__).resolve().parents[1]
+_STEP, _ACK, _ALIVE = "echo/step/{}", "echo/ack/*", "echo/alive/{}"
+_BYE = b""
+
+
+def _echo(endpoint: str, index: int) -> None:
+    """One echo process: every step back as its ack (the first 64 bytes), until an empty step."""
+    with Bus(make_config(mode="client", connect=[endpoint], connect_timeout_ms=60_000)) as bus:
+        bus.subscribe(_STEP.format(index), "step")
+        bus.declare_token(_ALIVE.format(index))  # after subscribing: the driver's handshake
+        ack = f"echo/ack/{index}"
+        while (item := bus.inbox.get(timeout=60.0)) is not None and item.payload != _BYE:
+            bus.publish(ack, item.payload[:64])
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def echo_floor(
+    n: int, *, configs: Sequence[tuple[float, int]], steps: int = 2000, startup_timeout: float = 300.0
+) -> list[dict[str, Any]]:
+    """Step ``n`` echo processes ``steps`` times for each (batch, payload) of ``configs``.
+
+    Each config is timed on the same processes, one after the other: steps in batches
+    of about ``batch`` (a fractional batch mixes the two nearest sizes so that the mean
+    is ``batch``) carrying ``payload`` bytes. Returns one figure dict per config. Every
+    process started is stopped before returning.
+    """
+    if n < 1 or steps < 1 or not configs or any(b < 1 or p < 1 for b, p in configs):
+        raise ValueError(f"n and steps must be >= 1, batches and payloads >= 1 (an empty step means leave; got {n}, {steps}, {configs})")
+    endpoint = loopback_endpoint(free_loopback_port())
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs: list[subprocess.Popen] = []
+    with Bus(make_config(mode="router", listen=[endpoint])) as bus:
+        bus.subscribe(_ACK, "ack")
+        bus.watch_liveliness(_ALIVE.format("*"), "alive")
+        try:
+            for i in range(n):
+                procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "bench.bench_echo", "--role", "echo", "--endpoint", endpoint, "--index", str(i)],
+                    cwd=ROOT, env=env, stdin=subprocess.DEVNULL,
+                ))  # fmt: skip
+            up: set[str] = set()
+            deadline = time.monotonic() + startup_timeout
+            while len(up) < n:
+                item = bus.inbox.get(timeout=max(0.1, deadline - time.monotonic()))
+                if item is None or time.monotonic() > deadline:
+                    raise RuntimeError(f"{n - len(up)} of {n} echo processes did not come up in {startup_timeout:g} s")
+                if item.tag == "alive" and item.kind == "put":
+                    up.add(item.key)
+            time.sleep(0.5)  # subscriptions settled
+            out = [_timed(bus, procs, n, batch=b, payload=p, steps=steps) for b, p in configs]
+        finally:
+            for i in range(len(procs)):
+                bus.publish(_STEP.format(i), _BYE)
+            for p in procs:
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=5)
+    return out
+
+
+def _timed(bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, payload: int, steps: int) -> dict[str, Any]:
+    data = bytes(payload)
+    sizes: list[int] = []
+    done = total = nxt = 0
+    acc = 0.0
+    while total < steps:  # batches of floor/ceil(batch), averaging batch
+        acc += batch
+        size = min(n, max(1, int(round(acc)) - done))
+        done += size
+        sizes.append(size)
+        total += size
+    cpu0 = sum(_cpu_s(p.pid) for p in procs)
+    host0, t0 = time.process_time(), time.perf_counter()
+    for size in sizes:
+        for _ in range(size):
+            bus.publish(_STEP.format(nxt), data)
+            nxt = (nxt + 1) % n
+        got = 0
+        while got < size:
+            item = bus.inbox.get(timeout=30.0)
+            if item is None:
+                raise RuntimeError("an echo process stopped answering")
+            got += item.tag == "ack"
+    wall = time.perf_counter() - t0
+    host = time.process_time() - host0
+    cpu = sum(_cpu_s(p.pid) for p in procs) - cpu0
+    return {
+        "n": n, "batch": batch, "payload": payload, "steps": total,
+        "us_per_step": wall / total * 1e6, "echo_cpu_us_per_step": cpu / total * 1e6,
+        "driver_cpu_us_per_step": host / total * 1e6,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", type=int, default=25, help="echo processes")
+    ap.add_argument("--batch", type=float, default=5.0, help="mean steps per batch")
+    ap.add_argument("--payload", type=int, default=600, help="bytes per step")
+    ap.add_argument("--steps", type=int, default=2000, help="steps to time")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--role", choices=["bench", "echo"], default="bench", help=argparse.SUPPRESS)
+    ap.add_argument("--endpoint", help=argparse.SUPPRESS)
+    ap.add_argument("--index", type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.role == "echo":
+        _echo(args.endpoint, args.index)
+        return 0
+    try:
+        fig = echo_floor(args.agents, configs=[(args.batch, args.payload)], steps=args.steps)[0]
+    except (ValueError, RuntimeError) as exc:
+        print(f"bench_echo: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(fig))
+    else:
+        print(f"{fig['n']} echo processes, batches of {fig['batch']:g}, {fig['payload']} B steps, {fig['steps']} steps: "
+              f"{fig['us_per_step']:.0f} us per step (wall), echo CPU {fig['echo_cpu_us_per_step']:.0f} us, "
+              f"driver CPU {fig['driver_cpu_us_per_step']:.0f} us per step")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
