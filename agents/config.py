@@ -32,7 +32,8 @@ def report_children(
     if len(ids) == 1:
         return ()
     depth = depth if depth is not None else hop_depths(scenario)
-    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    offsets = scenario.offsets()
+    positions = np.array([offsets[i] for i in ids], dtype=float)
     me = ids.index(agent_id)
     d = positions - positions[me]
     dist = np.hypot(d[:, 0], d[:, 1])
@@ -48,18 +49,16 @@ def hop_depths(scenario: Scenario) -> dict[int, int]:
 
     Agents the leader cannot reach get depth M (farther than anyone reachable).
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import shortest_path
-
-    from .formation import range_adjacency
+    from .formation import hop_levels, range_adjacency
 
     ids = scenario.ids
     if len(ids) == 1:
         return {ids[0]: 0}
-    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    offsets = scenario.offsets()
+    positions = np.array([offsets[i] for i in ids], dtype=float)
     adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
-    hops = shortest_path(csr_matrix(adj.astype(float)), unweighted=True, indices=ids.index(scenario.leader_id))
-    return {i: (int(h) if np.isfinite(h) else len(ids)) for i, h in zip(ids, hops)}
+    hops = hop_levels(adj, ids.index(scenario.leader_id))
+    return {i: (int(h) if h >= 0 else len(ids)) for i, h in zip(ids, hops.tolist())}
 
 
 def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -> dict[int, int]:
@@ -95,7 +94,8 @@ def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
     from .formation import FormationDisconnected, spanning_tree
 
     ids = scenario.ids
-    positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+    offsets = scenario.offsets()
+    positions = np.array([offsets[i] for i in ids], dtype=float)
     r = tree_range(scenario)
     sure = scenario.comms.tree_links == "sure"
     if r <= 0:
@@ -206,7 +206,7 @@ class AgentConfig:
             agent_id=agent_id,
             leader_id=scenario.leader_id,
             ids=tuple(scenario.ids),
-            offsets={i: scenario.offset(i) for i in scenario.ids},
+            offsets=scenario.offsets(),
             x_0=scenario.start(agent_id),
             x_target=scenario.target(agent_id),
             schedule=schedule,

@@ -52,7 +52,8 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
         from agents.formation import formation_report
 
         ids = scenario.ids
-        positions = np.array([scenario.offset(i) for i in ids], dtype=float)
+        offsets = scenario.offsets()
+        positions = np.array([offsets[i] for i in ids], dtype=float)
         r = scenario.radio.range
         if math.isinf(r):
             r = 1e12

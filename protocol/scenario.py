@@ -19,7 +19,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -208,9 +208,6 @@ class Scenario(_Model):
     vehicle: Vehicle = Vehicle()
     estimation: Estimation = Estimation()
     agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
-    #: (the agents list it was built from, id -> spec, leader id): agent() and leader_id
-    #: in O(1); rebuilt when a model_copy brings another agents list
-    _index: tuple[list[AgentSpec], dict[int, AgentSpec], int] | None = PrivateAttr(default=None)
 
     @field_validator("agents")
     @classmethod
@@ -248,23 +245,32 @@ class Scenario(_Model):
     def ids(self) -> list[int]:
         return [a.id for a in self.agents]
 
-    def _agent_index(self) -> tuple[list[AgentSpec], dict[int, AgentSpec], int]:
-        index = self._index
-        if index is None or index[0] is not self.agents:
-            leader = next((a.id for a in self.agents if a.role == "leader"), self.agents[0].id)
-            index = (self.agents, {a.id: a for a in self.agents}, leader)
-            self._index = index
-        return index
-
     @property
     def leader_id(self) -> int:
-        return self._agent_index()[2]
+        for a in self.agents:
+            if a.role == "leader":
+                return a.id
+        return self.agents[0].id
 
     def agent(self, agent_id: int) -> AgentSpec:
-        try:
-            return self._agent_index()[1][agent_id]
-        except (KeyError, TypeError):
-            raise KeyError(f"unknown agent {agent_id}; scenario {self.name} has {self.ids}") from None
+        for a in self.agents:
+            if a.id == agent_id:
+                return a
+        raise KeyError(f"unknown agent {agent_id}; scenario {self.name} has {self.ids}")
+
+    def offsets(self) -> dict[int, tuple[float, float]]:
+        """c_Lj of every agent, in the agents' order: one pass, where offset() per agent is O(M) each."""
+        leader, ls = self.leader_id, self.mission.start
+        out: dict[int, tuple[float, float]] = {}
+        for a in self.agents:
+            if a.id == leader:
+                out[a.id] = (0.0, 0.0)
+            elif a.offset is not None:
+                out[a.id] = a.offset
+            else:
+                assert a.start is not None
+                out[a.id] = (a.start[0] - ls[0], a.start[1] - ls[1])
+        return out
 
     def offset(self, agent_id: int) -> tuple[float, float]:
         """c_Lj: agent j's place relative to the leader (zero for the leader)."""

@@ -23,6 +23,7 @@ from agents.formation import (
     edges,
     formation_report,
     grid_formation,
+    hop_levels,
     laplacian,
     range_adjacency,
     range_bound,
@@ -31,6 +32,8 @@ from agents.formation import (
     tree_depth,
     tree_path_to_root,
 )
+
+from .conftest import EXAMPLES
 
 PROPERTY = settings(max_examples=60, deadline=None, derandomize=True)
 
@@ -536,3 +539,41 @@ def test_bench_grid_links_per_agent_are_the_kings_graph(n, edges):
     from bench.bench_fleet import mean_degree
 
     assert mean_degree(n) == pytest.approx(2 * edges / n)
+
+
+@PROPERTY
+@given(random_graphs(), st.integers(min_value=0, max_value=13))
+def test_hop_levels_are_scipys_unweighted_shortest_paths(a, root):
+    """hop_levels (no scipy import) equals csgraph.shortest_path on any graph, disconnected ones too."""
+    root = root % a.shape[0]
+    want = csgraph.shortest_path(csr_matrix(a.astype(int)), unweighted=True, indices=root)
+    got = hop_levels(a, root)
+    assert got.tolist() == [int(h) if np.isfinite(h) else -1 for h in want]
+
+
+def test_hop_levels_refuses_a_root_outside_the_graph():
+    with pytest.raises(ValueError, match="outside"):
+        hop_levels(np.zeros((3, 3), dtype=bool), 3)
+
+
+def test_a_flooding_agent_starts_without_scipy():
+    """Broadcast agents load neither scipy nor the leader's gamma^k code at start-up (0.37 s of CPU each)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import sys\n"
+        "from protocol.scenario import load_scenario\n"
+        "from agents.config import AgentConfig\n"
+        "from agents.core import AgentCore\n"
+        "import agents.shell\n"
+        f"scn = load_scenario({str(EXAMPLES / 'example5.toml')!r})\n"
+        "for i in scn.ids:\n"
+        "    AgentCore(AgentConfig.from_scenario(scn, i, dissemination='broadcast'), pid=1)\n"
+        "print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

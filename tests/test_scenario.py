@@ -160,14 +160,13 @@ def test_formation_errors_name_the_agents_field(agents, why) -> None:
         parse_scenario(data, source="inline")
 
 
-def test_agent_lookups_follow_a_copy_with_other_agents():
-    """agent() and leader_id are indexed once, and a model_copy with another formation is not served stale."""
+def test_offsets_in_one_pass_equal_offset_per_agent():
+    """Scenario.offsets() (one pass over the agents) is offset(i) for every i, leader at zero, starts relative."""
     from protocol.scenario import AgentSpec
 
     scn = load_scenario(EXAMPLES / "example3.toml")
-    assert scn.agent(scn.ids[-1]).id == scn.ids[-1]
-    other = scn.model_copy(update={"agents": [AgentSpec(id=7, role="leader"), AgentSpec(id=9, offset=(5.0, 0.0))]})
-    assert other.leader_id == 7 and other.offset(9) == (5.0, 0.0)
-    with pytest.raises(KeyError, match="unknown agent 2"):
-        other.agent(2)
-    assert scn.leader_id == 1 and scn.agent(2).id == 2  # the original keeps its own index
+    assert scn.offsets() == {i: scn.offset(i) for i in scn.ids}
+    assert list(scn.offsets()) == scn.ids and scn.offsets()[scn.leader_id] == (0.0, 0.0)
+    other = scn.model_copy(update={"agents": [AgentSpec(id=7, role="leader"), AgentSpec(id=9, start=(5.0, 1.0))]})
+    sx, sy = other.mission.start
+    assert other.offsets() == {7: (0.0, 0.0), 9: (5.0 - sx, 1.0 - sy)} == {i: other.offset(i) for i in (7, 9)}
