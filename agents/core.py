@@ -374,12 +374,15 @@ class AgentCore:
             self._carried_outbox.append(raw)
             self._awaiting.discard(frame.src)
             return []
-        # flooded: relay each (origin, round) once per stop (vectorised over the frame)
+        # flooded: relay each (origin, round) once per stop, and never one already queued
+        # or acknowledged (one pass over the frame's rows)
         entries = frame.entries
-        fresh = entries.not_in(self.relayed, skip_origin=self.cfg.agent_id, receipt=self._acked)
+        fresh = entries.not_in(self.relayed, self._outbox_keys, skip_origin=self.cfg.agent_id, receipt=self._acked)
         if fresh:
-            self.relayed.update(fresh.key_list())
-            self._queue_reports(fresh)
+            keys = fresh.key_list()
+            self.relayed.update(keys)
+            self._outbox_keys.update(keys)
+            self._report_outbox = self._report_outbox + fresh
         if self._awaiting:
             self._awaiting.difference_update(entries.origin[entries.round == self.k].tolist())
         return []

@@ -33,6 +33,7 @@ _MAX_AGENT = 1_000_000
 _LOW32 = np.uint64(0xFFFFFFFF)
 _ONE_ROW = struct.Struct("<IIddd")  # the layout of ENTRY_DTYPE
 _ROUND_1 = np.uint64(1 << 32)  # the smallest key with round >= 1
+_EMPTY: frozenset[int] = frozenset()
 
 
 class ReportsError(ValueError):
@@ -124,7 +125,8 @@ class Reports:
         """
         keys = self.key_list()
         skip = -1 if skip_origin is None else int(skip_origin)
-        drop = known if not more else known.union(*more)
+        # two sets are looked up one after the other, not copied into a union per call
+        drop, also = (known, more[0]) if len(more) == 1 else (known if not more else known.union(*more), _EMPTY)
         if receipt is not None and receipt:
             # the receipt's bits: round r of the row, the bit of its origin
             first, masks, index, rounds = receipt.first, receipt.masks, receipt.index, len(receipt.masks)
@@ -133,7 +135,7 @@ class Reports:
         keep: list[int] = []
         seen: set[int] = set()
         for n, k in enumerate(keys):
-            if k in drop or k in seen:
+            if k in drop or k in also or k in seen:
                 continue
             origin = k & 0xFFFFFFFF
             if origin == skip:
