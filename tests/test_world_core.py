@@ -226,3 +226,33 @@ def test_gathering_changes_no_outcome_and_saves_steps(monkeypatch) -> None:
             for key in ("bytes_tx", "bytes_rx", "rx_filtered"):
                 rec["radio"].pop(key)
         assert gathered == apart, path.name
+
+
+def test_the_mission_loop_imports_nothing():
+    """What the world and agent processes import at start-up covers the mission: an import
+    in the loop (numpy.random at the first draw was one) costs the timed mission ~5 ms."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    code = (
+        "import sys\n"
+        "import world.shell, agents.shell\n"
+        "from auvfleet.engine import run_inproc\n"
+        "from protocol.scenario import load_scenario\n"
+        "from agents.config import AgentConfig\n"
+        "from agents.core import AgentCore\n"
+        "from world.core import WorldCore\n"
+        "scns = [load_scenario(f'examples/{n}.toml') for n in ('example1', 'example5')]\n"
+        "for s in scns:  # what each process does before its mission\n"
+        "    WorldCore(s, transport='zenoh')\n"
+        "    [AgentCore(AgentConfig.from_scenario(s, i), pid=1) for i in s.ids]\n"
+        "before = set(sys.modules)\n"
+        "for s in scns:\n"
+        "    run_inproc(s)\n"
+        "print(sorted(set(sys.modules) - before))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['world.record']"  # the record, built after the mission
