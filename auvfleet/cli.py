@@ -133,19 +133,23 @@ def run(
             TextColumn("{task.fields[stops]} stops, {task.fields[live]} live"), TimeElapsedColumn(),
             console=console, transient=True, disable=not console.is_terminal, redirect_stdout=False,
         ) as progress:
-            task = progress.add_task(scn.name, total=scn.mission.t_target, stops=0, live=len(scn.agents))
+            task = progress.add_task(f"{scn.name} (starting)", total=scn.mission.t_target, stops=0, live=0)
 
             last_line = [time.monotonic()]
 
             def on_progress(p: dict[str, Any]) -> None:
-                progress.update(task, completed=min(p["t"], p["t_end"]), stops=p["stops"], live=p["live"])
+                if p["starting"]:
+                    line = f"{scn.name}: starting, {p['live']} of {p['agents']} agents up"
+                    progress.update(task, description=f"{scn.name} (starting: {p['live']}/{p['agents']} up)",
+                                    live=p["live"])  # fmt: skip
+                else:
+                    line = f"{scn.name}: t = {p['t']:.1f} / {p['t_end']:.0f} s, {p['stops']} stops, {p['live']} live"
+                    progress.update(task, description=scn.name, completed=min(p["t"], p["t_end"]),
+                                    stops=p["stops"], live=p["live"])  # fmt: skip
                 if not console.is_terminal and time.monotonic() - last_line[0] >= 5.0:
                     # no live bar without a terminal: a line every 5 s for long runs
                     last_line[0] = time.monotonic()
-                    console.print(
-                        f"{scn.name}: t = {p['t']:.1f} / {p['t_end']:.0f} s, {p['stops']} stops, {p['live']} live",
-                        highlight=False,
-                    )
+                    console.print(line, highlight=False)
 
             def say(text: str) -> None:
                 # a line of its own on stdout, whole, so it can be copied or read by a script

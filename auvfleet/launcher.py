@@ -95,6 +95,34 @@ def agent_command(
     return cmd
 
 
+#: how much lower the launched agents' CPU priority is than the world's (a nice value)
+AGENT_NICE = 5
+
+
+def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
+    """Let the world have the CPU before agent ``pid`` when both want it (best effort).
+
+    Every step waits for the world, and at start-up 100 agents importing on 2 cores kept
+    it from even opening its router for 24 s: nothing could be said about the start-up
+    meanwhile. With the agents ``nice`` lower (Linux schedules each session as its own
+    autogroup, and every process here has its own session, so the group's nice is what
+    counts; the process's own nice where autogroups are off) the world is up in about a
+    second and reports the agents coming up; the total start-up and the mission's pace
+    were the same (measured: 27.4 and 26.9 s against 27.5 s; mission 3.42-3.49 s against
+    3.45 s at 100 agents). Failures (another OS, a container without /proc access) are
+    ignored: only the order of the start-up changes.
+    """
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+    except (AttributeError, OSError):
+        pass
+    try:
+        with open(f"/proc/{pid}/autogroup", "w", encoding="ascii") as fh:
+            fh.write(str(nice))
+    except OSError:
+        pass
+
+
 def _connect_to_world(
     world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None], stack: ExitStack
 ) -> Any:
@@ -218,6 +246,7 @@ def launch(
                 cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                 start_new_session=True,
             )
+            yield_to_world(procs[f"agent-{i}"].pid)
 
     def start_all() -> None:
         """The world, the agents, and run.json with their pids."""

@@ -240,6 +240,9 @@ class Progress(_Msg):
     stops: Count
     live: Count
     done: Flag = False
+    #: before the mission: ``live`` agents of ``agents`` are up so far (the readiness handshake)
+    starting: Flag = False
+    agents: Count = 0
 
 
 # ---------------------------------------------------------------- radio frames

@@ -307,7 +307,8 @@ frames = st.one_of(
               w=vec2, arrival=finite, final=st.booleans()),
     st.builds(M.ReportFrame, src=agent_id, entries=st.lists(entries, min_size=1, max_size=4)),
 )
-progresses = st.builds(M.Progress, t=finite, t_end=finite, stops=count, live=count, done=st.booleans())
+progresses = st.builds(M.Progress, t=finite, t_end=finite, stops=count, live=count, done=st.booleans(),
+                       starting=st.booleans(), agents=count)
 
 
 @PROPERTY

@@ -263,3 +263,66 @@ def test_a_run_over_before_the_launcher_connects_to_the_world_is_complete(tmp_pa
     assert rec["complete"], rec.get("aborted")
     assert comparable(rec) == comparable(run_inproc(load_scenario(EXAMPLES / "example1.toml")))
     _all_gone(rec)
+
+
+def test_the_launcher_hears_how_far_start_up_got(tmp_path):
+    """While the world waits for its agents it says how many are up (once a second, and on each
+    change): here 4 of 5 until the external agent 3 is started, then the mission's progress."""
+    import shlex
+
+    path = EXAMPLES / "example3.toml"
+    seen: list[dict] = []
+    said: list[str] = []
+    four_up = threading.Event()
+
+    def on_progress(p: dict) -> None:
+        seen.append(p)
+        if p["starting"] and p["live"] == 4:
+            four_up.set()
+
+    result: dict = {}
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, external=[3], external_timeout=60.0)
+    runner = threading.Thread(target=lambda: result.update(rec=launch(load_scenario(path), opts, say=said.append,
+                                                                         on_progress=on_progress)))
+    runner.start()
+    agent = None
+    try:
+        assert four_up.wait(timeout=45), f"no start-up progress with 4 agents up: {seen[-3:]}"
+        line = next(s for s in said if s.startswith("start agent 3: "))
+        agent = subprocess.Popen(shlex.split(line[len("start agent 3: "):]), cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        runner.join(timeout=60)
+        assert not runner.is_alive()
+        agent.wait(timeout=10)
+    finally:
+        if agent is not None and agent.poll() is None:
+            agent.kill()
+            agent.wait()
+    rec = result["rec"]
+    assert rec["complete"]
+    starting = [p for p in seen if p["starting"]]
+    mission = [p for p in seen if not p["starting"]]
+    assert starting and mission and seen.index(mission[0]) > seen.index(starting[-1])  # start-up first
+    assert all(p["agents"] == 5 and 0 <= p["live"] <= 5 and p["stops"] == 0 for p in starting)
+    assert [p["live"] for p in starting] == sorted(p["live"] for p in starting)  # never counts down
+    assert mission[-1]["done"]
+    _all_gone(rec)
+    assert not pid_alive(agent.pid)
+
+
+def test_launched_agents_yield_the_cpu_to_the_world():
+    """yield_to_world lowers a child's priority (its process nice, and its autogroup's where Linux has them)."""
+    from auvfleet.launcher import AGENT_NICE, yield_to_world
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+    try:
+        yield_to_world(child.pid)
+        # nice AGENT_NICE, or this process's own if that is lower already (nobody may raise priority)
+        assert os.getpriority(os.PRIO_PROCESS, child.pid) == max(AGENT_NICE, os.getpriority(os.PRIO_PROCESS, 0))
+        group = Path(f"/proc/{child.pid}/autogroup")
+        if group.exists() and Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1":
+            assert group.read_text().split()[-1] == str(AGENT_NICE)
+        yield_to_world(999_999_999)  # no such process: ignored
+    finally:
+        child.kill()
+        child.wait()

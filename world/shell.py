@@ -145,9 +145,24 @@ def run_world(
             if item.tag == "ack" and core.started:
                 core.on_ack(agent_id, item.payload)
 
-        # ---- readiness handshake
+        # ---- readiness handshake, its progress published while it lasts
         t_wait = time.monotonic()
+        told = {"up": -1, "at": 0.0}
+
+        def tell_start_up() -> None:
+            up = len(expected & alive)
+            now = time.monotonic()
+            # on each change (at most every PROGRESS_EVERY_S), and once a second regardless:
+            # a launcher that subscribed late still hears how far the start-up got
+            changed = up != told["up"] and (now - told["at"] >= PROGRESS_EVERY_S or up == len(expected))
+            if changed or now - told["at"] >= 1.0:
+                told.update(up=up, at=now)
+                bus.publish(progress_key, encode(Progress(
+                    **{**core.progress(), "live": up, "starting": True, "agents": len(expected)}
+                )))
+
         while not expected <= alive:
+            tell_start_up()
             if core.done:
                 break
             left = startup_timeout - (time.monotonic() - t_wait)
@@ -159,6 +174,7 @@ def run_world(
             item = bus.inbox.get(timeout=min(left, 0.5))
             if item is not None:
                 handle(item)
+        tell_start_up()
         started_at = time.time()
         t_mission = time.perf_counter()
         cpu_mission = time.process_time()
