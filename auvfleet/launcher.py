@@ -296,16 +296,21 @@ def launch(
                                 pass
                             break
                     if item is not None:
+                        try:
+                            progress = decode_progress(item.payload).model_dump()
+                        except DecodeError:
+                            continue
+                        if progress["starting"]:  # the world's readiness handshake, still going
+                            if on_progress is not None:
+                                on_progress(progress)
+                            continue
                         started = True
                         if not armed and opts.kill_after:
                             armed = True
                             t_mission = time.time()  # first progress: the mission is running
                             kill_at = {f"agent-{i}": t_mission + s for i, s in opts.kill_after.items()}
                         if on_progress is not None:
-                            try:
-                                on_progress(decode_progress(item.payload).model_dump())
-                            except DecodeError:
-                                pass
+                            on_progress(progress)
                     now = time.time()
                     for name, when in list(kill_at.items()):
                         if now >= when and procs[name].poll() is None:
