@@ -19,6 +19,7 @@ from .messages import Ack, Frame, Progress, Step
 __all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress", "peek_frame_kind"]
 
 MAX_MESSAGE_BYTES = 4 * 1024 * 1024
+_KIND_KEY = b"\xa4kind"  # msgpack fixstr "kind"
 
 T = TypeVar("T")
 
@@ -84,6 +85,15 @@ def peek_frame_kind(data: bytes) -> str | None:
     leader) without paying for the full validation. Anything it does use is still
     fully decoded with :func:`decode_frame`.
     """
+    # fast path: a map whose first key is "kind" with a short str value, as encode writes
+    # every frame (fixmap header, fixstr "kind", fixstr value): no Unpacker to build
+    if len(data) > 7 and 0x80 <= data[0] <= 0x8F and data[1:6] == _KIND_KEY and 0xA0 <= data[6] <= 0xBF:
+        end = 7 + (data[6] & 0x1F)
+        if len(data) >= end:
+            try:
+                return bytes(data[7:end]).decode("utf-8")
+            except UnicodeDecodeError:
+                return None
     try:
         unpacker = msgpack.Unpacker(raw=False, max_buffer_size=MAX_MESSAGE_BYTES)
         unpacker.feed(bytes(data))
