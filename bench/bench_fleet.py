@@ -23,6 +23,10 @@ For each size it measures
   child's peak RSS (VmHWM; ``resource.getrusage``'s ru_maxrss would include the
   parent's high-water mark, which Linux carries over fork/exec).
 
+* over Zenoh, after each size's runs (unless ``--no-floor``): the transport floor,
+  :func:`bench.bench_echo.echo_floor` with as many echo processes, timed in each
+  run's own batch and step size, to split the growth into the floor's and the rest.
+
 It prints a table and the growth of the per-round cost from one size to the next
 divided by the growth in agents: <= 1 means no worse than linear. Targets (from the
 issue): 100 agent processes complete the 20-stop mission on this machine, and the
