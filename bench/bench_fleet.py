@@ -69,6 +69,8 @@ __all__ = [
     "measure_zenoh",
     "measure_inproc",
     "growth_ratios",
+    "growth_ranges",
+    "median_run",
     "mean_degree",
     "main",
 ]
@@ -371,6 +373,23 @@ def _vmhwm_kb() -> int:
     raise BenchFleetError("/proc/self/status has no VmHWM line")
 
 
+def median_run(figs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Of repeated runs of one configuration, the one of median per-stop cost, with every run's cost.
+
+    ``stop_ms_runs`` keeps each repeat's per-stop cost in order, so growth can be formed
+    within a repeat (:func:`growth_ranges`); a run without a cost counts as the highest.
+    """
+    ranked = sorted(figs, key=lambda f: (f.get("stop_ms") is None, f.get("stop_ms") or 0.0))
+    chosen = dict(ranked[(len(ranked) - 1) // 2])
+    chosen["stop_ms_runs"] = [f.get("stop_ms") for f in figs]
+    return chosen
+
+
+def growth_ranges(runs_a: Sequence[float | None], runs_b: Sequence[float | None], a: int, b: int) -> list[float]:
+    """(c_b / c_a) / (b / a) within each repeat (repeat i of size a against repeat i of size b)."""
+    return [(cb / ca) / (b / a) for ca, cb in zip(runs_a, runs_b) if ca and cb]
+
+
 def growth_ratios(per_stop: Mapping[int, float]) -> list[tuple[int, int, float]]:
     """(a, b, (c_b / c_a) / (b / a)) for consecutive sizes a < b: <= 1 is no worse than linear."""
     sizes = sorted(per_stop)
@@ -423,7 +442,8 @@ def _print_report(
                 )
             print(f"  {n:6d}{row}")
     _print_work(zenoh, inproc, sizes=sizes)
-    print("\ngrowth of the per-stop cost, (c_b / c_a) / (b / a); <= 1 is no worse than linear:")
+    print("\ngrowth of the per-stop cost, (c_b / c_a) / (b / a); <= 1 is no worse than linear"
+          " (with --repeat: of the median runs, and its range within the repeats):")
     linear_ok = True
     if len(sizes) < 2:
         print("  (needs two sizes or more)")
@@ -435,7 +455,13 @@ def _print_report(
         if len(per_stop) < 2:
             continue
         ratios = growth_ratios(per_stop)
-        print(f"  {label:24s} " + "   ".join(f"{b}/{a}: {r:6.2f}" for a, b, r in ratios))
+        d = label.split()[-1]
+
+        def spread(a: int, b: int) -> str:
+            within = growth_ranges(table[(a, d)].get("stop_ms_runs", []), table[(b, d)].get("stop_ms_runs", []), a, b)
+            return f" ({min(within):.2f}-{max(within):.2f} over {len(within)} repeats)" if len(within) > 1 else ""
+
+        print(f"  {label:24s} " + "   ".join(f"{b}/{a}: {r:6.2f}{spread(a, b)}" for a, b, r in ratios))
         if label.startswith("zenoh"):
             linear_ok &= all(r <= 1.0 for _, _, r in ratios)
     print("\ntargets:" if zenoh else "\ntargets: need --transport zenoh or both")
@@ -552,28 +578,35 @@ def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: S
 
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
-    keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True,
+    keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True, repeat: int = 1,
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
-    zenoh: dict[tuple[int, str], dict[str, Any]] = {}
-    inproc: dict[tuple[int, str], dict[str, Any]] = {}
-    for n in sizes:
-        if transport in ("zenoh", "both"):
-            for d in zenoh_diss:
-                print(f"[{time.strftime('%H:%M:%S')}] zenoh: {n} agents, {d} (load {load_average()})",
-                      file=sys.stderr, flush=True)  # fmt: skip
-                zenoh[(n, d)] = measure_zenoh(
-                    n, dissemination=d, work_dir=work_dir, startup_timeout=startup_timeout, router=router
-                )
-            if floor:
-                print(f"[{time.strftime('%H:%M:%S')}] transport floor: {n} echo processes", file=sys.stderr, flush=True)
-                for d, fig in measure_floor(n, [zenoh[(n, d)] for d in zenoh_diss]).items():
-                    zenoh[(n, d)]["floor"] = fig
-        if transport in ("inproc", "both"):
-            for d in DISSEMINATIONS:
-                print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {d}", file=sys.stderr, flush=True)
-                inproc[(n, d)] = measure_inproc(n, dissemination=d)
+    runs: dict[tuple[int, str], list[dict[str, Any]]] = {}
+    inruns: dict[tuple[int, str], list[dict[str, Any]]] = {}
+    for rep in range(repeat):
+        label = f" (repeat {rep + 1} of {repeat})" if repeat > 1 else ""
+        (work_dir / f"r{rep}").mkdir(exist_ok=True)
+        for n in sizes:
+            if transport in ("zenoh", "both"):
+                for d in zenoh_diss:
+                    print(f"[{time.strftime('%H:%M:%S')}] zenoh: {n} agents, {d}{label} (load {load_average()})",
+                          file=sys.stderr, flush=True)  # fmt: skip
+                    runs.setdefault((n, d), []).append(measure_zenoh(
+                        n, dissemination=d, work_dir=work_dir / f"r{rep}", startup_timeout=startup_timeout,
+                        router=router,
+                    ))  # fmt: skip
+                if floor:
+                    print(f"[{time.strftime('%H:%M:%S')}] transport floor: {n} echo processes{label}",
+                          file=sys.stderr, flush=True)  # fmt: skip
+                    for d, fig in measure_floor(n, [runs[(n, d)][-1] for d in zenoh_diss]).items():
+                        runs[(n, d)][-1]["floor"] = fig
+            if transport in ("inproc", "both"):
+                for d in DISSEMINATIONS:
+                    print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {d}{label}", file=sys.stderr, flush=True)
+                    inruns.setdefault((n, d), []).append(measure_inproc(n, dissemination=d))
+    zenoh = {key: median_run(figs) for key, figs in runs.items()}
+    inproc = {key: median_run(figs) for key, figs in inruns.items()}
     if as_json:
         ok = True
         print(json.dumps({
@@ -605,6 +638,8 @@ if __name__ == "__main__":
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
     ap.add_argument("--no-floor", dest="floor", action="store_false",
                     help="skip the transport floor (bench_echo) at each size over Zenoh")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run every configuration this many times (interleaved); report the median run")
     ap.add_argument("--keep", action="store_true", help="keep the run directories")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
@@ -622,11 +657,13 @@ if __name__ == "__main__":
         sys.exit(0)
     diss = _csv(str, args.zenoh_dissemination)
     bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes if n < 1]
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
     if bad:
         ap.error(f"not a dissemination or agent count: {', '.join(bad)}")
     try:
         sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
                       keep=args.keep, as_json=args.json, strict=args.strict, router=args.router,
-                      floor=args.floor))
+                      floor=args.floor, repeat=args.repeat))
     except BenchFleetError as exc:
         sys.exit(f"bench_fleet: {exc}")

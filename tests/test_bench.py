@@ -28,3 +28,14 @@ def test_the_cost_above_the_floor_takes_the_floor_of_every_step_of_a_stop():
     fig = {"stop_ms": 40.0, "steps": 1000, "rounds": 20, "floor": {"us_per_step": 200.0}}
     assert above_floor_ms(fig) == pytest.approx(40.0 - 0.2 * 50)
     assert above_floor_ms({**fig, "floor": None}) is None
+
+
+def test_repeated_runs_report_the_median_run_and_growth_within_each_repeat():
+    from bench.bench_fleet import growth_ranges, median_run
+
+    runs = [{"stop_ms": 9.0, "k": "a"}, {"stop_ms": 7.0, "k": "b"}, {"stop_ms": None, "k": "c"}, {"stop_ms": 8.0, "k": "d"}]
+    chosen = median_run(runs)
+    assert chosen["k"] == "d" and chosen["stop_ms_runs"] == [9.0, 7.0, None, 8.0]  # 7, 8, 9, (none): the 2nd
+    assert median_run([{"stop_ms": 3.0}])["stop_ms_runs"] == [3.0]
+    # repeat i against repeat i; a repeat without a cost is left out
+    assert growth_ranges([10.0, 20.0, None], [45.0, 80.0, 50.0], 25, 100) == pytest.approx([1.125, 1.0])
