@@ -310,6 +310,20 @@ def test_the_launcher_hears_how_far_start_up_got(tmp_path):
     assert not pid_alive(agent.pid)
 
 
+def _can_set_autogroup() -> bool:
+    """Whether this environment lets a process lower a child's autogroup priority (a probe child)."""
+    probe = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"], start_new_session=True)
+    try:
+        with open(f"/proc/{probe.pid}/autogroup", "w", encoding="ascii") as fh:
+            fh.write("1")
+        return True
+    except OSError:
+        return False
+    finally:
+        probe.kill()
+        probe.wait()
+
+
 def test_launched_agents_yield_the_cpu_to_the_world():
     """yield_to_world lowers a child's priority (its process nice, and its autogroup's where Linux has them)."""
     from auvfleet.launcher import AGENT_NICE, yield_to_world
@@ -320,7 +334,8 @@ def test_launched_agents_yield_the_cpu_to_the_world():
         # nice AGENT_NICE, or this process's own if that is lower already (nobody may raise priority)
         assert os.getpriority(os.PRIO_PROCESS, child.pid) == max(AGENT_NICE, os.getpriority(os.PRIO_PROCESS, 0))
         group = Path(f"/proc/{child.pid}/autogroup")
-        if group.exists() and Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1":
+        if group.exists() and Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1" \
+                and _can_set_autogroup():
             assert group.read_text().split()[-1] == str(AGENT_NICE)
         yield_to_world(999_999_999)  # no such process: ignored
     finally:
