@@ -15,7 +15,16 @@ from protocol.scenario import Scenario, ScenarioError
 
 from .schedule import Schedule, waypoint_schedule
 
-__all__ = ["AgentConfig", "dissemination_tree", "hop_depths", "report_children", "report_patience", "tree_range"]
+__all__ = [
+    "AgentConfig", "dissemination_tree", "hop_depths", "nominal_positions", "report_children", "report_patience",
+    "tree_range",
+]
+
+
+def nominal_positions(scenario: Scenario) -> np.ndarray:
+    """(M, 2) nominal formation positions c_Lj, one row per agent in ``scenario.ids`` order."""
+    offsets = scenario.offsets()
+    return np.array([offsets[i] for i in scenario.ids], dtype=float).reshape(-1, 2)
 
 
 def report_children(
@@ -32,8 +41,7 @@ def report_children(
     if len(ids) == 1:
         return ()
     depth = depth if depth is not None else hop_depths(scenario)
-    offsets = scenario.offsets()
-    positions = np.array([offsets[i] for i in ids], dtype=float)
+    positions = nominal_positions(scenario)
     me = ids.index(agent_id)
     d = positions - positions[me]
     dist = np.hypot(d[:, 0], d[:, 1])
@@ -54,8 +62,7 @@ def hop_depths(scenario: Scenario) -> dict[int, int]:
     ids = scenario.ids
     if len(ids) == 1:
         return {ids[0]: 0}
-    offsets = scenario.offsets()
-    positions = np.array([offsets[i] for i in ids], dtype=float)
+    positions = nominal_positions(scenario)
     adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
     hops = hop_levels(adj, ids.index(scenario.leader_id))
     return {i: (int(h) if h >= 0 else len(ids)) for i, h in zip(ids, hops.tolist())}
@@ -94,8 +101,7 @@ def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
     from .formation import FormationDisconnected, spanning_tree
 
     ids = scenario.ids
-    offsets = scenario.offsets()
-    positions = np.array([offsets[i] for i in ids], dtype=float)
+    positions = nominal_positions(scenario)
     r = tree_range(scenario)
     sure = scenario.comms.tree_links == "sure"
     if r <= 0:

@@ -26,10 +26,13 @@ import math
 import operator
 from collections import Counter
 from collections.abc import Mapping, Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 # scipy.sparse.csgraph is imported where it is used: it costs an agent process 0.37 s of
 # CPU at start-up (about 40 % of it), and a flooding agent needs only hop_levels.
@@ -527,7 +530,7 @@ def spanning_tree(
     return {agent: parent_by_id[agent] for agent in agent_ids}
 
 
-def _csr(matrix: NDArray) -> "csr_matrix":  # noqa: F821 - scipy imported here
+def _csr(matrix: NDArray) -> csr_matrix:
     from scipy.sparse import csr_matrix
 
     graph = csr_matrix(matrix)

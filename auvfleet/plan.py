@@ -49,11 +49,11 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
         "agents": len(scenario.agents),
     }
     if len(scenario.agents) > 1:
+        from agents.config import nominal_positions
         from agents.formation import formation_report
 
         ids = scenario.ids
-        offsets = scenario.offsets()
-        positions = np.array([offsets[i] for i in ids], dtype=float)
+        positions = nominal_positions(scenario)
         r = scenario.radio.range
         if math.isinf(r):
             r = 1e12

@@ -94,6 +94,11 @@ def peek_frame_kind(data: bytes) -> str | None:
                 return bytes(data[7:end]).decode("utf-8")
             except UnicodeDecodeError:
                 return None
+    return _peek_unpacked(data)
+
+
+def _peek_unpacked(data: bytes) -> str | None:
+    """peek_frame_kind by a msgpack Unpacker: "kind" among the first 8 keys of a map."""
     try:
         unpacker = msgpack.Unpacker(raw=False, max_buffer_size=MAX_MESSAGE_BYTES)
         unpacker.feed(bytes(data))

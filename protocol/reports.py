@@ -125,8 +125,9 @@ class Reports:
         """
         keys = self.key_list()
         skip = -1 if skip_origin is None else int(skip_origin)
-        # two sets are looked up one after the other, not copied into a union per call
-        drop, also = (known, more[0]) if len(more) == 1 else (known if not more else known.union(*more), _EMPTY)
+        # one or two sets are looked up as they are; only more than two are merged
+        drop = known.union(*more) if len(more) > 1 else known
+        also = more[0] if len(more) == 1 else _EMPTY
         if receipt is not None and receipt:
             # the receipt's bits: round r of the row, the bit of its origin
             first, masks, index, rounds = receipt.first, receipt.masks, receipt.index, len(receipt.masks)

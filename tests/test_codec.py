@@ -15,7 +15,9 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 
 from protocol import messages as M
-from protocol.codec import DecodeError, decode_ack, decode_frame, decode_progress, decode_step, encode, peek_frame_kind
+from protocol.codec import (
+    DecodeError, _peek_unpacked, decode_ack, decode_frame, decode_progress, decode_step, encode, peek_frame_kind,
+)
 from protocol.reports import ENTRY_DTYPE, Reports
 
 
@@ -330,22 +332,6 @@ def test_random_valid_messages_round_trip(pair: tuple[Callable[[bytes], Any], Ba
             pass
 
 
-def _peek_reference(data: bytes) -> str | None:
-    """peek_frame_kind as the msgpack Unpacker reads it: "kind" among the first 8 keys of a map."""
-    try:
-        unpacker = msgpack.Unpacker(raw=False)
-        unpacker.feed(bytes(data))
-        n = unpacker.read_map_header()
-        for _ in range(min(n, 8)):
-            if unpacker.unpack() == "kind":
-                value = unpacker.unpack()
-                return value if isinstance(value, str) else None
-            unpacker.skip()
-    except Exception:
-        return None
-    return None
-
-
 @given(frame=frames)
 def test_peek_reads_the_kind_of_every_encoded_frame(frame: BaseModel) -> None:
     assert peek_frame_kind(encode(frame)) == frame.kind
@@ -355,10 +341,10 @@ def test_peek_reads_the_kind_of_every_encoded_frame(frame: BaseModel) -> None:
                            msgpack_values, max_size=10) | msgpack_values)
 def test_peek_agrees_with_a_full_read_on_any_msgpack(obj: Any) -> None:
     data = msgpack.packb(obj, use_bin_type=True)
-    assert peek_frame_kind(data) == _peek_reference(data)
+    assert peek_frame_kind(data) == _peek_unpacked(data)
 
 
 @given(data=st.binary(max_size=64), head=st.sampled_from([b"", b"\x84\xa4kind", b"\x81\xa4kind\xa3"]))
 def test_peek_agrees_with_a_full_read_on_random_bytes(data: bytes, head: bytes) -> None:
     """Never raises, and the fast path (a map starting with "kind") reads what the Unpacker reads."""
-    assert peek_frame_kind(head + data) == _peek_reference(head + data)
+    assert peek_frame_kind(head + data) == _peek_unpacked(head + data)
