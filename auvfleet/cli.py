@@ -49,6 +49,11 @@ class RouterHost(str, Enum):
     world = "world"
 
 
+class Spawn(str, Enum):
+    fork = "fork"
+    exec = "exec"
+
+
 def _load(path: Path, *, strategy: str | None = None, dissemination: str | None = None) -> Scenario:
     """Load and fully validate a scenario (incl. the tree) before any process starts."""
     try:
@@ -98,6 +103,10 @@ def run(
     router: RouterHost = typer.Option(
         RouterHost.world, help="who hosts the Zenoh router (zenoh): the world process itself, or this launcher"
     ),
+    spawn: Spawn = typer.Option(
+        Spawn.fork, help="how agent processes start (zenoh): forked from one interpreter that has imported "
+        "what they need (fast), or a fresh interpreter each",
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
@@ -127,6 +136,7 @@ def run(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
+            spawn=spawn.value,
         )
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),

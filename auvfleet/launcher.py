@@ -4,10 +4,12 @@ The world process is the fleet's Zenoh router, listening on a free loopback port
 pip package ships no zenohd; nothing else to install): everyone else connects to it,
 so every step and ack crosses one link. With ``router = "launcher"`` the launcher
 hosts the router inside its own process instead and the world is a client like the
-agents (the topology of a docker-compose fleet). The launcher starts the world and
-the agents with :mod:`subprocess` (never fork after zenoh is loaded), shows
-progress, and on Ctrl-C or the world's death stops everything, leaves no process
-behind and still writes a valid (partial) record.
+agents (the topology of a docker-compose fleet). The launcher starts the world with
+:mod:`subprocess` and the agents by forking them from one interpreter that has
+imported what they need (:mod:`auvfleet.zygote`; ``spawn = "exec"``: a fresh
+interpreter each, as before; the launcher itself never forks, since zenoh is loaded
+in it), shows progress, and on Ctrl-C or the world's death stops everything, leaves
+no process behind and still writes a valid (partial) record.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import select
 import shlex
 import signal
 import subprocess
@@ -28,7 +31,7 @@ from typing import Any, Callable, Sequence
 from protocol import keys
 from protocol.scenario import Scenario
 
-__all__ = ["LaunchOptions", "launch", "agent_command", "world_command", "LaunchError"]
+__all__ = ["LaunchOptions", "SPAWN_MODES", "launch", "agent_args", "agent_command", "world_command", "LaunchError"]
 
 
 class LaunchError(RuntimeError):
@@ -53,6 +56,10 @@ class LaunchOptions:
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
+    spawn: str = "fork"  # how agent processes start: "fork" from a zygote (fast) or "exec" (an interpreter each)
+
+
+SPAWN_MODES = ("fork", "exec")
 
 
 def _cli() -> list[str]:
@@ -82,17 +89,24 @@ def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_tim
     return cmd
 
 
-def agent_command(
+def agent_args(
     opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: str, world_timeout: float | None = None
 ) -> list[str]:
-    """The command of one agent process; ``world_timeout``: how long it waits for the router and world."""
-    cmd = _cli() + [
+    """The ``auvfleet`` arguments of one agent process; ``world_timeout``: how long it waits for the world."""
+    args = [
         "agent", str(opts.scenario_path), "--id", str(agent_id), "--connect", endpoint, "--fleet", fleet,
         "--log-file", str(opts.out_dir / f"agent-{agent_id}.log"), "--log-level", opts.log_level,
     ] + _common(opts)
     if world_timeout is not None:
-        cmd += ["--world-timeout", f"{world_timeout:g}"]
-    return cmd
+        args += ["--world-timeout", f"{world_timeout:g}"]
+    return args
+
+
+def agent_command(
+    opts: LaunchOptions, agent_id: int, *, endpoint: str, fleet: str, world_timeout: float | None = None
+) -> list[str]:
+    """The command line of one agent process (what a user runs to start it by hand)."""
+    return _cli() + agent_args(opts, agent_id, endpoint=endpoint, fleet=fleet, world_timeout=world_timeout)
 
 
 #: how much lower the launched agents' CPU priority is than the world's (a nice value)
@@ -123,6 +137,104 @@ def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
         pass
 
 
+def _own_orphans(marker: str, known: set[int]) -> list[int]:
+    """Children of this process whose command line names ``marker`` and that ``known`` lacks."""
+    me, found = os.getpid(), []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) in known:
+            continue
+        try:
+            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(stat[1]) == me and marker in (entry / "cmdline").read_bytes().decode(errors="replace"):
+                found.append(int(entry.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return found
+
+
+def fork_agents(
+    jobs: Sequence[tuple[str, list[str]]],
+    *,
+    fleet: str,
+    preload: Sequence[str],
+    out_dir: Path,
+    env: dict[str, str],
+    timeout: float,
+    started: dict[str, Any],
+) -> list[tuple[str, list[str]]]:
+    """Fork agent processes from a zygote (:mod:`auvfleet.zygote`); return the jobs it did not start.
+
+    ``jobs`` are (name, command line) pairs; each child started is put in ``started``
+    under its name as an :class:`~auvfleet.zygote.Adopted` as soon as the zygote says
+    its pid, so an interruption leaves nothing unknown behind. Where this process
+    cannot be a child subreaper (not Linux) nothing is forked and every job is
+    returned; if the zygote fails (its output goes to ``out_dir/zygote.log``) the jobs
+    it did not reach are returned, for the caller to start another way.
+    """
+    from auvfleet.zygote import Adopted, set_child_subreaper
+
+    if not jobs or not set_child_subreaper(True):
+        return list(jobs)  # nothing written: the caller tells why from the missing zygote.log
+    by_name = dict(jobs)
+    lead = len(_cli())
+    payload = json.dumps([
+        {"name": name, "argv": cmd[lead:], "log": str(out_dir / f"{name}.stderr"), "nice": AGENT_NICE}
+        for name, cmd in jobs
+    ]).encode()
+    cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload)]
+    zygote = None
+    try:
+        with open(out_dir / "zygote.log", "ab") as zlog:
+            zygote = subprocess.Popen(
+                cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=zlog, env=env, start_new_session=True,
+            )
+        assert zygote.stdin is not None and zygote.stdout is not None
+        try:
+            zygote.stdin.write(payload)
+            zygote.stdin.close()
+        except BrokenPipeError:  # it died at once: what it said is in zygote.log
+            pass
+        deadline = time.monotonic() + timeout
+        buf = b""
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([zygote.stdout], [], [], left)[0]:
+                break  # hung: killed below, and what it forked is found
+            chunk = os.read(zygote.stdout.fileno(), 65536)
+            if not chunk:
+                break  # it exited
+            buf += chunk
+            *lines, buf = buf.split(b"\n")
+            for line in lines:
+                said = json.loads(line)
+                started[said["name"]] = Adopted(int(said["pid"]), by_name[said["name"]])
+    finally:
+        if zygote is not None:
+            if zygote.poll() is None:
+                try:
+                    zygote.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    zygote.kill()
+            zygote.wait()
+            zygote.stdout.close()  # type: ignore[union-attr]
+            # a child forked but not yet announced when the zygote died is ours now: find it
+            known = {p.pid for p in started.values()}
+            for pid in _own_orphans(fleet, known):
+                stray = Adopted(pid)
+                stray.kill()
+                stray.wait(timeout=5)
+        set_child_subreaper(False)
+    return [(name, c) for name, c in jobs if name not in started]
+
+
+def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
+    """The modules the zygote imports for this fleet's agents (scipy only where a tree needs it)."""
+    from auvfleet.zygote import PRELOAD, TREE_PRELOAD
+
+    trees = (opts.dissemination or scenario.dissemination) != "broadcast" or scenario.comms.report_routing == "tree"
+    return [*PRELOAD, *(TREE_PRELOAD if trees else ())]
+
+
 def _connect_to_world(
     world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None], stack: ExitStack
 ) -> Any:
@@ -149,7 +261,7 @@ def _connect_to_world(
                 raise _NoHub(reason) from None
 
 
-def _terminate(procs: dict[str, subprocess.Popen], *, grace: float = 3.0) -> None:
+def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> None:
     for p in procs.values():
         if p.poll() is None:
             try:
@@ -208,6 +320,8 @@ def launch(
     from world.shell import default_startup_timeout
 
     t_launch = time.time()
+    if opts.spawn not in SPAWN_MODES:
+        raise LaunchError(f"spawn {opts.spawn!r}: one of {', '.join(SPAWN_MODES)}")
     if opts.startup_timeout is None:
         opts = replace(opts, startup_timeout=default_startup_timeout(len(scenario.agents)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
@@ -217,7 +331,8 @@ def launch(
     fleet = f"{scenario.name}-{secrets.token_hex(3)}"
     port = free_loopback_port()
     endpoint = loopback_endpoint(port)
-    procs: dict[str, subprocess.Popen] = {}
+    procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
+    spawned = {"mode": "exec"}
     logs: list[Any] = []
     reason: str | None = None
     inbox = Inbox()
@@ -234,19 +349,34 @@ def launch(
         )
 
     def start_agents() -> None:
+        jobs: list[tuple[str, list[str]]] = []
         for i in scenario.ids:
             if i in opts.external:
                 say(f"start agent {i}: {shlex.join(agent_command(opts, i, endpoint=endpoint, fleet=fleet))}")
                 continue
             # it waits for the world's router as long as the launcher does (both start together)
-            cmd = agent_command(opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout))
-            alog = open(opts.out_dir / f"agent-{i}.stderr", "ab")
+            jobs.append((f"agent-{i}", agent_command(
+                opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
+            )))
+        if opts.spawn == "fork":
+            jobs = fork_agents(
+                jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=opts.out_dir, env=env,
+                timeout=opts.startup_timeout, started=procs,
+            )
+            forked = sum(n.startswith("agent-") for n in procs)
+            if jobs:
+                why = (f"the zygote stopped after {forked} (see {opts.out_dir / 'zygote.log'})"
+                       if (opts.out_dir / "zygote.log").exists() else "this system cannot adopt forked processes")
+                say(f"note: {len(jobs)} agents start an interpreter each: {why}")
+            spawned["mode"] = "fork" if not jobs else ("fork+exec" if forked else "exec")
+        for name, cmd in jobs:
+            alog = open(opts.out_dir / f"{name}.stderr", "ab")
             logs.append(alog)
-            procs[f"agent-{i}"] = subprocess.Popen(
+            procs[name] = subprocess.Popen(
                 cmd, stdout=alog, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                 start_new_session=True,
             )
-            yield_to_world(procs[f"agent-{i}"].pid)
+            yield_to_world(procs[name].pid)
 
     def start_all() -> None:
         """The world, the agents, and run.json with their pids."""
@@ -256,6 +386,7 @@ def launch(
             "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
             "pids": {name: p.pid for name, p in procs.items()},
             "external": list(opts.external),
+            "spawn": spawned["mode"],
         }, indent=1), encoding="utf-8")
 
     sub = None

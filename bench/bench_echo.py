@@ -7,6 +7,13 @@ round after round, like the world's mission loop. What it measures is what Zenoh
 N Python processes on this machine cost per step with none of auvfleet's work: the
 wall time per step, and the CPU per step of the echo processes and of the driver.
 
+With ``--active K`` all N processes are started and connected but only the first K
+are stepped (round robin over those K; a batch is at most K): the other N - K sit idle
+with their Zenoh sessions open. Against the same K run alone and all N stepped, this
+separates what the mere existence of N sessions costs per step from what cycling
+through N active processes costs. The echo CPU figure is that of all N processes,
+idle ones included.
+
 bench_fleet runs it at each fleet size with that run's own batch size and step size,
 so a fleet's per-step cost can be read against the floor of the same number of
 processes (``--floor``): the part of the growth that is the machine's, not the code's.
@@ -15,6 +22,7 @@ Run from the repository root::
 
     .venv/bin/python -m bench.bench_echo --agents 25 --batch 5
     .venv/bin/python -m bench.bench_echo --agents 100 --batch 10 --payload 2400
+    .venv/bin/python -m bench.bench_echo --agents 100 --active 25 --batch 5
 """
 
 from __future__ import annotations
@@ -54,17 +62,27 @@ def _cpu_s(pid: int) -> float:
 
 
 def echo_floor(
-    n: int, *, configs: Sequence[tuple[float, int]], steps: int = 2000, startup_timeout: float = 300.0
+    n: int,
+    *,
+    configs: Sequence[tuple[float, int]],
+    steps: int = 2000,
+    startup_timeout: float = 300.0,
+    active: int | None = None,
 ) -> list[dict[str, Any]]:
     """Step ``n`` echo processes ``steps`` times for each (batch, payload) of ``configs``.
 
     Each config is timed on the same processes, one after the other: steps in batches
     of about ``batch`` (a fractional batch mixes the two nearest sizes so that the mean
-    is ``batch``) carrying ``payload`` bytes. Returns one figure dict per config. Every
-    process started is stopped before returning.
+    is ``batch``) carrying ``payload`` bytes. ``active`` (default ``n``): all ``n``
+    processes are started and connected but only the first ``active`` are stepped,
+    round robin. Returns one figure dict per config. Every process started is stopped
+    before returning.
     """
     if n < 1 or steps < 1 or not configs or any(b < 1 or p < 1 for b, p in configs):
         raise ValueError(f"n and steps must be >= 1, batches and payloads >= 1 (an empty step means leave; got {n}, {steps}, {configs})")
+    active = n if active is None else active
+    if not 1 <= active <= n:
+        raise ValueError(f"active must be between 1 and n = {n} (the processes stepped are some of those started; got {active})")
     endpoint = loopback_endpoint(free_loopback_port())
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     procs: list[subprocess.Popen] = []
@@ -86,7 +104,7 @@ def echo_floor(
                 if item.tag == "alive" and item.kind == "put":
                     up.add(item.key)
             time.sleep(0.5)  # subscriptions settled
-            out = [_timed(bus, procs, n, batch=b, payload=p, steps=steps) for b, p in configs]
+            out = [_timed(bus, procs, n, batch=b, payload=p, steps=steps, active=active) for b, p in configs]
         finally:
             for i in range(len(procs)):
                 bus.publish(_STEP.format(i), _BYE)
@@ -99,14 +117,21 @@ def echo_floor(
     return out
 
 
-def _timed(bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, payload: int, steps: int) -> dict[str, Any]:
+def _timed(
+    bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, payload: int, steps: int, active: int | None = None
+) -> dict[str, Any]:
+    """Time ``steps`` steps over the first ``active`` (default ``n``) of the ``n`` processes.
+
+    The CPU figures cover every process in ``procs``, stepped or idle.
+    """
+    active = n if active is None else active
     data = bytes(payload)
     sizes: list[int] = []
     done = total = nxt = 0
     acc = 0.0
     while total < steps:  # batches of floor/ceil(batch), averaging batch
         acc += batch
-        size = min(n, max(1, int(round(acc)) - done))
+        size = min(active, max(1, int(round(acc)) - done))
         done += size
         sizes.append(size)
         total += size
@@ -115,7 +140,7 @@ def _timed(bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, pay
     for size in sizes:
         for _ in range(size):
             bus.publish(_STEP.format(nxt), data)
-            nxt = (nxt + 1) % n
+            nxt = (nxt + 1) % active
         got = 0
         while got < size:
             item = bus.inbox.get(timeout=30.0)
@@ -126,7 +151,7 @@ def _timed(bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, pay
     host = time.process_time() - host0
     cpu = sum(_cpu_s(p.pid) for p in procs) - cpu0
     return {
-        "n": n, "batch": batch, "payload": payload, "steps": total,
+        "n": n, "active": active, "batch": batch, "payload": payload, "steps": total,
         "us_per_step": wall / total * 1e6, "echo_cpu_us_per_step": cpu / total * 1e6,
         "driver_cpu_us_per_step": host / total * 1e6,
     }
@@ -135,6 +160,7 @@ def _timed(bus: Bus, procs: list[subprocess.Popen], n: int, *, batch: float, pay
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--agents", type=int, default=25, help="echo processes")
+    ap.add_argument("--active", type=int, help="echo processes stepped, the first K of --agents (default: all)")
     ap.add_argument("--batch", type=float, default=5.0, help="mean steps per batch")
     ap.add_argument("--payload", type=int, default=600, help="bytes per step")
     ap.add_argument("--steps", type=int, default=2000, help="steps to time")
@@ -146,15 +172,18 @@ def main() -> int:
     if args.role == "echo":
         _echo(args.endpoint, args.index)
         return 0
+    if args.active is not None and not 1 <= args.active <= args.agents:
+        ap.error(f"--active must be between 1 and --agents ({args.agents}); got {args.active}")
     try:
-        fig = echo_floor(args.agents, configs=[(args.batch, args.payload)], steps=args.steps)[0]
+        fig = echo_floor(args.agents, configs=[(args.batch, args.payload)], steps=args.steps, active=args.active)[0]
     except (ValueError, RuntimeError) as exc:
         print(f"bench_echo: {exc}", file=sys.stderr)
         return 1
     if args.json:
         print(json.dumps(fig))
     else:
-        print(f"{fig['n']} echo processes, batches of {fig['batch']:g}, {fig['payload']} B steps, {fig['steps']} steps: "
+        stepped = "" if fig["active"] == fig["n"] else f" ({fig['active']} stepped)"
+        print(f"{fig['n']} echo processes{stepped}, batches of {fig['batch']:g}, {fig['payload']} B steps, {fig['steps']} steps: "
               f"{fig['us_per_step']:.0f} us per step (wall), echo CPU {fig['echo_cpu_us_per_step']:.0f} us, "
               f"driver CPU {fig['driver_cpu_us_per_step']:.0f} us per step")  # fmt: skip
     return 0

@@ -180,18 +180,37 @@ def _vmrss_kb(pid: int) -> int | None:
     return None  # gone, or a zombie (no VmRSS line)
 
 
+def _pss_kb(pid: int) -> int | None:
+    """Proportional set size: each shared page counted once over the processes sharing it."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
 class RssSampler(threading.Thread):
     """Samples the summed VmRSS of a run's processes every ``period`` s; keeps the peak.
+
+    VmRSS counts a page shared by many processes (the agents forked from one zygote
+    share the imported modules) in each of them; the summed PSS, which counts it once,
+    is sampled every ``pss_every`` samples (reading smaps costs 0.2-0.5 ms a process).
 
     The pids come from ``run_json`` (the launcher writes it right after spawning);
     the sampler waits for it. ``host`` is sampled apart (this process: the router).
     """
 
-    def __init__(self, run_json: Path, *, period: float = SAMPLE_EVERY_S, host: int | None = None) -> None:
+    def __init__(
+        self, run_json: Path, *, period: float = SAMPLE_EVERY_S, host: int | None = None, pss_every: int = 5
+    ) -> None:
         super().__init__(name="rss-sampler", daemon=True)
-        self.run_json, self.period, self.host = run_json, period, host
+        self.run_json, self.period, self.host, self.pss_every = run_json, period, host, pss_every
         self.stop = threading.Event()
         self.peak_kb = 0
+        self.pss_peak_kb = 0
         self.peak_procs = 0
         self.host_peak_kb = 0
         self.samples = 0
@@ -217,6 +236,9 @@ class RssSampler(threading.Thread):
                 self.peak_kb, self.peak_procs = sum(sizes.values()), len(sizes)
             if self.host is not None:
                 self.host_peak_kb = max(self.host_peak_kb, _vmrss_kb(self.host) or 0)
+            if self.samples % self.pss_every == 0:
+                pss = sum(kb for pid in self.pids.values() if (kb := _pss_kb(pid)) is not None)
+                self.pss_peak_kb = max(self.pss_peak_kb, pss)
             self.samples += 1
             self.stop.wait(self.period)
 
@@ -256,7 +278,7 @@ def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) 
 
 
 def measure_zenoh(
-    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world"
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world", spawn: str = "fork"
 ) -> dict[str, Any]:
     """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
 
@@ -266,7 +288,7 @@ def measure_zenoh(
     """
     fig = _child("zenoh", n, dissemination=dissemination,
                  extra=["--work-dir", str(work_dir), "--startup-timeout", f"{startup_timeout:g}",
-                        "--router", router])  # fmt: skip
+                        "--router", router, "--spawn", spawn])  # fmt: skip
     run_info = json.loads((Path(fig["run_dir"]) / "run.json").read_text(encoding="utf-8"))
     fig["leftover_pids"] = sorted(
         set(fig["leftover_pids"]) | set(leftover_processes(run_info["pids"].values(), marker=run_info["fleet"]))
@@ -274,7 +296,9 @@ def measure_zenoh(
     return fig
 
 
-def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str) -> None:
+def _zenoh_child(
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str, spawn: str
+) -> None:
     from auvfleet.launcher import LaunchOptions, launch
 
     toml_path = work_dir / f"grid{n}-{dissemination}.toml"
@@ -286,7 +310,8 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     try:
         record = launch(
             scenario,
-            LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout, router=router),
+            LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout, router=router,
+                          spawn=spawn),
             say=lambda _text: None,
         )
     finally:
@@ -298,12 +323,14 @@ def _zenoh_child(n: int, *, dissemination: str, work_dir: Path, startup_timeout:
     rounds = _rounds(record)
     complete = bool(record.get("complete"))
     fig: dict[str, Any] = {
-        "n": n, "dissemination": dissemination, "router": router, "complete": complete, "aborted": record.get("aborted"),
+        "n": n, "dissemination": dissemination, "router": router, "spawn": run_info.get("spawn", spawn),
+        "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
         **_work(record, rounds),
         "stop_ms": record["mission_s"] * 1e3 / rounds if record.get("mission_s") else None,
         "rss_peak_mb": sampler.peak_kb / 1024, "rss_procs": sampler.peak_procs, "processes": len(sampler.pids),
+        "pss_peak_mb": sampler.pss_peak_kb / 1024,
         "host_rss_peak_mb": sampler.host_peak_kb / 1024, "rss_samples": sampler.samples,
         "world_rss_peak_mb": sampler.each_peak_kb.get("world", 0) / 1024,
         "agent_rss_peak_mb": max((kb for name, kb in sampler.each_peak_kb.items() if name != "world"), default=0) / 1024,
@@ -410,11 +437,12 @@ def _print_report(
         f"{os.cpu_count()} CPUs, load average {load} (after: {load_average()})"
     )
     if zenoh:
-        host = next(iter(zenoh.values())).get("router", "world")
-        print(f"\nover Zenoh (one process per agent + world; router in the {host}):")
+        first = next(iter(zenoh.values()))
+        host, spawn = first.get("router", "world"), first.get("spawn", "fork")
+        print(f"\nover Zenoh (one process per agent + world; router in the {host}; agents started by {spawn}):")
         print(f"  {'agents':>6s} {'dissem.':>9s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
               f"{'ms/stop':>8s} {'world CPU %':>11s} {'inproc ms/stop':>14s} {'zenoh/inproc':>12s} {'RSS MB (procs)':>16s} "
-              f"{'MB/proc':>7s} {'world MB':>8s} {'max agent MB':>12s} {'launcher MB':>11s} {'left':>4s}")  # fmt: skip
+              f"{'PSS MB':>7s} {'MB/proc':>7s} {'world MB':>8s} {'max agent MB':>12s} {'launcher MB':>11s} {'left':>4s}")  # fmt: skip
         for (n, d), z in sorted(zenoh.items()):
             ip = inproc.get((n, d))
             ratio = z["stop_ms"] / ip["stop_ms"] if ip and z["stop_ms"] else None
@@ -424,7 +452,8 @@ def _print_report(
                 f"  {n:6d} {d:>9s} {str(z['complete']):>8s} {_f(z['startup_s'], '.2f', 10)} "
                 f"{_f(z['mission_s'], '.2f', 9)} {_f(z['stop_ms'], '.1f', 8)} {_f(cpu, '.0f', 11)} "
                 f"{_f(ip['stop_ms'] if ip else None, '.1f', 14)} {_f(ratio, '.2f', 12)} "
-                f"{z['rss_peak_mb']:9.0f} ({z['rss_procs']:3d}) {_f(per_proc, '.1f', 7)} "
+                f"{z['rss_peak_mb']:9.0f} ({z['rss_procs']:3d}) {_f(z.get('pss_peak_mb'), '.0f', 7)} "
+                f"{_f(per_proc, '.1f', 7)} "
                 f"{z['world_rss_peak_mb']:8.0f} {z['agent_rss_peak_mb']:12.0f} {z['host_rss_peak_mb']:11.0f} {len(z['leftover_pids']):4d}"
             )
     if inproc:
@@ -579,6 +608,7 @@ def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: S
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
     keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True, repeat: int = 1,
+    spawn: str = "fork",
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
@@ -594,7 +624,7 @@ def main(
                           file=sys.stderr, flush=True)  # fmt: skip
                     runs.setdefault((n, d), []).append(measure_zenoh(
                         n, dissemination=d, work_dir=work_dir / f"r{rep}", startup_timeout=startup_timeout,
-                        router=router,
+                        router=router, spawn=spawn,
                     ))  # fmt: skip
                 if floor:
                     print(f"[{time.strftime('%H:%M:%S')}] transport floor: {n} echo processes{label}",
@@ -636,6 +666,8 @@ if __name__ == "__main__":
     ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
     ap.add_argument("--router", choices=["world", "launcher"], default="world",
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
+    ap.add_argument("--spawn", choices=["fork", "exec"], default="fork",
+                    help="how agent processes start over Zenoh (auvfleet run --spawn)")
     ap.add_argument("--no-floor", dest="floor", action="store_false",
                     help="skip the transport floor (bench_echo) at each size over Zenoh")
     ap.add_argument("--repeat", type=int, default=1,
@@ -653,7 +685,7 @@ if __name__ == "__main__":
         sys.exit(0)
     if args.role == "zenoh":
         _zenoh_child(sizes[0], dissemination=args.dissemination, work_dir=args.work_dir,
-                     startup_timeout=args.startup_timeout, router=args.router)  # fmt: skip
+                     startup_timeout=args.startup_timeout, router=args.router, spawn=args.spawn)  # fmt: skip
         sys.exit(0)
     diss = _csv(str, args.zenoh_dissemination)
     bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes if n < 1]
@@ -664,6 +696,6 @@ if __name__ == "__main__":
     try:
         sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
                       keep=args.keep, as_json=args.json, strict=args.strict, router=args.router,
-                      floor=args.floor, repeat=args.repeat))
+                      floor=args.floor, repeat=args.repeat, spawn=args.spawn))
     except BenchFleetError as exc:
         sys.exit(f"bench_fleet: {exc}")

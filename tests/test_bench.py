@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+from types import SimpleNamespace
+
 import pytest
 
-from bench.bench_echo import echo_floor
+from bench.bench_echo import _timed, echo_floor
+from bench.bench_echo import main as bench_echo_main
 from bench.bench_fleet import above_floor_ms
 
 
@@ -22,6 +26,65 @@ def test_the_echo_floor_times_every_config_on_one_set_of_processes_and_stops_the
 def test_the_echo_floor_refuses_what_it_cannot_time(kw):
     with pytest.raises(ValueError):
         echo_floor(**kw)
+
+
+def test_the_echo_floor_starts_every_process_but_steps_only_the_active_ones():
+    figs = echo_floor(4, configs=[(2.0, 100)], steps=30, startup_timeout=120.0, active=2)
+    (f,) = figs
+    assert f["n"] == 4 and f["active"] == 2 and f["steps"] >= 30
+    assert 0 < f["us_per_step"] < 1e6
+    assert f["echo_cpu_us_per_step"] >= 0 and f["driver_cpu_us_per_step"] > 0
+    assert echo_floor(2, configs=[(1.0, 10)], steps=5, startup_timeout=120.0)[0]["active"] == 2  # default: all
+
+
+class _EchoBus:
+    """A bus whose inbox answers each step published with one ack, and records the keys."""
+
+    def __init__(self) -> None:
+        self.keys: list[str] = []
+        self.batches: list[int] = []
+        self._pending = 0
+        self.inbox = self
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self.keys.append(key)
+        self._pending += 1
+
+    def get(self, timeout: float):
+        if not self._pending:
+            return None  # nothing in flight: the timer would wait for an ack that never comes
+        if self._pending == len(self.keys) - sum(self.batches):
+            self.batches.append(self._pending)
+        self._pending -= 1
+        return SimpleNamespace(tag="ack")
+
+
+def test_only_the_first_active_processes_are_stepped_round_robin_in_batches_of_at_most_active():
+    bus = _EchoBus()
+    fig = _timed(bus, [], 5, batch=3.0, payload=8, steps=7, active=2)
+    assert fig["n"] == 5 and fig["active"] == 2 and fig["steps"] == 8  # whole batches, capped at 2
+    assert bus.batches == [2, 2, 2, 2]
+    assert bus.keys == [f"echo/step/{i % 2}" for i in range(8)]
+    bus = _EchoBus()
+    assert _timed(bus, [], 3, batch=1.0, payload=8, steps=4)["active"] == 3
+    assert bus.keys == ["echo/step/0", "echo/step/1", "echo/step/2", "echo/step/0"]
+
+
+@pytest.mark.parametrize("active", [0, -1, 5])
+def test_the_echo_floor_refuses_an_active_count_outside_1_to_n(active, monkeypatch):
+    def popen(*args, **kwargs):
+        raise AssertionError("an echo process was started before the active count was checked")
+
+    monkeypatch.setattr("bench.bench_echo.subprocess.Popen", popen)
+    with pytest.raises(ValueError, match="active must be between 1 and n = 4"):
+        echo_floor(4, configs=[(1, 10)], steps=10, active=active)
+
+
+def test_the_cli_refuses_more_active_processes_than_agents(monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["bench_echo", "--agents", "3", "--active", "4"])
+    with pytest.raises(SystemExit) as exc:
+        bench_echo_main()
+    assert exc.value.code == 2 and "--active must be between 1 and --agents (3)" in capsys.readouterr().err
 
 
 def test_the_cost_above_the_floor_takes_the_floor_of_every_step_of_a_stop():

@@ -1,0 +1,251 @@
+"""Start a fleet's agent processes fast: import once, then fork one process per agent.
+
+A fresh interpreter per agent spends 0.5-0.9 s of CPU on imports (numpy, pydantic,
+the Zenoh binding, and scipy where a spanning tree needs it) before it does anything
+of its own, so 100 agents on 2 cores took 28-41 s to come up. The zygote is one
+interpreter that imports those modules once and then forks a child per agent. It
+never opens a Zenoh session (a session's threads would not survive a fork): each
+child opens its own after the fork, exactly as ``auvfleet agent ARGS`` would.
+
+Each child is a process of its own, as with a fresh interpreter: its own pid and
+session (``setsid``), its own stdin (``/dev/null``), stdout and stderr (its
+``agent-N.stderr`` file), its own lower CPU priority (as :func:`auvfleet.launcher.
+yield_to_world` gives), and a process title (``/proc/PID/cmdline``, what ``ps``
+shows) that is the command line it stands for, fleet name included. It runs the CLI
+with the job's arguments and exits with the CLI's exit code.
+
+The launcher marks itself a child subreaper (``PR_SET_CHILD_SUBREAPER``) before it
+starts the zygote, and the zygote exits as soon as every child is forked: the
+children are then re-parented to the launcher, which waits for them, reads their
+exit codes and signals them as if it had started them (:class:`Adopted`).
+
+The protocol is two lines of JSON: the launcher writes the job list to the zygote's
+stdin and closes it; the zygote prints ``{"name": ..., "pid": ...}`` for each child
+it forked, then exits 0 (2 if a job is malformed or a preload fails, before forking).
+No I/O beyond that: this module is only process plumbing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import errno
+import gc
+import importlib
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, Sequence
+
+__all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "main", "set_child_subreaper"]
+
+#: what every agent imports before it does anything of its own (measured: 0.45-0.55 s of CPU)
+PRELOAD = (
+    "numpy", "msgpack", "pydantic", "zenoh", "typer", "rich",
+    "protocol.transport", "protocol.codec", "protocol.messages", "protocol.scenario",
+    "agents.config", "agents.core", "agents.shell", "auvfleet.cli",
+)
+#: what a tree-disseminating agent imports as well (0.2-0.37 s more)
+TREE_PRELOAD = ("scipy.sparse.csgraph",)
+
+_PR_SET_CHILD_SUBREAPER = 36
+_PR_GET_CHILD_SUBREAPER = 37
+
+
+def set_child_subreaper(on: bool) -> bool:
+    """Make this process the reaper of its orphaned descendants (Linux); False where that is not possible."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_CHILD_SUBREAPER, int(bool(on)), 0, 0, 0) != 0:
+            return False
+        flag = ctypes.c_int(-1)
+        libc.prctl(_PR_GET_CHILD_SUBREAPER, ctypes.byref(flag), 0, 0, 0)
+        return flag.value == int(bool(on))
+    except (OSError, AttributeError):
+        return False
+
+
+class Adopted:
+    """A child this process did not start but reaps (a zygote's child re-parented to it).
+
+    The part of :class:`subprocess.Popen` the launcher uses: ``pid``, ``returncode``,
+    ``poll``, ``wait``, ``send_signal`` and ``kill``. ``returncode`` is as Popen's:
+    the exit code, or ``-N`` for a process ended by signal N. A signal is only sent
+    while the child is unreaped, so its pid cannot have been reused.
+    """
+
+    def __init__(self, pid: int, args: Sequence[str] = ()) -> None:
+        self.pid = pid
+        self.args = list(args)
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                # not ours to wait for (somebody else reaped it): gone, code unknown
+                if not _alive(self.pid):
+                    self.returncode = -255
+                return self.returncode
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        pause = 0.002
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(self.args or [str(self.pid)], timeout or 0.0)
+            time.sleep(pause if deadline is None else max(0.0, min(pause, deadline - time.monotonic())))
+            pause = min(pause * 2, 0.05)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def __repr__(self) -> str:
+        return f"Adopted(pid={self.pid}, returncode={self.returncode})"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _check_jobs(jobs: Any) -> list[dict[str, Any]]:
+    if not isinstance(jobs, list):
+        raise ValueError("the jobs must be a JSON list")
+    for n, job in enumerate(jobs):
+        if not (
+            isinstance(job, dict) and isinstance(job.get("name"), str) and isinstance(job.get("log"), str)
+            and isinstance(job.get("argv"), list) and all(isinstance(a, str) for a in job["argv"])
+            and isinstance(job.get("nice", 0), int)
+        ):
+            raise ValueError(f"job {n} needs name (str), argv (list of str), log (path) and an int nice: {job!r}")
+    return jobs
+
+
+def _lower_priority(nice: int) -> None:
+    """This process's nice and its (new) session's autogroup's: see launcher.yield_to_world."""
+    if nice <= 0:
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError:
+        pass
+    try:
+        with open("/proc/self/autogroup", "w", encoding="ascii") as fh:
+            fh.write(str(nice))
+    except OSError:
+        pass
+
+
+def _title(argv: Sequence[str]) -> None:
+    try:
+        from setproctitle import setproctitle
+    except ImportError:  # the zygote's own command line (it names the fleet) stays
+        return
+    setproctitle(shlex.join(["auvfleet", *argv]))
+
+
+def _child(job: dict[str, Any]) -> None:
+    """In the forked child: become the agent process of ``job``; never returns."""
+    code: Any = 1
+    try:
+        os.setsid()
+        _lower_priority(int(job.get("nice", 0)))
+        out = os.open(job["log"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.dup2(out, 1)
+        os.dup2(out, 2)
+        os.close(out)
+        null = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null, 0)
+        os.close(null)
+        _title(job["argv"])
+        gc.enable()
+        from auvfleet.cli import app
+
+        try:
+            app(args=job["argv"], prog_name="auvfleet", standalone_mode=True)
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+    except BaseException:  # noqa: BLE001 - the child must exit here, whatever happened
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        try:
+            import logging
+
+            logging.shutdown()
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except BaseException:  # noqa: BLE001
+            pass
+        if code is None:
+            code = 0
+        elif not isinstance(code, int):
+            print(code, file=sys.stderr, flush=True)
+            code = 1
+        os._exit(code)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m auvfleet.zygote", description=__doc__.splitlines()[0])
+    ap.add_argument("--fleet", default="", help="the fleet's name (only so that the command line names it)")
+    ap.add_argument("--preload", action="append", default=[], help="a module to import before forking (repeatable)")
+    args = ap.parse_args(argv)
+    try:
+        jobs = _check_jobs(json.loads(sys.stdin.read() or "null"))
+        for name in args.preload:
+            importlib.import_module(name)
+    except (ValueError, ImportError) as exc:
+        print(f"zygote: {exc}", file=sys.stderr, flush=True)
+        return 2
+    gc.collect()
+    gc.freeze()  # the imported objects stay shared with the children: no collection touches them
+    gc.disable()  # the child enables it again
+    for job in jobs:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        try:
+            pid = os.fork()
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.ENOMEM):
+                print(f"zygote: fork of {job['name']} failed: {exc}", file=sys.stderr, flush=True)
+                return 1
+            raise
+        if pid == 0:
+            _child(job)  # never returns
+        print(json.dumps({"name": job["name"], "pid": pid}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
