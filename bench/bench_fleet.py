@@ -585,6 +585,19 @@ def above_floor_ms(fig: Mapping[str, Any]) -> float | None:
     return fig["stop_ms"] - floor["us_per_step"] * 1e-3 * fig["steps"] / fig["rounds"]
 
 
+def growth_if_linear_above_floor(fa: Mapping[str, Any], fb: Mapping[str, Any], a: int, b: int) -> float | None:
+    """The growth a to b agents if the cost above the floor grew exactly linearly: the floor's share alone.
+
+    (floor_b + above_a x b / a) / (c_a x b / a): what the machine's transport floor
+    makes of a fleet whose own work is exactly linear.
+    """
+    above_a, above_b = above_floor_ms(fa), above_floor_ms(fb)
+    if above_a is None or above_b is None:
+        return None
+    floor_b = fb["stop_ms"] - above_b
+    return (floor_b + above_a * b / a) / (fa["stop_ms"] * b / a)
+
+
 def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: Sequence[int]) -> None:
     """The Zenoh per-stop growth split into the floor's (N echo processes) and the rest (auvfleet's work)."""
     rows = []
@@ -597,7 +610,8 @@ def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: S
             rows.append(
                 f"    zenoh {d:18s} {b}/{a}: whole {fb['stop_ms'] / fa['stop_ms'] / (b / a):.2f}, "
                 f"floor {floor_b / floor_a / (b / a):.2f} (echo us/step {fa['floor']['us_per_step']:.0f} -> "
-                f"{fb['floor']['us_per_step']:.0f}), above the floor {above_floor_ms(fb) / above_floor_ms(fa) / (b / a):.2f}"
+                f"{fb['floor']['us_per_step']:.0f}), above the floor {above_floor_ms(fb) / above_floor_ms(fa) / (b / a):.2f}; "
+                f"whole if the part above were linear {growth_if_linear_above_floor(fa, fb, a, b):.2f}"
             )
     if rows:
         print("  growth split at the transport floor, (c_b / c_a) / (b / a) of: the whole per-stop cost, the floor's part"

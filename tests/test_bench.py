@@ -93,6 +93,20 @@ def test_the_cost_above_the_floor_takes_the_floor_of_every_step_of_a_stop():
     assert above_floor_ms({**fig, "floor": None}) is None
 
 
+def test_growth_if_linear_above_the_floor_is_the_floors_share_of_the_growth():
+    from bench.bench_fleet import growth_if_linear_above_floor
+
+    # 25 agents: 40 ms a stop, 10 of it floor (50 steps x 200 us); 100 agents: floor 250 us/step, 200 steps
+    fa = {"stop_ms": 40.0, "steps": 1000, "rounds": 20, "floor": {"us_per_step": 200.0}}
+    fb = {"stop_ms": 175.0, "steps": 4000, "rounds": 20, "floor": {"us_per_step": 250.0}}
+    # floor_b = 50 ms; the 30 ms above the floor x 4 = 120 ms; (50 + 120) / 160
+    assert growth_if_linear_above_floor(fa, fb, 25, 100) == pytest.approx(170.0 / 160.0)
+    # a floor that does not grow per step leaves exactly linear growth
+    flat = {**fb, "floor": {"us_per_step": 200.0}}
+    assert growth_if_linear_above_floor(fa, flat, 25, 100) == pytest.approx(1.0)
+    assert growth_if_linear_above_floor(fa, {**fb, "floor": None}, 25, 100) is None
+
+
 def test_repeated_runs_report_the_median_run_and_growth_within_each_repeat():
     from bench.bench_fleet import growth_ranges, median_run
 
