@@ -2,10 +2,13 @@
 
 A fresh interpreter per agent spends 0.5-0.9 s of CPU on imports (numpy, pydantic,
 the Zenoh binding, and scipy where a spanning tree needs it) before it does anything
-of its own, so 100 agents on 2 cores took 28-41 s to come up. The zygote is one
+of its own, so 100 agents on 2 cores took 30-42 s to come up. The zygote is one
 interpreter that imports those modules once and then forks a child per agent. It
-never opens a Zenoh session (a session's threads would not survive a fork): each
-child opens its own after the fork, exactly as ``auvfleet agent ARGS`` would.
+never loads zenoh (``../shared/ZENOH_NOTES.md``: a session opened before a fork is
+broken in the child, and a fresh open there can hang; never fork after zenoh is
+loaded): it refuses a preload that brings zenoh in, and each child imports zenoh and
+the Zenoh shell (:mod:`protocol.transport`, :mod:`agents.shell`, a few ms) and opens
+its own session after the fork, exactly as ``auvfleet agent ARGS`` would.
 
 Each child is a process of its own, as with a fresh interpreter: its own pid and
 session (``setsid``), its own stdin (``/dev/null``), stdout and stderr (its
@@ -43,11 +46,11 @@ from typing import Any, Sequence
 
 __all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "main", "set_child_subreaper"]
 
-#: what every agent imports before it does anything of its own (measured: 0.45-0.55 s of CPU)
+#: what every agent imports before it does anything of its own, zenoh and its shell aside
 PRELOAD = (
-    "numpy", "msgpack", "pydantic", "zenoh", "typer", "rich",
-    "protocol.transport", "protocol.codec", "protocol.messages", "protocol.scenario",
-    "agents.config", "agents.core", "agents.shell", "auvfleet.cli",
+    "numpy", "msgpack", "pydantic", "typer", "rich",
+    "protocol.codec", "protocol.messages", "protocol.scenario", "protocol.reports",
+    "agents.config", "agents.core", "auvfleet.cli",
 )
 #: what a tree-disseminating agent imports as well (0.2-0.37 s more)
 TREE_PRELOAD = ("scipy.sparse.csgraph",)
@@ -225,6 +228,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         jobs = _check_jobs(json.loads(sys.stdin.read() or "null"))
         for name in args.preload:
             importlib.import_module(name)
+            if "zenoh" in sys.modules:  # never fork after zenoh is loaded (ZENOH_NOTES.md)
+                raise ImportError(f"preloading {name} loaded zenoh: a zygote must not fork with zenoh loaded")
     except (ValueError, ImportError) as exc:
         print(f"zygote: {exc}", file=sys.stderr, flush=True)
         return 2

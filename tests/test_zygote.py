@@ -99,6 +99,17 @@ def test_a_failing_zygote_hands_every_job_back(tmp_path):
     assert "no_such_module" in (tmp_path / "zygote.log").read_text()
 
 
+def test_the_zygote_never_forks_with_zenoh_loaded(tmp_path):
+    # ZENOH_NOTES.md: never fork after zenoh is loaded; the fleet's own preload must not load it
+    jobs = [("agent-1", ["plan", str(EXAMPLES / "example1.toml")])]
+    started, left = _fork(jobs, tmp_path, preload=["protocol.transport"])
+    assert started == {} and [name for name, _ in left] == ["agent-1"]
+    assert "loaded zenoh" in (tmp_path / "zygote.log").read_text()
+    code = "import sys, importlib; from auvfleet.zygote import PRELOAD, TREE_PRELOAD\n" \
+           "[importlib.import_module(m) for m in PRELOAD + TREE_PRELOAD]\nsys.exit('zenoh' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_ENV, timeout=120).returncode == 0
+
+
 def test_zygote_refuses_malformed_jobs():
     out = subprocess.run(
         [sys.executable, "-m", "auvfleet.zygote"], input=json.dumps([{"name": 1}]), capture_output=True, text=True,
