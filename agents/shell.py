@@ -57,6 +57,32 @@ def _describe_step(data: bytes) -> str:
     )
 
 
+class _CpuSplit:
+    """This process's CPU time before its first step and after it, and the core's share (a log line)."""
+
+    def __init__(self) -> None:
+        self.first: float | None = None  # process CPU at the first step
+        self.core = 0.0  # CPU of the main thread inside the core's steps
+        self.steps = 0
+        self._t = 0.0
+
+    def before_step(self) -> None:
+        if self.first is None:
+            self.first = time.process_time()
+        self._t = time.thread_time()
+
+    def after_step(self) -> None:
+        self.core += time.thread_time() - self._t
+        self.steps += 1
+
+    def summary(self) -> str:
+        now = time.process_time()
+        first = now if self.first is None else self.first
+        per = f", {1e6 * (now - first) / self.steps:.0f} us a step" if self.steps else ""
+        return (f"cpu: {first:.3f} s to the first step; {now - first:.3f} s from it over {self.steps} steps{per}, "
+                f"{self.core:.3f} s of it in the core")
+
+
 def run_agent(
     *,
     scenario: Scenario,
@@ -89,42 +115,57 @@ def run_agent(
         bus.watch_liveliness(keys.world_token(fleet), "world")
         bus.declare_token(keys.agent_token(fleet, agent_id))
         log.info("ready: listening on %s", step_key)
-        seen_world = False
         t_open = time.monotonic()
-        while True:
-            item = bus.inbox.get(timeout=1.0)
-            if item is None:
-                if not seen_world and time.monotonic() - t_open > world_timeout:
-                    log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)
-                    return 3
-                continue
-            if item.tag == "signal":
-                log.warning("signal %s: exiting", stop_signal["sig"])
-                return 130
-            if item.tag == "world":
-                if item.kind == "put":
-                    seen_world = True
-                    log.debug("world is alive")
-                else:
-                    log.warning("world token vanished: exiting (mode %s, stop %d)", core.mode.value, core.k)
-                    return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
-                continue
-            if item.tag != "step":
-                continue
-            if log.isEnabledFor(logging.DEBUG):
-                log.debug("in  %s", _describe_step(item.payload))
-            ack = core.on_step_bytes(item.payload)
-            for line in core.log:
-                log.info("%s", line)
-            core.log.clear()
-            if ack is None:
-                continue
-            bus.publish(ack_key, ack)
-            if log.isEnabledFor(logging.DEBUG):
-                from protocol.codec import decode_ack
+        cpu = _CpuSplit()
+        try:
+            return _loop(bus, core, cpu, ack_key=ack_key, fleet=fleet, world_timeout=world_timeout, t_open=t_open,
+                         stop_signal=stop_signal)  # fmt: skip
+        finally:
+            log.info("%s", cpu.summary())
 
-                a = decode_ack(ack)
-                log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
-            if core.mode is Mode.STOPPED and core.shutdown_received:
-                log.info("shut down by the world; lost rounds %s", core.lost_rounds)
-                return 0
+
+def _loop(
+    bus: Bus, core: AgentCore, cpu: "_CpuSplit", *, ack_key: str, fleet: str, world_timeout: float, t_open: float,
+    stop_signal: dict,
+) -> int:
+    """Steps in, acks out, until the world shuts this agent down or goes away; returns the exit code."""
+    seen_world = False
+    while True:
+        item = bus.inbox.get(timeout=1.0)
+        if item is None:
+            if not seen_world and time.monotonic() - t_open > world_timeout:
+                log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)
+                return 3
+            continue
+        if item.tag == "signal":
+            log.warning("signal %s: exiting", stop_signal["sig"])
+            return 130
+        if item.tag == "world":
+            if item.kind == "put":
+                seen_world = True
+                log.debug("world is alive")
+            else:
+                log.warning("world token vanished: exiting (mode %s, stop %d)", core.mode.value, core.k)
+                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+            continue
+        if item.tag != "step":
+            continue
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("in  %s", _describe_step(item.payload))
+        cpu.before_step()
+        ack = core.on_step_bytes(item.payload)
+        cpu.after_step()
+        for line in core.log:
+            log.info("%s", line)
+        core.log.clear()
+        if ack is None:
+            continue
+        bus.publish(ack_key, ack)
+        if log.isEnabledFor(logging.DEBUG):
+            from protocol.codec import decode_ack
+
+            a = decode_ack(ack)
+            log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
+        if core.mode is Mode.STOPPED and core.shutdown_received:
+            log.info("shut down by the world; lost rounds %s", core.lost_rounds)
+            return 0

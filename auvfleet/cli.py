@@ -54,13 +54,20 @@ class Spawn(str, Enum):
     exec = "exec"
 
 
-def _load(path: Path, *, strategy: str | None = None, dissemination: str | None = None) -> Scenario:
-    """Load and fully validate a scenario (incl. the tree) before any process starts."""
+def _load(
+    path: Path, *, strategy: str | None = None, dissemination: str | None = None, only: int | None = None
+) -> Scenario:
+    """Load and fully validate a scenario (incl. the tree) before any process starts.
+
+    ``only``: build just that agent's configuration (an agent process: the launcher or
+    the world has checked every agent's; building all M in each of M agents is O(M^2),
+    0.1 s of CPU an agent at 200 agents).
+    """
     try:
         scn = load_scenario(path)
         from agents.config import AgentConfig
 
-        for i in scn.ids:
+        for i in scn.ids if only is None or only not in scn.ids else [only]:
             AgentConfig.from_scenario(scn, i, strategy=strategy, dissemination=dissemination)
         return scn
     except (ScenarioError, ValueError) as exc:
@@ -346,7 +353,7 @@ def agent(
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
 ) -> None:
     """One AUV's onboard software as its own process."""
-    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
     if agent_id not in scn.ids:
         console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
         raise typer.Exit(2)

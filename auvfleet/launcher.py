@@ -487,7 +487,8 @@ def launch(
     if record.get("started_at"):
         record["startup_s"] = record["started_at"] - t_launch
     record["processes"] = {
-        name: {"pid": p.pid, "returncode": p.returncode} for name, p in procs.items()
+        name: {"pid": p.pid, "returncode": p.returncode, **({"cpu_s": c} if (c := getattr(p, "cpu_s", None)) is not None else {})}
+        for name, p in procs.items()
     }
     record["fleet"] = fleet
     from world.shell import write_record

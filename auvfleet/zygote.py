@@ -80,18 +80,20 @@ class Adopted:
     The part of :class:`subprocess.Popen` the launcher uses: ``pid``, ``returncode``,
     ``poll``, ``wait``, ``send_signal`` and ``kill``. ``returncode`` is as Popen's:
     the exit code, or ``-N`` for a process ended by signal N. A signal is only sent
-    while the child is unreaped, so its pid cannot have been reused.
+    while the child is unreaped, so its pid cannot have been reused. Once reaped,
+    ``cpu_s`` is the CPU time (user + system) the child used over its life.
     """
 
     def __init__(self, pid: int, args: Sequence[str] = ()) -> None:
         self.pid = pid
         self.args = list(args)
         self.returncode: int | None = None
+        self.cpu_s: float | None = None
 
     def poll(self) -> int | None:
         if self.returncode is None:
             try:
-                pid, status = os.waitpid(self.pid, os.WNOHANG)
+                pid, status, usage = os.wait4(self.pid, os.WNOHANG)
             except ChildProcessError:
                 # not ours to wait for (somebody else reaped it): gone, code unknown
                 if not _alive(self.pid):
@@ -99,6 +101,7 @@ class Adopted:
                 return self.returncode
             if pid == self.pid:
                 self.returncode = os.waitstatus_to_exitcode(status)
+                self.cpu_s = usage.ru_utime + usage.ru_stime
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:

@@ -335,6 +335,9 @@ def _zenoh_child(
         "world_rss_peak_mb": sampler.each_peak_kb.get("world", 0) / 1024,
         "agent_rss_peak_mb": max((kb for name, kb in sampler.each_peak_kb.items() if name != "world"), default=0) / 1024,
         "leftover_pids": left,
+        # CPU over each forked agent's life (the launcher reaps them: wait4), start-up included
+        "agents_cpu_s": sum(p["cpu_s"] for name, p in record.get("processes", {}).items()
+                            if name != "world" and "cpu_s" in p) or None,
     }
     if not complete:
         fig["world_log_tail"] = _tail(run_dir / "world.log")

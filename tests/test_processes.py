@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -56,7 +57,11 @@ def test_example1_as_processes_matches_inproc(tmp_path, strategy):
     assert set(procs) == {"world", "agent-1"}
     assert rec["agents"]["1"]["pid"] == procs["agent-1"]["pid"] != procs["world"]["pid"] != os.getpid()
     assert (tmp_path / "summary.json").exists() and (tmp_path / "events.jsonl").exists()
-    assert (tmp_path / "agent-1.log").read_text().strip()
+    agent_log = (tmp_path / "agent-1.log").read_text()
+    # its CPU, before the first step and over the steps, is its last word
+    cpu = re.search(r"cpu: [\d.]+ s to the first step; [\d.]+ s from it over (\d+) steps, \d+ us a step, "
+                    r"[\d.]+ s of it in the core", agent_log)  # fmt: skip
+    assert cpu and int(cpu[1]) >= len(rec["agents"]["1"]["stops"]), agent_log[-500:]
     ref = run_inproc(load_scenario(path), strategy=strategy)
     assert comparable(rec) == comparable(ref)
     assert rec["startup_s"] > 0 and rec["mission_s"] > 0
