@@ -92,6 +92,44 @@ def test_adopted_child_is_its_own_session_niced_titled_and_killable(tmp_path):
         _cleanup(started)
 
 
+def _marked(marker: bytes) -> list[int]:
+    """Live processes whose command line names ``marker``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                cmdline = (entry / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if marker in cmdline and pid_alive(int(entry.name)):
+                found.append(int(entry.name))
+    return found
+
+
+def test_children_the_zygote_forked_but_did_not_announce_in_time_are_killed(tmp_path):
+    # three agents that wait for a router nobody runs, and a launcher that stops listening at once
+    port = free_loopback_port()
+    jobs = [
+        (f"agent-{i}", _CLI + ["agent", str(EXAMPLES / "example3.toml"), "--id", str(i), "--connect",
+                               f"tcp/127.0.0.1:{port}", "--fleet", "zyg-stray-7", "--world-timeout", "60"])
+        for i in (1, 2, 3)
+    ]  # fmt: skip
+    started: dict[str, Adopted] = {}
+    left = fork_agents(jobs, fleet="zyg-stray-7", preload=["auvfleet.cli"], out_dir=tmp_path, env=_ENV,
+                       timeout=1e-6, started=started)  # fmt: skip
+    try:
+        # every job is either adopted or handed back for the caller to start another way ...
+        assert sorted([*started, *(name for name, _ in left)]) == ["agent-1", "agent-2", "agent-3"]
+        # ... and no forked child that was not adopted is left running: found and killed
+        adopted = {p.pid for p in started.values()}
+        deadline = time.monotonic() + 10
+        while (strays := [pid for pid in _marked(b"zyg-stray-7") if pid not in adopted]) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not strays
+    finally:
+        _cleanup(started)
+
+
 def test_a_failing_zygote_hands_every_job_back(tmp_path):
     jobs = [("agent-1", ["plan", str(EXAMPLES / "example1.toml")])]
     started, left = _fork(jobs, tmp_path, preload=["auvfleet.no_such_module"])
