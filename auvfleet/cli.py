@@ -50,6 +50,7 @@ class RouterHost(str, Enum):
 
 
 class Spawn(str, Enum):
+    auto = "auto"
     fork = "fork"
     exec = "exec"
 
@@ -111,8 +112,8 @@ def run(
         RouterHost.world, help="who hosts the Zenoh router (zenoh): the world process itself, or this launcher"
     ),
     spawn: Spawn = typer.Option(
-        Spawn.fork, help="how agent processes start (zenoh): forked from one interpreter that has imported "
-        "what they need (fast), or a fresh interpreter each",
+        Spawn.auto, help="how agent processes start (zenoh): forked from one interpreter that has imported "
+        "what they need, or a fresh interpreter each; auto: fork when the agents outnumber the CPU cores",
     ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""

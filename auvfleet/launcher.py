@@ -6,9 +6,9 @@ so every step and ack crosses one link. With ``router = "launcher"`` the launche
 hosts the router inside its own process instead and the world is a client like the
 agents (the topology of a docker-compose fleet). The launcher starts the world with
 :mod:`subprocess` and the agents by forking them from one interpreter that has
-imported what they need (:mod:`auvfleet.zygote`; ``spawn = "exec"``: a fresh
-interpreter each, as before; the launcher itself never forks, since zenoh is loaded
-in it), shows progress, and on Ctrl-C or the world's death stops everything, leaves
+imported what they need (:mod:`auvfleet.zygote`) when they outnumber the cores, or
+each in a fresh interpreter (``spawn``: "auto", "fork" or "exec"; the launcher itself
+never forks, since zenoh is loaded in it), shows progress, and on Ctrl-C or the world's death stops everything, leaves
 no process behind and still writes a valid (partial) record.
 """
 
@@ -56,10 +56,25 @@ class LaunchOptions:
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
-    spawn: str = "fork"  # how agent processes start: "fork" from a zygote (fast) or "exec" (an interpreter each)
+    spawn: str = "auto"  # how agent processes start: "fork" from a zygote, "exec" (an interpreter each), "auto"
 
 
-SPAWN_MODES = ("fork", "exec")
+SPAWN_MODES = ("auto", "fork", "exec")
+
+
+def resolve_spawn(spawn: str, agents: int, *, cores: int | None = None) -> str:
+    """"auto" is "fork" when the agents to start outnumber the CPU cores, else "exec".
+
+    Forking pays where interpreter starts would queue for the cores: 100 agents on 2
+    cores are up in 4 s instead of 30-42 s, 5 (example 3) in 1.0 s instead of 2.3 s,
+    with the same mission pace. With as many agents as cores the interpreters start side
+    by side and a zygote saves nothing, and a forked agent's first steps pay for the
+    pages it shares with the zygote (copy on write: 170 page faults over example 1's 20
+    steps against 27; 972-1108 us a stop against 914-925), so one agent is not forked.
+    """
+    if spawn != "auto":
+        return spawn
+    return "fork" if agents > (cores or os.cpu_count() or 1) else "exec"
 
 
 def _cli() -> list[str]:
@@ -358,7 +373,7 @@ def launch(
             jobs.append((f"agent-{i}", agent_command(
                 opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
             )))
-        if opts.spawn == "fork":
+        if resolve_spawn(opts.spawn, len(jobs)) == "fork":
             jobs = fork_agents(
                 jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=opts.out_dir, env=env,
                 timeout=opts.startup_timeout, started=procs,

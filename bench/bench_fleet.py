@@ -278,7 +278,7 @@ def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) 
 
 
 def measure_zenoh(
-    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world", spawn: str = "fork"
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world", spawn: str = "auto"
 ) -> dict[str, Any]:
     """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
 
@@ -625,7 +625,7 @@ def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: S
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
     keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True, repeat: int = 1,
-    spawn: str = "fork",
+    spawn: str = "auto",
 ) -> int:
     load = load_average()
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
@@ -683,7 +683,7 @@ if __name__ == "__main__":
     ap.add_argument("--startup-timeout", type=float, default=240.0, help="seconds for all agents to come up")
     ap.add_argument("--router", choices=["world", "launcher"], default="world",
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
-    ap.add_argument("--spawn", choices=["fork", "exec"], default="fork",
+    ap.add_argument("--spawn", choices=["auto", "fork", "exec"], default="auto",
                     help="how agent processes start over Zenoh (auvfleet run --spawn)")
     ap.add_argument("--no-floor", dest="floor", action="store_false",
                     help="skip the transport floor (bench_echo) at each size over Zenoh")

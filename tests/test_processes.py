@@ -55,6 +55,8 @@ def test_example1_as_processes_matches_inproc(tmp_path, strategy):
     assert rec["complete"] and rec["transport"] == "zenoh"
     procs = rec["processes"]
     assert set(procs) == {"world", "agent-1"}
+    # one agent is not forked (auto): a zygote would only add an interpreter and copy-on-write faults
+    assert json.loads((tmp_path / "run.json").read_text())["spawn"] == "exec"
     assert rec["agents"]["1"]["pid"] == procs["agent-1"]["pid"] != procs["world"]["pid"] != os.getpid()
     assert (tmp_path / "summary.json").exists() and (tmp_path / "events.jsonl").exists()
     agent_log = (tmp_path / "agent-1.log").read_text()

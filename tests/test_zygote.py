@@ -164,6 +164,16 @@ def test_preload_takes_scipy_only_for_trees():
     assert not any(m.startswith("scipy") for m in flood)
 
 
+def test_auto_forks_only_when_the_agents_outnumber_the_cores():
+    from auvfleet.launcher import resolve_spawn
+
+    assert resolve_spawn("auto", 1, cores=2) == "exec"
+    assert resolve_spawn("auto", 2, cores=2) == "exec"
+    assert resolve_spawn("auto", 3, cores=2) == "fork"
+    assert resolve_spawn("auto", 100, cores=16) == "fork"
+    assert resolve_spawn("fork", 1, cores=2) == "fork" and resolve_spawn("exec", 100, cores=2) == "exec"
+
+
 def test_unknown_spawn_mode_is_refused(tmp_path):
     scn = load_scenario(EXAMPLES / "example1.toml")
     with pytest.raises(LaunchError, match="spawn 'vfork'"):
