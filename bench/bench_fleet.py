@@ -169,27 +169,25 @@ def write_scenario(data: Mapping[str, Any], path: Path) -> Scenario:
 
 
 # ---------------------------------------------------------------- memory
-def _vmrss_kb(pid: int) -> int | None:
+def _proc_kb(pid: int, file: str, field: str) -> int | None:
+    """The ``field:`` line of ``/proc/PID/file``, in kB; None if the process is gone (or a zombie)."""
     try:
-        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as fh:
+        with open(f"/proc/{pid}/{file}", encoding="ascii", errors="replace") as fh:
             for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1])
-    except (OSError, ValueError, IndexError):
-        pass
-    return None  # gone, or a zombie (no VmRSS line)
-
-
-def _pss_kb(pid: int) -> int | None:
-    """Proportional set size: each shared page counted once over the processes sharing it."""
-    try:
-        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii", errors="replace") as fh:
-            for line in fh:
-                if line.startswith("Pss:"):
+                if line.startswith(field):
                     return int(line.split()[1])
     except (OSError, ValueError, IndexError):
         pass
     return None
+
+
+def _vmrss_kb(pid: int) -> int | None:
+    return _proc_kb(pid, "status", "VmRSS:")
+
+
+def _pss_kb(pid: int) -> int | None:
+    """Proportional set size: each shared page counted once over the processes sharing it."""
+    return _proc_kb(pid, "smaps_rollup", "Pss:")
 
 
 class RssSampler(threading.Thread):
