@@ -651,7 +651,8 @@ class AgentCore:
         return actions
 
     def _finish(self, status: str) -> list:
-        actions: list = [self._stop_record()]
+        # an agent shut down before its first fix (a run aborted at start-up) has no stop to record
+        actions: list = [] if self.x is None else [self._stop_record()]
         self.mode = Mode.ARRIVED if status == "arrived" else Mode.STOPPED
         actions.append(Finish(status="lost" if (status == "arrived" and self.alone) else status))
         return actions

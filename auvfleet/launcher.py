@@ -393,16 +393,22 @@ def launch(
             )
             yield_to_world(procs[name].pid)
 
-    def start_all() -> None:
-        """The world, the agents, and run.json with their pids."""
-        start_world()
-        start_agents()
-        (opts.out_dir / "run.json").write_text(json.dumps({
+    def write_run_json() -> None:
+        tmp = opts.out_dir / "run.json.tmp"
+        tmp.write_text(json.dumps({
             "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
             "pids": {name: p.pid for name, p in procs.items()},
             "external": list(opts.external),
             "spawn": spawned["mode"],
         }, indent=1), encoding="utf-8")
+        tmp.replace(opts.out_dir / "run.json")  # whole or not at all, for whoever reads it meanwhile
+
+    def start_all() -> None:
+        """The world, the agents, and run.json with their pids (the world's first, then everyone's)."""
+        start_world()
+        write_run_json()
+        start_agents()
+        write_run_json()
 
     sub = None
     try:

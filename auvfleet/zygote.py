@@ -178,10 +178,17 @@ def _title(argv: Sequence[str]) -> None:
     setproctitle(shlex.join(["auvfleet", *argv]))
 
 
-def _child(job: dict[str, Any]) -> None:
-    """In the forked child: become the agent process of ``job``; never returns."""
+def _child(job: dict[str, Any], gun: int) -> None:
+    """In the forked child: become the agent process of ``job``; never returns.
+
+    It waits for the starting gun (``gun`` reads end-of-file once the zygote has forked
+    every child) before it does any work of its own.
+    """
     code: Any = 1
     try:
+        while os.read(gun, 1):
+            pass
+        os.close(gun)
         os.setsid()
         _lower_priority(int(job.get("nice", 0)))
         out = os.open(job["log"], os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -239,6 +246,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     gc.collect()
     gc.freeze()  # the imported objects stay shared with the children: no collection touches them
     gc.disable()  # the child enables it again
+    # The starting gun: every child waits until all are forked. Children that started at
+    # once would each be a scheduling group of their own (own session) competing with
+    # the zygote's: 100 agents took 3 s to fork instead of a fraction of one.
+    gun, trigger = os.pipe()
     for job in jobs:
         sys.stdout.flush()
         sys.stderr.flush()
@@ -250,8 +261,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 return 1
             raise
         if pid == 0:
-            _child(job)  # never returns
+            os.close(trigger)
+            _child(job, gun)  # never returns
         print(json.dumps({"name": job["name"], "pid": pid}), flush=True)
+    os.close(trigger)  # fire: every child reads end-of-file and starts
     return 0
 
 

@@ -197,7 +197,8 @@ class RssSampler(threading.Thread):
     share the imported modules) in each of them; the summed PSS, which counts it once,
     is sampled every ``pss_every`` samples (reading smaps costs 0.2-0.5 ms a process).
 
-    The pids come from ``run_json`` (the launcher writes it right after spawning);
+    The pids come from ``run_json`` (the launcher writes it after the world starts and again
+    once every agent has; it is re-read when it changes);
     the sampler waits for it. ``host`` is sampled apart (this process: the router).
     """
 
@@ -215,6 +216,12 @@ class RssSampler(threading.Thread):
         self.pids: dict[str, int] = {}
         self.each_peak_kb: dict[str, int] = {}  # name (world, agent-N) -> its own peak
 
+    def _stamp(self) -> int | None:
+        try:
+            return self.run_json.stat().st_mtime_ns
+        except OSError:
+            return None
+
     def _read_pids(self) -> dict[str, int]:
         while not self.stop.is_set():
             try:
@@ -226,7 +233,10 @@ class RssSampler(threading.Thread):
 
     def run(self) -> None:
         self.pids = self._read_pids()
+        seen = self._stamp()
         while not self.stop.is_set():
+            if (stamp := self._stamp()) != seen:  # the launcher rewrites it: the world first, then everyone
+                seen, self.pids = stamp, self._read_pids()
             sizes = {name: kb for name, pid in self.pids.items() if (kb := _vmrss_kb(pid)) is not None}
             for name, kb in sizes.items():
                 self.each_peak_kb[name] = max(kb, self.each_peak_kb.get(name, 0))

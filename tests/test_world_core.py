@@ -256,3 +256,21 @@ def test_the_mission_loop_imports_nothing():
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "['world.record']"  # the record, built after the mission
+
+
+def test_an_agent_shut_down_before_its_first_fix_finishes_stopped_without_a_stop():
+    """A run aborted during the readiness handshake (Ctrl-C at start-up) shuts agents down before
+    any fix: each finishes "stopped" with no stop record (it used to fail an assertion, exit 1)."""
+    from agents.config import AgentConfig
+    from agents.core import AgentCore, Mode
+    from protocol.codec import decode_ack, encode
+    from protocol.messages import Finish, Shutdown, StopRecord, Step
+
+    s = load_scenario(EXAMPLES / "example3.toml")
+    for i in s.ids:
+        core = AgentCore(AgentConfig.from_scenario(s, i), pid=1)
+        ack = decode_ack(core.on_step_bytes(encode(Step(step=0, agent=i, events=[Shutdown(reason="aborted")]))))
+        finishes = [a for a in ack.actions if isinstance(a, Finish)]
+        assert [f.status for f in finishes] == ["stopped"]
+        assert not any(isinstance(a, StopRecord) for a in ack.actions)
+        assert core.mode is Mode.STOPPED and core.shutdown_received
