@@ -193,6 +193,37 @@ def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
     assert proc.returncode != 0
 
 
+def test_ctrl_c_during_the_start_up_handshake_stops_every_agent_cleanly(tmp_path):
+    """Ctrl-C while the world waits for an agent (here one left external, never started): the
+    launched agents are shut down before their first fix, and each exits cleanly, no traceback."""
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--out", str(out),
+           "--external-agent", "5", "--no-plots", "--spawn", "fork"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        ready = [out / f"agent-{i}.log" for i in (1, 2, 3, 4)]
+        while not all(f.exists() and "ready:" in f.read_text() for f in ready):
+            assert time.monotonic() < deadline, "the launched agents did not come up"
+            time.sleep(0.05)
+        time.sleep(0.3)  # their tokens reach the world, which still waits for agent 5
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    rec = json.loads((out / "summary.json").read_text())
+    assert rec["complete"] is False and "interrupt" in (rec["aborted"] or "")
+    agents = {n: p for n, p in rec["processes"].items() if n != "world"}
+    assert set(agents) == {"agent-1", "agent-2", "agent-3", "agent-4"}
+    for name, p in agents.items():
+        assert not pid_alive(p["pid"]), f"{name} still running"
+        assert p["returncode"] in (0, 130), (name, p["returncode"], (out / f"{name}.stderr").read_text()[-2000:])
+        assert "Traceback" not in (out / f"{name}.stderr").read_text()
+    assert proc.returncode != 0
+
+
 def test_an_agent_that_dies_at_start_up_stops_the_run_quickly(tmp_path, monkeypatch):
     """An agent process that cannot even start (here: an unknown strategy flag) is reported at once."""
     import auvfleet.launcher as launcher
