@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import select
 import shlex
 import signal
 import subprocess
@@ -31,7 +30,8 @@ from typing import Any, Callable, Sequence
 from protocol import keys
 from protocol.scenario import Scenario
 
-__all__ = ["LaunchOptions", "SPAWN_MODES", "launch", "agent_args", "agent_command", "world_command", "LaunchError"]
+__all__ = ["LaunchOptions", "SPAWN_MODES", "launch", "agent_args", "agent_command", "resolve_spawn", "world_command",
+           "LaunchError"]
 
 
 class LaunchError(RuntimeError):
@@ -150,96 +150,6 @@ def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
             fh.write(str(nice))
     except OSError:
         pass
-
-
-def _own_orphans(marker: str, known: set[int]) -> list[int]:
-    """Children of this process whose command line names ``marker`` and that ``known`` lacks."""
-    me, found = os.getpid(), []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) in known:
-            continue
-        try:
-            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            if int(stat[1]) == me and marker in (entry / "cmdline").read_bytes().decode(errors="replace"):
-                found.append(int(entry.name))
-        except (OSError, IndexError, ValueError):
-            continue
-    return found
-
-
-def fork_agents(
-    jobs: Sequence[tuple[str, list[str]]],
-    *,
-    fleet: str,
-    preload: Sequence[str],
-    out_dir: Path,
-    env: dict[str, str],
-    timeout: float,
-    started: dict[str, Any],
-) -> list[tuple[str, list[str]]]:
-    """Fork agent processes from a zygote (:mod:`auvfleet.zygote`); return the jobs it did not start.
-
-    ``jobs`` are (name, command line) pairs; each child started is put in ``started``
-    under its name as an :class:`~auvfleet.zygote.Adopted` as soon as the zygote says
-    its pid, so an interruption leaves nothing unknown behind. Where this process
-    cannot be a child subreaper (not Linux) nothing is forked and every job is
-    returned; if the zygote fails (its output goes to ``out_dir/zygote.log``) the jobs
-    it did not reach are returned, for the caller to start another way.
-    """
-    from auvfleet.zygote import Adopted, set_child_subreaper
-
-    if not jobs or not set_child_subreaper(True):
-        return list(jobs)  # nothing written: the caller tells why from the missing zygote.log
-    by_name = dict(jobs)
-    lead = len(_cli())
-    payload = json.dumps([
-        {"name": name, "argv": cmd[lead:], "log": str(out_dir / f"{name}.stderr"), "nice": AGENT_NICE}
-        for name, cmd in jobs
-    ]).encode()
-    cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload)]
-    zygote = None
-    try:
-        with open(out_dir / "zygote.log", "ab") as zlog:
-            zygote = subprocess.Popen(
-                cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=zlog, env=env, start_new_session=True,
-            )
-        assert zygote.stdin is not None and zygote.stdout is not None
-        try:
-            zygote.stdin.write(payload)
-            zygote.stdin.close()
-        except BrokenPipeError:  # it died at once: what it said is in zygote.log
-            pass
-        deadline = time.monotonic() + timeout
-        buf = b""
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([zygote.stdout], [], [], left)[0]:
-                break  # hung: killed below, and what it forked is found
-            chunk = os.read(zygote.stdout.fileno(), 65536)
-            if not chunk:
-                break  # it exited
-            buf += chunk
-            *lines, buf = buf.split(b"\n")
-            for line in lines:
-                said = json.loads(line)
-                started[said["name"]] = Adopted(int(said["pid"]), by_name[said["name"]])
-    finally:
-        if zygote is not None:
-            if zygote.poll() is None:
-                try:
-                    zygote.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    zygote.kill()
-            zygote.wait()
-            zygote.stdout.close()  # type: ignore[union-attr]
-            # a child forked but not yet announced when the zygote died is ours now: find it
-            known = {p.pid for p in started.values()}
-            for pid in _own_orphans(fleet, known):
-                stray = Adopted(pid)
-                stray.kill()
-                stray.wait(timeout=5)
-        set_child_subreaper(False)
-    return [(name, c) for name, c in jobs if name not in started]
 
 
 def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
@@ -370,13 +280,15 @@ def launch(
                 say(f"start agent {i}: {shlex.join(agent_command(opts, i, endpoint=endpoint, fleet=fleet))}")
                 continue
             # it waits for the world's router as long as the launcher does (both start together)
-            jobs.append((f"agent-{i}", agent_command(
+            jobs.append((f"agent-{i}", agent_args(
                 opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
             )))
         if resolve_spawn(opts.spawn, len(jobs)) == "fork":
+            from auvfleet.zygote import fork_agents
+
             jobs = fork_agents(
                 jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=opts.out_dir, env=env,
-                timeout=opts.startup_timeout, started=procs,
+                timeout=opts.startup_timeout, started=procs, nice=AGENT_NICE,
             )
             forked = sum(n.startswith("agent-") for n in procs)
             if jobs:
@@ -384,7 +296,8 @@ def launch(
                        if (opts.out_dir / "zygote.log").exists() else "this system cannot adopt forked processes")
                 say(f"note: {len(jobs)} agents start an interpreter each: {why}")
             spawned["mode"] = "fork" if not jobs else ("fork+exec" if forked else "exec")
-        for name, cmd in jobs:
+        for name, args in jobs:
+            cmd = _cli() + args
             alog = open(opts.out_dir / f"{name}.stderr", "ab")
             logs.append(alog)
             procs[name] = subprocess.Popen(

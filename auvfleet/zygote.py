@@ -37,14 +37,16 @@ import gc
 import importlib
 import json
 import os
+import select
 import shlex
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "main", "set_child_subreaper"]
+__all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "fork_agents", "main", "set_child_subreaper"]
 
 #: what every agent imports before it does anything of its own, zenoh and its shell aside
 PRELOAD = (
@@ -130,6 +132,93 @@ class Adopted:
 
     def __repr__(self) -> str:
         return f"Adopted(pid={self.pid}, returncode={self.returncode})"
+
+
+def _own_orphans(marker: str, known: set[int]) -> list[int]:
+    """Children of this process whose command line names ``marker`` and that ``known`` lacks."""
+    me, found = os.getpid(), []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) in known:
+            continue
+        try:
+            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            if int(stat[1]) == me and marker in (entry / "cmdline").read_bytes().decode(errors="replace"):
+                found.append(int(entry.name))
+        except (OSError, IndexError, ValueError):
+            continue
+    return found
+
+
+def fork_agents(
+    jobs: Sequence[tuple[str, list[str]]],
+    *,
+    fleet: str,
+    preload: Sequence[str],
+    out_dir: Path,
+    env: dict[str, str],
+    timeout: float,
+    started: dict[str, Any],
+    nice: int = 0,
+) -> list[tuple[str, list[str]]]:
+    """The launcher's side: fork these jobs from a zygote; return the jobs it did not start.
+
+    ``jobs`` are (name, ``auvfleet`` arguments) pairs; each child started is put in ``started``
+    under its name as an :class:`~auvfleet.zygote.Adopted` as soon as the zygote says
+    its pid, so an interruption leaves nothing unknown behind. Where this process
+    cannot be a child subreaper (not Linux) nothing is forked and every job is
+    returned; if the zygote fails (its output goes to ``out_dir/zygote.log``) the jobs
+    it did not reach are returned, for the caller to start another way.
+    """
+    if not jobs or not set_child_subreaper(True):
+        return list(jobs)  # nothing written: the caller tells why from the missing zygote.log
+    by_name = dict(jobs)
+    payload = json.dumps([
+        {"name": name, "argv": argv, "log": str(out_dir / f"{name}.stderr"), "nice": nice} for name, argv in jobs
+    ]).encode()
+    cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload)]
+    zygote = None
+    try:
+        with open(out_dir / "zygote.log", "ab") as zlog:
+            zygote = subprocess.Popen(
+                cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=zlog, env=env, start_new_session=True,
+            )
+        assert zygote.stdin is not None and zygote.stdout is not None
+        try:
+            zygote.stdin.write(payload)
+            zygote.stdin.close()
+        except BrokenPipeError:  # it died at once: what it said is in zygote.log
+            pass
+        deadline = time.monotonic() + timeout
+        buf = b""
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([zygote.stdout], [], [], left)[0]:
+                break  # hung: killed below, and what it forked is found
+            chunk = os.read(zygote.stdout.fileno(), 65536)
+            if not chunk:
+                break  # it exited
+            buf += chunk
+            *lines, buf = buf.split(b"\n")
+            for line in lines:
+                said = json.loads(line)
+                started[said["name"]] = Adopted(int(said["pid"]), ["auvfleet", *by_name[said["name"]]])
+    finally:
+        if zygote is not None:
+            if zygote.poll() is None:
+                try:
+                    zygote.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    zygote.kill()
+            zygote.wait()
+            zygote.stdout.close()  # type: ignore[union-attr]
+            # a child forked but not yet announced when the zygote died is ours now: find it
+            known = {p.pid for p in started.values()}
+            for pid in _own_orphans(fleet, known):
+                stray = Adopted(pid)
+                stray.kill()
+                stray.wait(timeout=5)
+        set_child_subreaper(False)
+    return [(name, c) for name, c in jobs if name not in started]
 
 
 def _alive(pid: int) -> bool:

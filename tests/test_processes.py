@@ -224,21 +224,23 @@ def test_ctrl_c_during_the_start_up_handshake_stops_every_agent_cleanly(tmp_path
     assert proc.returncode != 0
 
 
-def test_an_agent_that_dies_at_start_up_stops_the_run_quickly(tmp_path, monkeypatch):
-    """An agent process that cannot even start (here: an unknown strategy flag) is reported at once."""
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_an_agent_that_dies_at_start_up_stops_the_run_quickly(tmp_path, monkeypatch, spawn):
+    """An agent process that cannot even start (here: an unknown flag) is reported at once, forked or not."""
     import auvfleet.launcher as launcher
 
-    real = launcher.agent_command
+    real = launcher.agent_args
 
     def broken(opts, agent_id, **kw):
-        cmd = real(opts, agent_id, **kw)
-        return cmd + ["--no-such-flag"] if agent_id == 2 else cmd
+        args = real(opts, agent_id, **kw)
+        return args + ["--no-such-flag"] if agent_id == 2 else args
 
-    monkeypatch.setattr(launcher, "agent_command", broken)
+    monkeypatch.setattr(launcher, "agent_args", broken)
     said: list[str] = []
     scn = load_scenario(EXAMPLES / "example3.toml")
     t0 = time.monotonic()
-    rec = launch(scn, LaunchOptions(scenario_path=EXAMPLES / "example3.toml", out_dir=tmp_path), say=said.append)
+    rec = launch(scn, LaunchOptions(scenario_path=EXAMPLES / "example3.toml", out_dir=tmp_path, spawn=spawn),
+                 say=said.append)  # fmt: skip
     assert time.monotonic() - t0 < 20  # not the 30 s start-up timeout
     assert rec["complete"] is False
     assert "agent-2 exited with code 2 before the mission started" in rec["aborted"]

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, fork_agents, launch
-from auvfleet.zygote import PRELOAD, TREE_PRELOAD, Adopted, set_child_subreaper
+from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, launch
+from auvfleet.zygote import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
 from protocol.scenario import load_scenario
 from protocol.transport import free_loopback_port
 from world.record import comparable
@@ -26,15 +26,14 @@ from .conftest import EXAMPLES, ROOT, pid_alive
 
 pytestmark = pytest.mark.skipif(not set_child_subreaper(False), reason="needs Linux's PR_SET_CHILD_SUBREAPER")
 
-_CLI = [sys.executable, "-m", "auvfleet.cli"]
 _ENV = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
 
 
 def _fork(jobs, tmp_path, *, fleet="zyg-test", preload=("auvfleet.cli",)):
     started: dict[str, Adopted] = {}
     left = fork_agents(
-        [(name, _CLI + argv) for name, argv in jobs], fleet=fleet, preload=list(preload), out_dir=tmp_path,
-        env=_ENV, timeout=60.0, started=started,
+        list(jobs), fleet=fleet, preload=list(preload), out_dir=tmp_path,
+        env=_ENV, timeout=60.0, started=started, nice=5,
     )
     return started, left
 
@@ -110,7 +109,7 @@ def test_children_the_zygote_forked_but_did_not_announce_in_time_are_killed(tmp_
     # three agents that wait for a router nobody runs, and a launcher that stops listening at once
     port = free_loopback_port()
     jobs = [
-        (f"agent-{i}", _CLI + ["agent", str(EXAMPLES / "example3.toml"), "--id", str(i), "--connect",
+        (f"agent-{i}", ["agent", str(EXAMPLES / "example3.toml"), "--id", str(i), "--connect",
                                f"tcp/127.0.0.1:{port}", "--fleet", "zyg-stray-7", "--world-timeout", "60"])
         for i in (1, 2, 3)
     ]  # fmt: skip
