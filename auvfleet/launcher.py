@@ -288,7 +288,7 @@ def launch(
 
             jobs = fork_agents(
                 jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=opts.out_dir, env=env,
-                timeout=opts.startup_timeout, started=procs, nice=AGENT_NICE,
+                timeout=opts.startup_timeout, started=procs, nice=AGENT_NICE, scenarios=[str(opts.scenario_path)],
             )
             forked = sum(n.startswith("agent-") for n in procs)
             if jobs:

@@ -159,6 +159,7 @@ def fork_agents(
     timeout: float,
     started: dict[str, Any],
     nice: int = 0,
+    scenarios: Sequence[str | Path] = (),
 ) -> list[tuple[str, list[str]]]:
     """The launcher's side: fork these jobs from a zygote; return the jobs it did not start.
 
@@ -175,7 +176,8 @@ def fork_agents(
     payload = json.dumps([
         {"name": name, "argv": argv, "log": str(out_dir / f"{name}.stderr"), "nice": nice} for name, argv in jobs
     ]).encode()
-    cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload)]
+    cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload),
+           *(f"--scenario={path}" for path in scenarios)]
     zygote = None
     try:
         with open(out_dir / "zygote.log", "ab") as zlog:
@@ -322,6 +324,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m auvfleet.zygote", description=__doc__.splitlines()[0])
     ap.add_argument("--fleet", default="", help="the fleet's name (only so that the command line names it)")
     ap.add_argument("--preload", action="append", default=[], help="a module to import before forking (repeatable)")
+    ap.add_argument("--scenario", action="append", default=[], help="a scenario file to parse before forking")
     args = ap.parse_args(argv)
     try:
         jobs = _check_jobs(json.loads(sys.stdin.read() or "null"))
@@ -329,6 +332,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             importlib.import_module(name)
             if "zenoh" in sys.modules:  # never fork after zenoh is loaded (ZENOH_NOTES.md)
                 raise ImportError(f"preloading {name} loaded zenoh: a zygote must not fork with zenoh loaded")
+        if args.scenario:
+            from protocol.scenario import ScenarioError, preload_scenario
+
+            for path in args.scenario:
+                try:
+                    preload_scenario(path)
+                except ScenarioError as exc:  # each child reports it itself, as without a zygote
+                    print(f"zygote: {exc}", file=sys.stderr, flush=True)
     except (ValueError, ImportError) as exc:
         print(f"zygote: {exc}", file=sys.stderr, flush=True)
         return 2

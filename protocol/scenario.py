@@ -320,6 +320,24 @@ def parse_scenario(data: dict[str, Any], *, source: str = "<scenario>") -> Scena
         raise ScenarioError(_format_error(source, exc)) from None
 
 
+#: scenarios parsed ahead (:func:`preload_scenario`), by (path as given, file text)
+_PRELOADED: dict[tuple[str, str], Scenario] = {}
+
+
+def preload_scenario(path: str | Path) -> Scenario:
+    """Parse a scenario file now, so that :func:`load_scenario` of the same text is free.
+
+    The agents' zygote (``auvfleet.zygote``) calls it before forking: 100 agents would
+    otherwise each parse and validate the same 100-agent file (7 ms a process, 13 ms at
+    200 agents). A later :func:`load_scenario` returns the preloaded model only when the
+    file's text is still the same, byte for byte; nothing else ever fills this cache.
+    """
+    p = Path(path)
+    scenario = load_scenario(p)
+    _PRELOADED[(str(p), p.read_text(encoding="utf-8"))] = scenario
+    return scenario
+
+
 def load_scenario(path: str | Path, *, overrides: dict[str, Any] | None = None) -> Scenario:
     """Read and validate a TOML scenario file.
 
@@ -331,6 +349,8 @@ def load_scenario(path: str | Path, *, overrides: dict[str, Any] | None = None) 
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{p}: cannot read scenario: {exc.strerror or exc}") from None
+    if not overrides and (hit := _PRELOADED.get((str(p), text))) is not None:
+        return hit
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -170,3 +170,20 @@ def test_offsets_in_one_pass_equal_offset_per_agent():
     other = scn.model_copy(update={"agents": [AgentSpec(id=7, role="leader"), AgentSpec(id=9, start=(5.0, 1.0))]})
     sx, sy = other.mission.start
     assert other.offsets() == {7: (0.0, 0.0), 9: (5.0 - sx, 1.0 - sy)} == {i: other.offset(i) for i in (7, 9)}
+
+
+def test_a_preloaded_scenario_is_returned_only_for_the_same_text(tmp_path: Path, monkeypatch) -> None:
+    import protocol.scenario as sc
+
+    monkeypatch.setattr(sc, "_PRELOADED", {})
+    path = tmp_path / "s.toml"
+    text = (Path(__file__).resolve().parents[1] / "examples" / "example3.toml").read_text()
+    path.write_text(text)
+    pre = sc.preload_scenario(path)
+    assert load_scenario(path) is pre  # no second parse
+    assert load_scenario(path, overrides={"mission.epsilon": 9.0}) is not pre  # overrides always parse
+    path.write_text(text.replace("epsilon = 10.0", "epsilon = 9.0"))
+    changed = load_scenario(path)
+    assert changed is not pre and changed.mission.epsilon == 9.0 != pre.mission.epsilon
+    path.write_text(text)
+    assert load_scenario(path) is pre  # the same bytes again
