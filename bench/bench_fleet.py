@@ -235,8 +235,9 @@ class RssSampler(threading.Thread):
         self.pids = self._read_pids()
         seen = self._stamp()
         while not self.stop.is_set():
+            fresh = False
             if (stamp := self._stamp()) != seen:  # the launcher rewrites it: the world first, then everyone
-                seen, self.pids = stamp, self._read_pids()
+                seen, self.pids, fresh = stamp, self._read_pids(), True
             sizes = {name: kb for name, pid in self.pids.items() if (kb := _vmrss_kb(pid)) is not None}
             for name, kb in sizes.items():
                 self.each_peak_kb[name] = max(kb, self.each_peak_kb.get(name, 0))
@@ -244,7 +245,7 @@ class RssSampler(threading.Thread):
                 self.peak_kb, self.peak_procs = sum(sizes.values()), len(sizes)
             if self.host is not None:
                 self.host_peak_kb = max(self.host_peak_kb, _vmrss_kb(self.host) or 0)
-            if self.samples % self.pss_every == 0:
+            if fresh or self.samples % self.pss_every == 0:  # and at once when the pids change (short runs)
                 pss = sum(kb for pid in self.pids.values() if (kb := _pss_kb(pid)) is not None)
                 self.pss_peak_kb = max(self.pss_peak_kb, pss)
             self.samples += 1
