@@ -74,6 +74,8 @@ def resolve_spawn(spawn: str, agents: int, *, cores: int | None = None) -> str:
     """
     if spawn != "auto":
         return spawn
+    if not sys.platform.startswith("linux"):  # no child subreaper to adopt the zygote's children
+        return "exec"
     return "fork" if agents > (cores or os.cpu_count() or 1) else "exec"
 
 

@@ -173,6 +173,14 @@ def test_auto_forks_only_when_the_agents_outnumber_the_cores():
     assert resolve_spawn("fork", 1, cores=2) == "fork" and resolve_spawn("exec", 100, cores=2) == "exec"
 
 
+def test_auto_does_not_fork_where_nothing_can_adopt_the_children(monkeypatch):
+    from auvfleet.launcher import resolve_spawn
+
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert resolve_spawn("auto", 100, cores=2) == "exec"
+    assert resolve_spawn("fork", 100, cores=2) == "fork"  # asked for: tried, and handed back with a note
+
+
 def test_unknown_spawn_mode_is_refused(tmp_path):
     scn = load_scenario(EXAMPLES / "example1.toml")
     with pytest.raises(LaunchError, match="spawn 'vfork'"):
