@@ -8,8 +8,9 @@ agents (the topology of a docker-compose fleet). The launcher starts the world w
 :mod:`subprocess` and the agents by forking them from one interpreter that has
 imported what they need (:mod:`auvfleet.zygote`) when they outnumber the cores, or
 each in a fresh interpreter (``spawn``: "auto", "fork" or "exec"; the launcher itself
-never forks, since zenoh is loaded in it), shows progress, and on Ctrl-C or the world's death stops everything, leaves
-no process behind and still writes a valid (partial) record.
+never forks, since zenoh is loaded in it). It shows progress, and on Ctrl-C or the
+world's death stops everything, leaves no process behind and still writes a valid
+(partial) record.
 """
 
 from __future__ import annotations
