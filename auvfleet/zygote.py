@@ -202,8 +202,13 @@ def fork_agents(
             buf += chunk
             *lines, buf = buf.split(b"\n")
             for line in lines:
-                said = json.loads(line)
-                started[said["name"]] = Adopted(int(said["pid"]), ["auvfleet", *by_name[said["name"]]])
+                try:
+                    said = json.loads(line)
+                    name, pid = said["name"], int(said["pid"])
+                    argv = by_name[name]
+                except (ValueError, TypeError, KeyError):  # not the protocol: no child is known by it
+                    continue  # (one forked under it is found as a stray below)
+                started[name] = Adopted(pid, ["auvfleet", *argv])
     finally:
         if zygote is not None:
             if zygote.poll() is None:
