@@ -14,18 +14,24 @@ Each child is a process of its own, as with a fresh interpreter: its own pid and
 session (``setsid``), its own stdin (``/dev/null``), stdout and stderr (its
 ``agent-N.stderr`` file), its own lower CPU priority (as :func:`auvfleet.launcher.
 yield_to_world` gives), and a process title (``/proc/PID/cmdline``, what ``ps``
-shows) that is the command line it stands for, fleet name included. It runs the CLI
-with the job's arguments and exits with the CLI's exit code.
+shows) that is the command line it stands for, fleet name included. It waits for a
+starting gun (a pipe that reads end-of-file once every child is forked, so that
+forking does not compete with children already at work), then runs the CLI with the
+job's arguments and exits with the CLI's exit code. The zygote also parses the
+fleet's scenario file once (``--scenario``, :func:`protocol.scenario.preload_scenario`),
+so that no child parses it again while its text is unchanged.
 
 The launcher marks itself a child subreaper (``PR_SET_CHILD_SUBREAPER``) before it
-starts the zygote, and the zygote exits as soon as every child is forked: the
-children are then re-parented to the launcher, which waits for them, reads their
-exit codes and signals them as if it had started them (:class:`Adopted`).
+starts the zygote (:func:`fork_agents`, the launcher's side), and the zygote exits as
+soon as every child is forked: the children are then re-parented to the launcher,
+which waits for them, reads their exit codes and CPU time and signals them as if it
+had started them (:class:`Adopted`). A child forked but never announced (the zygote
+killed or too slow) is found by its parent and command line and killed.
 
-The protocol is two lines of JSON: the launcher writes the job list to the zygote's
-stdin and closes it; the zygote prints ``{"name": ..., "pid": ...}`` for each child
-it forked, then exits 0 (2 if a job is malformed or a preload fails, before forking).
-No I/O beyond that: this module is only process plumbing.
+The protocol is JSON over pipes: the launcher writes the job list to the zygote's
+stdin and closes it; the zygote prints a line ``{"name": ..., "pid": ...}`` for each
+child it forked, then exits 0 (2 if a job is malformed or a preload fails, before
+forking). This module is only process plumbing.
 """
 
 from __future__ import annotations
