@@ -347,6 +347,7 @@ def _zenoh_child(
         # CPU over each forked agent's life (the launcher reaps them: wait4), start-up included
         "agents_cpu_s": sum(p["cpu_s"] for name, p in record.get("processes", {}).items()
                             if name != "world" and "cpu_s" in p) or None,
+        "agent_cpu": agent_cpu_split(run_dir),  # the agents' own split, from their logs
     }
     if not complete:
         fig["world_log_tail"] = _tail(run_dir / "world.log")
@@ -560,7 +561,7 @@ def _print_work(
     print("\nwork per stop (the same over Zenoh and in process): steps are world -> agent -> ack round trips")
     print(f"  {'dissem.':>9s} {'agents':>6s} {'links/agent':>11s} {'steps/agent':>11s} {'batches':>7s} "
           f"{'frames rx/agent':>15s} {'KB rx/agent':>11s} {'zenoh us/step':>13s} {'floor us/step':>13s} "
-          f"{'inproc us/step':>14s}")  # fmt: skip
+          f"{'inproc us/step':>14s} {'agent CPU us/step: core':>23s} {'outside':>7s}")  # fmt: skip
     for n, d in keys:
         fig = inproc.get((n, d)) or zenoh.get((n, d)) or {}
         rounds = fig.get("rounds")
@@ -571,7 +572,9 @@ def _print_work(
             f"  {d:>9s} {n:6d} {mean_degree(n):11.2f} {fig['steps'] / rounds / n:11.2f} {fig['batches'] / rounds:7.1f} "
             f"{fig['frames_rx'] / rounds / n:15.2f} {_f(fig.get('bytes_rx', 0) / rounds / n / 1e3, '.2f', 11)} "
             f"{_f(_us_per_step(z), '.0f', 13)} {_f(((z or {}).get('floor') or {}).get('us_per_step'), '.0f', 13)} "
-            f"{_f(_us_per_step(ip), '.0f', 14)}"
+            f"{_f(_us_per_step(ip), '.0f', 14)} "
+            f"{_f(((z or {}).get('agent_cpu') or {}).get('core_us_per_step'), '.0f', 23)} "
+            f"{_f(((z or {}).get('agent_cpu') or {}).get('outside_us_per_step'), '.0f', 7)}"
         )
     # the growth of the per-stop cost splits exactly into steps per agent x cost per step
     print("  growth split, (c_b / c_a) / (b / a) = (steps per agent b / a) x (cost per step b / a):")
@@ -587,6 +590,33 @@ def _print_work(
             if parts:
                 print(f"    {label + ' ' + d:24s} " + "   ".join(parts))
     _print_floor_split(zenoh, sizes=sizes)
+
+
+_CPU_LINE = re.compile(
+    r"cpu: ([\d.]+) s to the first step; ([\d.]+) s from it over (\d+) steps.*?([\d.]+) s of it in the core"
+)
+
+
+def agent_cpu_split(run_dir: Path) -> dict[str, Any] | None:
+    """The agents' own CPU split, summed over their ``agent-N.log`` last words (agents.shell).
+
+    ``core_us_per_step`` is the main thread inside the core's steps, ``outside_us_per_step``
+    everything else the process spent after its first step (the Zenoh session and its
+    callback thread, the inbox, publishing the ack), per step; None without any such line.
+    """
+    start = mission = core = 0.0
+    steps = agents = 0
+    for log in sorted(run_dir.glob("agent-*.log")):
+        hits = _CPU_LINE.findall(log.read_text(encoding="utf-8", errors="replace"))
+        if hits:
+            a, b, n, c = hits[-1]
+            start, mission, steps, core, agents = start + float(a), mission + float(b), steps + int(n), core + float(c), agents + 1
+    if not agents or not steps:
+        return None
+    return {
+        "agents": agents, "start_cpu_s": start, "mission_cpu_s": mission, "steps": steps,
+        "core_us_per_step": core / steps * 1e6, "outside_us_per_step": (mission - core) / steps * 1e6,
+    }
 
 
 def above_floor_ms(fig: Mapping[str, Any]) -> float | None:

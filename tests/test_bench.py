@@ -116,3 +116,23 @@ def test_repeated_runs_report_the_median_run_and_growth_within_each_repeat():
     assert median_run([{"stop_ms": 3.0}])["stop_ms_runs"] == [3.0]
     # repeat i against repeat i; a repeat without a cost is left out
     assert growth_ranges([10.0, 20.0, None], [45.0, 80.0, 50.0], 25, 100) == pytest.approx([1.125, 1.0])
+
+
+def test_the_agents_cpu_split_is_summed_from_their_last_words(tmp_path):
+    from bench.bench_fleet import agent_cpu_split
+
+    assert agent_cpu_split(tmp_path) is None  # no logs
+    (tmp_path / "agent-1.log").write_text(
+        "2026-12-13 agent-1 INFO ready\n"
+        "2026-12-13 agent-1 INFO cpu: 0.050 s to the first step; 0.030 s from it over 40 steps, 750 us a step, "
+        "0.020 s of it in the core\n"
+    )
+    (tmp_path / "agent-2.log").write_text(
+        "x INFO cpu: 0.070 s to the first step; 0.010 s from it over 10 steps, 1000 us a step, 0.004 s of it in the core\n"
+    )
+    (tmp_path / "agent-3.log").write_text("x INFO it died before its last words\n")
+    split = agent_cpu_split(tmp_path)
+    assert split["agents"] == 2 and split["steps"] == 50
+    assert split["core_us_per_step"] == pytest.approx(0.024 / 50 * 1e6)
+    assert split["outside_us_per_step"] == pytest.approx((0.040 - 0.024) / 50 * 1e6)
+    assert split["start_cpu_s"] == pytest.approx(0.12)
