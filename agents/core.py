@@ -379,10 +379,8 @@ class AgentCore:
         entries = frame.entries
         fresh = entries.not_in(self.relayed, self._outbox_keys, skip_origin=self.cfg.agent_id, receipt=self._acked)
         if fresh:
-            keys = fresh.key_list()
-            self.relayed.update(keys)
-            self._outbox_keys.update(keys)
-            self._report_outbox = self._report_outbox + fresh
+            self.relayed.update(fresh.key_list())
+            self._enqueue(fresh)
         if self._awaiting:
             self._awaiting.difference_update(entries.origin[entries.round == self.k].tolist())
         return []
@@ -413,8 +411,12 @@ class AgentCore:
         """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
         new = entries.not_in(self._outbox_keys)
         if new:
-            self._outbox_keys.update(new.key_list())
-            self._report_outbox = self._report_outbox + new
+            self._enqueue(new)
+
+    def _enqueue(self, new: Reports) -> None:
+        """Append reports known not to be queued yet (their keys kept for the next look-up)."""
+        self._outbox_keys.update(new.key_list())
+        self._report_outbox = self._report_outbox + new
 
     def _send_reports(self, entries: Reports, carried: list[bytes] | None = None) -> list:
         if not entries and not carried:

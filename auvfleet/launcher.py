@@ -287,16 +287,18 @@ def launch(
                 opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
             )))
         if resolve_spawn(opts.spawn, len(jobs)) == "fork":
-            from auvfleet.zygote import fork_agents
+            from auvfleet.zygote import fork_agents, set_child_subreaper
 
+            can_adopt = set_child_subreaper(False)  # (asks whether this process may be a subreaper)
             jobs = fork_agents(
                 jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=opts.out_dir, env=env,
                 timeout=opts.startup_timeout, started=procs, nice=AGENT_NICE, scenarios=[str(opts.scenario_path)],
+                dissemination=opts.dissemination,
             )
             forked = sum(n.startswith("agent-") for n in procs)
             if jobs:
                 why = (f"the zygote stopped after {forked} (see {opts.out_dir / 'zygote.log'})"
-                       if (opts.out_dir / "zygote.log").exists() else "this system cannot adopt forked processes")
+                       if can_adopt else "this system cannot adopt forked processes")
                 say(f"note: {len(jobs)} agents start an interpreter each: {why}")
             spawned["mode"] = "fork" if not jobs else ("fork+exec" if forked else "exec")
         for name, args in jobs:

@@ -19,7 +19,9 @@ starting gun (a pipe that reads end-of-file once every child is forked, so that
 forking does not compete with children already at work), then runs the CLI with the
 job's arguments and exits with the CLI's exit code. The zygote also parses the
 fleet's scenario file once (``--scenario``, :func:`protocol.scenario.preload_scenario`),
-so that no child parses it again while its text is unchanged.
+so that no child parses it again while its text is unchanged, and works out the
+formation's tree and hop depths for it once (kept with that scenario by
+:mod:`agents.config`).
 
 The launcher marks itself a child subreaper (``PR_SET_CHILD_SUBREAPER``) before it
 starts the zygote (:func:`fork_agents`, the launcher's side), and the zygote exits as
@@ -52,7 +54,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "fork_agents", "main", "set_child_subreaper"]
+__all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "cmdline", "fork_agents", "main", "pid_alive", "set_child_subreaper"]
 
 #: what every agent imports before it does anything of its own, zenoh and its shell aside
 PRELOAD = (
@@ -104,7 +106,7 @@ class Adopted:
                 pid, status, usage = os.wait4(self.pid, os.WNOHANG)
             except ChildProcessError:
                 # not ours to wait for (somebody else reaped it): gone, code unknown
-                if not _alive(self.pid):
+                if not pid_alive(self.pid):
                     self.returncode = -255
                 return self.returncode
             if pid == self.pid:
@@ -140,19 +142,36 @@ class Adopted:
         return f"Adopted(pid={self.pid}, returncode={self.returncode})"
 
 
+def _stat(pid: int) -> list[str]:
+    """The fields of ``/proc/PID/stat`` after the command name (state first); [] if gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return []
+
+
+def cmdline(pid: int) -> str:
+    """A process's command line, arguments joined by spaces ("" if it is gone)."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def pid_alive(pid: int) -> bool:
+    """Is ``pid`` a running process (not gone, not a zombie)?"""
+    stat = _stat(pid)
+    return bool(stat) and stat[0] != "Z"
+
+
 def _own_orphans(marker: str, known: set[int]) -> list[int]:
     """Children of this process whose command line names ``marker`` and that ``known`` lacks."""
-    me, found = os.getpid(), []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) in known:
-            continue
-        try:
-            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            if int(stat[1]) == me and marker in (entry / "cmdline").read_bytes().decode(errors="replace"):
-                found.append(int(entry.name))
-        except (OSError, IndexError, ValueError):
-            continue
-    return found
+    me = str(os.getpid())
+    return [
+        int(e.name) for e in Path("/proc").iterdir()
+        if e.name.isdigit() and int(e.name) not in known and _stat(int(e.name))[1:2] == [me]
+        and marker in cmdline(int(e.name))
+    ]
 
 
 def fork_agents(
@@ -166,6 +185,7 @@ def fork_agents(
     started: dict[str, Any],
     nice: int = 0,
     scenarios: Sequence[str | Path] = (),
+    dissemination: str | None = None,
 ) -> list[tuple[str, list[str]]]:
     """The launcher's side: fork these jobs from a zygote; return the jobs it did not start.
 
@@ -177,13 +197,14 @@ def fork_agents(
     it did not reach are returned, for the caller to start another way.
     """
     if not jobs or not set_child_subreaper(True):
-        return list(jobs)  # nothing written: the caller tells why from the missing zygote.log
+        return list(jobs)
     by_name = dict(jobs)
     payload = json.dumps([
         {"name": name, "argv": argv, "log": str(out_dir / f"{name}.stderr"), "nice": nice} for name, argv in jobs
     ]).encode()
     cmd = [sys.executable, "-m", "auvfleet.zygote", "--fleet", fleet, *(f"--preload={m}" for m in preload),
-           *(f"--scenario={path}" for path in scenarios)]
+           *(f"--scenario={path}" for path in scenarios),
+           *([f"--dissemination={dissemination}"] if dissemination else [])]
     zygote = None
     try:
         with open(out_dir / "zygote.log", "ab") as zlog:
@@ -232,16 +253,6 @@ def fork_agents(
                 stray.wait(timeout=5)
         set_child_subreaper(False)
     return [(name, c) for name, c in jobs if name not in started]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _check_jobs(jobs: Any) -> list[dict[str, Any]]:
@@ -336,6 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--fleet", default="", help="the fleet's name (only so that the command line names it)")
     ap.add_argument("--preload", action="append", default=[], help="a module to import before forking (repeatable)")
     ap.add_argument("--scenario", action="append", default=[], help="a scenario file to parse before forking")
+    ap.add_argument("--dissemination", help="the fleet's dissemination, if not the scenario's")
     args = ap.parse_args(argv)
     try:
         jobs = _check_jobs(json.loads(sys.stdin.read() or "null"))
@@ -344,12 +356,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             if "zenoh" in sys.modules:  # never fork after zenoh is loaded (ZENOH_NOTES.md)
                 raise ImportError(f"preloading {name} loaded zenoh: a zygote must not fork with zenoh loaded")
         if args.scenario:
+            from agents.config import AgentConfig
             from protocol.scenario import ScenarioError, preload_scenario
 
             for path in args.scenario:
                 try:
-                    preload_scenario(path)
-                except ScenarioError as exc:  # each child reports it itself, as without a zygote
+                    scenario = preload_scenario(path)
+                    # the formation's tree and hop depths, the same for every agent, computed once
+                    # here (5-15 ms a child at 100-200 agents) and kept with the preloaded scenario
+                    AgentConfig.from_scenario(scenario, scenario.leader_id, dissemination=args.dissemination)
+                except (ScenarioError, ValueError) as exc:  # each child reports it itself, as without a zygote
                     print(f"zygote: {exc}", file=sys.stderr, flush=True)
     except (ValueError, ImportError) as exc:
         print(f"zygote: {exc}", file=sys.stderr, flush=True)

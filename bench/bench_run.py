@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from auvfleet.engine import run_inproc
+from auvfleet.zygote import cmdline, pid_alive
 from bench import bench_transport
 from protocol.scenario import load_scenario
 
@@ -82,21 +83,6 @@ def count_stops(record: dict[str, Any]) -> int:
     return sum(len(a.get("stops", [])) for a in record["agents"].values())
 
 
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-    except OSError:
-        return ""
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"
-
-
 def leftover_processes(pids: Iterable[int], *, marker: str) -> list[int]:
     """Processes of a finished run that are still alive (should be none).
 
@@ -104,11 +90,11 @@ def leftover_processes(pids: Iterable[int], *, marker: str) -> list[int]:
     run's ``marker`` (the fleet name: a reused pid does not count); any other
     process whose command line names the marker counts too (a grandchild).
     """
-    left = {pid for pid in pids if _alive(pid) and marker in _cmdline(pid)}
+    left = {pid for pid in pids if pid_alive(pid) and marker in cmdline(pid)}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and int(entry.name) != os.getpid():
             pid = int(entry.name)
-            if marker in _cmdline(pid) and _alive(pid):
+            if marker in cmdline(pid) and pid_alive(pid):
                 left.add(pid)
     return sorted(left)
 

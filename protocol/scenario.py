@@ -260,22 +260,15 @@ class Scenario(_Model):
 
     def offsets(self) -> dict[int, tuple[float, float]]:
         """c_Lj of every agent, in the agents' order: one pass, where offset() per agent is O(M) each."""
-        leader, ls = self.leader_id, self.mission.start
-        out: dict[int, tuple[float, float]] = {}
-        for a in self.agents:
-            if a.id == leader:
-                out[a.id] = (0.0, 0.0)
-            elif a.offset is not None:
-                out[a.id] = a.offset
-            else:
-                assert a.start is not None
-                out[a.id] = (a.start[0] - ls[0], a.start[1] - ls[1])
-        return out
+        leader = self.leader_id
+        return {a.id: self._offset_of(a, leader) for a in self.agents}
 
     def offset(self, agent_id: int) -> tuple[float, float]:
         """c_Lj: agent j's place relative to the leader (zero for the leader)."""
-        a = self.agent(agent_id)
-        if a.id == self.leader_id:
+        return self._offset_of(self.agent(agent_id), self.leader_id)
+
+    def _offset_of(self, a: AgentSpec, leader: int) -> tuple[float, float]:
+        if a.id == leader:
             return (0.0, 0.0)
         if a.offset is not None:
             return a.offset

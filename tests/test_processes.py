@@ -164,24 +164,34 @@ def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
     _all_gone(rec)
 
 
-def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--out", str(out),
-           "--speed", "5", "--no-plots"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+def _ctrl_c_run(args: list[str], *, ready, what: str, timeout: float, settle: float) -> subprocess.Popen:
+    """``auvfleet run ARGS`` as a subprocess, Ctrl-C'd ``settle`` s after ``ready()`` holds; it is waited for."""
+    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "run", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
     try:
-        deadline = time.monotonic() + 30
-        log = out / "world.log"
-        while not (log.exists() and "mission starts" in log.read_text()):
-            assert time.monotonic() < deadline, "mission did not start"
+        deadline = time.monotonic() + timeout
+        while not ready():
+            assert time.monotonic() < deadline, what
             time.sleep(0.05)
-        time.sleep(2.0)  # the mission is running (5x: 100 s of virtual time would take 20 s)
+        time.sleep(settle)
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    return proc
+
+
+def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
+    out = tmp_path / "run"
+    log = out / "world.log"
+    # Ctrl-C 2 s into the mission (5x: 100 s of virtual time would take 20 s)
+    proc = _ctrl_c_run(
+        [str(EXAMPLES / "example3.toml"), "--out", str(out), "--speed", "5", "--no-plots"],
+        ready=lambda: log.exists() and "mission starts" in log.read_text(), what="mission did not start",
+        timeout=30, settle=2.0,
+    )
     info = json.loads((out / "run.json").read_text())
     rec = json.loads((out / "summary.json").read_text())
     assert rec["complete"] is False
@@ -197,22 +207,13 @@ def test_ctrl_c_during_the_start_up_handshake_stops_every_agent_cleanly(tmp_path
     """Ctrl-C while the world waits for an agent (here one left external, never started): the
     launched agents are shut down before their first fix, and each exits cleanly, no traceback."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--out", str(out),
-           "--external-agent", "5", "--no-plots", "--spawn", "fork"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 60
-        ready = [out / f"agent-{i}.log" for i in (1, 2, 3, 4)]
-        while not all(f.exists() and "ready:" in f.read_text() for f in ready):
-            assert time.monotonic() < deadline, "the launched agents did not come up"
-            time.sleep(0.05)
-        time.sleep(0.3)  # their tokens reach the world, which still waits for agent 5
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    logs = [out / f"agent-{i}.log" for i in (1, 2, 3, 4)]
+    # Ctrl-C once their tokens reach the world, which still waits for agent 5
+    proc = _ctrl_c_run(
+        [str(EXAMPLES / "example3.toml"), "--out", str(out), "--external-agent", "5", "--no-plots", "--spawn", "fork"],
+        ready=lambda: all(f.exists() and "ready:" in f.read_text() for f in logs),
+        what="the launched agents did not come up", timeout=60, settle=0.3,
+    )
     rec = json.loads((out / "summary.json").read_text())
     assert rec["complete"] is False and "interrupt" in (rec["aborted"] or "")
     agents = {n: p for n, p in rec["processes"].items() if n != "world"}

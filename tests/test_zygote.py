@@ -18,6 +18,7 @@ import pytest
 
 from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, launch
 from auvfleet.zygote import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
+from bench.bench_run import leftover_processes
 from protocol.scenario import load_scenario
 from protocol.transport import free_loopback_port
 from world.record import comparable
@@ -91,20 +92,6 @@ def test_adopted_child_is_its_own_session_niced_titled_and_killable(tmp_path):
         _cleanup(started)
 
 
-def _marked(marker: bytes) -> list[int]:
-    """Live processes whose command line names ``marker``."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit() and int(entry.name) != os.getpid():
-            try:
-                cmdline = (entry / "cmdline").read_bytes()
-            except OSError:
-                continue
-            if marker in cmdline and pid_alive(int(entry.name)):
-                found.append(int(entry.name))
-    return found
-
-
 def test_children_the_zygote_forked_but_did_not_announce_in_time_are_killed(tmp_path):
     # three agents that wait for a router nobody runs, and a launcher that stops listening at once
     port = free_loopback_port()
@@ -122,7 +109,7 @@ def test_children_the_zygote_forked_but_did_not_announce_in_time_are_killed(tmp_
         # ... and no forked child that was not adopted is left running: found and killed
         adopted = {p.pid for p in started.values()}
         deadline = time.monotonic() + 10
-        while (strays := [pid for pid in _marked(b"zyg-stray-7") if pid not in adopted]) and time.monotonic() < deadline:
+        while (strays := [pid for pid in leftover_processes((), marker="zyg-stray-7") if pid not in adopted]) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not strays
     finally:
