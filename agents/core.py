@@ -245,6 +245,11 @@ class AgentCore:
         self.rejected += 1
         self.log.append(f"rejected: {why}")
 
+    def reject(self, why: str, *, count: int = 1) -> None:
+        """Count inputs the shell refused before they reached the core (too large, inbox full)."""
+        self.rejected += count
+        self.log.append(f"rejected: {why}")
+
     # ------------------------------------------------------------------ handlers
     def _on_start(self, ev: Start) -> list:
         self.k = 0

@@ -19,6 +19,7 @@ from typing import Sequence
 
 from protocol import keys
 from protocol.codec import DecodeError, decode_step
+from protocol.limits import message_max_bytes
 from protocol.scenario import Scenario
 from protocol.transport import Bus, InboxItem, make_config
 
@@ -111,7 +112,8 @@ def run_agent(
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
-        bus.subscribe(step_key, "step")
+        # a step larger than any the world sends in this fleet is refused unread
+        bus.subscribe(step_key, "step", max_bytes=message_max_bytes(len(scenario.agents)))
         bus.watch_liveliness(keys.world_token(fleet), "world")
         bus.declare_token(keys.agent_token(fleet, agent_id))
         log.info("ready: listening on %s", step_key)
@@ -150,6 +152,12 @@ def _loop(
             continue
         if item.tag != "step":
             continue
+        if bus.inbox.overflow:
+            for key, n in bus.inbox.take_overflow().items():
+                core.reject(f"{key}: {n} inputs dropped, the inbox was full", count=n)
+        if item.refused is not None:
+            core.reject(f"step: {item.refused}")
+            continue
         if log.isEnabledFor(logging.DEBUG):
             log.debug("in  %s", _describe_step(item.payload))
         cpu.before_step()
@@ -160,7 +168,7 @@ def _loop(
         core.log.clear()
         if ack is None:
             continue
-        bus.publish(ack_key, ack)
+        bus.publish(ack_key, ack, block=False)  # lost or dropped: the world re-sends the step
         if log.isEnabledFor(logging.DEBUG):
             from protocol.codec import decode_ack
 

@@ -243,6 +243,7 @@ def launch(
 ) -> dict[str, Any]:
     """Run the scenario as separate processes over Zenoh; return the record (also on disk)."""
     from protocol.codec import DecodeError, decode_progress
+    from protocol.limits import PROGRESS_MAX_BYTES
     from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
 
     from world.shell import default_startup_timeout
@@ -340,7 +341,9 @@ def launch(
                 else:
                     hub = stack.enter_context(open_router([endpoint]))
                 if hub is not None:
-                    sub = hub.declare_subscriber(keys.progress_key(fleet), inbox.data_callback("progress"))
+                    # (larger payloads are forged: the world counts them; here they are not even copied)
+                    sub = hub.declare_subscriber(keys.progress_key(fleet),
+                                                 inbox.data_callback("progress", max_bytes=PROGRESS_MAX_BYTES))
                 if opts.router != "world":
                     start_all()  # after subscribing: no progress message is missed
                 kill_at: dict[str, float] = {}
@@ -365,7 +368,7 @@ def launch(
                             except subprocess.TimeoutExpired:
                                 pass
                             break
-                    if item is not None:
+                    if item is not None and item.refused is None:
                         try:
                             progress = decode_progress(item.payload).model_dump()
                         except DecodeError:

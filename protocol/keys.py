@@ -31,6 +31,8 @@ __all__ = [
     "world_token",
     "progress_key",
     "agent_id_from_key",
+    "fleet_prefix",
+    "classify",
 ]
 
 _FLEET_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
@@ -85,3 +87,30 @@ def agent_id_from_key(key: str) -> int:
                 return int(text)
             break
     raise KeyError_(f"no agent id in key {key!r}")
+
+
+def fleet_prefix(fleet: str) -> str:
+    """``auv/<fleet>/``: every key of one fleet starts with it."""
+    return f"auv/{fleet}/"
+
+
+_ROLES = {("agent", "step"): "step", ("agent", "ack"): "ack"}
+
+
+def classify(key: str, fleet: str) -> str:
+    """Which key of the scheme `key` is: "step", "ack", "progress", "token", or "other".
+
+    "step" and "ack" need a numeric agent id (``agent/<digits>/step``); anything
+    else under the fleet's prefix, or outside it, is "other".
+    """
+    prefix = fleet_prefix(fleet)
+    if not key.startswith(prefix):
+        return "other"
+    parts = key[len(prefix):].split("/")
+    if len(parts) == 3 and parts[1].isdigit():
+        return _ROLES.get((parts[0], parts[2]), "other")
+    if parts == ["world", "progress"]:
+        return "progress"
+    if parts[0] == "alive":
+        return "token"
+    return "other"

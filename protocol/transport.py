@@ -30,7 +30,7 @@ import socket
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import FrameType, TracebackType
 from typing import Any, Literal
 
@@ -43,6 +43,8 @@ ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app)
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
+
+from .limits import INBOX_MAX_ITEMS, TRANSPORT_MAX_MESSAGE  # noqa: E402
 
 __all__ = [
     "Bus",
@@ -72,6 +74,16 @@ DEFAULT_CONNECT_TIMEOUT_MS = 10_000
 # Retry quickly at first so that a client started with (or just before) its router, such
 # as an agent of a world that is its fleet's router, is up within about 50-250 ms of it.
 _CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 250, "period_increase_factor": 1.5}
+
+# Every put or delete a session receives from a link is forwarded with congestion
+# control DROP, whatever its sender asked. A sender's BLOCK is otherwise honoured by the
+# router that forwards it: measured on example 3, one outside client putting 20,000
+# 1 KB messages with BLOCK on agent/2/step (faster than agent 2 reads them) blocked the
+# world's router in that forwarding for 5 s (wait_before_close); the agents' 1 s leases
+# expired and all five exited. With this overwrite the same flood is dropped at agent
+# 2's queue and the mission completes (tests/test_hostile_input.py). Nothing of
+# auvfleet's needs BLOCK to cross a router: every step is re-sent until acknowledged.
+_INGRESS_DROP = [{"messages": ["put", "delete"], "flows": ["ingress"], "overwrite": {"congestion_control": "drop"}}]
 
 _HOSTNAME = re.compile(
     r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
@@ -216,6 +228,8 @@ def make_config(
         "listen/endpoints": listen_list,
         "scouting/multicast/enabled": False,
         "scouting/gossip/enabled": False,
+        "transport/link/rx/max_message_size": TRANSPORT_MAX_MESSAGE,
+        "qos/network": _INGRESS_DROP,
     }
     if mode == "client":
         entries["connect/timeout_ms"] = connect_timeout_ms
@@ -266,15 +280,22 @@ class InboxItem:
     key : str
         The sample's key, e.g. ``fleet/agent/3/report`` or a liveliness token.
     payload : bytes
-        The sample's payload (empty for liveliness and deletes).
+        The sample's payload (empty for liveliness and deletes, and when refused).
     kind : {"put", "delete"}
         For liveliness, "put" is a token appearing and "delete" one vanishing.
+    refused : str or None
+        Why the input was refused before it was even copied (e.g. larger than its
+        subscription's limit); its payload is then empty. The shell counts it.
+    size : int
+        The payload's length in bytes as it arrived (also when refused).
     """
 
     tag: str
     key: str
     payload: bytes
     kind: SampleKindName = "put"
+    refused: str | None = None
+    size: int = field(default=0, compare=False)
 
 
 def _kind_name(kind: zenoh.SampleKind) -> SampleKindName:
@@ -282,7 +303,7 @@ def _kind_name(kind: zenoh.SampleKind) -> SampleKindName:
 
 
 class Inbox:
-    """An unbounded, thread-safe FIFO that zenoh callbacks and the shell push into.
+    """A bounded, thread-safe FIFO that zenoh callbacks and the shell push into.
 
     Callbacks run on zenoh's Python threads; they only convert the sample and
     append it here (no zenoh calls, no blocking). The shell's main thread
@@ -290,14 +311,38 @@ class Inbox:
     :class:`queue.SimpleQueue`, whose ``put`` is reentrant, so
     :meth:`put_nowait` is safe inside a signal handler too (a
     :class:`queue.Queue` could deadlock there).
+
+    A callback's input is dropped, and counted in :attr:`overflow` by key, when
+    ``max_items`` inputs are already waiting: a flood cannot grow the process's
+    memory without bound. What the shell itself puts (signals) is never dropped.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, max_items: int = INBOX_MAX_ITEMS) -> None:
         self._queue: queue.SimpleQueue[InboxItem] = queue.SimpleQueue()
+        self.max_items = max_items
+        #: key -> inputs dropped because the inbox was full (read by the shell)
+        self.overflow: dict[str, int] = {}
+        self._overflow_lock = threading.Lock()
 
     def put_nowait(self, item: InboxItem) -> None:
         """Append `item`; never blocks. Safe from callbacks and signal handlers."""
         self._queue.put_nowait(item)
+
+    def _offer(self, item: InboxItem) -> None:
+        """Append a callback's input unless the inbox is full (then count it dropped)."""
+        if self._queue.qsize() >= self.max_items:
+            with self._overflow_lock:
+                self.overflow[item.key] = self.overflow.get(item.key, 0) + 1
+            return
+        self._queue.put_nowait(item)
+
+    def take_overflow(self) -> dict[str, int]:
+        """The inputs dropped since the last call, by key (and reset the count)."""
+        if not self.overflow:
+            return {}
+        with self._overflow_lock:
+            taken, self.overflow = self.overflow, {}
+        return taken
 
     def get(self, timeout: float | None) -> InboxItem | None:
         """Return the oldest item, waiting up to `timeout` seconds (None: forever).
@@ -318,13 +363,21 @@ class Inbox:
             except queue.Empty:
                 return items
 
-    def data_callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
-        """Return a callback for ``session.declare_subscriber(key, callback)``."""
+    def data_callback(self, tag: str, *, max_bytes: int | None = None) -> Callable[[zenoh.Sample], None]:
+        """Return a callback for ``session.declare_subscriber(key, callback)``.
+
+        With ``max_bytes``, a payload longer than that is not copied: the item says
+        ``refused`` (with its size) and has an empty payload.
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:
-            self._queue.put_nowait(
-                InboxItem(tag, str(sample.key_expr), sample.payload.to_bytes(), _kind_name(sample.kind))
-            )
+            payload = sample.payload
+            size = len(payload)
+            if max_bytes is not None and size > max_bytes:
+                self._offer(InboxItem(tag, str(sample.key_expr), b"", _kind_name(sample.kind),
+                                      refused=f"too large ({size} bytes > {max_bytes})", size=size))
+                return
+            self._offer(InboxItem(tag, str(sample.key_expr), payload.to_bytes(), _kind_name(sample.kind), size=size))
 
         return on_sample
 
@@ -336,7 +389,7 @@ class Inbox:
         """
 
         def on_token(sample: zenoh.Sample) -> None:
-            self._queue.put_nowait(InboxItem(tag, str(sample.key_expr), b"", _kind_name(sample.kind)))
+            self._offer(InboxItem(tag, str(sample.key_expr), b"", _kind_name(sample.kind)))
 
         return on_token
 
@@ -409,10 +462,17 @@ class Bus:
             raise BusClosed("the Bus is not open: use it inside `with Bus(config) as bus:`")
         return self._session
 
-    def subscribe(self, key_expr: str, tag: str) -> None:
-        """Deliver every sample on `key_expr` to the inbox as ``InboxItem(tag, ...)``."""
+    def subscribe(self, key_expr: str, tag: str, *, max_bytes: int | None = None, remote_only: bool = False) -> None:
+        """Deliver every sample on `key_expr` to the inbox as ``InboxItem(tag, ...)``.
+
+        ``max_bytes``: larger payloads arrive as refused items, never copied.
+        ``remote_only``: this session's own publications are not delivered back to it.
+        """
         key = _key_expr(key_expr, what="subscriber")
-        self._declared.append(self.session.declare_subscriber(key, self.inbox.data_callback(tag)))
+        origin = zenoh.Locality.REMOTE if remote_only else None
+        self._declared.append(self.session.declare_subscriber(
+            key, self.inbox.data_callback(tag, max_bytes=max_bytes), allowed_origin=origin
+        ))
 
     def watch_liveliness(self, key_expr: str, tag: str, *, history: bool = True) -> None:
         """Deliver liveliness tokens on `key_expr` appearing ("put") and vanishing ("delete").
@@ -430,25 +490,29 @@ class Bus:
         token_key = _key_expr(key, what="liveliness token")
         self._declared.append(self.session.liveliness().declare_token(token_key))
 
-    def publish(self, key: str, payload: bytes) -> None:
-        """Put `payload` on `key`, reliably and with congestion control BLOCK.
+    def publish(self, key: str, payload: bytes, *, block: bool = True) -> None:
+        """Put `payload` on `key`, reliably; with congestion control BLOCK unless ``block=False``.
 
         BLOCK waits for room in the transmit queue instead of dropping (DROP
-        lost 18-42 % of messages under load). A put made before the receiver's
-        subscription has propagated is lost; handshake first (e.g. liveliness).
-        Publishers are declared once per key and cached.
+        lost 18-42 % of messages under load), for up to 5 s (Zenoh's
+        ``wait_before_close``) when the receiver does not read, such as a frozen
+        process: the mission loop publishes with ``block=False`` (wait at most
+        1 ms, then drop), since every step is re-sent until acknowledged and a
+        duplicate step is answered with the same ack. A put made before the
+        receiver's subscription has propagated is lost; handshake first (e.g.
+        liveliness). Publishers are declared once per key and mode, and cached.
         """
         if not isinstance(payload, (bytes, bytearray, memoryview)):
             raise TypeError(f"payload for {key!r} must be bytes, got {type(payload).__name__}")
         session = self.session  # raises BusClosed when not open
-        publisher = self._publishers.get(key)
+        publisher = self._publishers.get(key if block else "\0" + key)
         if publisher is None:
             publisher = session.declare_publisher(
                 _key_expr(key, what="publisher"),
-                congestion_control=zenoh.CongestionControl.BLOCK,
+                congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
                 reliability=zenoh.Reliability.RELIABLE,
             )
-            self._publishers[key] = publisher
+            self._publishers[key if block else "\0" + key] = publisher
         publisher.put(bytes(payload))
 
     def close(self) -> None:

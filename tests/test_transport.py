@@ -113,8 +113,8 @@ def wait_for(inbox: Inbox, *, kind: str, key: str, timeout: float) -> InboxItem 
 
 
 def fake_sample(key: str, payload: bytes, kind: zenoh.SampleKind = zenoh.SampleKind.PUT) -> SimpleNamespace:
-    """Stand-in for zenoh.Sample with the three attributes the callbacks read."""
-    return SimpleNamespace(key_expr=key, payload=SimpleNamespace(to_bytes=lambda: payload), kind=kind)
+    """Stand-in for zenoh.Sample with the three attributes the callbacks read (the payload a real ZBytes)."""
+    return SimpleNamespace(key_expr=key, payload=zenoh.ZBytes(payload), kind=kind)
 
 
 # --------------------------------------------------------------------------- #

@@ -183,12 +183,14 @@ class WorldCore:
         self.aborted: str | None = None
         self.rejected_world = 0
         self.rejections: list[dict[str, Any]] = []
+        self.rejected_by: dict[str, dict[str, int]] = {}  # key -> reason -> count
         self.log: list[dict[str, Any]] = []
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
+        self.acks_taken = 0  # acks accepted (each answers one step)
 
     # ---------------------------------------------------------------- queries
     @property
@@ -252,22 +254,26 @@ class WorldCore:
         """Take an agent's ack (bytes from its ack key). Bad input is rejected and counted."""
         v = self.vehicles.get(agent_id)
         if v is None:
-            self.reject_input(f"ack on the key of unknown agent {agent_id}", source=agent_id)
+            self.reject_input(f"ack on the key of unknown agent {agent_id}", source=agent_id,
+                              key=f"agent/{agent_id}/ack", reason="unknown agent")
             return
         try:
             ack = decode_ack(data)
         except DecodeError as exc:
-            self.reject_input(f"agent {agent_id}: {exc}", source=agent_id)
+            self.reject_input(f"agent {agent_id}: {exc}", source=agent_id, key=f"agent/{agent_id}/ack", reason="undecodable")
             return
         if ack.agent != agent_id:
-            self.reject_input(f"ack says agent {ack.agent} but came on the key of agent {agent_id}", source=agent_id)
+            self.reject_input(f"ack says agent {ack.agent} but came on the key of agent {agent_id}", source=agent_id,
+                              key=f"agent/{agent_id}/ack", reason="wrong agent")
             return
         if agent_id not in self._waiting or ack.step != v.outstanding:
             if v.acked is not None and ack.step == v.step_seq - 1 and agent_id not in self._waiting:
                 return  # duplicate of an ack already taken (we re-sent the step)
-            self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})", source=agent_id)
+            self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})",
+                              source=agent_id, key=f"agent/{agent_id}/ack", reason="unexpected step")
             return
         v.acked = ack
+        self.acks_taken += 1
         if ack.pid is not None:
             v.pid = ack.pid
         v.rejected_reported = max(v.rejected_reported, ack.rejected)
@@ -432,11 +438,23 @@ class WorldCore:
         heapq.heappush(self._queue, (t, prio, self._seq, kind, agent, payload))
         self._seq += 1
 
-    def reject_input(self, why: str, *, source: int | None) -> None:
-        """Count and remember an input refused by a shell or the core (recorded in rejected_inputs)."""
-        self.rejected_world += 1
+    def reject_input(
+        self, why: str, *, source: int | None, key: str | None = None, reason: str | None = None, count: int = 1
+    ) -> None:
+        """Count and remember an input refused by a shell or the core (recorded in rejected_inputs).
+
+        ``key`` is the input's key below ``auv/<fleet>/`` (e.g. ``agent/2/ack``) and
+        ``reason`` a short category ("too large", "undecodable", ...): the record counts
+        every refusal by both (``rejections.by_key``); ``why`` says it in full for the
+        first ones. ``count`` refusals of the same kind at once (an inbox overflow).
+        """
+        self.rejected_world += count
+        by_reason = self.rejected_by.setdefault(key or "-", {})
+        reason = reason or "invalid"
+        by_reason[reason] = by_reason.get(reason, 0) + count
         if len(self.rejections) < 1000:
-            self.rejections.append({"t": self.t, "source": source, "why": why})
+            self.rejections.append({"t": self.t, "source": source, "key": key, "reason": reason, "why": why,
+                                    **({"count": count} if count != 1 else {})})
 
     def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
         v.fixes += 1
@@ -494,7 +512,8 @@ class WorldCore:
                     if v.status == "dead":
                         continue
                     if a.dst is not None and a.dst not in self.vehicles:
-                        self.reject_input(f"agent {i}: frame to unknown agent {a.dst}", source=i)
+                        self.reject_input(f"agent {i}: frame to unknown agent {a.dst}", source=i,
+                                          key=f"agent/{i}/ack", reason="unknown destination")
                         continue
                     frame_kind = peek_frame_kind(a.data)  # for the receivers' Listen filters
                     for j, when in self.relay.transmit(t=t, src=i, dst=a.dst, data=a.data, geometry=geometry):
@@ -520,7 +539,8 @@ class WorldCore:
                     if a.gather is not None:
                         unknown = sorted(set(a.gather) - set(self.vehicles))
                         if unknown:
-                            self.reject_input(f"agent {i}: gather from unknown agents {unknown}", source=i)
+                            self.reject_input(f"agent {i}: gather from unknown agents {unknown}", source=i,
+                                              key=f"agent/{i}/ack", reason="unknown agent")
                         v.gather = frozenset(a.gather) - set(unknown)
                 elif kind == "cancel_timer":
                     v.cancelled[a.tag] = self._seq
@@ -544,7 +564,8 @@ class WorldCore:
 
     def _dive(self, v: _Vehicle, u: np.ndarray, until: float) -> None:
         if not v.surfaced or v.departing:
-            self.reject_input(f"agent {v.id}: dive while not surfaced", source=v.id)
+            self.reject_input(f"agent {v.id}: dive while not surfaced", source=v.id,
+                              key=f"agent/{v.id}/ack", reason="dive while not surfaced")
             return
         t = self.t
         v.dives += 1

@@ -108,7 +108,14 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "radio": radio,
         "connectivity": w.connectivity,
         "rejected_inputs": rejected,
-        "rejections": w.rejections[:100],
+        "rejections": {
+            # every input refused by the world, by key (below auv/<fleet>/) and reason
+            "by_key": {k: dict(sorted(r.items())) for k, r in sorted(w.rejected_by.items())},
+            # refusals the agents counted themselves (a forged step on agent/N/step is
+            # refused by agent N; the world sees it on the fleet's keys too)
+            "by_agent": {str(i): v.rejected_reported for i, v in w.vehicles.items() if v.rejected_reported},
+            "first": w.rejections[:100],
+        },
     }
 
 

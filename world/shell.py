@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 from protocol import keys
 from protocol.codec import encode
+from protocol.limits import message_max_bytes
 from protocol.messages import Progress
 from protocol.scenario import Scenario
 from protocol.transport import Bus, InboxItem, make_config
@@ -46,6 +47,12 @@ def default_startup_timeout(n_agents: int, *, cores: int | None = None) -> float
     return 30.0 + _STARTUP_CPU_S * max(0, int(n_agents)) / max(1, cores)
 
 log = logging.getLogger("auvfleet.world")
+
+#: what the world refuses on the fleet's keys it does not take input from: (reason, why)
+_NOT_OURS = {
+    "step": ("not from the world", "a step not published by the world (its agent refuses it too)"),
+    "progress": ("not from the world", "progress not published by the world"),
+}
 
 RESEND_AFTER_S = 0.5
 PROGRESS_EVERY_S = 0.1
@@ -111,39 +118,65 @@ def run_world(
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, on_signal)
-        bus.subscribe(keys.ack_wildcard(fleet), "ack")
+        # everything under the fleet's keys but the world's own publications: acks, and
+        # whatever else anyone puts there, refused and counted by key and reason
+        prefix = keys.fleet_prefix(fleet)
+        bus.subscribe(prefix + "**", "fleet", max_bytes=message_max_bytes(len(expected)), remote_only=True)
         bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
         bus.declare_token(keys.world_token(fleet))
         progress_key = keys.progress_key(fleet)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
         def publish(out: list[tuple[int, bytes]]) -> None:
+            # never waits on a receiver that does not read (a frozen agent): a step
+            # that cannot leave is dropped and re-sent until it is acknowledged
             for agent_id, data in out:
-                bus.publish(keys.step_key(fleet, agent_id), data)
+                bus.publish(keys.step_key(fleet, agent_id), data, block=False)
+
+        def refuse(item: InboxItem, reason: str, why: str, source: int | None = None) -> None:
+            core.reject_input(f"{item.key}: {why}", source=source, key=item.key[len(prefix):], reason=reason)
 
         def handle(item: InboxItem) -> None:
+            if bus.inbox.overflow:
+                for key, n in bus.inbox.take_overflow().items():
+                    core.reject_input(f"{key}: {n} inputs dropped, the inbox was full", source=None,
+                                      key=key[len(prefix):] if key.startswith(prefix) else key,
+                                      reason="inbox full", count=n)
             if item.tag == "signal":
                 log.warning("signal %s: aborting the run", interrupted["sig"])
                 core.abort(f"interrupted by signal {interrupted['sig']}")
                 return
+            if item.refused is not None:
+                refuse(item, "too large", item.refused)
+                return
+            if item.tag == "fleet":
+                role = keys.classify(item.key, fleet)
+                if role != "ack":
+                    refuse(item, *_NOT_OURS.get(role, ("unexpected key", "nothing is published on this key")))
+                    return
             try:
                 agent_id = keys.agent_id_from_key(item.key)
             except ValueError:
-                core.reject_input(f"message on unexpected key {item.key!r}", source=None)
+                if item.kind == "put":  # (a token's going is not a second input)
+                    refuse(item, "unknown agent", "no agent id in the key")
                 return
             if item.tag == "agent":
+                if agent_id not in expected:
+                    if item.kind == "put":
+                        refuse(item, "unknown agent", f"liveliness token of agent {agent_id}, not in the scenario")
+                    return
                 if item.kind == "put":
                     alive.add(agent_id)
-                    if agent_id not in expected:
-                        log.warning("agent %d is not in the scenario; ignored", agent_id)
-                elif agent_id in expected:
+                else:
                     alive.discard(agent_id)
                     if core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id)
                 return
-            if item.tag == "ack" and core.started:
+            if core.started:
                 core.on_ack(agent_id, item.payload)
+            else:
+                refuse(item, "before the mission", "ack before the mission started", source=agent_id)
 
         # ---- readiness handshake, its progress published while it lasts
         t_wait = time.monotonic()
@@ -157,7 +190,7 @@ def run_world(
             changed = up != told["up"] and (now - told["at"] >= PROGRESS_EVERY_S or up == len(expected))
             if changed or now - told["at"] >= 1.0:
                 told.update(up=up, at=now)
-                bus.publish(progress_key, encode(Progress(
+                bus.publish(progress_key, block=False, payload=encode(Progress(
                     **{**core.progress(), "live": up, "starting": True, "agents": len(expected)}
                 )))
 
@@ -197,7 +230,7 @@ def run_world(
                     now = time.monotonic()
                     if now - last_progress > PROGRESS_EVERY_S:
                         last_progress = now
-                        bus.publish(progress_key, encode(Progress(**core.progress())))
+                        bus.publish(progress_key, encode(Progress(**core.progress())), block=False)
                     continue
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
@@ -213,8 +246,9 @@ def run_world(
                     log.info("re-sending %d unanswered step(s) to %s", len(resend), [i for i, _ in resend])
                     publish(resend)
                 continue
+            taken = core.acks_taken
             handle(item)
-            if item.tag == "ack":
+            if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
                 last_activity = time.monotonic()
             if core.rejected_world > logged["n"]:
                 for r in core.rejections[logged["n"]:logged["n"] + 20]:
@@ -225,7 +259,7 @@ def run_world(
         mission_s = time.perf_counter() - t_mission
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
-        bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})))
+        bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s

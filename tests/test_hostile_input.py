@@ -1,0 +1,108 @@
+"""A running fleet attacked from outside: no input stalls it, changes its result, or goes uncounted.
+
+The attacker is a separate process (tests/hostile_client.py, zenoh and msgpack only)
+connected to the fleet's router as any outside client can be. On the code before the
+fixes this test failed at once: the flood of BLOCK puts on one agent's step key blocked
+the world's router for 5 s, every agent's lease expired and the run ended at t = 12 s
+of 100 with five dead agents, recorded as complete.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from auvfleet.engine import run_inproc
+from auvfleet.launcher import LaunchOptions, launch
+from protocol.scenario import load_scenario
+from world.record import comparable
+
+from .conftest import EXAMPLES, pid_alive
+
+HERE = Path(__file__).parent
+
+#: no process of the fleet may exceed this resident size while it is attacked (MB);
+#: measured: world 75-90 MB, agents 60-70 MB, unattacked about the same
+RSS_BOUND_MB = 250
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def _strip(rec: dict) -> dict:
+    c = comparable(rec)
+    c.pop("rejected_inputs", None)
+    return c
+
+
+def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
+    path = EXAMPLES / "example3.toml"
+    scn = load_scenario(path)
+    result: dict = {}
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, speed=4.0)  # 100 s of mission in 25 s
+    runner = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)), daemon=True)
+    runner.start()
+    deadline = time.monotonic() + 60
+    log = tmp_path / "world.log"
+    while not (log.exists() and "mission starts" in log.read_text()):
+        assert time.monotonic() < deadline, "mission did not start"
+        assert runner.is_alive(), "the run ended before the mission started"
+        time.sleep(0.05)
+    info = json.loads((tmp_path / "run.json").read_text())
+    peak: dict[str, float] = {}
+    sampling = threading.Event()
+
+    def sample() -> None:
+        while not sampling.is_set():
+            for name, pid in json.loads((tmp_path / "run.json").read_text())["pids"].items():
+                mb = _rss_mb(pid)
+                if mb is not None:
+                    peak[name] = max(peak.get(name, 0.0), mb)
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    attacker = subprocess.run(
+        [sys.executable, str(HERE / "hostile_client.py"), info["endpoint"], info["fleet"],
+         "--agents", ",".join(map(str, scn.ids))],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert attacker.returncode == 0, attacker.stderr
+    sent: dict[str, int] = json.loads(attacker.stdout)
+    runner.join(timeout=90)
+    sampling.set()
+    sampler.join(timeout=5)
+    assert not runner.is_alive(), "the run did not finish"
+    rec = result["rec"]
+
+    # the mission ran to its end, every agent alive and arrived, exactly as undisturbed
+    assert rec["complete"] and rec["aborted"] is None, rec.get("aborted")
+    assert {a["status"] for a in rec["agents"].values()} == {"arrived"}
+    assert _strip(rec) == _strip(run_inproc(scn))
+
+    # every bad input that reached the fleet was counted by key (the world sees every key)
+    by_key = rec["rejections"]["by_key"]
+    for key, n in sent.items():
+        counted = sum(by_key.get(key, {}).values())
+        assert counted == n, f"{key}: sent {n}, counted {counted} ({by_key.get(key)})"
+    assert sum(by_key.get("alive/agent/99", {}).values()) == 1  # the unknown agent's token
+    assert sum(by_key.get("alive/agent/abc", {}).values()) == 1
+    assert by_key["agent/2/step"].get("too large", 0) >= 2  # 100 KB and 1 MB (50 MB never arrives)
+    # the agent refused what reached it, too (many of the flood's puts are dropped at its queue)
+    assert rec["rejections"]["by_agent"].get("2", 0) > 100
+
+    assert peak, "no process was sampled"
+    assert max(peak.values()) < RSS_BOUND_MB, peak
+    for name, p in rec["processes"].items():
+        assert not pid_alive(p["pid"]), f"{name} is still running"
