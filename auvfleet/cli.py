@@ -18,6 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from protocol.scenario import Scenario, ScenarioError, load_scenario
+from world.record import EXIT_CODES, EXIT_REFUSED
 
 app = typer.Typer(
     add_completion=False,
@@ -73,7 +74,25 @@ def _load(
         return scn
     except (ScenarioError, ValueError) as exc:
         console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
-        raise typer.Exit(2) from None
+        raise typer.Exit(EXIT_REFUSED) from None
+
+
+def _refuse_or_force(scn: Scenario, path: Path, force: bool) -> list[str]:
+    """Refuse (exit 2) a mission that cannot be flown, as ``auvfleet plan`` does, unless ``force``.
+
+    Returns the refusals overridden (for the record's ``forced``); each is said as a warning.
+    """
+    from auvfleet.plan import refusals
+
+    found = refusals(scn)
+    for why in found:
+        if force:
+            console.print(f"[yellow]warning:[/yellow] {path}: {why} (running it anyway: --force)", highlight=False)
+        else:
+            console.print(f"[red]error:[/red] {path}: {why} (--force runs it anyway)", highlight=False)
+    if found and not force:
+        raise typer.Exit(EXIT_REFUSED)
+    return found
 
 
 def _val(e: Enum | None) -> str | None:
@@ -115,9 +134,15 @@ def run(
         Spawn.auto, help="how agent processes start (zenoh): forked from one interpreter that has imported "
         "what they need, or a fresh interpreter each; auto: fork when the agents outnumber the CPU cores",
     ),
+    force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
 ) -> None:
-    """Run a mission and write its record (summary.json, events.jsonl, logs, figures)."""
+    """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
+
+    Exit code: 0 complete, 2 refused input, 3 degraded (an agent process died, froze or
+    restarted), 4 aborted (the mission did not run to its end).
+    """
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    forced = _refuse_or_force(scn, scenario, force)
     if speed is not None and not (speed > 0 and math.isfinite(speed)):
         console.print("[red]error:[/red] --speed must be a positive number")
         raise typer.Exit(2)
@@ -132,7 +157,7 @@ def run(
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 
-        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination))
+        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), forced=forced)
         record["wall_s"] = time.time() - t0
         write_record(record, out_dir)
     else:
@@ -144,7 +169,7 @@ def run(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
-            spawn=spawn.value,
+            spawn=spawn.value, forced=forced,
         )
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
@@ -177,7 +202,7 @@ def run(
                 record = launch(scn, opts, say=say, on_progress=on_progress)
             except LaunchError as exc:
                 console.print(f"[red]error:[/red] {exc}")
-                raise typer.Exit(2) from None
+                raise typer.Exit(EXIT_REFUSED) from None
     if plots:
         try:
             from auvfleet.plot import plot_run
@@ -186,8 +211,7 @@ def run(
         except Exception as exc:  # figures must never lose the record
             console.print(f"[yellow]warning:[/yellow] figures not drawn: {exc}")
     _print_summary(record, out_dir)
-    if not record.get("complete"):
-        raise typer.Exit(1)
+    raise typer.Exit(EXIT_CODES[record["outcome"]])
 
 
 def _fmt(x: Any, nd: int = 2) -> str:
@@ -201,15 +225,33 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
         f"{record['transport']}  t_eps={sch['t_eps']:.3g} s  N={sch['n_waypoints']}  t_f={sch['t_f']:.3g} s"
     )
     t = Table(title=title)
-    for col in ("agent", "role", "pid", "status", "stops", "lost rounds", "|x_N - target| m", "final error m", "max |u| m/s"):
-        t.add_column(col, justify="right" if col not in ("role", "status") else "left")
+    cols = ("agent", "role", "pid", "status", "fault", "stops", "lost rounds", "|x_N - target| m", "final error m",
+            "max |u| m/s")
+    for col in cols:
+        t.add_column(col, justify="right" if col not in ("role", "status", "fault") else "left")
+    faulted = []
     for aid, a in record["agents"].items():
+        fault = a.get("fault")
+        if fault is not None:
+            faulted.append((aid, fault))
+        restarts = a.get("restarts") or 0
         t.add_row(
-            aid, a["role"], str(a.get("pid") or "-"), a["status"], str(len(a.get("stops", []))),
-            ",".join(map(str, a["lost_rounds"])) or "-", _fmt(a.get("error_at_tN")), _fmt(a.get("final_error")),
-            _fmt(a.get("max_u")),
+            aid, a["role"], str(a.get("pid") or "-"), a["status"], _fault_cell(fault, restarts),
+            str(len(a.get("stops", []))), ",".join(map(str, a["lost_rounds"])) or "-", _fmt(a.get("error_at_tN")),
+            _fmt(a.get("final_error")), _fmt(a.get("max_u")),
         )
     out.print(t)
+    outcome = record.get("outcome", "complete" if record.get("complete") else "aborted")
+    colour = {"complete": "green", "degraded": "yellow", "aborted": "red"}.get(outcome, "red")
+    out.print(f"outcome: [bold {colour}]{outcome}[/bold {colour}] (exit {EXIT_CODES.get(outcome, 4)})", highlight=False)
+    for aid, fault in faulted:
+        out.print(f"  agent {aid}: [bold]{fault['kind']}[/bold]: {fault['why']}", highlight=False)
+    limited = {aid: (a.get("world_saturated", 0), a.get("refused_dives", 0)) for aid, a in record["agents"].items()
+               if a.get("world_saturated") or a.get("refused_dives")}
+    for aid, (sat, ref) in limited.items():
+        out.print(f"  agent {aid}: {sat} dive(s) saturated to u_max by the world, {ref} refused", highlight=False)
+    if record.get("forced"):
+        out.print(f"[yellow]forced:[/yellow] {'; '.join(record['forced'])}", highlight=False)
     r = record.get("radio", {})
     est = record.get("estimate", {})
     line = (
@@ -225,7 +267,18 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
     out.print(f"{timing}   record: {out_dir / 'summary.json'}", highlight=False)
     if record.get("aborted"):
-        out.print(f"[red]incomplete:[/red] {record['aborted']}")
+        out.print(f"[red]aborted:[/red] {record['aborted']}", highlight=False)
+
+
+def _fault_cell(fault: dict[str, Any] | None, restarts: int) -> str:
+    """``killed SIGKILL``, ``exited 1``, ``lease``, ... (and the restarts); ``-`` for none."""
+    parts = []
+    if fault is not None:
+        detail = fault.get("signal") or (fault.get("returncode") if fault["kind"] == "exited" else None)
+        parts.append(fault["kind"] + (f" {detail}" if detail is not None else ""))
+    if restarts:
+        parts.append(f"restarted x{restarts}")
+    return ", ".join(parts) or "-"
 
 
 # ---------------------------------------------------------------------- plan
@@ -323,13 +376,18 @@ def world(
     ),
     log_level: str = typer.Option("info"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
+    force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
 ) -> None:
-    """The world simulator process (true state, currents, clocks, GPS, radio relay, record)."""
+    """The world simulator process (true state, currents, clocks, GPS, radio relay, record).
+
+    Exit code as ``auvfleet run``: 0 complete, 2 refused input, 3 degraded, 4 aborted.
+    """
     if not connect and not listen:
         console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT, or --listen ENDPOINT to be the router")
         raise typer.Exit(2)
     _check_timeout("--startup-timeout", startup_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    forced = _refuse_or_force(scn, scenario, force)
     from agents.shell import setup_logging
     from world.shell import run_world
 
@@ -337,6 +395,7 @@ def world(
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
+        forced=forced,
     )
     raise typer.Exit(rc)
 
@@ -404,6 +463,7 @@ def sweep(
     dissemination: Optional[Dissemination] = typer.Option(None),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
     out_dir: Optional[Path] = typer.Option(None, "--out"),
+    force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
 ) -> None:
     """Monte Carlo over a parameter grid with the in-process engine: CSV + loss-share figure."""
     from auvfleet import sweep as sw
@@ -412,13 +472,13 @@ def sweep(
         params = [sw.parse_set(s) for s in set_]
         spec = sw.SweepSpec(
             scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
-            strategy=_val(strategy), dissemination=_val(dissemination), workers=workers,
+            strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
         )
         out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
         result = sw.run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        raise typer.Exit(2) from None
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
     out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", highlight=False)
     if getattr(result, "interrupted", False):
         raise typer.Exit(130)

@@ -8,7 +8,7 @@ for the same scenario and seed. Used by unit tests and Monte Carlo sweeps.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 from agents.config import AgentConfig
 from agents.core import AgentCore
@@ -39,16 +39,20 @@ def run_inproc(
     dissemination: str | None = None,
     kill: dict[int, float] | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
+    forced: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Run one mission in this process and return its record.
 
     ``kill`` maps agent ids to a virtual time at which that agent's process "dies"
-    (used to test agent loss without processes).
+    (used to test agent loss without processes). ``forced``: refusals the user
+    overrode (``--force``), for the record.
     """
     t_wall = time.perf_counter()
     strategy = strategy or scenario.strategy
     dissemination = dissemination or scenario.dissemination
-    world = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc")
+    world = WorldCore(
+        scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc", forced=forced
+    )
     agents = build_agents(scenario, strategy=strategy, dissemination=dissemination)
     pending = dict(kill or {})
     t_mission = time.perf_counter()

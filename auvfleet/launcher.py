@@ -58,6 +58,7 @@ class LaunchOptions:
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
     spawn: str = "auto"  # how agent processes start: "fork" from a zygote, "exec" (an interpreter each), "auto"
+    forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
 
 
 SPAWN_MODES = ("auto", "fork", "exec")
@@ -104,6 +105,8 @@ def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_tim
         cmd += ["--seed", str(opts.seed)]
     if opts.speed:
         cmd += ["--speed", f"{opts.speed:g}"]
+    if opts.forced:
+        cmd += ["--force"]
     return cmd
 
 
@@ -189,9 +192,12 @@ def _connect_to_world(
                 raise _NoHub(reason) from None
 
 
-def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> None:
-    for p in procs.values():
+def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> set[str]:
+    """SIGTERM every process still running, SIGKILL those still there after ``grace``; returns their names."""
+    stopped: set[str] = set()
+    for name, p in procs.items():
         if p.poll() is None:
+            stopped.add(name)
             try:
                 p.send_signal(signal.SIGTERM)
             except ProcessLookupError:
@@ -203,6 +209,15 @@ def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait(timeout=5)
+    return stopped
+
+
+def _note_exits(procs: dict[str, Any], exited_at: dict[str, float]) -> None:
+    """Remember the wall time at which each process is first seen gone (for auvfleet.faults)."""
+    now = time.time()
+    for name, p in procs.items():
+        if name not in exited_at and p.poll() is not None:
+            exited_at[name] = now
 
 
 def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str) -> dict[str, Any]:
@@ -217,14 +232,16 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str) -> dic
         "dissemination": opts.dissemination or scenario.dissemination,
         "transport": "zenoh",
         "wall_s": None,
+        "outcome": "aborted",
         "complete": False,
         "aborted": reason,
+        "forced": list(opts.forced),
         "schedule": sch.to_dict(),
         "agents": {
             str(a.id): {
                 "role": "leader" if a.id == scenario.leader_id else "follower", "pid": None,
                 "status": "incomplete", "lost_rounds": [], "error_at_tN": None, "final_error": None,
-                "max_u": 0.0, "stops": [],
+                "reached": False, "max_u": 0.0, "fault": None, "restarts": 0, "stops": [],
             }
             for a in scenario.agents
         },
@@ -260,6 +277,8 @@ def launch(
     port = free_loopback_port()
     endpoint = loopback_endpoint(port)
     procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
+    exited_at: dict[str, float] = {}  # process name -> wall time it was first seen gone
+    stopped: set[str] = set()  # processes the launcher itself had to stop at the end
     spawned = {"mode": "exec"}
     logs: list[Any] = []
     reason: str | None = None
@@ -381,6 +400,7 @@ def launch(
                             kill_at = {f"agent-{i}": t_mission + s for i, s in opts.kill_after.items()}
                         if on_progress is not None:
                             on_progress(progress)
+                    _note_exits(procs, exited_at)
                     now = time.time()
                     for name, when in list(kill_at.items()):
                         if now >= when and procs[name].poll() is None:
@@ -401,12 +421,15 @@ def launch(
                     sub.undeclare()
                 # agents exit on the world's shutdown or when its token vanishes; make sure.
                 deadline = time.monotonic() + 3.0
-                for p in procs.values():
+                _note_exits(procs, exited_at)
+                for name, p in procs.items():
                     try:
                         p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                        _note_exits(procs, exited_at)
                     except subprocess.TimeoutExpired:
                         pass
-                _terminate(procs)
+                stopped = _terminate(procs)
+                _note_exits(procs, exited_at)
     except _NoHub as exc:
         reason = str(exc)
     finally:
@@ -421,7 +444,14 @@ def launch(
     if reason:
         world_said = record.get("aborted")
         record["aborted"] = reason if not world_said or world_said == reason else f"{reason}; world: {world_said}"
-        record["complete"] = False
+    from auvfleet.faults import ProcessFacts, merge_process_faults
+
+    merge_process_faults(record, {
+        int(name.removeprefix("agent-")): ProcessFacts(
+            returncode=p.returncode, exited_at=exited_at.get(name), stopped_by_launcher=name in stopped,
+        )
+        for name, p in procs.items() if name.startswith("agent-")
+    })  # the outcome follows (world.record.apply_outcome)
     record["wall_s"] = time.time() - t_launch
     if record.get("started_at"):
         record["startup_s"] = record["started_at"] - t_launch

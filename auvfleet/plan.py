@@ -18,7 +18,26 @@ from agents.reachability import reachability
 from agents.schedule import waypoint_schedule
 from protocol.scenario import Scenario
 
-__all__ = ["plan_scenario"]
+__all__ = ["plan_scenario", "refusals"]
+
+
+def _unreachable(reach: Any, u_max: float) -> list[str]:
+    if reach.condition1:
+        return []
+    return [f"target unreachable: condition 1 (eq. 2.11) needs {reach.u_required:.4g} m/s > u_max = {u_max:g}"]
+
+
+def refusals(scenario: Scenario) -> list[str]:
+    """Why this mission must not be flown (empty: it may): the errors of ``auvfleet plan``
+    that the scenario's validation does not already catch, today condition 1 (eq. 2.11).
+
+    ``run``, ``world`` and ``sweep`` refuse such a scenario (exit 2) unless ``--force``.
+    Cheap (no formation analysis, no scipy): it runs before every mission.
+    """
+    m = scenario.mission
+    sch = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
+    return _unreachable(reachability(x_0=m.start, x_target=m.target, schedule=sch, gamma=m.gamma, u_max=m.u_max),
+                        m.u_max)
 
 
 def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[str, Any]:
@@ -27,11 +46,7 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
     sch = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
     reach = reachability(x_0=m.start, x_target=m.target, schedule=sch, gamma=m.gamma, u_max=m.u_max)
     warnings: list[str] = []
-    errors: list[str] = []
-    if not reach.condition1:
-        errors.append(
-            f"target unreachable: condition 1 (eq. 2.11) needs {reach.u_required:.4g} m/s > u_max = {m.u_max:g}"
-        )
+    errors: list[str] = _unreachable(reach, m.u_max)
     if not reach.holds(strategy):
         which = "2 (h1, eq. 2.32)" if strategy == "h1" else "3 (h2, eq. 2.39)"
         bound = reach.h1_bound if strategy == "h1" else reach.h2_bound

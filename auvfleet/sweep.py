@@ -95,6 +95,7 @@ CSV_METRICS: tuple[str, ...] = (
     "lost_agents",
     "lost_ids",
     "dead_agents",
+    "missed_agents",
     "any_lost",
     "max_final_error",
     "mean_final_error",
@@ -286,6 +287,9 @@ class SweepSpec:
         Defaults for points that do not sweep them; None means the scenario's own.
     workers : int | None
         Worker processes (1 runs in this process); None or omitted: ``os.cpu_count()``.
+    force : bool
+        Run grid points whose mission ``auvfleet plan`` refuses (auvfleet.plan.refusals:
+        an unreachable target); without it such a point refuses the whole sweep.
     """
 
     scenario: str | Path
@@ -295,6 +299,7 @@ class SweepSpec:
     strategy: str | None = None
     dissemination: str | None = None
     workers: int | None = field(default_factory=lambda: os.cpu_count() or 1)
+    force: bool = False
 
     def worker_count(self) -> int:
         """``workers``, with None meaning every core."""
@@ -407,8 +412,11 @@ def validate_grid(spec: SweepSpec) -> list[tuple[SweepPoint, Scenario]]:
     ------
     SweepError
         Naming the grid point (its swept values) and, through the scenario's own
-        :class:`~protocol.scenario.ScenarioError`, the file and the field.
+        :class:`~protocol.scenario.ScenarioError`, the file and the field; or a point
+        whose mission cannot be flown (auvfleet.plan.refusals) unless ``spec.force``.
     """
+    from auvfleet.plan import refusals
+
     _check_spec(spec)
     try:
         base = load_scenario(spec.scenario)
@@ -421,6 +429,11 @@ def validate_grid(spec: SweepSpec) -> list[tuple[SweepPoint, Scenario]]:
             scn = load_scenario(spec.scenario, overrides=p.overrides)
         except ScenarioError as exc:
             raise SweepError(f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}) is invalid: {exc}") from None
+        why = refusals(scn)
+        if why and not spec.force:
+            raise SweepError(
+                f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}): {'; '.join(why)} (--force runs it anyway)"
+            )
         out.append((p, scn))
     return out
 
@@ -433,6 +446,8 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
 
     An agent counts as lost if it lost any round (missed its neighbours at a stop)
     or ended with status ``lost``; ``any_lost`` is 1 if at least one agent did.
+    ``missed_agents``: agents that flew their schedule to the end but ended farther
+    than eps from their target (status ``missed``).
     """
     agents = record["agents"]
     lost = sorted(int(i) for i, a in agents.items() if a["lost_rounds"] or a["status"] == "lost")
@@ -447,6 +462,7 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
         lost_agents=len(lost),
         lost_ids=";".join(str(i) for i in lost),
         dead_agents=sum(1 for a in agents.values() if a["status"] == "dead"),
+        missed_agents=sum(1 for a in agents.values() if a["status"] == "missed"),
         any_lost=int(bool(lost)),
         max_final_error=max(finals) if finals else None,
         mean_final_error=sum(finals) / len(finals) if finals else None,
@@ -542,6 +558,7 @@ def _summarise(points: list[SweepPoint], by_point: dict[int, list[dict[str, Any]
                 "ci95": list(lo_hi) if lo_hi else None,
                 "mean_lost_agents": sum(r["lost_agents"] for r in ok) / n if n else None,
                 "runs_with_dead": sum(1 for r in ok if r["dead_agents"]),
+                "runs_with_missed": sum(1 for r in ok if r["missed_agents"]),
                 "mean_max_final_error": _mean([r["max_final_error"] for r in ok]),
                 "mean_max_error_at_tN": _mean([r["max_error_at_tN"] for r in ok]),
             }
@@ -664,6 +681,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         Before anything runs, if the spec is malformed or any grid point's
         scenario is invalid (naming the point and the field).
     """
+    from auvfleet.plan import refusals
+
     t_start = time.perf_counter()
     validated = validate_grid(spec)
     points = [p for p, _ in validated]
@@ -725,6 +744,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         "confidence": 0.95,
         "interval": "wilson",
         "points": summary,
+        # grid points run although auvfleet plan refuses them (--force), and why
+        "forced": [f"{p.label()}: {why}" for p, scn in validated for why in refusals(scn)] if spec.force else [],
     }
     summary_path.write_text(json.dumps(_jsonable(doc), indent=2) + "\n", encoding="utf-8")
     _plot(png_path, spec=spec, scenario_name=scenario_name, summary=summary)

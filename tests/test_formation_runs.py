@@ -35,7 +35,13 @@ def stops_by_k(record: dict[str, Any], agent: int) -> dict[int, dict[str, Any]]:
 
 
 def nobody_lost(record: dict[str, Any]) -> bool:
-    return all(not a["lost_rounds"] and a["status"] == "arrived" for a in record["agents"].values())
+    """No lost round, and every agent flew its schedule to the end with the fleet.
+
+    ``missed`` counts: ending farther than eps is the current's doing (gamma below the
+    true |w|: example 4's gamma = 1.5 against |mu| = 1.41 plus noise, the square's 4 m/s
+    current on agent 4), not the dissemination's, which is what these tests look at.
+    """
+    return all(not a["lost_rounds"] and a["status"] in ("arrived", "missed") for a in record["agents"].values())
 
 
 def formation(
@@ -350,9 +356,12 @@ def test_killed_follower_is_dead_and_the_rest_arrive() -> None:
                     current={"model": "normal-per-dive", "mean": [-1.0, 1.0], "cov": [[0.25, 0.0], [0.0, 0.25]]})
     for dissemination in DISSEMINATIONS:
         record = run_inproc(scn, seed=2, dissemination=dissemination, kill={3: 20.0})
-        assert record["complete"]
+        # the mission ran to its end without agent 3's process: degraded, not complete
+        assert record["outcome"] == "degraded" and record["complete"] is False and record["aborted"] is None
         dead = record["agents"]["3"]
         assert dead["status"] == "dead"
+        assert dead["fault"]["kind"] == "vanished" and 16.0 <= dead["fault"]["t"] <= 20.0
+        assert record["agents"]["1"]["fault"] is None and record["agents"]["2"]["fault"] is None
         assert max(s["t"] for s in dead["stops"]) < 20.0
         assert len(dead["stops"]) >= 4  # it lived through stops 0..4 (t_eps = 4 s)
         for j in ("1", "2"):

@@ -255,7 +255,9 @@ def test_the_mission_loop_imports_nothing():
     )
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "['world.record']"  # the record, built after the mission
+    # nothing at all: the record module (built after the mission) is loaded with world.shell,
+    # which maps the record's outcome to the process's exit code
+    assert out.stdout.strip() == "[]"
 
 
 def test_an_agent_shut_down_before_its_first_fix_finishes_stopped_without_a_stop():

@@ -29,7 +29,7 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -49,6 +49,8 @@ Outgoing = tuple[int, bytes]
 
 _PRIO_RADIO = 0
 _PRIO_TIMER = 1
+_U_MAX_RTOL = 1e-9  # a command this close to u_max is the agent's own clipped one (rounding)
+_KEEP_SATURATIONS = 100  # saturated dives remembered per agent (all are counted)
 
 
 class WorldError(RuntimeError):
@@ -85,6 +87,14 @@ class _Vehicle:
     stops: list[dict[str, Any]] = field(default_factory=list)
     saturations: int = 0
     max_u: float = 0.0
+    # faults and physical limits, as the world sees them (see WorldCore.mark_fault, _saturate_dive,
+    # _refuse_dive): each a small piece of state of its own, so that it can be journaled
+    fault: dict[str, Any] | None = None  # why this agent's process stopped counting (None: it did not)
+    restarts: int = 0  # times its process was restarted (no restart feature yet: always 0)
+    world_saturated: int = 0  # dives whose |u| the world cut to u_max
+    world_saturations: list[dict[str, Any]] = field(default_factory=list)  # the first few: t, requested, applied
+    refused_dives: int = 0  # dives the world refused (ending before now, or past the mission)
+    last_u_applied: np.ndarray | None = None  # velocity the world applied on the last dive
     last_w: np.ndarray | None = None  # true current of the last dive (known to the world only)
     last_dive_stats: dict[str, Any] | None = None  # unicycle integration of the last dive
     cancelled: dict[str, int] = field(default_factory=dict)  # tag -> timers queued before this seq are off
@@ -130,8 +140,10 @@ class WorldCore:
         strategy: str | None = None,
         dissemination: str | None = None,
         transport: str = "inproc",
+        forced: Sequence[str] = (),
     ) -> None:
         self.scn = scenario
+        self.forced = [str(f) for f in forced]  # refusals overridden by the user (--force), recorded
         self.seed = scenario.seed if seed is None else int(seed)
         self.strategy = strategy or scenario.strategy
         self.dissemination = dissemination or scenario.dissemination
@@ -275,13 +287,22 @@ class WorldCore:
         if not self._waiting:
             self._apply_batch()
 
-    def on_agent_dead(self, agent_id: int) -> None:
-        """The agent's process is gone (liveliness token vanished): nobody waits for it."""
+    def on_agent_dead(self, agent_id: int, *, noticed_at: float | None = None) -> None:
+        """The agent's process is gone (liveliness token vanished): nobody waits for it.
+
+        Its fault is recorded as ``vanished`` at virtual time ``self.t``: the world knows
+        only that the token went, not why (a launcher that knows the process refines it).
+        ``noticed_at`` is the shell's wall clock at that moment (volatile; for that merge).
+        """
         v = self.vehicles.get(agent_id)
         if v is None or v.status == "dead":
             return
         prev = v.status
         v.status = "dead"
+        self.mark_fault(
+            agent_id, "vanished", f"its liveliness token vanished at t={self.t:.3f} s (was {prev})",
+            noticed_at=noticed_at,
+        )
         self._moved()
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if v.held is not None:
@@ -294,6 +315,32 @@ class WorldCore:
                 self._apply_batch()
         elif self._started and not self._waiting and not self._finished:
             self._check_finished()
+
+    def mark_fault(
+        self, agent_id: int, kind: str, why: str, *, signal: str | None = None, returncode: int | None = None,
+        noticed_at: float | None = None,
+    ) -> None:
+        """Record why agent ``agent_id``'s process stopped counting (its first fault is kept).
+
+        ``kind``: what the world saw, ``vanished`` (token gone) or ``timeout`` (no answer);
+        a launcher refines it with the process's own facts (``killed``, ``exited``,
+        ``lease``; see auvfleet.faults). Any fault makes the run ``degraded`` at best
+        (world.record.outcome_of).
+        """
+        v = self.vehicles[agent_id]
+        if v.fault is not None:
+            return
+        v.fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
+        if noticed_at is not None:
+            v.fault["noticed_at"] = float(noticed_at)
+
+    def stalled(self, seconds: float) -> None:
+        """No answer from the agents waited for in ``seconds`` of wall time: each has a
+        ``timeout`` fault and the run is aborted."""
+        waiting = sorted(self._waiting)
+        for i in waiting:
+            self.mark_fault(i, "timeout", f"no answer to step {self.vehicles[i].outstanding} for {seconds:.0f} s")
+        self.abort(f"no answer from agents {waiting} for {seconds:.0f} s")
 
     def abort(self, reason: str) -> None:
         """Stop the run now (Ctrl-C, timeout): the record is marked incomplete."""
@@ -543,12 +590,30 @@ class WorldCore:
             self._finished = True
 
     def _dive(self, v: _Vehicle, u: np.ndarray, until: float) -> None:
+        """Apply a dive command within the vehicle's limits (eq. 2.9: ||u|| <= u_max).
+
+        The world is the vehicle: a command beyond u_max is saturated (kept in direction,
+        recorded as requested and as applied), and a dive that would end before now or
+        after the last instant the run may reach (``t_end``) is refused and counted. An
+        agent's own dives are clipped to u_max by the agent (agents.control.saturate) and
+        end by the mission's end, so the world never changes them.
+        """
         if not v.surfaced or v.departing:
             self.reject_input(f"agent {v.id}: dive while not surfaced", source=v.id)
             return
         t = self.t
+        local_now = v.clock.local(t)
+        if not until > local_now:
+            self._refuse_dive(v, f"dive until local time {until:.6g} s, not after now ({local_now:.6g} s)")
+            return
+        duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives + 1)
+        if t + duration > self.t_end:
+            self._refuse_dive(
+                v, f"dive of {duration:.6g} s would end at t={t + duration:.6g} s, past the run's end {self.t_end:.6g} s"
+            )
+            return
         v.dives += 1
-        duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives)
+        u = self._saturate_dive(v, u)
         w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
         v.max_u = max(v.max_u, float(np.hypot(*u)))
         if self._unicycle is not None:
@@ -567,9 +632,34 @@ class WorldCore:
         v.departing = True
         v.timer_epoch += 1
         v.last_w = w
+        v.last_u_applied = u
         self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
+
+    def _saturate_dive(self, v: _Vehicle, u: np.ndarray) -> np.ndarray:
+        """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.
+
+        A relative tolerance of 1e-9 lets an agent's own clipped command (which may exceed
+        u_max by a rounding) through unchanged.
+        """
+        u_max = self.scn.mission.u_max
+        norm = float(math.hypot(u[0], u[1]))
+        if norm <= u_max * (1.0 + _U_MAX_RTOL):
+            return u
+        applied = u * (u_max / norm)
+        v.world_saturated += 1
+        if len(v.world_saturations) < _KEEP_SATURATIONS:
+            v.world_saturations.append({
+                "t": float(self.t), "u_requested": [float(u[0]), float(u[1])],
+                "u_applied": [float(applied[0]), float(applied[1])],
+            })
+        return applied
+
+    def _refuse_dive(self, v: _Vehicle, why: str) -> None:
+        """A dive the vehicle cannot fly: not applied, counted per agent and as a rejected input."""
+        v.refused_dives += 1
+        self.reject_input(f"agent {v.id}: {why}: refused", source=v.id)
 
     def _record_stop(self, v: _Vehicle, a: Any) -> None:
         x_true = v.x_surfaced if v.x_surfaced is not None else v.x
@@ -588,6 +678,9 @@ class WorldCore:
             "x_fix": list(a.x),
             "t_local": a.t,
             "t_depart": None,
+            # the velocity the world applied on the dive that ended here (as "u" and "current")
+            "u_applied": [float(v.last_u_applied[0]), float(v.last_u_applied[1])]
+            if v.last_u_applied is not None and a.k > 0 else None,
             "neighbors": self._neighbors(v.id),
         }
         if v.last_w is not None and a.k > 0:

@@ -8,6 +8,32 @@ world only); top level ``complete``, ``aborted``, ``mission`` (the plan),
 ``connectivity`` (edges in range at each surfacing instant), ``estimate.history``
 and ``estimate.true``, ``radio`` with every counter, ``rejections`` (why inputs
 were refused).
+
+Outcome and faults (additive; issue 12):
+
+* ``outcome``: ``complete`` (the mission ran to its end and no agent process died,
+  froze or restarted), ``degraded`` (it ran to its end, but some agent has a
+  ``fault`` or ``restarts`` > 0), ``aborted`` (it did not run to its end: ``aborted``
+  says why). :func:`outcome_of` decides it from the record alone, so whoever adds
+  facts (the launcher merging process facts) re-applies it (:func:`apply_outcome`).
+  ``complete`` stays, a boolean equal to ``outcome == "complete"``. Agents lost for
+  rounds but alive are the science, not a fault: they keep ``complete``.
+* per agent ``fault``: null, or ``{"kind", "t", "signal", "returncode", "why"}``:
+  ``vanished`` (the world saw its liveliness token go at virtual time ``t``),
+  ``timeout`` (the world waited for its answer in vain), and, where a launcher knew
+  the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
+  ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
+  ``noticed_at`` (wall clock, volatile) when the world shell noticed.
+* per agent ``restarts`` (0: nothing restarts agents yet), ``reached`` (final_error
+  <= epsilon), ``world_saturated`` (dives whose |u| the world cut to u_max),
+  ``world_saturations`` (the first 100 of them: t, u_requested, u_applied),
+  ``refused_dives`` (dives ending before now or past the run's end, not flown);
+  per stop ``u_applied`` (the velocity the world applied to the dive from it).
+* ``status``: ``arrived`` (flew its schedule to the end and ended within eps of its
+  target), ``missed`` (flew it to the end, farther than eps), ``lost`` (ended
+  navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
+* ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
+  user overrode with ``--force``; empty normally.
 """
 
 from __future__ import annotations
@@ -20,10 +46,40 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .core import WorldCore
 
-__all__ = ["build_record", "VOLATILE_KEYS", "comparable"]
+__all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODES", "EXIT_REFUSED", "outcome_of",
+           "apply_outcome", "exit_code"]
 
 #: fields that legitimately differ between two runs of the same scenario and seed
-VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections")
+VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at")
+
+OUTCOMES = ("complete", "degraded", "aborted")
+#: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)
+EXIT_CODES = {"complete": 0, "degraded": 3, "aborted": 4}
+#: exit code for input refused before anything runs (invalid scenario, unreachable target)
+EXIT_REFUSED = 2
+
+
+def outcome_of(record: dict[str, Any]) -> str:
+    """``aborted`` if the run did not reach its end, ``degraded`` if an agent has a fault or
+    was restarted, else ``complete`` (pure: the record's own fields only)."""
+    if record.get("aborted"):
+        return "aborted"
+    for a in record.get("agents", {}).values():
+        if a.get("fault") is not None or (a.get("restarts") or 0) > 0:
+            return "degraded"
+    return "complete"
+
+
+def apply_outcome(record: dict[str, Any]) -> dict[str, Any]:
+    """Set ``outcome`` and ``complete`` (== outcome is complete) from the record; returns it."""
+    record["outcome"] = outcome_of(record)
+    record["complete"] = record["outcome"] == "complete"
+    return record
+
+
+def exit_code(outcome: str) -> int:
+    """The process exit code for an outcome (EXIT_CODES)."""
+    return EXIT_CODES[outcome]
 
 
 def _dist(a: list[float] | np.ndarray, b: tuple[float, float]) -> float:
@@ -40,16 +96,21 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
     scn = w.scn
     sch = w.schedule
     agents: dict[str, Any] = {}
+    eps = scn.mission.epsilon
     for i in w.ids:
         v = w.vehicles[i]
         target = scn.target(i)
         stops = v.stops
         at_n = next((s for s in stops if s["k"] == sch.n_waypoints), None)
+        final_error = _dist(stops[-1]["x"], target) if stops else None
+        reached = final_error is not None and final_error <= eps
         status = v.status
         if status == "running":
             status = "incomplete"
         elif status == "stopped":
             status = "lost" if any(s["lost"] for s in stops) else "incomplete"
+        elif status == "arrived" and not reached:
+            status = "missed"  # flew its schedule to the end, but ended farther than eps from its target
         lost_rounds = [s["k"] for s in stops if s["lost"]]
         agents[str(i)] = {
             "role": v.role,
@@ -58,10 +119,16 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "lost_rounds": lost_rounds,
             "rejoined_rounds": [s["k"] for s in stops if s["rejoined"]],
             "error_at_tN": _dist(at_n["x"], target) if at_n else None,
-            "final_error": _dist(stops[-1]["x"], target) if stops else None,
+            "final_error": final_error,
+            "reached": reached,
             "max_u": max((math.hypot(*s["u"]) for s in stops if s["u"] is not None), default=0.0),
             "clipped_stops": [s["k"] for s in stops if s["clipped"]],
             "saturations": v.saturations,
+            "world_saturated": v.world_saturated,
+            "world_saturations": v.world_saturations,
+            "refused_dives": v.refused_dives,
+            "fault": dict(v.fault) if v.fault is not None else None,
+            "restarts": v.restarts,
             "start": list(scn.start(i)),
             "target": list(target),
             "stops": stops,
@@ -85,15 +152,18 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
     radio = w.relay.counters.to_dict()
     rejected = w.rejected_world + sum(v.rejected_reported for v in w.vehicles.values())
     m = scn.mission
-    return {
+    aborted = w.aborted if w.done or w.aborted else "the run had not finished when its record was taken"
+    record = {
         "scenario": scn.name,
         "seed": w.seed,
         "strategy": w.strategy,
         "dissemination": w.dissemination,
         "transport": w.transport,
         "wall_s": None,
-        "complete": w.aborted is None and w.done,
-        "aborted": w.aborted,
+        "outcome": None,  # set below: outcome_of
+        "complete": None,
+        "aborted": aborted,
+        "forced": list(w.forced),
         "schedule": sch.to_dict(),
         "mission": {
             "t0": m.t0, "t_target": m.t_target, "epsilon": m.epsilon, "gamma": m.gamma, "u_max": m.u_max,
@@ -110,6 +180,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "rejected_inputs": rejected,
         "rejections": w.rejections[:100],
     }
+    return apply_outcome(record)
 
 
 def comparable(record: dict[str, Any]) -> dict[str, Any]:

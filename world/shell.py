@@ -27,6 +27,7 @@ from protocol.scenario import Scenario
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
+from .record import exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
 
@@ -85,17 +86,19 @@ def run_world(
     startup_timeout: float | None = None,
     stall_timeout: float = 60.0,
     listen: Sequence[str] = (),
+    forced: Sequence[str] = (),
 ) -> int:
-    """Run the world process. Returns the exit code (0 when the record is complete).
+    """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
 
     With ``listen`` the world's own session is the fleet's router (the agents and the
     launcher connect to it): a step and its ack then cross one link each way instead
-    of two. Otherwise it is a client of the router at ``connect``.
+    of two. Otherwise it is a client of the router at ``connect``. ``forced``: the
+    refusals (auvfleet.plan.refusals) the user overrode with ``--force``, for the record.
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
-    core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh")
+    core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced)
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
@@ -140,7 +143,7 @@ def run_world(
                     alive.discard(agent_id)
                     if core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
-                        core.on_agent_dead(agent_id)
+                        core.on_agent_dead(agent_id, noticed_at=time.time())
                 return
             if item.tag == "ack" and core.started:
                 core.on_ack(agent_id, item.payload)
@@ -206,7 +209,7 @@ def run_world(
                 if core.ready:
                     continue
                 if time.monotonic() - last_activity > stall_timeout:
-                    core.abort(f"no answer from agents {sorted(core.waiting)} for {stall_timeout:.0f} s")
+                    core.stalled(stall_timeout)
                     break
                 resend = core.outstanding()
                 if resend:
@@ -232,7 +235,10 @@ def run_world(
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
         write_record(record, out_dir, core.log)
-        log.info("record written to %s (complete=%s)", out_dir / "summary.json", record["complete"])
+        log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
+        for aid, a in record["agents"].items():
+            if a["fault"] is not None:
+                log.warning("agent %s: %s: %s", aid, a["fault"]["kind"], a["fault"]["why"])
         # give the shutdown steps a moment to leave before the session closes
         time.sleep(0.05)
-    return 0 if record["complete"] else 2
+    return exit_code(record["outcome"])
