@@ -73,7 +73,7 @@ def classify(world_fault: Mapping[str, Any] | None, facts: ProcessFacts, *, abor
     if rc is None or late or facts.stopped_by_launcher:
         later = (f"; the process was still alive {facts.exited_at - noticed:.1f} s later"
                  if facts.exited_at is not None and noticed is not None else "")
-        then = f" and was finally {_how(facts)}" if rc is not None else ""
+        then = f", and then {_how(facts)}" if rc is not None else ""
         fault.update(kind="lease", signal=signal_name(rc), returncode=rc,
                      why=f"alive but silent (frozen or cut off): its lease expired at {at}{later}{then}")
         return fault
