@@ -171,3 +171,20 @@ def test_a_forced_impossible_mission_runs_and_misses_its_target(tmp_path: Path) 
         # it flew the whole schedule, 48 km short: not "arrived"
         assert a["status"] == "missed" and a["reached"] is False and a["final_error"] > 40_000
     assert "missed" in p.stdout and "forced" in p.stdout
+
+
+def test_an_agent_that_never_answers_has_a_timeout_fault_and_the_run_is_aborted() -> None:
+    from protocol.codec import decode_step, encode
+    from protocol.messages import Ack
+    from world.core import WorldCore
+
+    w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
+    for i, data in w.start():
+        if i != 3:
+            w.on_ack(i, encode(Ack(step=decode_step(data).step, agent=i)))
+    assert w.waiting == {3}
+    w.stalled(60.0)  # what the world shell does after stall_timeout s without an answer
+    rec = w.record()
+    assert rec["outcome"] == "aborted" and rec["aborted"] == "no answer from agents [3] for 60 s"
+    assert rec["agents"]["3"]["fault"]["kind"] == "timeout" and "no answer to step 0" in rec["agents"]["3"]["fault"]["why"]
+    assert all(rec["agents"][i]["fault"] is None for i in "1245")

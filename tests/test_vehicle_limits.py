@@ -106,3 +106,64 @@ def test_the_agents_own_dives_are_applied_unchanged(name: str) -> None:
         dived = [s for s in a["stops"] if s["k"] > 0]
         assert dived and all(s["u_applied"] == s["u"] for s in dived)
     assert rec["rejected_inputs"] == 0
+
+
+def test_over_zenoh_a_forged_agent_cannot_outrun_u_max(tmp_path: Path) -> None:
+    """The world process, run by the launcher, gets its agent's acks from a hand-written
+    agent on the bus (this test): a dive at 4 x u_max is flown at u_max."""
+    import json
+    import threading
+    import time
+
+    from auvfleet.launcher import LaunchOptions, launch
+    from protocol import keys
+    from protocol.messages import Finish, Shutdown, StopRecord
+    from protocol.transport import Bus, make_config
+
+    from .conftest import pid_alive
+
+    path = EXAMPLES / "example1.toml"
+    scn = load_scenario(path)
+    u_max, t_eps = scn.mission.u_max, WorldCore(scn).schedule.t_eps
+    result: dict = {}
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, external=[1], external_timeout=30.0)
+    runner = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)), daemon=True)
+    runner.start()
+    deadline = time.monotonic() + 30
+    while not (tmp_path / "run.json").exists():
+        assert time.monotonic() < deadline, "the launcher did not start the world"
+        time.sleep(0.05)
+    info = json.loads((tmp_path / "run.json").read_text())
+    fleet = info["fleet"]
+    with Bus(make_config(mode="client", connect=[info["endpoint"]])) as bus:
+        bus.subscribe(keys.step_key(fleet, 1), "step")
+        bus.declare_token(keys.agent_token(fleet, 1))
+        k = 0
+        while time.monotonic() < deadline + 30:
+            item = bus.inbox.get(timeout=1.0)
+            if item is None or item.tag != "step":
+                continue
+            step = decode_step(item.payload)
+            ev = step.events[0]
+            if isinstance(ev, Shutdown):
+                break
+            actions: list = [StopRecord(k=k, t=ev.t, x=ev.x)]
+            if k == 0:  # the forged dive
+                actions.append(Dive(u=(4 * u_max, 0.0), until=ev.t + t_eps))
+            else:  # surfaced after it: done
+                actions.append(Finish(status="arrived"))
+            k += 1
+            bus.publish(keys.ack_key(fleet, 1), encode(Ack(step=step.step, agent=1, actions=actions)))
+    runner.join(timeout=30)
+    assert not runner.is_alive()
+    rec = result["rec"]
+    a = rec["agents"]["1"]
+    assert a["world_saturated"] == 1
+    assert a["world_saturations"][0]["u_requested"] == [4 * u_max, 0.0]
+    assert a["world_saturations"][0]["u_applied"] == [u_max, 0.0]
+    s0, s1 = a["stops"][0], a["stops"][1]
+    assert s1["u_applied"] == [u_max, 0.0]
+    moved = math.hypot(s1["x"][0] - s0["x"][0], s1["x"][1] - s0["x"][1])
+    assert moved <= (u_max + math.hypot(*s1["current"])) * t_eps + 1e-9, moved
+    for p in rec["processes"].values():
+        assert not pid_alive(p["pid"])
