@@ -10,7 +10,10 @@ imported what they need (:mod:`auvfleet.zygote`) when they outnumber the cores, 
 each in a fresh interpreter (``spawn``: "auto", "fork" or "exec"; the launcher itself
 never forks, since zenoh is loaded in it). It shows progress, and on Ctrl-C or the
 world's death stops everything, leaves no process behind and still writes a valid
-(partial) record.
+(partial) record. It notes when each process exits and with what code, and merges
+that with what the world recorded (auvfleet.faults): an agent the world saw vanish
+was ``killed``, ``exited`` or, alive long after, had its ``lease`` expire; the
+record's ``outcome`` is then decided again (world.record.outcome_of).
 """
 
 from __future__ import annotations

@@ -348,6 +348,7 @@ class SweepResult:
                 lines.append(
                     f"{label}: {p['any_lost']}/{p['runs']} runs lost an agent "
                     f"({100 * p['share']:.0f} %, 95 % CI {100 * lo:.0f}-{100 * hi:.0f} %)"
+                    + (f", {p['runs_with_missed']} ended an agent outside eps" if p.get("runs_with_missed") else "")
                     + (f", {p['errors']} failed" if p["errors"] else "")
                 )
             else:
