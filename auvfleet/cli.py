@@ -377,6 +377,10 @@ def world(
     log_level: str = typer.Option("info"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    answer_timeout: float = typer.Option(
+        30.0, help="seconds an agent may leave its step unanswered, its token still there, before it counts as dead"
+    ),
+    exempt: List[int] = typer.Option([], "--exempt", help="agent id that never times out (started by hand)"),
 ) -> None:
     """The world simulator process (true state, currents, clocks, GPS, radio relay, record).
 
@@ -386,6 +390,7 @@ def world(
         console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT, or --listen ENDPOINT to be the router")
         raise typer.Exit(2)
     _check_timeout("--startup-timeout", startup_timeout)
+    _check_timeout("--answer-timeout", answer_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     forced = _refuse_or_force(scn, scenario, force)
     from agents.shell import setup_logging
@@ -395,7 +400,7 @@ def world(
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
-        forced=forced,
+        forced=forced, answer_timeout=answer_timeout, exempt=exempt,
     )
     raise typer.Exit(rc)
 

@@ -60,6 +60,7 @@ class LaunchOptions:
     external_timeout: float = 120.0
     kill_after: dict[int, float] = field(default_factory=dict)  # agent -> wall s after the mission starts (tests)
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
+    answer_timeout: float | None = None  # None: the world's default (30 s)
     spawn: str = "auto"  # how agent processes start: "fork" from a zygote, "exec" (an interpreter each), "auto"
     forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
 
@@ -110,6 +111,10 @@ def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_tim
         cmd += ["--speed", f"{opts.speed:g}"]
     if opts.forced:
         cmd += ["--force"]
+    for i in opts.external:  # the user's own agent, perhaps stopped in a debugger: never timed out
+        cmd += ["--exempt", str(i)]
+    if opts.answer_timeout is not None:
+        cmd += ["--answer-timeout", f"{opts.answer_timeout:g}"]
     return cmd
 
 

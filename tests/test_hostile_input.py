@@ -106,3 +106,54 @@ def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
     assert max(peak.values()) < RSS_BOUND_MB, peak
     for name, p in rec["processes"].items():
         assert not pid_alive(p["pid"]), f"{name} is still running"
+
+
+_HOLD_TOKEN = """
+import json, sys, time, zenoh
+conf = zenoh.Config()
+for k, v in {"mode": "client", "connect/endpoints": [sys.argv[1]], "scouting/multicast/enabled": False}.items():
+    conf.insert_json5(k, json.dumps(v))
+with zenoh.open(conf) as s:
+    token = s.liveliness().declare_token(sys.argv[2])
+    print("held", flush=True)
+    sys.stdin.read()  # until the test closes our stdin
+    token.undeclare()
+"""
+
+
+def test_a_death_masked_by_a_forged_token_is_found_by_the_answer_timeout(tmp_path):
+    """Someone holds a copy of agent 2's liveliness token, then agent 2 is killed: Zenoh
+    keeps the token alive (it counts holders), so only the unanswered step shows the death."""
+    path = EXAMPLES / "example3.toml"
+    scn = load_scenario(path)
+    result: dict = {}
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, speed=5.0, answer_timeout=2.0)
+    runner = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)), daemon=True)
+    runner.start()
+    deadline = time.monotonic() + 60
+    log = tmp_path / "world.log"
+    while not (log.exists() and "mission starts" in log.read_text()):
+        assert time.monotonic() < deadline, "mission did not start"
+        time.sleep(0.05)
+    info = json.loads((tmp_path / "run.json").read_text())
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_TOKEN, info["endpoint"], f"auv/{info['fleet']}/alive/agent/2"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        time.sleep(0.5)
+        os_kill = __import__("os").kill
+        os_kill(info["pids"]["agent-2"], __import__("signal").SIGKILL)
+        runner.join(timeout=90)
+        assert not runner.is_alive(), "the run did not finish"
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=10)
+    rec = result["rec"]
+    assert rec["outcome"] == "degraded", rec["outcome"]
+    agent2 = rec["agents"]["2"]
+    assert agent2["status"] == "dead" and agent2["fault"]["kind"] == "timeout", agent2["fault"]
+    # the others flew on and arrived (the formation minus agent 2, and its child 4 perhaps lost for a while)
+    assert all(a["status"] in ("arrived", "missed", "lost") for i, a in rec["agents"].items() if i != "2")
+    assert rec["agents"]["1"]["status"] == "arrived"
+    for name, p in rec["processes"].items():
+        assert not pid_alive(p["pid"]), f"{name} is still running"

@@ -279,8 +279,8 @@ class WorldCore:
                               key=f"agent/{agent_id}/ack", reason="wrong agent")
             return
         if agent_id not in self._waiting or ack.step != v.outstanding:
-            if v.acked is not None and ack.step == v.step_seq - 1 and agent_id not in self._waiting:
-                return  # duplicate of an ack already taken (we re-sent the step)
+            if agent_id not in self._waiting and v.outstanding is not None and ack.step == v.outstanding:
+                return  # a duplicate of the ack already taken for this step (the step was re-sent)
             self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})",
                               source=agent_id, key=f"agent/{agent_id}/ack", reason="unexpected step")
             return

@@ -59,6 +59,30 @@ RESEND_AFTER_S = 0.5
 PROGRESS_EVERY_S = 0.1
 
 
+class _Unanswered:
+    """When each agent's outstanding step was first sent: which to re-send, which never answer."""
+
+    def __init__(self, timeout: float | None, *, exempt: Sequence[int] = ()) -> None:
+        self.timeout = timeout
+        self.exempt = frozenset(exempt)
+        self._sent: dict[int, float] = {}  # agent -> when its outstanding step first left
+
+    def sent(self, agent_id: int, now: float) -> None:
+        """A new step left for ``agent_id`` (not a re-send)."""
+        self._sent[agent_id] = now
+
+    def due(self, core: WorldCore, now: float, after: float) -> list[tuple[int, bytes]]:
+        """The outstanding steps first sent more than ``after`` s ago (to re-send)."""
+        return [(i, b) for i, b in core.outstanding() if now - self._sent.get(i, now) >= after]
+
+    def overdue(self, core: WorldCore, now: float) -> list[int]:
+        """The agents waited for whose step has gone unanswered for longer than the timeout."""
+        if self.timeout is None:
+            return []
+        return [i for i in sorted(core.waiting)
+                if i not in self.exempt and now - self._sent.get(i, now) > self.timeout]
+
+
 def write_record(record: dict[str, Any], out_dir: Path, event_log: list[dict[str, Any]] | None = None) -> Path:
     """Write summary.json (and events.jsonl) atomically into out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -94,6 +118,8 @@ def run_world(
     stall_timeout: float = 60.0,
     listen: Sequence[str] = (),
     forced: Sequence[str] = (),
+    answer_timeout: float | None = 30.0,
+    exempt: Sequence[int] = (),
 ) -> int:
     """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
 
@@ -101,6 +127,12 @@ def run_world(
     launcher connect to it): a step and its ack then cross one link each way instead
     of two. Otherwise it is a client of the router at ``connect``. ``forced``: the
     refusals (auvfleet.plan.refusals) the user overrode with ``--force``, for the record.
+
+    An agent that has not answered its step for ``answer_timeout`` seconds of wall time
+    while its liveliness token is still there (a hung process, or a token someone else
+    declared on its key) is counted dead with a ``timeout`` fault, and the mission goes
+    on without it (None: wait for it forever, up to ``stall_timeout`` for the whole
+    fleet). Agents in ``exempt`` (started by hand, perhaps in a debugger) never time out.
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
@@ -128,13 +160,17 @@ def run_world(
         bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
         bus.declare_token(keys.world_token(fleet))
         progress_key = keys.progress_key(fleet)
+        unanswered = _Unanswered(answer_timeout, exempt=exempt)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
-        def publish(out: list[tuple[int, bytes]]) -> None:
+        def publish(out: list[tuple[int, bytes]], *, new: bool = True) -> None:
             # never waits on a receiver that does not read (a frozen agent): a step
             # that cannot leave is dropped and re-sent until it is acknowledged
+            now = time.monotonic()
             for agent_id, data in out:
                 bus.publish(keys.step_key(fleet, agent_id), data, block=False)
+                if new:
+                    unanswered.sent(agent_id, now)
 
         def refuse(item: InboxItem, reason: str, why: str, source: int | None = None) -> None:
             core.reject_input(f"{item.key}: {why}", source=source, key=item.key[len(prefix):], reason=reason)
@@ -220,6 +256,7 @@ def run_world(
         last_progress = 0.0
         logged = {"n": 0}
         last_activity = time.monotonic()
+        next_check = last_activity + RESEND_AFTER_S
         wall0 = time.monotonic()
         t_virtual0 = core.t
         while not core.done:
@@ -238,21 +275,32 @@ def run_world(
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
-            if item is None:
-                if core.ready:
-                    continue
-                if time.monotonic() - last_activity > stall_timeout:
+            if item is not None:
+                taken = core.acks_taken
+                handle(item)
+                if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
+                    last_activity = time.monotonic()
+            # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
+            now = time.monotonic()
+            if not core.ready and not core.done and now >= next_check:
+                next_check = now + RESEND_AFTER_S / 4
+                if now - last_activity > stall_timeout:
                     core.stalled(stall_timeout)
                     break
-                resend = core.outstanding()
+                for i in unanswered.overdue(core, now):
+                    log.warning("agent %d: no answer to step %d for %.0f s: counted dead (timeout)",
+                                i, core.vehicles[i].outstanding, answer_timeout)
+                    core.mark_fault(i, "timeout", f"no answer to its step for {answer_timeout:g} s, "
+                                    "its liveliness token still there (a hung process, or a token held by another)",
+                                    noticed_at=time.time())
+                    core.on_agent_dead(i)
+                resend = unanswered.due(core, now, RESEND_AFTER_S)
                 if resend:
                     log.info("re-sending %d unanswered step(s) to %s", len(resend), [i for i, _ in resend])
-                    publish(resend)
+                    publish(resend, new=False)
                 continue
-            taken = core.acks_taken
-            handle(item)
-            if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
-                last_activity = time.monotonic()
+            if item is None:
+                continue
             if core.rejected_world > logged["n"]:
                 for r in core.rejections[logged["n"]:logged["n"] + 20]:
                     log.warning("rejected input (source %s): %s", r["source"], r["why"])
