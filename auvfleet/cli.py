@@ -132,9 +132,10 @@ def run(
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 
-        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination))
+        journal: list[dict[str, Any]] = []
+        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal)
         record["wall_s"] = time.time() - t0
-        write_record(record, out_dir)
+        write_record(record, out_dir, journal)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -392,6 +393,28 @@ def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.
         raise typer.Exit(2) from None
     for p in paths:
         out.print(str(p))
+
+
+@app.command()
+def record(run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl")) -> None:
+    """Rebuild summary.json from events.jsonl (the world's journal), also of a run cut short."""
+    from world.events import rebuild_run, write_record
+    from world.journal import JournalError
+
+    try:
+        rec, notes = rebuild_run(run_dir)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl to rebuild the record from ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except JournalError as exc:
+        console.print(f"[red]error:[/red] {run_dir / 'events.jsonl'}: {exc}")
+        raise typer.Exit(2) from None
+    for note in notes:
+        console.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+    path = write_record(rec, run_dir)
+    stops = sum(len(a["stops"]) for a in rec["agents"].values())
+    state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
+    out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
 @app.command()

@@ -39,11 +39,13 @@ def run_inproc(
     dissemination: str | None = None,
     kill: dict[int, float] | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
+    journal: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Run one mission in this process and return its record.
 
     ``kill`` maps agent ids to a virtual time at which that agent's process "dies"
-    (used to test agent loss without processes).
+    (used to test agent loss without processes). ``journal``, if given, is extended
+    with the world's journal (world/journal.py: what events.jsonl holds).
     """
     t_wall = time.perf_counter()
     strategy = strategy or scenario.strategy
@@ -79,6 +81,9 @@ def run_inproc(
         agents[i].on_step_bytes(data)
     mission_s = time.perf_counter() - t_mission
     record = world.record()
+    entries = world.drain_journal()
+    if journal is not None:
+        journal.extend(entries)
     record["wall_s"] = time.perf_counter() - t_wall
     record["mission_s"] = mission_s
     record["agent_logs"] = {str(i): a.log[-50:] for i, a in agents.items() if a.log}

@@ -205,33 +205,36 @@ def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> None:
             p.wait(timeout=5)
 
 
-def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str) -> dict[str, Any]:
-    from agents.schedule import waypoint_schedule
+def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: Callable[[str], None]) -> dict[str, Any]:
+    """The record of a world that died without writing one: rebuilt from its events.jsonl.
 
-    m = scenario.mission
-    sch = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
-    return {
-        "scenario": scenario.name,
-        "seed": scenario.seed if opts.seed is None else opts.seed,
-        "strategy": opts.strategy or scenario.strategy,
-        "dissemination": opts.dissemination or scenario.dissemination,
-        "transport": "zenoh",
-        "wall_s": None,
-        "complete": False,
-        "aborted": reason,
-        "schedule": sch.to_dict(),
-        "agents": {
-            str(a.id): {
-                "role": "leader" if a.id == scenario.leader_id else "follower", "pid": None,
-                "status": "incomplete", "lost_rounds": [], "error_at_tN": None, "final_error": None,
-                "max_u": 0.0, "stops": [],
-            }
-            for a in scenario.agents
-        },
-        "estimate": {"mu": None, "sigma": None, "n_reports": 0, "e_mu": None, "e_sigma": None},
-        "radio": {"frames_tx": 0, "frames_rx": 0, "bytes_tx": 0, "dropped_range": 0},
-        "rejected_inputs": 0,
-    }
+    Everything the world journaled up to its death is there (mission, schedule, stops,
+    connectivity, estimates); ``aborted`` says why it stopped (and if the journal's last
+    line was cut off), ``complete`` is false and ``outcome`` "aborted". Without a
+    journal (the world never started) it is the record of a run where nothing happened.
+    """
+    from world.core import WorldCore
+    from world.events import EVENTS_FILE, read_events
+    from world.journal import JournalError, rebuild_record
+
+    events = opts.out_dir / EVENTS_FILE
+    record = None
+    if events.exists():
+        try:
+            entries, cut = read_events(events)
+            record = rebuild_record(entries)
+            reason = f"{reason}; the record is rebuilt from {EVENTS_FILE}" + (f" ({cut})" if cut else "")
+        except (OSError, JournalError) as exc:
+            say(f"warning: {events}: the record cannot be rebuilt from it: {exc}")
+            reason = f"{reason}; {EVENTS_FILE} unreadable: {exc}"
+    if record is None:
+        record = WorldCore(
+            scenario, seed=opts.seed, strategy=opts.strategy, dissemination=opts.dissemination, transport="zenoh"
+        ).record()
+    record["aborted"] = reason
+    record["complete"] = False
+    record["outcome"] = "aborted"
+    return record
 
 
 def launch(
@@ -417,10 +420,11 @@ def launch(
     if summary.exists():
         record = json.loads(summary.read_text(encoding="utf-8"))
     else:
-        record = _partial_record(scenario, opts, reason or f"world exited with code {world_rc} without a record")
+        record = _partial_record(scenario, opts, reason or f"world exited with code {world_rc} without a record", say)
     if reason:
         world_said = record.get("aborted")
-        record["aborted"] = reason if not world_said or world_said == reason else f"{reason}; world: {world_said}"
+        if not world_said or not world_said.startswith(reason):  # (a partial record already says it)
+            record["aborted"] = f"{reason}; world: {world_said}" if world_said else reason
         record["complete"] = False
     record["wall_s"] = time.time() - t_launch
     if record.get("started_at"):

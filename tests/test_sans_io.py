@@ -21,6 +21,9 @@ CORE_MODULES = [
     "agents.formation",
     "world.core",
     "world.relay",
+    "world.record",
+    "world.journal",
+    "world.events",  # (file I/O, for the CLI and launcher: no zenoh either)
     "protocol.codec",
     "protocol.scenario",
     "auvfleet.engine",

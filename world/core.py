@@ -22,13 +22,17 @@ its surfacing on, its inputs are held until a report frame from each has arrived
 until the instant's radio is quiet, and then handed over in one step, in the order
 they arrived. Nothing moves in virtual time; the agent sees the same events in fewer
 steps, which is what a step costs (one process wake-up and round trip).
+
+Every fact the record is built from (a stop, an estimate, a connectivity snapshot, a
+vehicle's status, a rejection, the counters) is also appended to :attr:`WorldCore.journal`
+as it happens (world/journal.py), for the shell to drain and write after each batch.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from dataclasses import astuple, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -183,12 +187,19 @@ class WorldCore:
         self.aborted: str | None = None
         self.rejected_world = 0
         self.rejections: list[dict[str, Any]] = []
-        self.log: list[dict[str, Any]] = []
+        #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
+        self.journal: list[dict[str, Any]] = []
+        self._journal_totals: tuple | None = None
+        self._journal_ended = False
+        self._journal_batches = -1
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
+        from .journal import header  # pure; the journal's entries and their replay
+
+        self.journal.append(header(self))
 
     # ---------------------------------------------------------------- queries
     @property
@@ -231,6 +242,36 @@ class WorldCore:
             "done": self._finished,
         }
 
+    # ---------------------------------------------------------------- journal
+    def _journal(self, kind: str, **fields: Any) -> None:
+        """Record one fact of the run (world/journal.py lists the kinds and replays them)."""
+        self.journal.append({"kind": kind, **fields})
+
+    def _set_vehicle(self, v: _Vehicle, **changes: Any) -> None:
+        """Change attributes of a vehicle that the record shows, and journal the change."""
+        for name, value in changes.items():
+            setattr(v, name, value)
+        self._journal("vehicle", t=self.t, agent=v.id, **changes)
+
+    def drain_journal(self) -> list[dict[str, Any]]:
+        """The facts since the last drain, the counters if they changed, and the end once it came.
+
+        Cheap when nothing happened (the shell calls it before every wait for input).
+        """
+        if not self.journal and self.batches == self._journal_batches and self._finished == self._journal_ended:
+            return []
+        self._journal_batches = self.batches
+        totals = (self.t, self.steps_sent, self.batches, self.rejected_world, astuple(self.relay.counters))
+        if totals != self._journal_totals:
+            self._journal_totals = totals
+            self._journal("totals", t=self.t, steps=self.steps_sent, batches=self.batches,
+                          rejected_world=self.rejected_world, radio=self.relay.counters.to_dict())  # fmt: skip
+        if self._finished and not self._journal_ended:
+            self._journal_ended = True
+            self._journal("end", t=self.t, aborted=self.aborted)
+        out, self.journal = self.journal, []
+        return out
+
     # ---------------------------------------------------------------- driving
     def start(self) -> list[Outgoing]:
         """Stop 0: every vehicle is surfaced at t0 with its first fix."""
@@ -268,9 +309,10 @@ class WorldCore:
             self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})", source=agent_id)
             return
         v.acked = ack
-        if ack.pid is not None:
-            v.pid = ack.pid
-        v.rejected_reported = max(v.rejected_reported, ack.rejected)
+        if ack.pid is not None and ack.pid != v.pid:
+            self._set_vehicle(v, pid=ack.pid)
+        if ack.rejected > v.rejected_reported:
+            self._set_vehicle(v, rejected_reported=ack.rejected)
         self._waiting.discard(agent_id)
         if not self._waiting:
             self._apply_batch()
@@ -280,10 +322,8 @@ class WorldCore:
         v = self.vehicles.get(agent_id)
         if v is None or v.status == "dead":
             return
-        prev = v.status
-        v.status = "dead"
+        self._set_vehicle(v, status="dead")
         self._moved()
-        self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if v.held is not None:
             v.held = None
             self._held.discard(agent_id)
@@ -437,6 +477,7 @@ class WorldCore:
         self.rejected_world += 1
         if len(self.rejections) < 1000:
             self.rejections.append({"t": self.t, "source": source, "why": why})
+            self._journal("rejection", rejection=self.rejections[-1])
 
     def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
         v.fixes += 1
@@ -486,8 +527,7 @@ class WorldCore:
             ack, v.acked = v.acked, None
             if ack is None:
                 continue
-            entry = {"t": t, "agent": i, "out": [a.type for a in ack.actions]}
-            self.log.append(entry)
+            self._journal("actions", t=t, agent=i, out=[a.type for a in ack.actions])
             for a in ack.actions:
                 kind = a.type
                 if kind == "tx":
@@ -530,7 +570,7 @@ class WorldCore:
                     self._record_estimate(v, a)
                 elif kind == "finish":
                     if v.status == "running":
-                        v.status = a.status
+                        self._set_vehicle(v, status=a.status)
         self._check_finished()
 
     def _check_finished(self) -> None:
@@ -558,7 +598,8 @@ class WorldCore:
             )
             v.theta = state.theta
             x1 = np.asarray(state.p, dtype=float)
-            v.saturations += stats.saturated_u1 + stats.saturated_u2
+            if stats.saturated_u1 + stats.saturated_u2:
+                self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
             v.last_dive_stats = stats.to_dict()
         else:
             x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
@@ -570,6 +611,7 @@ class WorldCore:
         self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
+            self._journal("depart", agent=v.id, t=t)
 
     def _record_stop(self, v: _Vehicle, a: Any) -> None:
         x_true = v.x_surfaced if v.x_surfaced is not None else v.x
@@ -595,9 +637,10 @@ class WorldCore:
         if v.last_dive_stats is not None and a.k > 0:
             rec["unicycle"] = v.last_dive_stats
         v.stops.append(rec)
+        self._journal("stop", agent=v.id, stop=dict(rec))  # a copy: t_depart comes as its own fact
 
     def _record_estimate(self, v: _Vehicle, a: Any) -> None:
-        self.estimates[a.k] = {
+        self.estimates[a.k] = estimate = {
             "k": a.k,
             "t": float(v.t_surfaced),
             "n": a.n,
@@ -607,6 +650,7 @@ class WorldCore:
             "replanned": a.replanned,
             "agent": v.id,
         }
+        self._journal("estimate", estimate=estimate)
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
         """Surfaced, live vehicles and their positions (for links in range), cached per change."""
@@ -630,12 +674,14 @@ class WorldCore:
         near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
         a_idx, b_idx = np.nonzero(np.triu(near, k=1))
         edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
-        self.connectivity.append({
+        snapshot = {
             "t": float(self.t),
             "surfaced": up,
             "edges": edges,
             "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
-        })
+        }
+        self.connectivity.append(snapshot)
+        self._journal("connectivity", snapshot=snapshot)
 
     # ---------------------------------------------------------------- record
     def record(self) -> dict[str, Any]:

@@ -7,12 +7,14 @@ then runs the core: publish the steps of a batch, collect the acks, advance.
 Steps that stay unanswered are re-sent (agents answer duplicates idempotently),
 so a put lost on the way cannot stall the run. ``speed`` paces virtual time at
 ``speed`` times wall time. On SIGINT/SIGTERM the run is aborted and a valid
-partial record is still written.
+partial record is still written. The core's journal is appended to ``events.jsonl``
+as the run goes (world/events.py), flushed before every wait for input: a SIGKILL of
+the world leaves every instant up to the kill on disk, and the record can be rebuilt
+from it (``auvfleet record RUN_DIR``).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import signal
@@ -27,6 +29,7 @@ from protocol.scenario import Scenario
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
+from .events import EventsWriter, write_record
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
 
@@ -49,27 +52,6 @@ log = logging.getLogger("auvfleet.world")
 
 RESEND_AFTER_S = 0.5
 PROGRESS_EVERY_S = 0.1
-
-
-def write_record(record: dict[str, Any], out_dir: Path, event_log: list[dict[str, Any]] | None = None) -> Path:
-    """Write summary.json (and events.jsonl) atomically into out_dir."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(record, indent=1, allow_nan=False, default=_json_default), encoding="utf-8")
-    tmp.replace(out_dir / "summary.json")
-    if event_log is not None:
-        with open(out_dir / "events.jsonl", "w", encoding="utf-8") as fh:
-            for entry in event_log:
-                fh.write(json.dumps(entry, default=_json_default) + "\n")
-    return out_dir / "summary.json"
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, (bytes, bytearray)):
-        return obj.hex()
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"cannot serialise {type(obj).__name__}")
 
 
 def run_world(
@@ -96,13 +78,15 @@ def run_world(
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh")
+    events = EventsWriter(out_dir)
+    events.write(core.drain_journal())  # the header: the journal exists from the start
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
         config = make_config(mode="router", listen=list(listen), connect=list(connect))
     else:
         config = make_config(mode="client", connect=list(connect))
-    with Bus(config) as bus:
+    with events, Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
         def on_signal(signum, frame):  # noqa: ARG001 - signal API
@@ -199,8 +183,10 @@ def run_world(
                         last_progress = now
                         bus.publish(progress_key, encode(Progress(**core.progress())))
                     continue
+                events.write(core.drain_journal())  # what the applied batch made known
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
+                events.write(core.drain_journal())  # after the batch left: off the steps' path
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
             if item is None:
                 if core.ready:
@@ -226,12 +212,13 @@ def run_world(
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})))
+        events.write(core.drain_journal())  # the last facts and the end
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
-        write_record(record, out_dir, core.log)
+        write_record(record, out_dir)
         log.info("record written to %s (complete=%s)", out_dir / "summary.json", record["complete"])
         # give the shutdown steps a moment to leave before the session closes
         time.sleep(0.05)
