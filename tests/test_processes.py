@@ -67,6 +67,7 @@ def test_example1_as_processes_matches_inproc(tmp_path, strategy):
     ref = run_inproc(load_scenario(path), strategy=strategy)
     assert comparable(rec) == comparable(ref)
     assert rec["startup_s"] > 0 and rec["mission_s"] > 0
+    _rebuilds_the_record(tmp_path, rec)
     _all_gone(rec)
 
 
@@ -79,6 +80,7 @@ def test_example3_six_processes_tree_matches_inproc(tmp_path):
     assert all(a["status"] == "arrived" for a in rec["agents"].values())
     ref = run_inproc(load_scenario(path), strategy="h2", dissemination="tree-mst")
     assert comparable(rec) == comparable(ref)
+    _rebuilds_the_record(tmp_path, rec)
     _all_gone(rec)
 
 
@@ -101,6 +103,7 @@ def test_sigkill_follower_rest_arrive(tmp_path):
         assert agents[i]["status"] == "arrived", (i, agents[i]["status"])
         assert len(agents[i]["stops"]) == 26
     assert rec["radio"]["dropped_dead"] > 0
+    _rebuilds_the_record(tmp_path, rec)  # the death is a fact of the journal too
     _all_gone(rec)
 
 
@@ -257,6 +260,7 @@ def test_stress_scenario_same_record_over_both_transports(tmp_path):
     r = rec["radio"]
     assert r["dropped_loss"] > 0 and r["dropped_submerged"] > 0  # the options really acted
     assert comparable(rec) == comparable(run_inproc(load_scenario(path)))
+    _rebuilds_the_record(tmp_path, rec)
     _all_gone(rec)
 
 
@@ -382,3 +386,78 @@ def test_launched_agents_yield_the_cpu_to_the_world():
     finally:
         child.kill()
         child.wait()
+
+
+def _rebuilds_the_record(run_dir: Path, rec: dict) -> None:
+    """events.jsonl, replayed, gives the record the world wrote (wall-clock fields excepted)."""
+    from world.events import read_events
+    from world.journal import rebuild_record
+
+    entries, cut = read_events(run_dir / "events.jsonl")
+    assert cut is None
+    assert comparable(rebuild_record(entries)) == comparable(json.loads((run_dir / "summary.json").read_text()))
+    assert rec["complete"]
+
+
+def _facts(journal: list[dict]) -> list[dict]:
+    """The facts of a journal that do not depend on the transport or on when it was drained."""
+    return [e for e in journal if e["kind"] not in ("header", "totals", "rejection")
+            and not (e["kind"] == "vehicle" and set(e) == {"kind", "t", "agent", "pid"})]  # fmt: skip
+
+
+def test_sigkill_of_the_world_at_half_time_leaves_every_instant_before_it(tmp_path):
+    """SIGKILL of the world half-way: events.jsonl holds every fact up to the kill, and the
+    launcher's partial record, rebuilt from it, has the stops of the same seed's complete run."""
+    from world.events import read_events
+
+    path = EXAMPLES / "example3.toml"
+    result: dict = {}
+    # 25x wall time: about 4 s of mission
+    t = threading.Thread(target=lambda: result.update(rec=_run(path, tmp_path, speed=25.0)), daemon=True)
+    t.start()
+    log = tmp_path / "world.log"
+    deadline = time.monotonic() + 60
+    while not (log.exists() and "mission starts" in log.read_text()):
+        assert time.monotonic() < deadline and t.is_alive(), "mission did not start"
+        time.sleep(0.02)
+    time.sleep(2.0)
+    info = json.loads((tmp_path / "run.json").read_text())
+    os.kill(info["pids"]["world"], signal.SIGKILL)
+    t.join(timeout=60)
+    assert not t.is_alive(), "the launcher did not end after the world's death"
+    rec = result["rec"]
+    assert rec["processes"]["world"]["returncode"] == -signal.SIGKILL
+    _all_gone(rec)
+    for name, pid in info["pids"].items():
+        assert not pid_alive(pid), f"{name} still running"
+
+    ref_journal: list[dict] = []
+    ref = run_inproc(load_scenario(path), journal=ref_journal)
+    # the journal on disk is the complete run's, cut at the kill
+    journal, cut = read_events(tmp_path / "events.jsonl")
+    assert journal[0]["kind"] == "header" and journal[0]["transport"] == "zenoh"
+    facts, ref_facts = _facts(journal), _facts(ref_journal)
+    assert 0 < len(facts) < len(ref_facts)
+    assert facts == ref_facts[:len(facts)]
+    # the partial record: what the world knew, marked aborted
+    assert rec["complete"] is False and rec["outcome"] == "aborted"
+    assert "world exited with code -9" in rec["aborted"] and "events.jsonl" in rec["aborted"]
+    t_end = rec["mission"]["t_end"]
+    assert 20.0 < t_end < 80.0, t_end  # about half of the 100 s mission
+    assert rec["schedule"] == ref["schedule"]
+    assert {k: v for k, v in rec["mission"].items() if k not in ("t_end", "steps", "batches")} == \
+        {k: v for k, v in ref["mission"].items() if k not in ("t_end", "steps", "batches")}
+    assert rec["connectivity"] and rec["connectivity"] == ref["connectivity"][:len(rec["connectivity"])]
+    assert rec["connectivity"][-1]["t"] <= t_end
+    stops = 0
+    for i, a in rec["agents"].items():
+        full = ref["agents"][i]["stops"]
+        assert a["status"] == "incomplete" and a["pid"] == info["pids"][f"agent-{i}"]
+        assert 0 < len(a["stops"]) < len(full)
+        for s, s_ref in zip(a["stops"], full):
+            if s["t_depart"] is None:  # it had not left when the world died
+                assert s is a["stops"][-1] and s_ref["t_depart"] >= t_end
+                s = {**s, "t_depart": s_ref["t_depart"]}
+            assert s == s_ref
+        stops += len(a["stops"])
+    assert stops == sum(1 for e in facts if e["kind"] == "stop")

@@ -191,7 +191,6 @@ class WorldCore:
         self.journal: list[dict[str, Any]] = []
         self._journal_totals: tuple | None = None
         self._journal_ended = False
-        self._journal_batches = -1
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
@@ -200,6 +199,8 @@ class WorldCore:
         from .journal import header  # pure; the journal's entries and their replay
 
         self.journal.append(header(self))
+        self._journal_batches = self.batches
+        self._journal_totals = (self.t, self.steps_sent, self.batches, self.rejected_world, astuple(self.relay.counters))
 
     # ---------------------------------------------------------------- queries
     @property
