@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import astuple, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -189,7 +189,6 @@ class WorldCore:
         self.rejections: list[dict[str, Any]] = []
         #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
         self.journal: list[dict[str, Any]] = []
-        self._journal_totals: tuple | None = None
         self._journal_ended = False
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
@@ -199,8 +198,6 @@ class WorldCore:
         from .journal import header  # pure; the journal's entries and their replay
 
         self.journal.append(header(self))
-        self._journal_batches = self.batches
-        self._journal_totals = (self.t, self.steps_sent, self.batches, self.rejected_world, astuple(self.relay.counters))
 
     # ---------------------------------------------------------------- queries
     @property
@@ -259,19 +256,17 @@ class WorldCore:
 
         Cheap when nothing happened (the shell calls it before every wait for input).
         """
-        if not self.journal and self.batches == self._journal_batches and self._finished == self._journal_ended:
-            return []
-        self._journal_batches = self.batches
-        totals = (self.t, self.steps_sent, self.batches, self.rejected_world, astuple(self.relay.counters))
-        if totals != self._journal_totals:
-            self._journal_totals = totals
-            self._journal("totals", t=self.t, steps=self.steps_sent, batches=self.batches,
-                          rejected_world=self.rejected_world, radio=self.relay.counters.to_dict())  # fmt: skip
         if self._finished and not self._journal_ended:
             self._journal_ended = True
-            self._journal("end", t=self.t, aborted=self.aborted)
+            self._journal("end", aborted=self.aborted, **self._totals())
         out, self.journal = self.journal, []
         return out
+
+    def _totals(self) -> dict[str, Any]:
+        """The world's counters now (the radio's that are not zero: 20 of 130 bytes a line)."""
+        radio = vars(self.relay.counters)  # (not asdict: 10 us a call)
+        return {"t": self.t, "steps": self.steps_sent, "batches": self.batches, "rejected_world": self.rejected_world,
+                "radio": {k: v for k, v in radio.items() if v}}
 
     # ---------------------------------------------------------------- driving
     def start(self) -> list[Outgoing]:
@@ -500,7 +495,8 @@ class WorldCore:
         return Fix(t=v.clock.local(self.t), x=fix)
 
     def _end_instant(self) -> None:
-        """Dives commanded during the instant now take effect."""
+        """Dives commanded during the instant now take effect; the instant's counters are journaled."""
+        self._journal("totals", **self._totals())
         self._moved()
         for v in self.vehicles.values():
             if v.departing:

@@ -24,9 +24,9 @@ Entries (``"kind"`` and the fields it carries; ``t`` is true time):
 - ``vehicle``: ``t``, ``agent`` and the vehicle's attributes that changed (``status``,
   ``pid``, ``saturations``, ``rejected_reported``, ...): set as they are on replay.
 - ``rejection``: ``rejection`` (one entry of ``rejections``).
-- ``totals``: ``t``, ``steps``, ``batches``, ``rejected_world``, ``radio`` (every radio
-  counter): the world's counters, when they changed, at each drain.
-- ``end``: ``t``, ``aborted`` (None: the run is over and complete).
+- ``totals``: ``t``, ``steps``, ``batches``, ``rejected_world``, ``radio`` (the radio
+  counters that are not zero): the world's counters at the end of each instant.
+- ``end``: ``aborted`` (None: the run is over and complete) and the totals' fields.
 
 A new fact is one call in the core, ``self._journal("kind", **fields)``, and one
 function here, registered with ``@_replays("kind")``, that applies it to the world
@@ -169,6 +169,7 @@ def _rejection(w: "WorldCore", e: Entry) -> None:
 
 
 @_replays("totals")
+@_replays("end")  # (the run's last totals, and how it ended)
 def _totals(w: "WorldCore", e: Entry) -> None:
     from .relay import RadioCounters
 
@@ -177,13 +178,9 @@ def _totals(w: "WorldCore", e: Entry) -> None:
     w.batches = e["batches"]
     w.rejected_world = e["rejected_world"]
     w.relay.counters = RadioCounters(**e["radio"])
-
-
-@_replays("end")
-def _end(w: "WorldCore", e: Entry) -> None:
-    w.t = e["t"]
-    w.aborted = e["aborted"]
-    w._finished = True
+    if e["kind"] == "end":
+        w.aborted = e["aborted"]
+        w._finished = True
 
 
 def replay(entries: Iterable[Entry]) -> "WorldCore":
