@@ -10,7 +10,8 @@ imported what they need (:mod:`auvfleet.zygote`) when they outnumber the cores, 
 each in a fresh interpreter (``spawn``: "auto", "fork" or "exec"; the launcher itself
 never forks, since zenoh is loaded in it). It shows progress, and on Ctrl-C or the
 world's death stops everything, leaves no process behind and still writes a valid
-(partial) record.
+(partial) record: if the world died without one, it is rebuilt from the world's
+events.jsonl (world/journal.py), with every stop up to the death.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ Fields beyond DESIGN.md's minimum (all additive): per agent ``start``, ``target`
 world only); top level ``complete``, ``aborted``, ``mission`` (the plan),
 ``connectivity`` (edges in range at each surfacing instant), ``estimate.history``
 and ``estimate.true``, ``radio`` with every counter, ``rejections`` (why inputs
-were refused).
+were refused). A record rebuilt from a journal that stops before the run's end
+(world/journal.py, the world died) also has ``outcome: "aborted"``.
 """
 
 from __future__ import annotations
