@@ -252,7 +252,7 @@ class WorldCore:
         self._journal("vehicle", t=self.t, agent=v.id, **changes)
 
     def drain_journal(self) -> list[dict[str, Any]]:
-        """The facts since the last drain, the counters if they changed, and the end once it came.
+        """The facts since the last drain, and the end (with the last counters) once the run is over.
 
         Cheap when nothing happened (the shell calls it before every wait for input).
         """
@@ -263,7 +263,7 @@ class WorldCore:
         return out
 
     def _totals(self) -> dict[str, Any]:
-        """The world's counters now (the radio's that are not zero: 20 of 130 bytes a line)."""
+        """The world's counters now (of the radio's, those that are not zero: a shorter line)."""
         radio = vars(self.relay.counters)  # (not asdict: 10 us a call)
         return {"t": self.t, "steps": self.steps_sent, "batches": self.batches, "rejected_world": self.rejected_world,
                 "radio": {k: v for k, v in radio.items() if v}}
