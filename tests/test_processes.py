@@ -461,3 +461,10 @@ def test_sigkill_of_the_world_at_half_time_leaves_every_instant_before_it(tmp_pa
             assert s == s_ref
         stops += len(a["stops"])
     assert stops == sum(1 for e in facts if e["kind"] == "stop")
+    # every step an agent answered is on disk, but for the batch the world had in hand at the kill
+    resent = (tmp_path / "world.log").read_text().count("re-sending")  # (a re-sent step is answered twice)
+    for i in rec["agents"]:
+        said = re.search(r"over (\d+) steps", (tmp_path / f"agent-{i}.log").read_text())
+        assert said, f"agent {i} said nothing of its steps"
+        journaled = sum(1 for e in facts if e["kind"] == "actions" and e["agent"] == int(i))
+        assert journaled <= int(said[1]) <= journaled + 1 + resent, (i, said[1], journaled)
