@@ -203,3 +203,32 @@ def test_auvfleet_record_rebuilds_summary_json(tmp_path):
 def test_auvfleet_record_without_a_journal_says_so(tmp_path):
     res = CliRunner().invoke(app, ["record", str(tmp_path)])
     assert res.exit_code == 2 and "no events.jsonl" in res.output
+
+
+def test_the_launchers_record_of_a_dead_world_is_rebuilt_from_its_journal(tmp_path):
+    from auvfleet.launcher import LaunchOptions, _partial_record
+
+    path = EXAMPLES / "example3.toml"
+    scn = load_scenario(path)
+    said: list[str] = []
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path)
+    # no journal at all (the world never started): nothing happened, but the plan is known
+    rec = _partial_record(scn, opts, "world exited with code 1 without a record", said.append)
+    assert (rec["complete"], rec["outcome"], rec["aborted"]) == (False, "aborted", "world exited with code 1 without a record")
+    assert rec["mission"]["t_target"] == 100.0 and rec["schedule"]["n_waypoints"] == 25 and rec["connectivity"] == []
+    assert all(a["stops"] == [] and a["status"] == "incomplete" for a in rec["agents"].values())
+    # a journal cut off mid-line: everything before the cut, and the cut said
+    full, journal = _run(path)
+    lines = [json.dumps(e) + "\n" for e in journal]
+    (tmp_path / "events.jsonl").write_text("".join(lines[:300]) + lines[300][:7])
+    rec = _partial_record(scn, opts, "world exited with code -9 without a record", said.append)
+    assert rec["aborted"].startswith("world exited with code -9 without a record; the record is rebuilt from events.jsonl")
+    assert "line 301 is cut off" in rec["aborted"]
+    assert rec["outcome"] == "aborted" and rec["complete"] is False
+    assert sum(len(a["stops"]) for a in rec["agents"].values()) == sum(e["kind"] == "stop" for e in journal[:300])
+    assert rec["connectivity"] == _on_disk(full["connectivity"][: len(rec["connectivity"])])
+    # a journal that cannot be replayed: said, and the empty record
+    (tmp_path / "events.jsonl").write_text('{"kind": "stop"}\n')
+    rec = _partial_record(scn, opts, "world died", said.append)
+    assert "events.jsonl unreadable" in rec["aborted"] and any("cannot be rebuilt" in s for s in said)
+    assert rec["mission"]["t_target"] == 100.0
