@@ -159,6 +159,8 @@ def _journal() -> list[dict]:
         (lambda j: j[1:], "does not start with its header"),
         (lambda j: [{**j[0], "version": 99}, *j[1:]], "journal version 99"),
         (lambda j: [{**j[0], "scenario_sha256": "0" * 64}, *j[1:]], "does not match its scenario_sha256"),
+        (lambda j: [{**j[0], "scenario": {"name": "x"}}, *j[1:]], "the header: ValidationError"),
+        (lambda j: [{k: v for k, v in j[0].items() if k != "seed"}, *j[1:]], "the header: KeyError: 'seed'"),
         (lambda j: [*j[:2], {"kind": "warp"}, *j[2:]], "entry 3: unknown kind 'warp'"),
         (lambda j: [*j[:2], {"kind": "stop", "agent": 7, "stop": {}}, *j[2:]], "agent 7, who is not in the scenario"),
         (lambda j: [*j[:2], {"kind": "vehicle", "t": 0, "agent": 1, "mood": "good"}], "no attribute 'mood'"),

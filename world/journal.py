@@ -39,6 +39,8 @@ import hashlib
 import json
 from typing import TYPE_CHECKING, Any, Callable, Iterable
 
+from pydantic import ValidationError
+
 from protocol.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -197,13 +199,16 @@ def replay(entries: Iterable[Entry]) -> "WorldCore":
         raise JournalError("the journal does not start with its header")
     if first.get("version") != JOURNAL_VERSION:
         raise JournalError(f"journal version {first.get('version')!r}; this auvfleet reads version {JOURNAL_VERSION}")
-    scenario = Scenario.model_validate(first["scenario"])
-    if scenario_sha256(scenario) != first["scenario_sha256"]:
-        raise JournalError("the header's scenario does not match its scenario_sha256")
-    w = WorldCore(
-        scenario, seed=first["seed"], strategy=first["strategy"], dissemination=first["dissemination"],
-        transport=first["transport"],
-    )
+    try:
+        scenario = Scenario.model_validate(first["scenario"])
+        if scenario_sha256(scenario) != first["scenario_sha256"]:
+            raise JournalError("the header's scenario does not match its scenario_sha256")
+        w = WorldCore(
+            scenario, seed=first["seed"], strategy=first["strategy"], dissemination=first["dissemination"],
+            transport=first["transport"],
+        )
+    except (KeyError, ValidationError) as exc:
+        raise JournalError(f"the header: {type(exc).__name__}: {exc}") from None
     w.journal.clear()  # its own header: this world only replays
     for n, e in enumerate(it, start=2):
         fn = _REPLAY.get(e["kind"])
