@@ -70,7 +70,7 @@ class EventsWriter:
 
 def read_events(path: Path) -> tuple[list[dict[str, Any]], str | None]:
     """The entries of an events.jsonl, and a note if its last line was cut off (left out)."""
-    with open(path, encoding="utf-8") as fh:
+    with open(path, encoding="utf-8", errors="replace") as fh:  # (bad bytes: a line that is not JSON)
         entries, note = parse_lines(fh)
     return entries, (f"{path}: {note}" if note else None)
 
