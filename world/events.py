@@ -43,8 +43,9 @@ class EventsWriter:
     """Appends journal entries to ``out_dir/events.jsonl`` (a new run truncates it), a flush per batch.
 
     Measured on example 3 (130 stops, 600 lines, 120 KB): 3-4 ms of JSON and 0.3-0.7 ms
-    of writes a run, about 30 us a stop against 1.1 ms a stop over Zenoh; a thread of
-    its own to write them saved nothing (the JSON holds the GIL either way).
+    of writes a run (the whole journal, appends included: 5.4 ms, 40 us a stop, against
+    1.1-1.3 ms a stop over Zenoh); a thread of its own to write them saved nothing (the
+    JSON holds the GIL either way).
     """
 
     def __init__(self, out_dir: Path) -> None:
