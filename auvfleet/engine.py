@@ -40,12 +40,14 @@ def run_inproc(
     kill: dict[int, float] | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
     forced: Sequence[str] = (),
+    journal: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Run one mission in this process and return its record.
 
     ``kill`` maps agent ids to a virtual time at which that agent's process "dies"
     (used to test agent loss without processes). ``forced``: refusals the user
-    overrode (``--force``), for the record.
+    overrode (``--force``), for the record. ``journal``, if given, is extended
+    with the world's journal (world/journal.py: what events.jsonl holds).
     """
     t_wall = time.perf_counter()
     strategy = strategy or scenario.strategy
@@ -83,6 +85,9 @@ def run_inproc(
         agents[i].on_step_bytes(data)
     mission_s = time.perf_counter() - t_mission
     record = world.record()
+    entries = world.drain_journal()
+    if journal is not None:
+        journal.extend(entries)
     record["wall_s"] = time.perf_counter() - t_wall
     record["mission_s"] = mission_s
     record["agent_logs"] = {str(i): a.log[-50:] for i, a in agents.items() if a.log}

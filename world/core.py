@@ -22,6 +22,10 @@ its surfacing on, its inputs are held until a report frame from each has arrived
 until the instant's radio is quiet, and then handed over in one step, in the order
 they arrived. Nothing moves in virtual time; the agent sees the same events in fewer
 steps, which is what a step costs (one process wake-up and round trip).
+
+Every fact the record is built from (a stop, an estimate, a connectivity snapshot, a
+vehicle's status, a rejection, the counters) is also appended to :attr:`WorldCore.journal`
+as it happens (world/journal.py), for the shell to drain and write after each batch.
 """
 
 from __future__ import annotations
@@ -196,13 +200,18 @@ class WorldCore:
         self.rejected_world = 0
         self.rejections: list[dict[str, Any]] = []
         self.rejected_by: dict[str, dict[str, int]] = {}  # key -> reason -> count
-        self.log: list[dict[str, Any]] = []
+        #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
+        self.journal: list[dict[str, Any]] = []
+        self._journal_ended = False
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
         self.acks_taken = 0  # acks accepted (each answers one step)
+        from .journal import header  # pure; the journal's entries and their replay
+
+        self.journal.append(header(self))
 
     # ---------------------------------------------------------------- queries
     @property
@@ -245,6 +254,37 @@ class WorldCore:
             "done": self._finished,
         }
 
+    # ---------------------------------------------------------------- journal
+    def _journal(self, kind: str, **fields: Any) -> None:
+        """Record one fact of the run (world/journal.py lists the kinds and replays them)."""
+        self.journal.append({"kind": kind, **fields})
+
+    def _set_vehicle(self, v: _Vehicle, **changes: Any) -> None:
+        """Change attributes of a vehicle that the record shows, and journal the change."""
+        for name, value in changes.items():
+            setattr(v, name, value)
+        self._journal("vehicle", t=self.t, agent=v.id, **changes)
+
+    def drain_journal(self) -> list[dict[str, Any]]:
+        """The facts since the last drain, and the end (with the last counters) once the run is over.
+
+        Cheap when nothing happened (the shell calls it before every wait for input).
+        """
+        if self._finished and not self._journal_ended:
+            self._journal_ended = True
+            self._journal("end", aborted=self.aborted, **self._totals())
+        out, self.journal = self.journal, []
+        return out
+
+    def _totals(self) -> dict[str, Any]:
+        """The world's counters now (of the radio's, those that are not zero: a shorter line)."""
+        radio = vars(self.relay.counters)  # (not asdict: 10 us a call)
+        totals = {"t": self.t, "steps": self.steps_sent, "batches": self.batches, "rejected_world": self.rejected_world,
+                  "radio": {k: v for k, v in radio.items() if v}}
+        if self.rejected_by:  # every refusal by key and reason (the rejection entries keep only the first 1000)
+            totals["rejected_by"] = {k: dict(r) for k, r in self.rejected_by.items()}
+        return totals
+
     # ---------------------------------------------------------------- driving
     def start(self) -> list[Outgoing]:
         """Stop 0: every vehicle is surfaced at t0 with its first fix."""
@@ -286,9 +326,10 @@ class WorldCore:
             return
         v.acked = ack
         self.acks_taken += 1
-        if ack.pid is not None:
-            v.pid = ack.pid
-        v.rejected_reported = max(v.rejected_reported, ack.rejected)
+        if ack.pid is not None and ack.pid != v.pid:
+            self._set_vehicle(v, pid=ack.pid)
+        if ack.rejected > v.rejected_reported:
+            self._set_vehicle(v, rejected_reported=ack.rejected)
         self._waiting.discard(agent_id)
         if not self._waiting:
             self._apply_batch()
@@ -304,13 +345,12 @@ class WorldCore:
         if v is None or v.status == "dead":
             return
         prev = v.status
-        v.status = "dead"
+        self._set_vehicle(v, status="dead")
         self.mark_fault(
             agent_id, "vanished", f"its liveliness token vanished at t={self.t:.3f} s (was {prev})",
             noticed_at=noticed_at,
         )
         self._moved()
-        self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
         if v.held is not None:
             v.held = None
             self._held.discard(agent_id)
@@ -336,9 +376,10 @@ class WorldCore:
         v = self.vehicles[agent_id]
         if v.fault is not None:
             return
-        v.fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
+        fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
         if noticed_at is not None:
-            v.fault["noticed_at"] = float(noticed_at)
+            fault["noticed_at"] = float(noticed_at)
+        self._set_vehicle(v, fault=fault)
 
     def stalled(self, seconds: float) -> None:
         """No answer from the agents waited for in ``seconds`` of wall time: each has a
@@ -502,6 +543,7 @@ class WorldCore:
         if len(self.rejections) < 1000:
             self.rejections.append({"t": self.t, "source": source, "key": key, "reason": reason, "why": why,
                                     **({"count": count} if count != 1 else {})})
+            self._journal("rejection", rejection=self.rejections[-1])
 
     def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
         v.fixes += 1
@@ -523,7 +565,8 @@ class WorldCore:
         return Fix(t=v.clock.local(self.t), x=fix)
 
     def _end_instant(self) -> None:
-        """Dives commanded during the instant now take effect."""
+        """Dives commanded during the instant now take effect; the instant's counters are journaled."""
+        self._journal("totals", **self._totals())
         self._moved()
         for v in self.vehicles.values():
             if v.departing:
@@ -551,8 +594,7 @@ class WorldCore:
             ack, v.acked = v.acked, None
             if ack is None:
                 continue
-            entry = {"t": t, "agent": i, "out": [a.type for a in ack.actions]}
-            self.log.append(entry)
+            self._journal("actions", t=t, agent=i, out=[a.type for a in ack.actions])
             for a in ack.actions:
                 kind = a.type
                 if kind == "tx":
@@ -597,7 +639,7 @@ class WorldCore:
                     self._record_estimate(v, a)
                 elif kind == "finish":
                     if v.status == "running":
-                        v.status = a.status
+                        self._set_vehicle(v, status=a.status)
         self._check_finished()
 
     def _check_finished(self) -> None:
@@ -644,7 +686,8 @@ class WorldCore:
             )
             v.theta = state.theta
             x1 = np.asarray(state.p, dtype=float)
-            v.saturations += stats.saturated_u1 + stats.saturated_u2
+            if stats.saturated_u1 + stats.saturated_u2:
+                self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
             v.last_dive_stats = stats.to_dict()
         else:
             x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
@@ -657,6 +700,7 @@ class WorldCore:
         self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
+            self._journal("depart", agent=v.id, t=t)
 
     def _saturate_dive(self, v: _Vehicle, u: np.ndarray) -> np.ndarray:
         """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.
@@ -669,17 +713,18 @@ class WorldCore:
         if norm <= u_max * (1.0 + _U_MAX_RTOL):
             return u
         applied = u * (u_max / norm)
-        v.world_saturated += 1
-        if len(v.world_saturations) < _KEEP_SATURATIONS:
-            v.world_saturations.append({
+        kept = v.world_saturations
+        if len(kept) < _KEEP_SATURATIONS:
+            kept = [*kept, {
                 "t": float(self.t), "u_requested": [float(u[0]), float(u[1])],
                 "u_applied": [float(applied[0]), float(applied[1])],
-            })
+            }]
+        self._set_vehicle(v, world_saturated=v.world_saturated + 1, world_saturations=kept)
         return applied
 
     def _refuse_dive(self, v: _Vehicle, why: str) -> None:
         """A dive the vehicle cannot fly: not applied, counted per agent and as a rejected input."""
-        v.refused_dives += 1
+        self._set_vehicle(v, refused_dives=v.refused_dives + 1)
         self.reject_input(f"agent {v.id}: {why}: refused", source=v.id)
 
     def _record_stop(self, v: _Vehicle, a: Any) -> None:
@@ -709,9 +754,10 @@ class WorldCore:
         if v.last_dive_stats is not None and a.k > 0:
             rec["unicycle"] = v.last_dive_stats
         v.stops.append(rec)
+        self._journal("stop", agent=v.id, stop=dict(rec))  # a copy: t_depart comes as its own fact
 
     def _record_estimate(self, v: _Vehicle, a: Any) -> None:
-        self.estimates[a.k] = {
+        self.estimates[a.k] = estimate = {
             "k": a.k,
             "t": float(v.t_surfaced),
             "n": a.n,
@@ -721,6 +767,7 @@ class WorldCore:
             "replanned": a.replanned,
             "agent": v.id,
         }
+        self._journal("estimate", estimate=estimate)
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
         """Surfaced, live vehicles and their positions (for links in range), cached per change."""
@@ -744,12 +791,14 @@ class WorldCore:
         near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
         a_idx, b_idx = np.nonzero(np.triu(near, k=1))
         edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
-        self.connectivity.append({
+        snapshot = {
             "t": float(self.t),
             "surfaced": up,
             "edges": edges,
             "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
-        })
+        }
+        self.connectivity.append(snapshot)
+        self._journal("connectivity", snapshot=snapshot)
 
     # ---------------------------------------------------------------- record
     def record(self) -> dict[str, Any]:
