@@ -17,7 +17,7 @@ from .schedule import Schedule, waypoint_schedule
 
 __all__ = [
     "AgentConfig", "dissemination_tree", "hop_depths", "nominal_positions", "report_children", "report_patience",
-    "tree_range",
+    "succession_order", "tree_range",
 ]
 
 
@@ -52,8 +52,8 @@ def report_children(
     return tuple(sorted(ids[n] for n in (sure or deeper)))
 
 
-def hop_depths(scenario: Scenario) -> dict[int, int]:
-    """Hops from the leader in the nominal formation graph at the radio range (BFS).
+def hop_depths(scenario: Scenario, *, root: int | None = None) -> dict[int, int]:
+    """Hops from the leader (or ``root``) in the nominal formation graph at the radio range (BFS).
 
     Agents the leader cannot reach get depth M (farther than anyone reachable).
     """
@@ -64,7 +64,7 @@ def hop_depths(scenario: Scenario) -> dict[int, int]:
         return {ids[0]: 0}
     positions = nominal_positions(scenario)
     adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
-    hops = hop_levels(adj, ids.index(scenario.leader_id))
+    hops = hop_levels(adj, ids.index(scenario.leader_id if root is None else root))
     return {i: (int(h) if h >= 0 else len(ids)) for i, h in zip(ids, hops.tolist())}
 
 
@@ -92,8 +92,8 @@ def tree_range(scenario: Scenario) -> float:
     return r
 
 
-def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
-    """Parent of each agent in the BFS or MST spanning tree of the nominal graph (eq. 3.15).
+def dissemination_tree(scenario: Scenario, kind: str, *, root: int | None = None) -> dict[int, int | None]:
+    """Parent of each agent in the BFS or MST spanning tree of the nominal graph (eq. 3.15), rooted at the leader (or ``root``).
 
     The graph has the links no longer than :func:`tree_range`. Raises ScenarioError
     when they do not connect the formation.
@@ -109,41 +109,55 @@ def dissemination_tree(scenario: Scenario, kind: str) -> dict[int, int | None]:
             f"{scenario.name}: comms.tree_links = \"sure\" leaves no link: r - 2 eps = {r:g} m"
         )
     try:
-        return spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id, kind=kind)
+        return spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id if root is None else root, kind=kind)
     except FormationDisconnected as exc:
         how = f' with comms.tree_links = "sure" (links up to r - 2 eps = {r:g} m)' if sure else ""
         raise ScenarioError(f"{scenario.name}: dissemination tree-{kind}{how}: {exc}") from None
 
 
-_SHARED: "OrderedDict[tuple[int, str], tuple[Scenario, dict]]" = OrderedDict()
+def succession_order(scenario: Scenario) -> tuple[int, ...]:
+    """Ranks of leadership (issue 12): the leader (rank 0), then ``leadership.succession``.
+
+    By default the followers by hop depth from the leader in the nominal graph, then by id.
+    """
+    lead = scenario.leadership
+    if lead is not None and lead.succession is not None:
+        return (scenario.leader_id, *lead.succession)
+    depth = _formation_facts(scenario, scenario.dissemination)["depth"]
+    followers = sorted((i for i in scenario.ids if i != scenario.leader_id), key=lambda i: (depth[i], i))
+    return (scenario.leader_id, *followers)
 
 
-def _formation_facts(scenario: Scenario, dissemination: str) -> dict:
+_SHARED: "OrderedDict[tuple[int, str, int | None], tuple[Scenario, dict]]" = OrderedDict()
+
+
+def _formation_facts(scenario: Scenario, dissemination: str, root: int | None = None) -> dict:
     """Tree and hop depths of the nominal formation: the same for every agent of a run.
 
-    Memoised for the last few scenarios, so building M agents in one process (the
+    Rooted at the scenario's leader, or at ``root`` (a successor, issue 12). Memoised for
+    the last few scenarios and roots, so building M agents in one process (the
     in-process engine) costs these graph computations once, not M times.
     """
-    key = (id(scenario), dissemination)
+    key = (id(scenario), dissemination, root)
     hit = _SHARED.get(key)
     if hit is not None and hit[0] is scenario:
         return hit[1]
     parents = None
     if dissemination.startswith("tree") and len(scenario.agents) > 1:
-        parents = dissemination_tree(scenario, dissemination.split("-", 1)[1])
+        parents = dissemination_tree(scenario, dissemination.split("-", 1)[1], root=root)
     routing = scenario.comms.report_routing
     if routing == "auto":
         routing = "tree" if parents is not None else "flood"
     report_parents = None
     if routing == "tree" and len(scenario.agents) > 1:
-        report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs")
-    depth = hop_depths(scenario)
+        report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs", root=root)
+    depth = hop_depths(scenario, root=root)
     facts = {
         "parents": parents, "report_parents": report_parents, "depth": depth,
         "report_patience": report_patience(report_parents, depth),
     }
     _SHARED[key] = (scenario, facts)
-    while len(_SHARED) > 8:
+    while len(_SHARED) > 16:
         _SHARED.popitem(last=False)
     return facts
 
@@ -177,10 +191,27 @@ class AgentConfig:
     adaptive: bool = False
     confidence_k: float = 2.0
     min_reports: int = 10
+    #: leadership succession (issue 12): the ranks (the scenario's leader first) and the
+    #: rounds without a waypoint after which the next takes over; 0: off (the thesis)
+    succession: tuple[int, ...] = ()
+    takeover_rounds: int = 0
+    #: where roles rooted at a successor are derived from (the nominal formation graph)
+    scenario: Scenario | None = field(default=None, compare=False, repr=False)
 
     @property
     def is_leader(self) -> bool:
         return self.agent_id == self.leader_id
+
+    @property
+    def succession_on(self) -> bool:
+        return self.takeover_rounds > 0 and len(self.ids) > 1
+
+    def rank(self, agent_id: int) -> int:
+        """Position in the succession order (0: the scenario's leader; unlisted: after everyone)."""
+        try:
+            return self.succession.index(agent_id)
+        except ValueError:
+            return len(self.succession)
 
     @property
     def uses_tree(self) -> bool:
@@ -236,4 +267,7 @@ class AgentConfig:
             adaptive=scenario.estimation.adaptive,
             confidence_k=scenario.estimation.confidence_k,
             min_reports=scenario.estimation.min_reports,
+            succession=succession_order(scenario) if scenario.leadership is not None else (),
+            takeover_rounds=scenario.leadership.takeover_rounds if scenario.leadership is not None else 0,
+            scenario=scenario,
         )

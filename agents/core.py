@@ -43,6 +43,7 @@ from protocol.messages import (
     Dive,
     EstimateRecord,
     Finish,
+    Lead,
     Fix,
     Listen,
     ReportFrame,
@@ -56,11 +57,13 @@ from protocol.messages import (
     Tx,
     WaypointFrame,
 )
-from protocol.reports import NO_RECEIPT, Receipt, Reports, fleet_index, read_receipt, receipt_bits
+from protocol.reports import NO_RECEIPT, Receipt, Reports, fleet_index, read_receipt
 
 from .config import AgentConfig
 from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
 from .estimation import RecursiveEstimate
+from .fleet_estimate import FleetEstimate
+from .role import Role
 
 __all__ = ["Mode", "AgentCore", "TRANSITIONS"]
 
@@ -133,8 +136,13 @@ class AgentCore:
         self.rejoined_rounds: list[int] = []
         self.my_reports = Reports.empty()  # this agent's last report_history reports
         self.relayed: set[int] = set()  # keys (Reports.key_list) of the reports relayed since the last fix
-        self.estimate = RecursiveEstimate()
-        self.ingested: set[int] = set()  # keys of the reports folded into the estimate
+        # the parts that change with the leader: the role (who leads, the trees rooted at
+        # it) and the leader's estimator (only the agent that leads folds reports)
+        self.role = Role.initial(config)
+        self.fleet_estimate = FleetEstimate()
+        self.silent_rounds = 0  # rounds running without a waypoint (leadership succession)
+        self._last_waypoint: WaypointFrame | None = None  # the last one adopted: the leader's estimate
+        self._role_changed = False  # a Listen with every filter is due
         self._acked: Receipt = NO_RECEIPT  # the leader's last receipt: what it names is not re-sent
         self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
         self._fleet_index = fleet_index(self._fleet)
@@ -151,7 +159,22 @@ class AgentCore:
         self._reports_flushed = True
         self._flush_pending = False  # a "flush" timer is set and has not fired
         self._listening: tuple[bool, bool] | None = None  # (waypoints, reports) told to the radio
-        self._estimate_changed = False
+
+    @property
+    def estimate(self) -> RecursiveEstimate:
+        return self.fleet_estimate.estimate
+
+    @property
+    def ingested(self) -> set[int]:
+        return self.fleet_estimate.ingested
+
+    @property
+    def _estimate_changed(self) -> bool:
+        return self.fleet_estimate.changed
+
+    @_estimate_changed.setter
+    def _estimate_changed(self, value: bool) -> None:
+        self.fleet_estimate.changed = value
 
     # ------------------------------------------------------------------ wire API
     def on_step_bytes(self, data: bytes) -> bytes | None:
@@ -189,7 +212,7 @@ class AgentCore:
                 continue
             self.t = getattr(event, "t", self.t)
             actions.extend(handler(self, event))
-        if self.cfg.is_leader and self._estimate_changed:
+        if self.role.is_leader and self._estimate_changed:
             actions = self._restamp_receipt(actions)
         # Reports go out as one frame per stop: once the reports of the agents it waits
         # for (its report children) are in, or at the end of the instant if some never
@@ -221,19 +244,26 @@ class AgentCore:
         (_on_rx's hop gradient); nothing once stopped (TRANSITIONS). Exactly what the
         handlers ignore, so the run is the same, with fewer steps.
         """
-        cfg = self.cfg
-        want = (not cfg.is_leader and self.mode is Mode.LISTENING, self.mode is not Mode.STOPPED)
-        if want == self._listening:
+        cfg, role = self.cfg, self.role
+        # a successor that leads still hears waypoints: a higher-ranked leader's make it step down
+        claimant = role.is_leader and cfg.succession_on and cfg.rank(cfg.agent_id) > 0
+        want = ((not role.is_leader and self.mode is Mode.LISTENING) or claimant, self.mode is not Mode.STOPPED)
+        if want == self._listening and not self._role_changed:
             return None
         old = self._listening or (None, None)  # nothing told yet: say everything
         srcs = gather = None
-        if self._listening is None:
-            if not cfg.is_leader and not cfg.reports_on_tree:
-                me = cfg.depth.get(cfg.agent_id, 0)
-                srcs = [j for j in cfg.ids if cfg.depth.get(j, 0) > me]
-            if self.gather and cfg.report_children:
-                gather = list(cfg.report_children)  # the reports waited for at each stop (_on_fix), in one step
+        if self._role_changed:  # a new leader: every filter anew
+            old = (None, None)
+            srcs = list(cfg.ids)
+            gather = list(role.report_children) if self.gather else None
+        if self._listening is None or self._role_changed:
+            if not role.is_leader and not role.reports_on_tree:
+                me = role.depth.get(cfg.agent_id, 0)
+                srcs = [j for j in cfg.ids if role.depth.get(j, 0) > me]
+            if self.gather and role.report_children:
+                gather = list(role.report_children)  # the reports waited for at each stop (_on_fix), in one step
         self._listening = want
+        self._role_changed = False
         return Listen(
             waypoints=want[0] if want[0] != old[0] else None,
             reports=want[1] if want[1] != old[1] else None,
@@ -270,16 +300,16 @@ class AgentCore:
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         actions: list = []
-        if self.cfg.is_leader:
+        if self.role.is_leader:
             self._ingest(entry)
         else:
             self.relayed = set()  # a new stop: the history goes out again
             self._queue_reports(self.my_reports)
-            self._awaiting = set(self.cfg.report_children)
+            self._awaiting = set(self.role.report_children)
             self._reports_flushed = False
             if self._awaiting:
                 # end of this instant, after the deeper agents gave up waiting
-                actions.append(SetTimer(at=self.t, tag="flush", patience=self.cfg.report_patience))
+                actions.append(SetTimer(at=self.t, tag="flush", patience=self.role.report_patience))
                 self._flush_pending = True
         actions += self._at_stop()
         return actions
@@ -289,7 +319,7 @@ class AgentCore:
         self.plan = None
         if self.dive_final:
             return self._finish("arrived")
-        if self.cfg.is_leader:
+        if self.role.is_leader:
             plan = self._leader_plan()
             if plan is None:
                 self.log.append(f"no stop of the schedule left at t={self.t:.3f}: mission time is over")
@@ -303,15 +333,15 @@ class AgentCore:
         return [SetTimer(at=self.t + self.cfg.listen_window, tag="window")]
 
     def _on_rx(self, ev: Rx) -> list:
-        cfg = self.cfg
+        cfg, role = self.cfg, self.role
         kind = peek_frame_kind(ev.data)
-        if kind == "waypoint" and (cfg.is_leader or self.mode is not Mode.LISTENING):
+        if kind == "waypoint" and (role.is_leader or self.mode is not Mode.LISTENING) and not self._claimant():
             return []  # a duplicate, or the leader's own frame back (_on_waypoint): not even decoded
-        if kind == "report" and not cfg.is_leader and not cfg.reports_on_tree:
+        if kind == "report" and not role.is_leader and not role.reports_on_tree:
             # Reports are flooded towards the leader: only agents nearer the leader (in
             # hops of the nominal graph) than the sender repeat them. A report from an
             # agent as near or nearer is of no use here and is not even decoded.
-            if cfg.depth.get(ev.src, 0) <= cfg.depth.get(cfg.agent_id, 0):
+            if role.depth.get(ev.src, 0) <= role.depth.get(cfg.agent_id, 0):
                 return []
         try:
             frame = decode_frame(ev.data)
@@ -325,12 +355,21 @@ class AgentCore:
             return self._on_report(frame, ev.data)
         return self._on_waypoint(frame)
 
+    def _claimant(self) -> bool:
+        """A successor leading: the waypoints of a higher-ranked leader would make it step down."""
+        return self.role.is_leader and self.cfg.succession_on and self.cfg.rank(self.cfg.agent_id) > 0
+
     def _on_waypoint(self, frame: WaypointFrame) -> list:
         cfg = self.cfg
-        if frame.origin != cfg.leader_id or frame.basis not in cfg.offsets:
+        valid_origin = frame.origin in cfg.offsets if cfg.succession_on else frame.origin == cfg.leader_id
+        if not valid_origin or frame.basis not in cfg.offsets:
             self._reject(f"waypoint from {frame.src}: origin {frame.origin} / basis {frame.basis} not valid")
             return []
-        if cfg.is_leader or self.mode is not Mode.LISTENING:  # (_on_rx skips these undecoded)
+        if cfg.succession_on and frame.origin != self.role.leader_id:
+            ranked = self._ranks_decide(frame)
+            if ranked is not None:
+                return ranked
+        if self.role.is_leader or self.mode is not Mode.LISTENING:  # (_on_rx skips these undecoded)
             return []  # the leader's own frame coming back, or a duplicate: nothing to do
         if frame.round <= self.k or frame.arrival - self.t < MIN_DIVE:
             self.log.append(f"stale waypoint round {frame.round} (at stop {self.k}, t={self.t:.3f})")
@@ -339,6 +378,8 @@ class AgentCore:
         c_b = np.asarray(cfg.offsets[frame.basis])
         w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
         self._acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
+        self.silent_rounds = 0
+        self._last_waypoint = frame
         frames = self._relay_waypoint(frame, w_j)
         if self.alone:
             self.alone = False
@@ -357,19 +398,20 @@ class AgentCore:
                             src=me, origin=frame.origin, basis=me, round=frame.round,
                             w=_vec(w_j), arrival=frame.arrival, final=frame.final,
                             acked_to=frame.acked_to, acked=frame.acked,
+                            est_n=frame.est_n, est_mu=frame.est_mu, est_sigma=frame.est_sigma,
                         )
                     ),
                 )
-                for child in self.cfg.children
+                for child in self.role.children
             )
         # flooding: repeat the leader's waypoint once (round, origin), eq. 3.14
         return (Tx(dst=None, data=encode(frame.model_copy(update={"src": me}))),)
 
     def _on_report(self, frame: ReportFrame, raw: bytes = b"") -> list:
-        if self.cfg.is_leader:
+        if self.role.is_leader:
             self._ingest(self._unpack_carried(frame))
             return []
-        if self.cfg.reports_on_tree:
+        if self.role.reports_on_tree:
             # forward the child's frame unopened (decoded once, by the leader)
             self._carried_outbox.append(raw)
             self._awaiting.discard(frame.src)
@@ -401,7 +443,7 @@ class AgentCore:
             except DecodeError as exc:
                 self._reject(f"carried frame from {frame.src}: {exc}")
                 continue
-            if inner.kind != "report" or self.cfg.tree_parent.get(inner.src) != frame.src:
+            if inner.kind != "report" or self.role.tree_parent.get(inner.src) != frame.src:
                 self._reject(f"frame carried by {frame.src} is not a report of one of its children")
                 continue
             entries = entries + self._unpack_carried(inner, depth + 1)
@@ -422,8 +464,8 @@ class AgentCore:
         if not entries and not carried:
             return []
         data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries, carried=carried or []))
-        if self.cfg.reports_on_tree:
-            return [Tx(dst=self.cfg.report_parent, data=data)] if self.cfg.report_parent is not None else []
+        if self.role.reports_on_tree:
+            return [Tx(dst=self.role.report_parent, data=data)] if self.role.report_parent is not None else []
         return [Tx(dst=None, data=data)]
 
     def _ingest(self, entries: Reports) -> None:
@@ -432,12 +474,7 @@ class AgentCore:
         New reports are folded in the order they arrived (eqs. 4.6, 4.7, one at a time).
         The estimate record goes out once, at the end of the step.
         """
-        new = entries.not_in(self.ingested)
-        if not new:
-            return
-        self.ingested.update(new.key_list())
-        self.estimate.update_many(new.w_bar)
-        self._estimate_changed = True
+        self.fleet_estimate.ingest(entries)
 
     def _estimate_record(self) -> EstimateRecord:
         est = self.estimate
@@ -485,6 +522,10 @@ class AgentCore:
         self.lost_at_stop = True
         self.lost_rounds.append(self.k)
         self.log.append(f"lost at stop {self.k} (t={self.t:.3f}); on_lost={self.cfg.on_lost}")
+        if self.cfg.succession_on:
+            took = self._succession_timeout()
+            if took is not None:
+                return took
         if self.cfg.on_lost == "stop":
             return self._finish("lost")
         self.alone = True
@@ -492,6 +533,77 @@ class AgentCore:
         if plan is None:
             return self._finish("lost")
         return self._adopt(plan)
+
+    # ------------------------------------------------------------------ leadership (issue 12)
+    def _succession_timeout(self) -> list | None:
+        """Another round without a waypoint: after takeover_rounds, follow the next in rank.
+
+        The leader this agent follows is taken to be gone (it knows only what its radio
+        told it); it follows the next agent of the succession order, and takes over
+        when that is itself. Returns the actions of a takeover, else None.
+        """
+        cfg = self.cfg
+        self.silent_rounds += 1
+        if self.silent_rounds < cfg.takeover_rounds:
+            return None
+        old = self.role.leader_id
+        nxt = cfg.rank(old) + 1
+        if nxt >= len(cfg.succession):
+            return None  # nobody left to follow after it: on alone
+        self.silent_rounds = 0
+        new = cfg.succession[nxt]
+        self._set_role(new)
+        if new != cfg.agent_id:
+            self.log.append(f"no waypoint from a{old} for {cfg.takeover_rounds} rounds at stop {self.k}: following a{new}")
+            return None
+        reason = f"takeover: no waypoint from a{old} for {cfg.takeover_rounds} rounds"
+        self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
+        frame = self._last_waypoint
+        if frame is not None and frame.est_n is not None and frame.est_mu is not None and frame.est_sigma is not None:
+            self.fleet_estimate = FleetEstimate.resume(
+                n=frame.est_n, mu=frame.est_mu, sigma=frame.est_sigma,
+                fleet=self._fleet, acked_to=frame.acked_to, acked=frame.acked,
+            )
+        else:
+            self.fleet_estimate = FleetEstimate()
+        self.fleet_estimate.ingest(self.my_reports)  # its own reports, which it kept
+        self._report_outbox = Reports.empty()  # reports now stay here
+        self._outbox_keys = set()
+        self._carried_outbox = []
+        self.alone = False
+        actions: list = [Lead(k=self.k, leader=cfg.agent_id, reason=reason)]
+        plan = self._leader_plan()
+        if plan is None:
+            return actions + self._finish("stopped")
+        return actions + self._adopt(plan)
+
+    def _ranks_decide(self, frame: WaypointFrame) -> list | None:
+        """A waypoint from an origin other than the leader followed: the higher rank leads.
+
+        A leader that hears a higher-ranked one steps down (its dive of this round goes
+        on, its frames are not sent again); a follower follows the higher-ranked origin.
+        A lower-ranked origin's waypoint is ignored (returns []); None: go on with it.
+        """
+        cfg = self.cfg
+        if cfg.rank(frame.origin) > cfg.rank(self.role.leader_id):
+            self.log.append(f"waypoint of a{frame.origin} ignored: a{self.role.leader_id} ranks higher")
+            return []
+        was_leader = self.role.is_leader
+        self._set_role(frame.origin)
+        if not was_leader:
+            return None
+        reason = f"step down: a{frame.origin} ranks higher"
+        self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
+        if self.plan is not None:
+            self.plan.frames = ()
+        self.fleet_estimate = FleetEstimate()
+        return [Lead(k=self.k, leader=frame.origin, reason=reason)]
+
+    def _set_role(self, leader_id: int) -> None:
+        """Follow (or be) leader_id from now on: the role rooted at it replaces the old one."""
+        if leader_id != self.role.leader_id:
+            self.role = Role.rooted_at(self.cfg, leader_id)
+            self._role_changed = True
 
     def _on_shutdown(self, ev: Shutdown) -> list:
         self.shutdown_received = True
@@ -522,13 +634,17 @@ class AgentCore:
         me = cfg.agent_id
         # the receipt: which reports of the last report_history rounds the leader holds
         rounds = range(max(1, self.k - cfg.report_history + 1), self.k + 1)
+        est = self.estimate if cfg.succession_on else None  # carried on by a successor (issue 12)
         frame = WaypointFrame(
             src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
             arrival=plan.arrival, final=plan.final,
-            acked_to=self.k, acked=receipt_bits(self._fleet, self.ingested, rounds),
+            acked_to=self.k, acked=self.fleet_estimate.receipt(self._fleet, rounds),
+            est_n=None if est is None else est.n,
+            est_mu=None if est is None else _vec(est.mu),
+            est_sigma=None if est is None else (_vec(est.sigma[0]), _vec(est.sigma[1])),
         )
         if cfg.uses_tree:
-            return tuple(Tx(dst=c, data=encode(frame)) for c in cfg.children)
+            return tuple(Tx(dst=c, data=encode(frame)) for c in self.role.children)
         return (Tx(dst=None, data=encode(frame)),)
 
     def _restamp_receipt(self, actions: list) -> list:

@@ -14,7 +14,7 @@ from typing import Any, TypeVar
 import msgpack
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
-from .messages import Ack, Frame, Progress, Step
+from .messages import Ack, Frame, Progress, Step, WaypointFrame
 
 __all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress", "peek_frame_kind"]
 
@@ -29,8 +29,14 @@ class DecodeError(ValueError):
 
 
 def encode(message: BaseModel) -> bytes:
-    """Serialise a message model to msgpack bytes."""
-    return msgpack.packb(message.model_dump(mode="python"), use_bin_type=True)
+    """Serialise a message model to msgpack bytes.
+
+    A waypoint frame leaves out its optional fields left None (the estimate it carries
+    only with leadership succession), so a frame without them keeps its size.
+    """
+    return msgpack.packb(
+        message.model_dump(mode="python", exclude_none=isinstance(message, WaypointFrame)), use_bin_type=True
+    )
 
 
 def _unpack(data: bytes) -> Any:

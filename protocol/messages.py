@@ -35,6 +35,7 @@ __all__ = [
     "Listen",
     "StopRecord",
     "EstimateRecord",
+    "Lead",
     "Finish",
     "Action",
     "Ack",
@@ -210,6 +211,19 @@ class EstimateRecord(_Msg):
     replanned: Flag = False
 
 
+class Lead(_Msg):
+    """This agent's leadership changed at stop k: it took over (``leader`` is itself) or stepped down.
+
+    ``leader`` is whom it follows from now on; ``reason`` says why (issue 12: the
+    formation survives its leader). The world records it in ``leadership``.
+    """
+
+    type: Literal["lead"] = "lead"
+    k: Count
+    leader: AgentId
+    reason: Annotated[str, Strict(), Field(max_length=200)]
+
+
 class Finish(_Msg):
     """The agent has finished its mission with this status."""
 
@@ -218,7 +232,7 @@ class Finish(_Msg):
 
 
 Action = Annotated[
-    Union[Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
+    Union[Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Lead, Finish], Field(discriminator="type")
 ]
 
 
@@ -253,6 +267,11 @@ class WaypointFrame(_Msg):
     flooding basis is the leader (eq. 3.14), along a tree it is the parent (eq. 3.15).
     It also carries the leader's receipt for the reports of the last rounds
     (``acked``), so agents stop re-sending those (section 4.3's history, trimmed).
+
+    With leadership succession on (scenario ``[leadership]``), it also carries the
+    origin's disturbance estimate (``est_n`` reports, ``est_mu``, ``est_sigma``, eqs.
+    4.6, 4.7), so a successor carries it on. They are None (and not encoded: the frame
+    keeps its size) otherwise.
     """
 
     kind: Literal["waypoint"] = "waypoint"
@@ -268,6 +287,9 @@ class WaypointFrame(_Msg):
     # round acked_to - len(acked) + 1 + i; nobody re-sends a report it acknowledges
     acked_to: Annotated[int, Strict(), Field(ge=0, le=2**53)] = 0
     acked: list[Blob] = Field(default_factory=list, max_length=64)
+    est_n: Count | None = None
+    est_mu: Vec2 | None = None
+    est_sigma: tuple[Vec2, Vec2] | None = None
 
 
 class ReportEntry(_Msg):

@@ -37,6 +37,8 @@ __all__ = [
     "Gps",
     "Vehicle",
     "Estimation",
+    "Leadership",
+    "Outage",
     "Scenario",
     "load_scenario",
     "parse_scenario",
@@ -139,8 +141,31 @@ class Mission(_Model):
         return self
 
 
+class Outage(_Model):
+    """Agent ``agent``'s radio is out over true time [``from``, ``to``]: nothing it sends or should hear gets through."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True)
+
+    agent: Annotated[int, Field(ge=1, le=1_000_000)]
+    start: Finite = Field(alias="from")
+    end: Finite = Field(alias="to")
+
+    @model_validator(mode="after")
+    def _interval(self) -> "Outage":
+        if self.end < self.start:
+            raise ValueError(f"outage of agent {self.agent}: to ({self.end:g}) is before from ({self.start:g})")
+        return self
+
+    def covers(self, agent: int, t: float) -> bool:
+        return agent == self.agent and self.start <= t <= self.end
+
+
 class Radio(_Model):
-    """The world's range-gated relay (in the spirit of MOOS-IvP uFldNodeComms)."""
+    """The world's range-gated relay (in the spirit of MOOS-IvP uFldNodeComms).
+
+    ``outages`` cut one agent's radio over a true-time interval (a partition the
+    scenario drives): frames from or to it are dropped and counted in ``dropped_outage``.
+    """
 
     range: Annotated[float, Field(gt=0)] = math.inf
     loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
@@ -148,6 +173,7 @@ class Radio(_Model):
     bitrate: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     max_frame_bytes: Annotated[int, Field(ge=0)] = 0
     min_interval: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
+    outages: list[Outage] = Field(default_factory=list)
 
 
 class Comms(_Model):
@@ -194,6 +220,20 @@ class Estimation(_Model):
     min_reports: Annotated[int, Field(ge=2)] = 10
 
 
+class Leadership(_Model):
+    """The formation survives its leader (issue 12): succession by rank. Off unless the section is given.
+
+    A follower that heard no waypoint for ``takeover_rounds`` rounds running takes the
+    next agent of ``succession`` after the leader it followed for its leader; when that
+    is itself, it takes over. ``succession`` lists followers (the scenario's leader is
+    rank 0, these ranks 1, 2, ...); by default, the followers by hop depth from the
+    leader in the nominal graph, then by id (``agents.config.succession_order``).
+    """
+
+    takeover_rounds: Annotated[int, Field(ge=1, le=1000)] = 1
+    succession: list[Annotated[int, Field(ge=1, le=1_000_000)]] | None = None
+
+
 class Scenario(_Model):
     name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
     description: str = ""
@@ -207,6 +247,7 @@ class Scenario(_Model):
     gps: Gps = Gps()
     vehicle: Vehicle = Vehicle()
     estimation: Estimation = Estimation()
+    leadership: Leadership | None = None
     agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
 
     @field_validator("agents")
@@ -238,6 +279,19 @@ class Scenario(_Model):
             )
         if self.comms.hold >= t_eps:
             raise ValueError(f"comms.hold ({self.comms.hold:g} s) must be shorter than t_eps = {t_eps:g} s")
+        ids = set(self.ids)
+        for o in self.radio.outages:
+            if o.agent not in ids:
+                raise ValueError(f"radio.outages: unknown agent {o.agent}; the formation has {sorted(ids)}")
+        order = self.leadership.succession if self.leadership is not None else None
+        if order is not None:
+            dup = sorted(i for i, n in Counter(order).items() if n > 1)
+            bad = sorted(set(order) - ids)
+            if dup or bad or self.leader_id in order:
+                raise ValueError(
+                    f"leadership.succession lists followers once each: repeated {dup}, unknown {bad}"
+                    + (f", the leader {self.leader_id} (it is rank 0)" if self.leader_id in order else "")
+                )
         return self
 
     # -- derived quantities (no I/O) -------------------------------------------

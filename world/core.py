@@ -186,6 +186,14 @@ class WorldCore:
         self.log: list[dict[str, Any]] = []
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
+        # leadership changes as the agents report them (Lead actions), and the deaths of
+        # agents leading; recorded with leadership succession on (scenario [leadership])
+        self.leadership: list[dict[str, Any]] = []
+        self._leading: set[int] = set()
+        if scenario.leadership is not None:
+            lid = scenario.leader_id
+            self.leadership.append({"k": 0, "t": float(m.t0), "agent": lid, "leader": lid, "reason": "scenario"})
+            self._leading.add(lid)
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
@@ -284,6 +292,10 @@ class WorldCore:
         v.status = "dead"
         self._moved()
         self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
+        if agent_id in self._leading:
+            self._leading.discard(agent_id)
+            k = v.stops[-1]["k"] if v.stops else 0
+            self.leadership.append({"k": k, "t": float(self.t), "agent": agent_id, "leader": None, "reason": "dead"})
         if v.held is not None:
             v.held = None
             self._held.discard(agent_id)
@@ -528,6 +540,8 @@ class WorldCore:
                     self._record_stop(v, a)
                 elif kind == "estimate":
                     self._record_estimate(v, a)
+                elif kind == "lead":
+                    self._record_lead(v, a)
                 elif kind == "finish":
                     if v.status == "running":
                         v.status = a.status
@@ -607,6 +621,14 @@ class WorldCore:
             "replanned": a.replanned,
             "agent": v.id,
         }
+
+    def _record_lead(self, v: _Vehicle, a: Any) -> None:
+        """Agent v took over (a.leader is itself) or stepped down for a.leader (issue 12)."""
+        if a.leader == v.id:
+            self._leading.add(v.id)
+        else:
+            self._leading.discard(v.id)
+        self.leadership.append({"k": a.k, "t": float(self.t), "agent": v.id, "leader": a.leader, "reason": a.reason})
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
         """Surfaced, live vehicles and their positions (for links in range), cached per change."""

@@ -7,7 +7,12 @@ Fields beyond DESIGN.md's minimum (all additive): per agent ``start``, ``target`
 world only); top level ``complete``, ``aborted``, ``mission`` (the plan),
 ``connectivity`` (edges in range at each surfacing instant), ``estimate.history``
 and ``estimate.true``, ``radio`` with every counter, ``rejections`` (why inputs
-were refused).
+were refused); ``leadership`` (only with scenario ``[leadership]``): every change
+of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader at
+k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
+stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
+that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
+with ``radio.outages``.
 """
 
 from __future__ import annotations
@@ -82,10 +87,10 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "true": {"mu": list(mu_true), "sigma": [list(r) for r in sigma_true], "model": scn.current.model},
         "history": history,
     }
-    radio = w.relay.counters.to_dict()
+    radio = w.relay.counters.to_dict(outages=bool(scn.radio.outages))
     rejected = w.rejected_world + sum(v.rejected_reported for v in w.vehicles.values())
     m = scn.mission
-    return {
+    out = {
         "scenario": scn.name,
         "seed": w.seed,
         "strategy": w.strategy,
@@ -110,6 +115,9 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "rejected_inputs": rejected,
         "rejections": w.rejections[:100],
     }
+    if scn.leadership is not None:
+        out["leadership"] = list(w.leadership)
+    return out
 
 
 def comparable(record: dict[str, Any]) -> dict[str, Any]:

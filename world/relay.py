@@ -5,8 +5,9 @@ instant and |x_i - x_j| <= range (thesis section 3.1.2), and, once a latency has
 passed, j is still surfaced. Options in the spirit of MOOS-IvP's uFldNodeComms:
 per-frame loss (seeded, keyed by (seed, src, tx index, dst)), latency, bitrate
 (adds 8*len/bitrate seconds), maximum frame length, minimum interval between one
-sender's frames. Every (frame, candidate receiver) pair ends in exactly one counter,
-so the counters add up.
+sender's frames, scenario-driven outages of one agent's radio (``radio.outages``:
+frames from or to it dropped over a true-time interval, ``dropped_outage``). Every
+(frame, candidate receiver) pair ends in exactly one counter, so the counters add up.
 """
 
 from __future__ import annotations
@@ -38,15 +39,20 @@ class RadioCounters:
     dropped_dead: int = 0
     in_flight: int = 0
     rx_filtered: int = 0  # of frames_rx: dropped by the receiver's own filter (Listen), no step
+    dropped_outage: int = 0  # sender or receiver in a scenario outage (radio.outages)
 
     def outcomes(self) -> int:
         return (
             self.frames_rx + self.dropped_range + self.dropped_loss + self.dropped_submerged
-            + self.dropped_length + self.dropped_rate + self.dropped_dead + self.in_flight
+            + self.dropped_length + self.dropped_rate + self.dropped_dead + self.in_flight + self.dropped_outage
         )
 
-    def to_dict(self) -> dict[str, int]:
-        return asdict(self)
+    def to_dict(self, *, outages: bool = True) -> dict[str, int]:
+        """Every counter; ``dropped_outage`` only when the scenario has outages (records without keep their keys)."""
+        d = asdict(self)
+        if not outages:
+            del d["dropped_outage"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -118,6 +124,11 @@ class Relay:
         submerged = rest & ~g.surfaced
         c.dropped_submerged += int(submerged.sum())
         rest &= g.surfaced
+        if self.radio.outages:
+            out_now = self._out(t, g)
+            cut = rest & out_now if not out_now[s] else rest
+            c.dropped_outage += int(cut.sum())
+            rest &= ~cut
         d = g.positions - g.positions[s]
         near = np.hypot(d[:, 0], d[:, 1]) <= self.radio.range
         c.dropped_range += int((rest & ~near).sum())
@@ -130,6 +141,14 @@ class Relay:
                 continue
             c.in_flight += 1
             out.append((j, t + latency))
+        return out
+
+    def _out(self, t: float, g: Geometry) -> np.ndarray:
+        """(M,) bool: whose radio is out at true time t (radio.outages)."""
+        out = np.zeros(len(g.ids), dtype=bool)
+        for o in self.radio.outages:
+            if o.start <= t <= o.end and o.agent in g.index:
+                out[g.index[o.agent]] = True
         return out
 
     def delivered(self, n_bytes: int) -> None:
