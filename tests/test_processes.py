@@ -382,3 +382,22 @@ def test_launched_agents_yield_the_cpu_to_the_world():
     finally:
         child.kill()
         child.wait()
+
+
+def test_sigkill_of_the_leader_over_zenoh_a_successor_takes_over(tmp_path):
+    """Issue 12 item 4 over real processes: a1 killed by signal at about t = 32 of example 3."""
+    path = tmp_path / "example3-leadership.toml"
+    path.write_text((EXAMPLES / "example3.toml").read_text() + "\n[leadership]\ntakeover_rounds = 1\n")
+    rec = _run(path, tmp_path / "out", speed=10.0, kill_after={1: 3.2})
+    agents = rec["agents"]
+    assert agents["1"]["status"] == "dead"
+    assert rec["processes"]["agent-1"]["returncode"] == -signal.SIGKILL
+    lead = rec["leadership"]
+    dead = [e for e in lead if e["reason"] == "dead"]
+    assert [e["agent"] for e in dead] == [1], lead
+    took = [e for e in lead if e["reason"].startswith("takeover")]
+    assert took and took[0]["agent"] == 2 and took[0]["k"] <= dead[0]["k"] + 2, lead
+    eps = rec["mission"]["epsilon"]
+    for i in "2345":
+        assert agents[i]["status"] == "arrived" and agents[i]["final_error"] <= 3 * eps, (i, agents[i]["final_error"])
+    _all_gone(rec)
