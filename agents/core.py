@@ -26,12 +26,24 @@ receipt for the reports it holds (stamped as the frame leaves, at the end of the
 step), which nobody re-sends; each ack may also tell the radio which frames this agent
 would ignore now (``Listen``), so they cost no step, and whose reports it waits for at
 each stop (``Listen.gather``), so that its fix and those reports come in one step.
+
+The core keeps the state machine and the stop's bookkeeping; what it does at a stop
+is done by parts it composes, each owning its state: the :class:`~agents.role.Role`
+(who leads, the trees rooted at it), the :class:`~agents.planner.Planner` (the law and
+the schedule in force), the dissemination scheme (:mod:`agents.dissemination`), and
+either the leader's part (:class:`~agents.leading.Leading`: estimator and frames) or
+a follower's :class:`~agents.report_relay.ReportRelay`. With leadership succession
+(scenario ``[leadership]``, issue 12) the leader can change at a round: the parts
+rooted at the old leader are replaced (:meth:`AgentCore._set_role`)::
+
+    listening --timer window, takeover_rounds silent--> follow the next in rank
+                                                        (itself: take over and plan)
+    any --rx waypoint of a higher-ranked origin--> follow it (a leader steps down)
 """
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -39,12 +51,11 @@ import numpy as np
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
 from protocol.messages import (
     Ack,
-    CancelTimer,
     Dive,
     EstimateRecord,
     Finish,
-    Lead,
     Fix,
+    Lead,
     Listen,
     ReportFrame,
     Rx,
@@ -57,19 +68,19 @@ from protocol.messages import (
     Tx,
     WaypointFrame,
 )
-from protocol.reports import NO_RECEIPT, Receipt, Reports, fleet_index, read_receipt
+from protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
 
 from .config import AgentConfig
-from .control import ControlError, final_approach_waypoint, h1_waypoint, h2_waypoint, saturate, velocity_to
+from .control import ControlError, saturate, velocity_to
+from .dissemination import dissemination_for
 from .estimation import RecursiveEstimate
 from .fleet_estimate import FleetEstimate
+from .leading import Leading
+from .planner import MIN_DIVE, Plan, Planner
+from .report_relay import ReportRelay
 from .role import Role
 
 __all__ = ["Mode", "AgentCore", "TRANSITIONS"]
-
-#: shortest dive the agent will accept for a waypoint (s): an arrival time closer than
-#: this is stale.
-MIN_DIVE = 1e-6
 
 
 class Mode(enum.Enum):
@@ -79,19 +90,6 @@ class Mode(enum.Enum):
     DIVING = "diving"
     ARRIVED = "arrived"
     STOPPED = "stopped"
-
-
-@dataclass
-class _Plan:
-    """The waypoint of the next dive: W_{k+1}, its arrival time and whether it is the last."""
-
-    round: int
-    waypoint: np.ndarray
-    arrival: float
-    final: bool
-    alone: bool = False
-    replanned: bool = False
-    frames: tuple[Tx, ...] = ()
 
 
 def _vec(v: np.ndarray | None) -> tuple[float, float] | None:
@@ -121,60 +119,54 @@ class AgentCore:
         self.clipped_last = False
         self.dive_from: np.ndarray | None = None
         self.dive_final = False
-        # the plan in force: schedule, the stop it starts from, and h2's reference point.
-        # Adaptive gamma (Estimation.adaptive) replaces them at the leader.
-        self.sched = config.schedule
-        self.k_base = 0
-        self.x_ref = np.asarray(config.x_0, dtype=float)
-        self.gamma_in_use = config.gamma
-        self.replans = 0
-        self.plan: _Plan | None = None
+        self.plan: Plan | None = None
         self.alone = False  # navigating alone after being lost
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         self.lost_rounds: list[int] = []
         self.rejoined_rounds: list[int] = []
         self.my_reports = Reports.empty()  # this agent's last report_history reports
-        self.relayed: set[int] = set()  # keys (Reports.key_list) of the reports relayed since the last fix
-        # the parts that change with the leader: the role (who leads, the trees rooted at
-        # it) and the leader's estimator (only the agent that leads folds reports)
-        self.role = Role.initial(config)
-        self.fleet_estimate = FleetEstimate()
-        self.silent_rounds = 0  # rounds running without a waypoint (leadership succession)
-        self._last_waypoint: WaypointFrame | None = None  # the last one adopted: the leader's estimate
-        self._role_changed = False  # a Listen with every filter is due
-        self._acked: Receipt = NO_RECEIPT  # the leader's last receipt: what it names is not re-sent
-        self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
-        self._fleet_index = fleet_index(self._fleet)
         self.hold_until = 0.0
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
-        self._report_outbox = Reports.empty()  # reports to transmit (see handle)
-        self._outbox_keys: set[int] = set()  # their keys
-        self._carried_outbox: list[bytes] = []  # children's report frames to forward (tree)
-        self._awaiting: set[int] = set()  # report children not yet heard from at this stop
-        self._reports_flushed = True
-        self._flush_pending = False  # a "flush" timer is set and has not fired
+        self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
+        self._fleet_index = fleet_index(self._fleet)
         self._listening: tuple[bool, bool] | None = None  # (waypoints, reports) told to the radio
+        # leadership succession (issue 12)
+        self.silent_rounds = 0  # rounds running without a waypoint
+        self._last_waypoint: WaypointFrame | None = None  # the last one adopted: it carries the leader's estimate
+        self._role_changed = False  # a Listen with every filter is due
+        # the parts: the planner, and those rooted at the leader (_set_role replaces them)
+        self.planner = Planner(config, self.log.append)
+        self.role = Role.initial(config)
+        self.scheme = dissemination_for(config, self.role)
+        self.leading: Leading | None = None  # the leader's part (estimator, frames)
+        self.relay: ReportRelay | None = None  # a follower's part (reports towards the leader)
+        self._build_parts()
 
+    def _build_parts(self, *, estimate: FleetEstimate | None = None) -> None:
+        """The parts for the role in force: the leader's, or a follower's relay."""
+        self.scheme = dissemination_for(self.cfg, self.role)
+        if self.role.is_leader:
+            self.leading = Leading(self.cfg, self.role, fleet=self._fleet, reject=self._reject, estimate=estimate)
+            self.relay = None
+        else:
+            acked = self.relay.acked if self.relay is not None else NO_RECEIPT
+            self.leading = None
+            self.relay = ReportRelay(self.role, acked=acked)
+
+    # -- views kept for readers of the core (tests, records)
     @property
     def estimate(self) -> RecursiveEstimate:
-        return self.fleet_estimate.estimate
+        """The fleet's disturbance estimate this agent holds (empty unless it leads)."""
+        return self.leading.estimate.estimate if self.leading is not None else RecursiveEstimate()
 
     @property
     def ingested(self) -> set[int]:
-        return self.fleet_estimate.ingested
-
-    @property
-    def _estimate_changed(self) -> bool:
-        return self.fleet_estimate.changed
-
-    @_estimate_changed.setter
-    def _estimate_changed(self, value: bool) -> None:
-        self.fleet_estimate.changed = value
+        return self.leading.estimate.ingested if self.leading is not None else set()
 
     # ------------------------------------------------------------------ wire API
     def on_step_bytes(self, data: bytes) -> bytes | None:
@@ -212,25 +204,14 @@ class AgentCore:
                 continue
             self.t = getattr(event, "t", self.t)
             actions.extend(handler(self, event))
-        if self.role.is_leader and self._estimate_changed:
+        leading = self.leading
+        if leading is not None and leading.estimate.changed:
             actions = self._restamp_receipt(actions)
-        # Reports go out as one frame per stop: once the reports of the agents it waits
-        # for (its report children) are in, or at the end of the instant if some never
-        # come; anything heard after that is relayed at once. So a round costs about one
-        # report frame per agent, however deep the formation.
-        if (self._report_outbox or self._carried_outbox) and (self._reports_flushed or not self._awaiting):
-            actions.extend(self._send_reports(self._report_outbox.not_in(set(), receipt=self._acked), self._carried_outbox))
-            self._report_outbox = Reports.empty()
-            self._outbox_keys = set()
-            self._carried_outbox = []
-            self._reports_flushed = True
-        if self._flush_pending and not self._awaiting:
-            # every report child was heard: no need to be woken at the end of the instant
-            actions.append(CancelTimer(tag="flush"))
-            self._flush_pending = False
-        if self._estimate_changed:
+        if self.relay is not None:
+            actions.extend(self.relay.end_of_step(me=self.cfg.agent_id))
+        if leading is not None and leading.estimate.changed:
             actions.append(self._estimate_record())
-            self._estimate_changed = False
+            leading.estimate.changed = False
         listen = self._listen_update()
         if listen is not None:
             actions.append(listen)
@@ -240,14 +221,13 @@ class AgentCore:
         """Tell the radio to drop what this agent would ignore now (no step for it).
 
         Waypoint frames matter only to a follower listening for its next waypoint
-        (_on_waypoint); flooded reports only from agents farther from the leader
-        (_on_rx's hop gradient); nothing once stopped (TRANSITIONS). Exactly what the
-        handlers ignore, so the run is the same, with fewer steps.
+        (_on_waypoint), or to a successor leading (a higher rank makes it step down);
+        flooded reports only from agents farther from the leader (_on_rx's hop
+        gradient); nothing once stopped (TRANSITIONS). Exactly what the handlers
+        ignore, so the run is the same, with fewer steps. A new role says every filter.
         """
         cfg, role = self.cfg, self.role
-        # a successor that leads still hears waypoints: a higher-ranked leader's make it step down
-        claimant = role.is_leader and cfg.succession_on and cfg.rank(cfg.agent_id) > 0
-        want = ((not role.is_leader and self.mode is Mode.LISTENING) or claimant, self.mode is not Mode.STOPPED)
+        want = ((not role.is_leader and self.mode is Mode.LISTENING) or self._claimant(), self.mode is not Mode.STOPPED)
         if want == self._listening and not self._role_changed:
             return None
         old = self._listening or (None, None)  # nothing told yet: say everything
@@ -300,17 +280,10 @@ class AgentCore:
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         actions: list = []
-        if self.role.is_leader:
-            self._ingest(entry)
-        else:
-            self.relayed = set()  # a new stop: the history goes out again
-            self._queue_reports(self.my_reports)
-            self._awaiting = set(self.role.report_children)
-            self._reports_flushed = False
-            if self._awaiting:
-                # end of this instant, after the deeper agents gave up waiting
-                actions.append(SetTimer(at=self.t, tag="flush", patience=self.role.report_patience))
-                self._flush_pending = True
+        if self.leading is not None:
+            self.leading.ingest(entry)
+        elif self.relay is not None:
+            actions += self.relay.at_stop(self.my_reports, t=self.t)
         actions += self._at_stop()
         return actions
 
@@ -319,13 +292,13 @@ class AgentCore:
         self.plan = None
         if self.dive_final:
             return self._finish("arrived")
-        if self.role.is_leader:
+        if self.leading is not None:
             plan = self._leader_plan()
             if plan is None:
                 self.log.append(f"no stop of the schedule left at t={self.t:.3f}: mission time is over")
                 return self._finish("stopped")
             if plan.replanned:
-                self._estimate_changed = True
+                self.leading.estimate.changed = True
             return self._adopt(plan)
         self.mode = Mode.LISTENING
         if self.cfg.listen_window <= 0:
@@ -355,10 +328,6 @@ class AgentCore:
             return self._on_report(frame, ev.data)
         return self._on_waypoint(frame)
 
-    def _claimant(self) -> bool:
-        """A successor leading: the waypoints of a higher-ranked leader would make it step down."""
-        return self.role.is_leader and self.cfg.succession_on and self.cfg.rank(self.cfg.agent_id) > 0
-
     def _on_waypoint(self, frame: WaypointFrame) -> list:
         cfg = self.cfg
         valid_origin = frame.origin in cfg.offsets if cfg.succession_on else frame.origin == cfg.leader_id
@@ -377,104 +346,23 @@ class AgentCore:
         c_j = np.asarray(cfg.offsets[cfg.agent_id])
         c_b = np.asarray(cfg.offsets[frame.basis])
         w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
-        self._acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
+        assert self.relay is not None
+        self.relay.acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
         self.silent_rounds = 0
         self._last_waypoint = frame
-        frames = self._relay_waypoint(frame, w_j)
+        frames = self.scheme.relay(frame, me=cfg.agent_id, w_j=w_j)
         if self.alone:
             self.alone = False
             self.rejoined_at_stop = True
             self.rejoined_rounds.append(self.k)
-        return self._adopt(_Plan(round=frame.round, waypoint=w_j, arrival=frame.arrival, final=frame.final, frames=frames))
-
-    def _relay_waypoint(self, frame: WaypointFrame, w_j: np.ndarray) -> tuple[Tx, ...]:
-        me = self.cfg.agent_id
-        if self.cfg.uses_tree:
-            return tuple(
-                Tx(
-                    dst=child,
-                    data=encode(
-                        WaypointFrame(
-                            src=me, origin=frame.origin, basis=me, round=frame.round,
-                            w=_vec(w_j), arrival=frame.arrival, final=frame.final,
-                            acked_to=frame.acked_to, acked=frame.acked,
-                            est_n=frame.est_n, est_mu=frame.est_mu, est_sigma=frame.est_sigma,
-                        )
-                    ),
-                )
-                for child in self.role.children
-            )
-        # flooding: repeat the leader's waypoint once (round, origin), eq. 3.14
-        return (Tx(dst=None, data=encode(frame.model_copy(update={"src": me}))),)
+        return self._adopt(Plan(round=frame.round, waypoint=w_j, arrival=frame.arrival, final=frame.final, frames=frames))
 
     def _on_report(self, frame: ReportFrame, raw: bytes = b"") -> list:
-        if self.role.is_leader:
-            self._ingest(self._unpack_carried(frame))
-            return []
-        if self.role.reports_on_tree:
-            # forward the child's frame unopened (decoded once, by the leader)
-            self._carried_outbox.append(raw)
-            self._awaiting.discard(frame.src)
-            return []
-        # flooded: relay each (origin, round) once per stop, and never one already queued
-        # or acknowledged (one pass over the frame's rows)
-        entries = frame.entries
-        fresh = entries.not_in(self.relayed, self._outbox_keys, skip_origin=self.cfg.agent_id, receipt=self._acked)
-        if fresh:
-            self.relayed.update(fresh.key_list())
-            self._enqueue(fresh)
-        if self._awaiting:
-            self._awaiting.difference_update(entries.origin[entries.round == self.k].tolist())
+        if self.leading is not None:
+            self.leading.on_report(frame)
+        elif self.relay is not None:
+            self.relay.on_report(frame, raw, me=self.cfg.agent_id, k=self.k)
         return []
-
-    def _unpack_carried(self, frame: ReportFrame, depth: int = 0) -> Reports:
-        """All entries of a report frame and of the frames it carries (the leader's side).
-
-        A carried frame must come from a child of the frame's sender in the tree; anything
-        else is rejected (and counted), not folded into the estimate.
-        """
-        entries = frame.entries
-        if depth > len(self.cfg.ids):
-            self._reject(f"report frames nested deeper than the formation (from {frame.src})")
-            return entries
-        for blob in frame.carried:
-            try:
-                inner = decode_frame(blob)
-            except DecodeError as exc:
-                self._reject(f"carried frame from {frame.src}: {exc}")
-                continue
-            if inner.kind != "report" or self.role.tree_parent.get(inner.src) != frame.src:
-                self._reject(f"frame carried by {frame.src} is not a report of one of its children")
-                continue
-            entries = entries + self._unpack_carried(inner, depth + 1)
-        return entries
-
-    def _queue_reports(self, entries: Reports) -> None:
-        """Relay or send these reports (flooded, or to the tree parent) at the end of the step."""
-        new = entries.not_in(self._outbox_keys)
-        if new:
-            self._enqueue(new)
-
-    def _enqueue(self, new: Reports) -> None:
-        """Append reports known not to be queued yet (their keys kept for the next look-up)."""
-        self._outbox_keys.update(new.key_list())
-        self._report_outbox = self._report_outbox + new
-
-    def _send_reports(self, entries: Reports, carried: list[bytes] | None = None) -> list:
-        if not entries and not carried:
-            return []
-        data = encode(ReportFrame(src=self.cfg.agent_id, entries=entries, carried=carried or []))
-        if self.role.reports_on_tree:
-            return [Tx(dst=self.role.report_parent, data=data)] if self.role.report_parent is not None else []
-        return [Tx(dst=None, data=data)]
-
-    def _ingest(self, entries: Reports) -> None:
-        """Fold new reports into the leader's estimate, each (origin, round) once (section 4.3).
-
-        New reports are folded in the order they arrived (eqs. 4.6, 4.7, one at a time).
-        The estimate record goes out once, at the end of the step.
-        """
-        self.fleet_estimate.ingest(entries)
 
     def _estimate_record(self) -> EstimateRecord:
         est = self.estimate
@@ -483,15 +371,15 @@ class AgentCore:
             n=est.n,
             mu=_vec(est.mu),
             sigma=(_vec(est.sigma[0]), _vec(est.sigma[1])),
-            gamma=self.gamma_in_use,
-            replanned=self.replans > 0,
+            gamma=self.planner.gamma_in_use,
+            replanned=self.planner.replans > 0,
         )
 
     def _on_timer(self, ev: Timer) -> list:
         if ev.tag == "flush":
             # the instant's radio is quiet: children still missing will not report now
-            self._awaiting.clear()
-            self._flush_pending = False
+            if self.relay is not None:
+                self.relay.on_flush_timer()
             return []  # handle() sends the outbox
         if ev.tag == "window":
             return self._on_window_closed() if self.mode is Mode.LISTENING else []
@@ -534,7 +422,21 @@ class AgentCore:
             return self._finish("lost")
         return self._adopt(plan)
 
+    def _on_shutdown(self, ev: Shutdown) -> list:
+        self.shutdown_received = True
+        if self.mode in (Mode.ARRIVED, Mode.STOPPED):
+            self.mode = Mode.STOPPED
+            return []
+        return self._finish("stopped")
+
+    def _ignore(self, ev: object) -> list:
+        return []
+
     # ------------------------------------------------------------------ leadership (issue 12)
+    def _claimant(self) -> bool:
+        """A successor leading: the waypoints of a higher-ranked leader would make it step down."""
+        return self.role.is_leader and self.cfg.succession_on and self.cfg.rank(self.cfg.agent_id) > 0
+
     def _succession_timeout(self) -> list | None:
         """Another round without a waypoint: after takeover_rounds, follow the next in rank.
 
@@ -552,24 +454,22 @@ class AgentCore:
             return None  # nobody left to follow after it: on alone
         self.silent_rounds = 0
         new = cfg.succession[nxt]
-        self._set_role(new)
         if new != cfg.agent_id:
+            self._set_role(new)
             self.log.append(f"no waypoint from a{old} for {cfg.takeover_rounds} rounds at stop {self.k}: following a{new}")
             return None
         reason = f"takeover: no waypoint from a{old} for {cfg.takeover_rounds} rounds"
         self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
         frame = self._last_waypoint
+        carried = None
         if frame is not None and frame.est_n is not None and frame.est_mu is not None and frame.est_sigma is not None:
-            self.fleet_estimate = FleetEstimate.resume(
+            carried = FleetEstimate.resume(
                 n=frame.est_n, mu=frame.est_mu, sigma=frame.est_sigma,
                 fleet=self._fleet, acked_to=frame.acked_to, acked=frame.acked,
             )
-        else:
-            self.fleet_estimate = FleetEstimate()
-        self.fleet_estimate.ingest(self.my_reports)  # its own reports, which it kept
-        self._report_outbox = Reports.empty()  # reports now stay here
-        self._outbox_keys = set()
-        self._carried_outbox = []
+        self._set_role(cfg.agent_id, estimate=carried)
+        assert self.leading is not None
+        self.leading.ingest(self.my_reports)  # its own reports, which it kept
         self.alone = False
         actions: list = [Lead(k=self.k, leader=cfg.agent_id, reason=reason)]
         plan = self._leader_plan()
@@ -581,8 +481,9 @@ class AgentCore:
         """A waypoint from an origin other than the leader followed: the higher rank leads.
 
         A leader that hears a higher-ranked one steps down (its dive of this round goes
-        on, its frames are not sent again); a follower follows the higher-ranked origin.
-        A lower-ranked origin's waypoint is ignored (returns []); None: go on with it.
+        on, its frames are not sent again, its own reports go to the new leader); a
+        follower follows the higher-ranked origin. A lower-ranked origin's waypoint is
+        ignored (returns []); None: go on with it.
         """
         cfg = self.cfg
         if cfg.rank(frame.origin) > cfg.rank(self.role.leader_id):
@@ -596,56 +497,29 @@ class AgentCore:
         self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
         if self.plan is not None:
             self.plan.frames = ()
-        self.fleet_estimate = FleetEstimate()
+        assert self.relay is not None
+        self.relay.send_now(self.my_reports)
         return [Lead(k=self.k, leader=frame.origin, reason=reason)]
 
-    def _set_role(self, leader_id: int) -> None:
-        """Follow (or be) leader_id from now on: the role rooted at it replaces the old one."""
-        if leader_id != self.role.leader_id:
-            self.role = Role.rooted_at(self.cfg, leader_id)
-            self._role_changed = True
-
-    def _on_shutdown(self, ev: Shutdown) -> list:
-        self.shutdown_received = True
-        if self.mode in (Mode.ARRIVED, Mode.STOPPED):
-            self.mode = Mode.STOPPED
-            return []
-        return self._finish("stopped")
-
-    def _ignore(self, ev: object) -> list:
-        return []
+    def _set_role(self, leader_id: int, *, estimate: FleetEstimate | None = None) -> None:
+        """Follow (or be) leader_id from now on: the parts rooted at the old leader are replaced."""
+        if leader_id == self.role.leader_id:
+            return
+        self.role = Role.rooted_at(self.cfg, leader_id)
+        self._build_parts(estimate=estimate)
+        self._role_changed = True
 
     # ------------------------------------------------------------------ planning
-    def _leader_plan(self) -> _Plan | None:
-        replanned = self._maybe_replan()
-        plan = self._law_plan(self.cfg.x_target)
+    def _leader_plan(self) -> Plan | None:
+        assert self.leading is not None and self.aimed is not None
+        replanned = self.planner.maybe_replan(estimate=self.estimate, k=self.k, aimed=self.aimed)
+        plan = self._law_plan()
         if plan is None:
             return None
         if replanned:
             plan.replanned = True
-        plan.frames = self._leader_frames(plan)
+        plan.frames = self.leading.frames(plan, k=self.k, scheme=self.scheme)
         return plan
-
-    def _leader_frames(self, plan: _Plan) -> tuple[Tx, ...]:
-        """The leader's waypoint frames for plan, with its receipt as it stands now."""
-        cfg = self.cfg
-        if len(cfg.ids) == 1:
-            return ()
-        me = cfg.agent_id
-        # the receipt: which reports of the last report_history rounds the leader holds
-        rounds = range(max(1, self.k - cfg.report_history + 1), self.k + 1)
-        est = self.estimate if cfg.succession_on else None  # carried on by a successor (issue 12)
-        frame = WaypointFrame(
-            src=me, origin=me, basis=me, round=plan.round, w=_vec(plan.waypoint),
-            arrival=plan.arrival, final=plan.final,
-            acked_to=self.k, acked=self.fleet_estimate.receipt(self._fleet, rounds),
-            est_n=None if est is None else est.n,
-            est_mu=None if est is None else _vec(est.mu),
-            est_sigma=None if est is None else (_vec(est.sigma[0]), _vec(est.sigma[1])),
-        )
-        if cfg.uses_tree:
-            return tuple(Tx(dst=c, data=encode(frame)) for c in self.role.children)
-        return (Tx(dst=None, data=encode(frame)),)
 
     def _restamp_receipt(self, actions: list) -> list:
         """The leader heard reports in this step: its waypoint frames leave with them acknowledged.
@@ -654,84 +528,26 @@ class AgentCore:
         leader's holding at the end of the step (with gathering, the whole round).
         """
         plan = self.plan
-        if plan is None or not plan.frames:
+        if plan is None or not plan.frames or self.leading is None:
             return actions
         ids = {id(f) for f in plan.frames}
         if self.mode is not Mode.HOLDING and not any(id(a) in ids for a in actions):
             return actions  # its frames have left and will not be sent again: nothing to stamp
-        fresh = dict(zip(map(id, plan.frames), self._leader_frames(plan)))
+        fresh = dict(zip(map(id, plan.frames), self.leading.frames(plan, k=self.k, scheme=self.scheme)))
         plan.frames = tuple(fresh.values())
         return [fresh.get(id(a), a) for a in actions]
 
-    def _alone_plan(self) -> _Plan | None:
-        plan = self._law_plan(self.cfg.x_target)
+    def _alone_plan(self) -> Plan | None:
+        plan = self._law_plan()
         if plan is not None:
             plan.alone = True
         return plan
 
-    def _law_plan(self, x_target: tuple[float, float]) -> _Plan | None:
-        """W_{k+1} by the chosen law: h1 (eq. 2.27), h2 (eq. 2.34) or the final approach (eq. 2.44).
-
-        Returns None when the schedule in force has no stop after k.
-        """
-        sch = self.sched
-        i = self.k + 1 - self.k_base  # index of the next stop in the schedule in force
-        # a vehicle that surfaced after the next stop's time (clock lag) skips the stops
-        # it can no longer make, keeping the schedule's times
-        while i <= sch.last_stop and sch.time(i) - self.t < MIN_DIVE:
-            self.log.append(f"stop {i} of the schedule (t={sch.time(i):.3f}) already passed at t={self.t:.3f}: skipped")
-            i += 1
-            self.k_base -= 1
-        if i > sch.last_stop:
-            return None
-        arrival = sch.time(i)
-        final = i == sch.last_stop
+    def _law_plan(self) -> Plan | None:
         assert self.x is not None
-        if i > sch.n_waypoints:
-            w = final_approach_waypoint(x_target=x_target)
-        elif self.cfg.strategy == "h1":
-            w = h1_waypoint(x_k=self.x, t_k=self.t, t_next=arrival, x_target=x_target, t_n=sch.t_n)
-        else:
-            w = h2_waypoint(
-                x_k=self.x, drift_k=self.drift, x_0=self.x_ref, x_target=x_target,
-                t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps,
-            )
-        return _Plan(round=self.k + 1, waypoint=w, arrival=arrival, final=final)
+        return self.planner.law_plan(k=self.k, t=self.t, x=self.x, drift=self.drift)
 
-    def _maybe_replan(self) -> bool:
-        """Adaptive gamma (beyond the thesis; its conclusion names the over-approximation as open).
-
-        Once the leader's estimate rests on ``min_reports`` drifts, gamma is replaced by
-        gamma^k = max |w| over E(mu_k, k^2 Sigma_k) (eq. 4.13) for the configured
-        confidence k, and the remaining stops are re-planned from this stop:
-        t_eps = eps / gamma^k, N and t_f anew (eqs. 2.19-2.22) with t0 := t_k. h2 then
-        aims along the line from W_k (eq. 2.37 restarted). Off by default.
-        """
-        cfg = self.cfg
-        if not cfg.adaptive or self.estimate.n < cfg.min_reports or self.k >= self.sched.n_waypoints + self.k_base:
-            return False
-        from .disturbance_set import gamma_k
-        from .schedule import ScheduleError, waypoint_schedule
-
-        g = float(gamma_k(mu=self.estimate.mu, sigma=self.estimate.sigma, k=cfg.confidence_k))
-        if not (g > 0 and np.isfinite(g)):
-            return False
-        t_k = self.sched.time(self.k - self.k_base)
-        try:
-            new = waypoint_schedule(t0=t_k, t_target=self.sched.t_target, epsilon=cfg.epsilon, gamma=g)
-        except ScheduleError:
-            return False  # less than one t_eps left: keep the plan in force
-        assert self.aimed is not None
-        self.sched, self.k_base, self.x_ref = new, self.k, self.aimed.copy()
-        self.gamma_in_use = g
-        self.replans += 1
-        self.log.append(
-            f"adaptive gamma at stop {self.k}: gamma^{cfg.confidence_k:g} = {g:.4f} from {self.estimate.n} reports; "
-            f"t_eps = {new.t_eps:.4f} s, {new.n_waypoints} stops left, t_f = {new.t_f:.4f} s"
-        )
-        return True
-
-    def _adopt(self, plan: _Plan) -> list:
+    def _adopt(self, plan: Plan) -> list:
         """Take plan as the next dive: send its frames, then hold (re-sending) or dive."""
         self.plan = plan
         actions: list = list(plan.frames)
