@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -195,6 +196,7 @@ class AgentConfig:
     #: rounds without a waypoint after which the next takes over; 0: off (the thesis)
     succession: tuple[int, ...] = ()
     takeover_rounds: int = 0
+    max_frame_bytes: int = 0  # the modem's longest frame (radio.max_frame_bytes; 0: no limit)
     #: where roles rooted at a successor are derived from (the nominal formation graph)
     scenario: Scenario | None = field(default=None, compare=False, repr=False)
 
@@ -206,12 +208,13 @@ class AgentConfig:
     def succession_on(self) -> bool:
         return self.takeover_rounds > 0 and len(self.ids) > 1
 
+    @cached_property
+    def _ranks(self) -> dict[int, int]:
+        return {i: n for n, i in enumerate(self.succession)}
+
     def rank(self, agent_id: int) -> int:
         """Position in the succession order (0: the scenario's leader; unlisted: after everyone)."""
-        try:
-            return self.succession.index(agent_id)
-        except ValueError:
-            return len(self.succession)
+        return self._ranks.get(agent_id, len(self.succession))
 
     @property
     def uses_tree(self) -> bool:
@@ -269,5 +272,6 @@ class AgentConfig:
             min_reports=scenario.estimation.min_reports,
             succession=succession_order(scenario) if scenario.leadership is not None else (),
             takeover_rounds=scenario.leadership.takeover_rounds if scenario.leadership is not None else 0,
+            max_frame_bytes=scenario.radio.max_frame_bytes,
             scenario=scenario,
         )

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Callable
 
-from protocol.codec import DecodeError, decode_frame
+from protocol.codec import DecodeError, decode_frame, encode
 from protocol.messages import ReportFrame, Tx, WaypointFrame
 from protocol.reports import Reports
 
@@ -58,6 +58,9 @@ class Leading:
             est_mu=None if est is None else _vec(est.mu),
             est_sigma=None if est is None else (_vec(est.sigma[0]), _vec(est.sigma[1])),
         )
+        if est is not None and cfg.max_frame_bytes and len(encode(frame)) > cfg.max_frame_bytes:
+            # the estimate rides along only within the modem's frame budget: the waypoint comes first
+            frame = frame.model_copy(update={"est_n": None, "est_mu": None, "est_sigma": None})
         return scheme.send(frame)
 
     def on_report(self, frame: ReportFrame) -> None:

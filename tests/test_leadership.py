@@ -255,3 +255,18 @@ def test_without_leadership_a_claimant_waypoint_is_rejected() -> None:
     claim = WaypointFrame(src=3, origin=3, basis=3, round=1, w=(10.0, -50.0), arrival=4.0)
     _step(core, 1, Rx(t=0.0, src=3, data=encode(claim)))
     assert core.rejected == 1 and core.mode is Mode.LISTENING
+
+
+def test_the_estimate_rides_along_only_within_the_frame_budget() -> None:
+    """A budget that fits the waypoint but not the estimate: waypoints still go out, without it."""
+    plain = run_inproc(load_scenario(EX3), seed=0)
+    lead = run_inproc(ex3(), seed=0)
+    n_tx = plain["radio"]["frames_tx"]
+    wp_plain = len(encode(WaypointFrame(src=1, origin=1, basis=1, round=9, w=(123.456, -7.25), arrival=36.0,
+                                        acked_to=8, acked=[b"\x1f"] * 4)))
+    budget = wp_plain + 40  # the estimate adds about 80 bytes
+    tight = run_inproc(ex3(**{"radio.max_frame_bytes": budget}), seed=0)
+    assert tight["radio"]["dropped_length"] == plain["radio"]["dropped_length"] == 0
+    assert tight["agents"] == lead["agents"] == plain["agents"]
+    assert tight["radio"]["bytes_tx"] == plain["radio"]["bytes_tx"] < lead["radio"]["bytes_tx"]
+    assert tight["radio"]["frames_tx"] == n_tx
