@@ -220,6 +220,14 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
         f"rejected inputs: {record.get('rejected_inputs', 0)}"
     )
     out.print(line, highlight=False)
+    changes = [e for e in record.get("leadership", []) if e["reason"] != "scenario"]
+    if changes:
+        said = "; ".join(
+            f"k={e['k']} a{e['agent']} " + ("dead" if e["leader"] is None else
+                                             "took over" if e["leader"] == e["agent"] else f"follows a{e['leader']}")
+            for e in changes
+        )
+        out.print(f"leadership: {said}", highlight=False)
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
