@@ -53,10 +53,11 @@ def report_children(
     return tuple(sorted(ids[n] for n in (sure or deeper)))
 
 
-def hop_depths(scenario: Scenario, *, root: int | None = None) -> dict[int, int]:
+def hop_depths(scenario: Scenario, *, root: int | None = None, gone: frozenset[int] = frozenset()) -> dict[int, int]:
     """Hops from the leader (or ``root``) in the nominal formation graph at the radio range (BFS).
 
-    Agents the leader cannot reach get depth M (farther than anyone reachable).
+    Agents the leader cannot reach get depth M (farther than anyone reachable); so do
+    the agents in ``gone`` (no path runs through them: leaders presumed lost, issue 12).
     """
     from .formation import hop_levels, range_adjacency
 
@@ -65,8 +66,12 @@ def hop_depths(scenario: Scenario, *, root: int | None = None) -> dict[int, int]
         return {ids[0]: 0}
     positions = nominal_positions(scenario)
     adj = range_adjacency(positions, radio_range=min(scenario.radio.range, 1e12))
+    if gone:
+        out = [n for n, i in enumerate(ids) if i in gone]
+        adj[out, :] = False
+        adj[:, out] = False
     hops = hop_levels(adj, ids.index(scenario.leader_id if root is None else root))
-    return {i: (int(h) if h >= 0 else len(ids)) for i, h in zip(ids, hops.tolist())}
+    return {i: (int(h) if h >= 0 and i not in gone else len(ids)) for i, h in zip(ids, hops.tolist())}
 
 
 def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -> dict[int, int]:
@@ -93,11 +98,14 @@ def tree_range(scenario: Scenario) -> float:
     return r
 
 
-def dissemination_tree(scenario: Scenario, kind: str, *, root: int | None = None) -> dict[int, int | None]:
+def dissemination_tree(
+    scenario: Scenario, kind: str, *, root: int | None = None, among: list[int] | None = None
+) -> dict[int, int | None]:
     """Parent of each agent in the BFS or MST spanning tree of the nominal graph (eq. 3.15), rooted at the leader (or ``root``).
 
-    The graph has the links no longer than :func:`tree_range`. Raises ScenarioError
-    when they do not connect the formation.
+    The graph has the links no longer than :func:`tree_range`, between all agents or
+    only those ``among`` (a successor's part of the formation, issue 12). Raises
+    ScenarioError when they do not connect them.
     """
     from .formation import FormationDisconnected, spanning_tree
 
@@ -109,6 +117,15 @@ def dissemination_tree(scenario: Scenario, kind: str, *, root: int | None = None
         raise ScenarioError(
             f"{scenario.name}: comms.tree_links = \"sure\" leaves no link: r - 2 eps = {r:g} m"
         )
+    if among is not None:
+        from .formation import hop_levels, range_adjacency
+
+        # the part of those agents the root reaches over the tree's links
+        keep = [n for n, i in enumerate(ids) if i in set(among)]
+        ids, positions = [ids[n] for n in keep], positions[keep]
+        root_id = scenario.leader_id if root is None else root
+        reach = hop_levels(range_adjacency(positions, radio_range=min(r, 1e12)), ids.index(root_id)) >= 0
+        ids, positions = [i for i, ok in zip(ids, reach.tolist()) if ok], positions[reach]
     try:
         return spanning_tree(ids, positions, radio_range=r, root=scenario.leader_id if root is None else root, kind=kind)
     except FormationDisconnected as exc:
@@ -129,30 +146,38 @@ def succession_order(scenario: Scenario) -> tuple[int, ...]:
     return (scenario.leader_id, *followers)
 
 
-_SHARED: "OrderedDict[tuple[int, str, int | None], tuple[Scenario, dict]]" = OrderedDict()
+_SHARED: "OrderedDict[tuple[int, str, int | None, frozenset[int]], tuple[Scenario, dict]]" = OrderedDict()
 
 
-def _formation_facts(scenario: Scenario, dissemination: str, root: int | None = None) -> dict:
+def _formation_facts(
+    scenario: Scenario, dissemination: str, root: int | None = None, gone: frozenset[int] = frozenset()
+) -> dict:
     """Tree and hop depths of the nominal formation: the same for every agent of a run.
 
-    Rooted at the scenario's leader, or at ``root`` (a successor, issue 12). Memoised for
-    the last few scenarios and roots, so building M agents in one process (the
-    in-process engine) costs these graph computations once, not M times.
+    Rooted at the scenario's leader, or at ``root`` (a successor, issue 12) over the
+    agents it can reach without those in ``gone`` (the leaders ranked before it, which
+    its followers presume lost): its trees then span its connected part of the
+    formation, and agents outside have no parent in them. Memoised for the last few
+    scenarios and roots, so building M agents in one process (the in-process engine)
+    costs these graph computations once, not M times.
     """
-    key = (id(scenario), dissemination, root)
+    key = (id(scenario), dissemination, root, gone)
     hit = _SHARED.get(key)
     if hit is not None and hit[0] is scenario:
         return hit[1]
+    depth = hop_depths(scenario, root=root, gone=gone)
+    among = None
+    if gone:
+        among = [i for i in scenario.ids if depth[i] < len(scenario.ids)]
     parents = None
     if dissemination.startswith("tree") and len(scenario.agents) > 1:
-        parents = dissemination_tree(scenario, dissemination.split("-", 1)[1], root=root)
+        parents = dissemination_tree(scenario, dissemination.split("-", 1)[1], root=root, among=among)
     routing = scenario.comms.report_routing
     if routing == "auto":
         routing = "tree" if parents is not None else "flood"
     report_parents = None
     if routing == "tree" and len(scenario.agents) > 1:
-        report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs", root=root)
-    depth = hop_depths(scenario, root=root)
+        report_parents = parents if parents is not None else dissemination_tree(scenario, "bfs", root=root, among=among)
     facts = {
         "parents": parents, "report_parents": report_parents, "depth": depth,
         "report_patience": report_patience(report_parents, depth),

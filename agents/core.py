@@ -139,6 +139,8 @@ class AgentCore:
         self.silent_rounds = 0  # rounds running without a waypoint
         self._last_waypoint: WaypointFrame | None = None  # the last one adopted: it carries the leader's estimate
         self._role_changed = False  # a Listen with every filter is due
+        self._answer: WaypointFrame | None = None  # this round's waypoint as relayed, for lower-ranked claimants
+        self._answered: set[tuple[int, int]] = set()  # (claimant, round) told of it
         # the parts: the planner, and those rooted at the leader (_set_role replaces them)
         self.planner = Planner(config, self.log.append)
         self.role = Role.initial(config)
@@ -227,7 +229,9 @@ class AgentCore:
         ignore, so the run is the same, with fewer steps. A new role says every filter.
         """
         cfg, role = self.cfg, self.role
-        want = ((not role.is_leader and self.mode is Mode.LISTENING) or self._claimant(), self.mode is not Mode.STOPPED)
+        # with succession a follower hears waypoints in every mode: a lower-ranked claimant's get an answer
+        hears = self.mode is Mode.LISTENING or cfg.succession_on
+        want = ((not role.is_leader and hears) or self._claimant(), self.mode is not Mode.STOPPED)
         if want == self._listening and not self._role_changed:
             return None
         old = self._listening or (None, None)  # nothing told yet: say everything
@@ -279,6 +283,7 @@ class AgentCore:
         self.my_reports = (self.my_reports + entry).tail(self.cfg.report_history)
         self.lost_at_stop = False
         self.rejoined_at_stop = False
+        self._answer = None  # a new round
         actions: list = []
         if self.leading is not None:
             self.leading.ingest(entry)
@@ -308,7 +313,9 @@ class AgentCore:
     def _on_rx(self, ev: Rx) -> list:
         cfg, role = self.cfg, self.role
         kind = peek_frame_kind(ev.data)
-        if kind == "waypoint" and (role.is_leader or self.mode is not Mode.LISTENING) and not self._claimant():
+        if kind == "waypoint" and (role.is_leader or self.mode is not Mode.LISTENING) and not (
+            self._claimant() or (cfg.succession_on and not role.is_leader)
+        ):
             return []  # a duplicate, or the leader's own frame back (_on_waypoint): not even decoded
         if kind == "report" and not role.is_leader and not role.reports_on_tree:
             # Reports are flooded towards the leader: only agents nearer the leader (in
@@ -350,6 +357,8 @@ class AgentCore:
         self.relay.acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
         self.silent_rounds = 0
         self._last_waypoint = frame
+        if cfg.succession_on:
+            self._answer = frame.model_copy(update={"src": cfg.agent_id, "basis": cfg.agent_id, "w": _vec(w_j)})
         frames = self.scheme.relay(frame, me=cfg.agent_id, w_j=w_j)
         if self.alone:
             self.alone = False
@@ -360,8 +369,8 @@ class AgentCore:
     def _on_report(self, frame: ReportFrame, raw: bytes = b"") -> list:
         if self.leading is not None:
             self.leading.on_report(frame)
-        elif self.relay is not None:
-            self.relay.on_report(frame, raw, me=self.cfg.agent_id, k=self.k)
+        elif self.relay is not None and not self.relay.on_report(frame, raw, me=self.cfg.agent_id, k=self.k):
+            self.log.append(f"report frame of a{frame.src} left out: not a report child under a{self.role.leader_id}")
         return []
 
     def _estimate_record(self) -> EstimateRecord:
@@ -487,8 +496,14 @@ class AgentCore:
         """
         cfg = self.cfg
         if cfg.rank(frame.origin) > cfg.rank(self.role.leader_id):
-            self.log.append(f"waypoint of a{frame.origin} ignored: a{self.role.leader_id} ranks higher")
-            return []
+            # a lower-ranked claimant (it lost the leader, but this agent hears it): tell it
+            # once a round, with this round's waypoint, that a higher rank leads
+            answer = self._answer
+            if answer is None or self.role.is_leader or (frame.origin, answer.round) in self._answered:
+                return []
+            self._answered.add((frame.origin, answer.round))
+            self.log.append(f"a{frame.origin} claims the lead: told of a{self.role.leader_id}")
+            return [Tx(dst=frame.origin, data=encode(answer))]
         was_leader = self.role.is_leader
         self._set_role(frame.origin)
         if not was_leader:

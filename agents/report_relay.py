@@ -45,12 +45,17 @@ class ReportRelay:
         self._flush_pending = True
         return [SetTimer(at=t, tag="flush", patience=self.role.report_patience)]
 
-    def on_report(self, frame: ReportFrame, raw: bytes, *, me: int, k: int) -> None:
+    def on_report(self, frame: ReportFrame, raw: bytes, *, me: int, k: int) -> bool:
+        """Take a report frame heard; False when it is not this agent's to pass on (left out)."""
         if self.role.reports_on_tree:
+            if frame.src not in self.role.report_children:
+                # not a child in the tree of the leader it follows (it follows another one,
+                # issue 12): forwarding it could send frames round a cycle of two trees
+                return False
             # forward the child's frame unopened (decoded once, by the leader)
             self._carried.append(raw)
             self.awaiting.discard(frame.src)
-            return
+            return True
         # flooded: relay each (origin, round) once per stop, and never one already queued
         # or acknowledged (one pass over the frame's rows)
         entries = frame.entries
@@ -60,6 +65,7 @@ class ReportRelay:
             self._enqueue(fresh)
         if self.awaiting:
             self.awaiting.difference_update(entries.origin[entries.round == k].tolist())
+        return True
 
     def on_flush_timer(self) -> None:
         """The instant's radio is quiet: children still missing will not report now."""

@@ -54,26 +54,28 @@ class Role:
     def rooted_at(cls, cfg: AgentConfig, leader_id: int) -> "Role":
         """The role in the formation led by ``leader_id``: trees and depths rebuilt with it as the root.
 
-        The same nominal graph and rules as at the start (agents.config), so every agent
-        that follows the same leader derives the same tree.
+        The same nominal graph and rules as at the start (agents.config), without the
+        agents ranked before it (its followers presume them lost: no path runs through
+        them), so every agent that follows the same leader derives the same tree.
         """
         if leader_id == cfg.leader_id:
             return cls.initial(cfg)
         scn = cfg.scenario
         if scn is None:
             raise ValueError(f"agent {cfg.agent_id}: a role rooted at {leader_id} needs the scenario in its configuration")
-        facts = _formation_facts(scn, cfg.dissemination, leader_id)
+        gone = frozenset(cfg.succession[: cfg.rank(leader_id)])
+        facts = _formation_facts(scn, cfg.dissemination, leader_id, gone)
         me = cfg.agent_id
         parents = facts["parents"]
         rparents = facts["report_parents"]
         return cls(
             agent_id=me,
             leader_id=leader_id,
-            parent=parents[me] if parents is not None else None,
+            parent=parents.get(me) if parents is not None else None,
             children=tuple(sorted(j for j, p in parents.items() if p == me)) if parents is not None else (),
             depth=facts["depth"],
             report_children=report_children(scn, me, tree=rparents, depth=facts["depth"]),
-            report_patience=facts["report_patience"][me],
+            report_patience=facts["report_patience"].get(me, 0),
             report_parent=(rparents or {}).get(me),
             tree_parent=dict(rparents or {}),
         )

@@ -17,6 +17,7 @@ import pytest
 
 from agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
 from agents.core import AgentCore, Mode
+from agents.role import Role
 from agents.formation import components, range_adjacency
 from auvfleet.engine import run_inproc
 from protocol.codec import decode_ack, decode_frame, encode
@@ -283,3 +284,75 @@ def test_the_run_summary_says_who_took_over(tmp_path) -> None:
     with cli.out.capture() as cap:
         cli._print_summary(run_inproc(load_scenario(EX3), seed=0), tmp_path)
     assert "leadership:" not in cap.get()
+
+
+def grid_around_the_leader(**leadership) -> "Scenario":
+    """A 3 x 3 grid, 60 m apart, led from its centre: without a1 the ring is still connected."""
+    import tomllib
+
+    from protocol.scenario import parse_scenario
+
+    data = tomllib.loads(EX3.read_text())
+    offsets = [(x, y) for x in (-60.0, 0.0, 60.0) for y in (-60.0, 0.0, 60.0) if (x, y) != (0.0, 0.0)]
+    data["agents"] = [{"id": 1, "role": "leader"}] + [{"id": i + 2, "offset": list(c)} for i, c in enumerate(offsets)]
+    data["name"] = "grid3"
+    data["leadership"] = {"takeover_rounds": 1, **leadership}
+    return parse_scenario(data)
+
+
+def test_a_successors_tree_leaves_out_the_leader_presumed_lost() -> None:
+    scn = grid_around_the_leader()
+    for tree in ("tree-bfs", "tree-mst"):
+        cfg = AgentConfig.from_scenario(scn, 5, dissemination=tree)
+        s = succession_order(scn)[1]
+        role = Role.rooted_at(cfg, s)
+        parents = role.tree_parent
+        assert 1 not in parents and set(parents) == set(scn.ids) - {1}  # a tree of the ring without a1
+        assert [j for j, p in parents.items() if p is None] == [s]
+        assert all(p is None or p in parents for p in parents.values())
+        assert Role.rooted_at(cfg, 1) == Role.initial(cfg)
+
+
+@pytest.mark.parametrize("dissemination", ["broadcast", "tree-bfs", "tree-mst"])
+def test_a_connected_formation_has_one_leader_after_a_kill(dissemination: str) -> None:
+    """Trees rooted at the successor over the agents still there: no subtree is cut off behind the dead leader."""
+    scn = grid_around_the_leader()
+    for seed in range(5):
+        rec = run_inproc(scn, seed=seed, kill={1: 33.0}, dissemination=dissemination)
+        by_k = leaders_by_round(rec, last_k(rec))
+        dead = next(e for e in rec["leadership"] if e["reason"] == "dead")
+        # (a follower that lost a tree link may claim the lead before; ranks settle it)
+        for k in range(dead["k"] + 2, last_k(rec) + 1):
+            assert len(by_k[k]) == 1 and 1 not in by_k[k], (seed, k, by_k[k], rec["leadership"])
+
+
+def test_a_successor_that_dies_too_is_succeeded_in_turn() -> None:
+    """a1 and then a2 killed in example 3: {3, 5} and {4} (a2's group without it) each end with one leader."""
+    rec = run_inproc(ex3(), seed=0, kill={1: 21.0, 2: 45.0})
+    dead = [e["agent"] for e in rec["leadership"] if e["reason"] == "dead"]
+    assert dead == [1, 2]
+    leaders = leaders_by_round(rec, last_k(rec))[last_k(rec)]
+    assert leaders == {3, 4}
+    for i in "345":
+        assert rec["agents"][i]["final_error"] <= 3 * rec["mission"]["epsilon"], (i, rec["agents"][i]["final_error"])
+
+
+def test_core_follower_tells_a_lower_ranked_claimant_who_leads_once_a_round() -> None:
+    scn = ex3()
+    core = AgentCore(AgentConfig.from_scenario(scn, 4))
+    _step(core, 0, Start(t=0.0, x=scn.start(4)))
+    real = WaypointFrame(src=1, origin=1, basis=1, round=1, w=(20.0, 0.0), arrival=4.0)
+    _step(core, 1, Rx(t=0.0, src=1, data=encode(real)))
+    claim = WaypointFrame(src=3, origin=3, basis=3, round=1, w=(10.0, -50.0), arrival=4.0)
+    acts = _step(core, 2, Rx(t=0.0, src=3, data=encode(claim)), Rx(t=0.0, src=3, data=encode(claim)))
+    told = [a for a in acts if a.type == "tx"]
+    assert len(told) == 1 and told[0].dst == 3  # once, to the claimant
+    answer = decode_frame(told[0].data)
+    assert (answer.origin, answer.src, answer.basis, answer.round) == (1, 4, 4, 1)
+    np.testing.assert_allclose(answer.w, (20.0 - 100.0, 100.0))  # W^4, on its own basis
+    # and the claimant, hearing it, steps down for a1
+    claimant = AgentCore(AgentConfig.from_scenario(scn, 3))
+    claimant._set_role(3)
+    _step(claimant, 0, Start(t=0.0, x=scn.start(3)))
+    acts = _step(claimant, 1, Rx(t=0.0, src=4, data=told[0].data))
+    assert [a.leader for a in acts if a.type == "lead"] == [1] and claimant.role.leader_id == 1
