@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
 from agents.core import AgentCore, Mode
@@ -356,3 +358,19 @@ def test_core_follower_tells_a_lower_ranked_claimant_who_leads_once_a_round() ->
     _step(claimant, 0, Start(t=0.0, x=scn.start(3)))
     acts = _step(claimant, 1, Rx(t=0.0, src=4, data=told[0].data))
     assert [a.leader for a in acts if a.type == "lead"] == [1] and claimant.role.leader_id == 1
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(
+    order=st.permutations([2, 3, 4, 5]),
+    stop=st.integers(min_value=2, max_value=15),
+    dissemination=st.sampled_from(["broadcast", "tree-bfs", "tree-mst"]),
+    seed=st.integers(min_value=0, max_value=10_000),
+)
+def test_any_succession_order_ends_with_one_leader_per_connected_group(order, stop, dissemination, seed) -> None:
+    scn = ex3(**{"leadership.succession": list(order)})
+    rec = run_inproc(scn, seed=seed, kill={1: 4.0 * stop + 1.0}, dissemination=dissemination)
+    # {2, 4} and {3, 5}: example 3's chevron without a1
+    leaders = leaders_by_round(rec, last_k(rec))[last_k(rec)]
+    assert sorted(len(leaders & g) for g in ({2, 4}, {3, 5})) == [1, 1], (rec["leadership"])
+    assert all(rec["agents"][i]["final_error"] <= 3 * scn.mission.epsilon for i in "2345")
