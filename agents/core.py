@@ -39,6 +39,8 @@ rooted at the old leader are replaced (:meth:`AgentCore._set_role`)::
     listening --timer window, takeover_rounds silent--> follow the next in rank
                                                         (itself: take over and plan)
     any --rx waypoint of a higher-ranked origin--> follow it (a leader steps down)
+    any --rx waypoint of a lower-ranked origin--> ignore it; answer the claimant once a
+                                                  round with this round's waypoint
 """
 
 from __future__ import annotations

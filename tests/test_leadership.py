@@ -24,7 +24,7 @@ from agents.formation import components, range_adjacency
 from auvfleet.engine import run_inproc
 from protocol.codec import decode_ack, decode_frame, encode
 from protocol.messages import Fix, Rx, Start, Step, Timer, WaypointFrame
-from protocol.scenario import ScenarioError, load_scenario
+from protocol.scenario import Scenario, ScenarioError, load_scenario
 
 from .conftest import EXAMPLES
 
@@ -288,7 +288,7 @@ def test_the_run_summary_says_who_took_over(tmp_path) -> None:
     assert "leadership:" not in cap.get()
 
 
-def grid_around_the_leader(**leadership) -> "Scenario":
+def grid_around_the_leader(**leadership) -> Scenario:
     """A 3 x 3 grid, 60 m apart, led from its centre: without a1 the ring is still connected."""
     import tomllib
 
