@@ -30,9 +30,9 @@ def _on_disk(obj):
     return json.loads(json.dumps(obj))
 
 
-def _run(path: Path, **kw) -> tuple[dict, list[dict]]:
+def _run(path: Path, overrides: dict | None = None, **kw) -> tuple[dict, list[dict]]:
     journal: list[dict] = []
-    rec = run_inproc(load_scenario(path), journal=journal, **kw)
+    rec = run_inproc(load_scenario(path, overrides=overrides), journal=journal, **kw)
     return rec, journal
 
 
@@ -42,6 +42,9 @@ CASES = {
     "example3": (EXAMPLES / "example3.toml", {}),
     "example3-tree-mst": (EXAMPLES / "example3.toml", {"strategy": "h2", "dissemination": "tree-mst"}),
     "example3-agent-killed": (EXAMPLES / "example3.toml", {"kill": {5: 30.0}}),
+    # the leader killed, a successor takes over: every change of leader is journaled
+    "example3-leader-killed": (EXAMPLES / "example3.toml",
+                               {"kill": {1: 30.0}, "overrides": {"leadership.takeover_rounds": 1}}),
     "unicycle": (EXAMPLES / "example1-unicycle.toml", {}),
     "stress": (STRESS, {}),
 }

@@ -205,6 +205,14 @@ class WorldCore:
         self._journal_ended = False
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
+        # leadership changes as the agents report them (Lead actions), and the deaths of
+        # agents leading; recorded with leadership succession on (scenario [leadership])
+        self.leadership: list[dict[str, Any]] = []
+        self._leading: set[int] = set()
+        if scenario.leadership is not None:
+            lid = scenario.leader_id
+            self.leadership.append({"k": 0, "t": float(m.t0), "agent": lid, "leader": lid, "reason": "scenario"})
+            self._leading.add(lid)
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
@@ -351,6 +359,10 @@ class WorldCore:
             noticed_at=noticed_at,
         )
         self._moved()
+        if agent_id in self._leading:
+            self._leading.discard(agent_id)
+            k = v.stops[-1]["k"] if v.stops else 0
+            self._lead_change({"k": k, "t": float(self.t), "agent": agent_id, "leader": None, "reason": "dead"})
         if v.held is not None:
             v.held = None
             self._held.discard(agent_id)
@@ -637,6 +649,8 @@ class WorldCore:
                     self._record_stop(v, a)
                 elif kind == "estimate":
                     self._record_estimate(v, a)
+                elif kind == "lead":
+                    self._record_lead(v, a)
                 elif kind == "finish":
                     if v.status == "running":
                         self._set_vehicle(v, status=a.status)
@@ -768,6 +782,19 @@ class WorldCore:
             "agent": v.id,
         }
         self._journal("estimate", estimate=estimate)
+
+    def _record_lead(self, v: _Vehicle, a: Any) -> None:
+        """Agent v took over (a.leader is itself) or stepped down for a.leader (issue 12)."""
+        if a.leader == v.id:
+            self._leading.add(v.id)
+        else:
+            self._leading.discard(v.id)
+        self._lead_change({"k": a.k, "t": float(self.t), "agent": v.id, "leader": a.leader, "reason": a.reason})
+
+    def _lead_change(self, change: dict[str, Any]) -> None:
+        """A change of leader for the record's ``leadership`` (journaled)."""
+        self.leadership.append(change)
+        self._journal("leadership", change=change)
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
         """Surfaced, live vehicles and their positions (for links in range), cached per change."""

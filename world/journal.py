@@ -24,6 +24,7 @@ Entries (``"kind"`` and the fields it carries; ``t`` is true time):
 - ``vehicle``: ``t``, ``agent`` and the vehicle's attributes that changed (``status``,
   ``pid``, ``saturations``, ``rejected_reported``, ...): set as they are on replay.
 - ``rejection``: ``rejection`` (one entry of ``rejections``).
+- ``leadership``: ``change`` (one entry of ``leadership``, after the scenario's own).
 - ``totals``: ``t``, ``steps``, ``batches``, ``rejected_world``, ``radio`` (the radio
   counters that are not zero): the world's counters at the end of each instant.
 - ``end``: ``aborted`` (None: the run is over and complete) and the totals' fields.
@@ -164,6 +165,11 @@ def _vehicle_fact(w: "WorldCore", e: Entry) -> None:
         if not hasattr(v, name):
             raise JournalError(f"vehicle fact about agent {v.id}: no attribute {name!r}")
         setattr(v, name, value)
+
+
+@_replays("leadership")
+def _leadership(w: "WorldCore", e: Entry) -> None:
+    w.leadership.append(dict(e["change"]))
 
 
 @_replays("rejection")

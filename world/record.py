@@ -35,6 +35,12 @@ Outcome and faults (additive; issue 12):
   navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
+* ``leadership`` (only with scenario ``[leadership]``): every change
+of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader at
+k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
+stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
+that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
+with ``radio.outages``.
 """
 
 from __future__ import annotations
@@ -150,7 +156,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "true": {"mu": list(mu_true), "sigma": [list(r) for r in sigma_true], "model": scn.current.model},
         "history": history,
     }
-    radio = w.relay.counters.to_dict()
+    radio = w.relay.counters.to_dict(outages=bool(scn.radio.outages))
     rejected = w.rejected_world + sum(v.rejected_reported for v in w.vehicles.values())
     m = scn.mission
     aborted = w.aborted if w.done or w.aborted else "the run had not finished when its record was taken"
@@ -188,6 +194,8 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "first": w.rejections[:100],
         },
     }
+    if scn.leadership is not None:
+        record["leadership"] = list(w.leadership)
     return apply_outcome(record)
 
 
