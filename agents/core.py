@@ -60,6 +60,7 @@ from protocol.messages import (
     Lead,
     Listen,
     ReportFrame,
+    Resync,
     Rx,
     SetTimer,
     Shutdown,
@@ -143,6 +144,7 @@ class AgentCore:
         self._role_changed = False  # a Listen with every filter is due
         self._answer: WaypointFrame | None = None  # this round's waypoint as relayed, for lower-ranked claimants
         self._answered: set[tuple[int, int]] = set()  # (claimant, round) told of it
+        self._resynced = False  # the stop in hand is a resync's (no dive ended there)
         # the parts: the planner, and those rooted at the leader (_set_role replaces them)
         self.planner = Planner(config, self.log.append)
         self.role = Role.initial(config)
@@ -190,7 +192,8 @@ class AgentCore:
         if self._last_step is not None and step.step == self._last_step:
             return self._last_ack
         expected = 0 if self._last_step is None else self._last_step + 1
-        if step.step != expected:
+        resync = step.events[0].type == "resync"  # (re-)admitted: the sequence starts anew from it
+        if step.step != expected and not resync:
             self._reject(f"step {step.step} out of sequence (expected {expected})")
             return None
         ack = self.handle(step)
@@ -438,6 +441,31 @@ class AgentCore:
             return self._finish("lost")
         return self._adopt(plan)
 
+    def _on_resync(self, ev: Resync) -> list:
+        """(Re-)admitted to a running mission at the fleet's round ``k`` (issue 12, rejoin).
+
+        Whatever this agent was doing when its process stopped counting (frozen past
+        its lease, or a fresh process started with ``--rejoin``), its vehicle is now
+        surfaced at the fix ``x``: stop ``k`` is taken as its own, with no dive behind it
+        (no drift, no report), and it rejoins as at the start: the leader plans from
+        here, a follower listens for the next waypoint (lost and alone if none comes).
+        """
+        self.k = int(ev.k)
+        self.x = np.asarray(ev.x, dtype=float)
+        self.t_fix = ev.t
+        self.aimed = self.x.copy()
+        self.drift = np.zeros(2)
+        self.u_last = self.u_req_last = self.dive_from = None
+        self.clipped_last = self.dive_final = False
+        self.alone = self.lost_at_stop = self.rejoined_at_stop = False
+        self.silent_rounds = 0
+        self._answer = None
+        self._resynced = True  # its stop record says so, with nothing of a dive
+        self._listening = None  # every receive filter anew (the world forgot them)
+        self.log.append(f"resynchronised at stop {self.k} (t={self.t:.3f}), at {ev.x}")
+        self._build_parts(estimate=self.leading.estimate if self.leading is not None else None)
+        return self._at_stop()
+
     def _on_shutdown(self, ev: Shutdown) -> list:
         self.shutdown_received = True
         if self.mode in (Mode.ARRIVED, Mode.STOPPED):
@@ -615,7 +643,8 @@ class AgentCore:
 
     def _stop_record(self) -> StopRecord:
         assert self.x is not None
-        first = self.k == 0
+        first = self.k == 0 or self._resynced  # no dive behind it
+        resync, self._resynced = self._resynced, False
         return StopRecord(
             k=self.k,
             t=self.t_fix,
@@ -628,6 +657,7 @@ class AgentCore:
             lost=self.lost_at_stop,
             rejoined=self.rejoined_at_stop,
             alone=self.alone,
+            resync=resync,
         )
 
 
@@ -648,5 +678,9 @@ TRANSITIONS: dict[tuple[Mode, str], Handler] = {
     (Mode.DIVING, "timer"): AgentCore._on_flush_timer,  # end-of-instant timers outlive the dive
     (Mode.ARRIVED, "timer"): AgentCore._on_flush_timer,
     **{(m, "shutdown"): AgentCore._on_shutdown for m in Mode},
+    # (re-)admitted to the running mission; an agent that has finished has nothing to rejoin
+    **{(m, "resync"): AgentCore._on_resync for m in (Mode.INIT, Mode.LISTENING, Mode.HOLDING, Mode.DIVING)},
+    (Mode.ARRIVED, "resync"): AgentCore._ignore,
+    (Mode.STOPPED, "resync"): AgentCore._ignore,
 }
 

@@ -93,8 +93,16 @@ def run_agent(
     strategy: str | None = None,
     dissemination: str | None = None,
     world_timeout: float = 60.0,
+    rejoin: bool = False,
+    rejoin_grace: float = 10.0,
 ) -> int:
-    """Run one agent process until the mission ends. Returns the exit code."""
+    """Run one agent process until the mission ends. Returns the exit code.
+
+    ``rejoin``: the mission is already running (this agent's process was restarted): the
+    world re-admits it with a resync instead of a start. ``rejoin_grace``: how long to
+    wait for the link to come back when it went with the world's token (frozen past the
+    lease, a network cut) before giving up.
+    """
     keys.validate_fleet(fleet)
     cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
     core = AgentCore(cfg, pid=os.getpid())
@@ -116,24 +124,46 @@ def run_agent(
         bus.subscribe(step_key, "step", max_bytes=message_max_bytes(len(scenario.agents)))
         bus.watch_liveliness(keys.world_token(fleet), "world")
         bus.declare_token(keys.agent_token(fleet, agent_id))
-        log.info("ready: listening on %s", step_key)
+        log.info("ready: listening on %s%s", step_key,
+                 " (rejoining a running mission: the world re-admits us with a resync)" if rejoin else "")
         t_open = time.monotonic()
         cpu = _CpuSplit()
         try:
             return _loop(bus, core, cpu, ack_key=ack_key, fleet=fleet, world_timeout=world_timeout, t_open=t_open,
-                         stop_signal=stop_signal)  # fmt: skip
+                         stop_signal=stop_signal, rejoin_grace=rejoin_grace)  # fmt: skip
         finally:
             log.info("%s", cpu.summary())
 
 
+#: with our link up, the world's token not back after this long means the world is gone
+WORLD_GONE_AFTER_S = 2.5
+
+
+def _linked(bus: Bus) -> bool:
+    """Is this session connected to a router right now?"""
+    try:
+        return any(True for _ in bus.session.info.routers_zid())
+    except Exception:  # noqa: BLE001 - a closed session is not linked
+        return False
+
+
 def _loop(
     bus: Bus, core: AgentCore, cpu: "_CpuSplit", *, ack_key: str, fleet: str, world_timeout: float, t_open: float,
-    stop_signal: dict,
+    stop_signal: dict, rejoin_grace: float = 10.0,
 ) -> int:
     """Steps in, acks out, until the world shuts this agent down or goes away; returns the exit code."""
     seen_world = False
+    cut_off_since: float | None = None  # our own link went with the world's token: waiting to rejoin
     while True:
-        item = bus.inbox.get(timeout=1.0)
+        item = bus.inbox.get(timeout=1.0 if cut_off_since is None else 0.25)
+        if cut_off_since is not None:
+            gone = time.monotonic() - cut_off_since
+            # linked again (or never cut) and still no world token after a lease and a
+            # reconnection's worth: the world itself is gone; cut off: wait out the grace
+            if gone > rejoin_grace or (gone > WORLD_GONE_AFTER_S and _linked(bus)):
+                log.warning("world token gone for %.1f s (%s): exiting (mode %s, stop %d)", gone,
+                            "our link holds" if _linked(bus) else "no link to the fleet", core.mode.value, core.k)
+                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
         if item is None:
             if not seen_world and time.monotonic() - t_open > world_timeout:
                 log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)
@@ -145,10 +175,22 @@ def _loop(
         if item.tag == "world":
             if item.kind == "put":
                 seen_world = True
+                if cut_off_since is not None:
+                    log.warning("link to the fleet back after %.1f s: waiting for the world to re-admit us",
+                                time.monotonic() - cut_off_since)
+                    cut_off_since = None
                 log.debug("world is alive")
-            else:
+            elif core.mode in (Mode.ARRIVED, Mode.STOPPED):
                 log.warning("world token vanished: exiting (mode %s, stop %d)", core.mode.value, core.k)
-                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+                return 0
+            elif cut_off_since is None:
+                # the world went, or our own link did (we were frozen past our lease, or the
+                # network was cut): Zenoh reconnects by itself, the world's token comes back
+                # and the world re-admits us with a resync (issue 12)
+                cut_off_since = time.monotonic()
+                log.warning("world token vanished (mode %s, stop %d; %s): waiting up to %.0f s for it",
+                            core.mode.value, core.k, "our link holds" if _linked(bus) else "our link is down",
+                            rejoin_grace)
             continue
         if item.tag != "step":
             continue

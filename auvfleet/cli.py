@@ -426,6 +426,10 @@ def agent(
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
+    rejoin: bool = typer.Option(False, "--rejoin", help="join a mission already running (this agent was restarted)"),
+    rejoin_grace: float = typer.Option(
+        10.0, help="seconds to wait for a lost link to the fleet to come back before giving up"
+    ),
 ) -> None:
     """One AUV's onboard software as its own process."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
@@ -437,7 +441,7 @@ def agent(
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
     rc = run_agent(
         scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
-        dissemination=_val(dissemination), world_timeout=world_timeout,
+        dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
     )
     raise typer.Exit(rc)
 

@@ -38,6 +38,7 @@ def run_inproc(
     strategy: str | None = None,
     dissemination: str | None = None,
     kill: dict[int, float] | None = None,
+    revive: dict[int, tuple[float, str]] | None = None,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
     forced: Sequence[str] = (),
     journal: list[dict[str, Any]] | None = None,
@@ -45,7 +46,10 @@ def run_inproc(
     """Run one mission in this process and return its record.
 
     ``kill`` maps agent ids to a virtual time at which that agent's process "dies"
-    (used to test agent loss without processes). ``forced``: refusals the user
+    (used to test agent loss without processes). ``revive`` maps a killed agent to a
+    virtual time at which its process comes back, and how: ``"resume"`` (the same
+    core, as a process frozen past its lease that resumed) or ``"restart"`` (a fresh
+    core, as ``auvfleet agent --rejoin``). ``forced``: refusals the user
     overrode (``--force``), for the record. ``journal``, if given, is extended
     with the world's journal (world/journal.py: what events.jsonl holds).
     """
@@ -57,6 +61,7 @@ def run_inproc(
     )
     agents = build_agents(scenario, strategy=strategy, dissemination=dissemination)
     pending = dict(kill or {})
+    coming_back = dict(revive or {})
     t_mission = time.perf_counter()
     out = world.start()
     while True:
@@ -74,6 +79,15 @@ def run_inproc(
             if nxt is not None and nxt >= t_kill:
                 world.on_agent_dead(i)
                 del pending[i]
+        for i, (t_back, how) in list(coming_back.items()):
+            nxt = world.next_time
+            if i not in pending and nxt is not None and nxt >= t_back:
+                if how == "restart":
+                    agents[i] = build_agents(scenario, strategy=strategy, dissemination=dissemination, ids=[i])[i]
+                elif how != "resume":
+                    raise ValueError(f"revive agent {i}: {how!r} is not 'resume' or 'restart'")
+                world.on_agent_back(i)
+                del coming_back[i]
         if world.done:
             break
         if not world.ready:

@@ -26,6 +26,7 @@ __all__ = [
     "Rx",
     "Timer",
     "Shutdown",
+    "Resync",
     "Event",
     "Step",
     "Tx",
@@ -102,7 +103,25 @@ class Shutdown(_Msg):
     reason: Annotated[str, Strict(), Field(max_length=200)]
 
 
-Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown], Field(discriminator="type")]
+class Resync(_Msg):
+    """This agent is (re-)admitted to a running mission: its vehicle is surfaced at ``x``.
+
+    Sent by the world to an agent whose process came back after it was counted dead
+    (it froze past its lease and resumed, or it was started again with ``--rejoin``):
+    ``x`` is a GPS fix of where its vehicle is now (it finished the dive it was on, then
+    drifted with the current, surfaced), ``t`` the clock reading, ``k`` the fleet's round
+    now (the stops of the mission's schedule at or before the world's time). The agent
+    takes stop ``k`` as its own and rejoins at the next waypoint it hears. A step that
+    carries a Resync starts the agent's step sequence anew from its number.
+    """
+
+    type: Literal["resync"] = "resync"
+    t: Finite
+    x: Vec2
+    k: Count
+
+
+Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown, Resync], Field(discriminator="type")]
 
 
 class Step(_Msg):
@@ -196,6 +215,7 @@ class StopRecord(_Msg):
     clipped: Flag = False
     lost: Flag = False
     rejoined: Flag = False
+    resync: Flag = False  # the stop the world resynchronised this agent at (after a restart)
     alone: Flag = False
 
 

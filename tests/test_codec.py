@@ -42,6 +42,7 @@ GOOD: list[tuple[Callable[[bytes], Any], BaseModel]] = [
     (decode_step, M.Step(step=8, agent=3, events=[M.Rx(t=8.25, src=1, data=encode(WP)), M.Rx(t=8.25, src=2, data=b"")])),
     (decode_step, M.Step(step=9, agent=3, events=[M.Timer(t=10.25, tag="window")])),
     (decode_step, M.Step(step=10, agent=1_000_000, events=[M.Shutdown(reason="mission complete")])),
+    (decode_step, M.Step(step=41, agent=3, events=[M.Resync(t=44.0, x=(73.9, -16.1), k=11)])),
     (decode_step, M.Step(step=11, agent=2, events=[M.Fix(t=1.0, x=(1.0, 1.0)), M.Rx(t=1.0, src=1, data=b"\x00\xff"),
                                                    M.Timer(t=1.0, tag="hold")])),
     (decode_ack, M.Ack(step=0, agent=1, actions=[])),

@@ -42,6 +42,8 @@ CASES = {
     "example3": (EXAMPLES / "example3.toml", {}),
     "example3-tree-mst": (EXAMPLES / "example3.toml", {"strategy": "h2", "dissemination": "tree-mst"}),
     "example3-agent-killed": (EXAMPLES / "example3.toml", {"kill": {5: 30.0}}),
+    # an agent that comes back and is re-admitted (its stops before and after, restarts, rejoins)
+    "example3-agent-back": (EXAMPLES / "example3.toml", {"kill": {3: 30.0}, "revive": {3: (45.0, "restart")}}),
     # the leader killed, a successor takes over: every change of leader is journaled
     "example3-leader-killed": (EXAMPLES / "example3.toml",
                                {"kill": {1: 30.0}, "overrides": {"leadership.takeover_rounds": 1}}),

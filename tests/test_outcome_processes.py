@@ -96,7 +96,8 @@ def test_a_follower_frozen_past_its_lease_is_recorded_lease_exit_3(tmp_path):
     assert frozen, "the agent was never frozen"
     assert proc.returncode == EXIT_CODES["degraded"], text
     a4 = rec["agents"]["4"]
-    assert a4["status"] == "dead"
+    # it came back after SIGCONT and was re-admitted (tests/test_rejoin.py): not dead, but restarted
+    assert a4["status"] != "dead" and a4["restarts"] == 1, (a4["status"], a4["restarts"])
     assert a4["fault"]["kind"] == "lease", a4["fault"]
     assert "lease expired" in a4["fault"]["why"]
     assert rec["outcome"] == "degraded"

@@ -38,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import Ack, Fix, Rx, Shutdown, Start, Step, Timer
+from protocol.messages import Ack, Fix, Resync, Rx, Shutdown, Start, Step, Timer
 from protocol.scenario import Scenario
 
 from .clock import VehicleClock
@@ -94,7 +94,11 @@ class _Vehicle:
     # faults and physical limits, as the world sees them (see WorldCore.mark_fault, _saturate_dive,
     # _refuse_dive): each a small piece of state of its own, so that it can be journaled
     fault: dict[str, Any] | None = None  # why this agent's process stopped counting (None: it did not)
-    restarts: int = 0  # times its process was restarted (no restart feature yet: always 0)
+    restarts: int = 0  # times its process came back and was re-admitted (on_agent_back)
+    rejoins: list[dict[str, Any]] = field(default_factory=list)  # each re-admission: t, k, x
+    was: str = "running"  # its status when it was counted dead
+    timers_void_before: int = 0  # timers queued before this seq belong to a process that is gone
+    resync_pending: bool = False  # re-admitted while diving: resynchronised when it surfaces
     world_saturated: int = 0  # dives whose |u| the world cut to u_max
     world_saturations: list[dict[str, Any]] = field(default_factory=list)  # the first few: t, requested, applied
     refused_dives: int = 0  # dives the world refused (ending before now, or past the mission)
@@ -354,6 +358,7 @@ class WorldCore:
             return
         prev = v.status
         self._set_vehicle(v, status="dead")
+        v.was = prev
         self.mark_fault(
             agent_id, "vanished", f"its liveliness token vanished at t={self.t:.3f} s (was {prev})",
             noticed_at=noticed_at,
@@ -373,6 +378,50 @@ class WorldCore:
                 self._apply_batch()
         elif self._started and not self._waiting and not self._finished:
             self._check_finished()
+
+    def on_agent_back(self, agent_id: int) -> bool:
+        """The process of a dead agent is back (its liveliness token reappeared): re-admit it.
+
+        A process that froze past its lease and resumed, or one started again with
+        ``--rejoin``, joins the running mission (issue 12): while it was gone its vehicle
+        finished the dive it was on and stayed surfaced, drifting with the current of
+        that dive; now the world hands it a :class:`~protocol.messages.Resync` (a fix,
+        its clock, the fleet's round) at once, or when it surfaces if it is still diving.
+        Its ``fault`` stays (the run is ``degraded``); ``restarts`` and ``rejoins`` say
+        it came back. Returns False when there is nothing to rejoin (the agent was not
+        dead, had finished before it died, or the run is over).
+        """
+        v = self.vehicles.get(agent_id)
+        if v is None or v.status != "dead" or v.was != "running" or self._finished or not self._started:
+            return False
+        self._moved()
+        v.timers_void_before = self._seq  # whatever its old process set is void
+        v.hear_waypoints, v.hear_reports, v.report_srcs, v.gather = True, True, None, frozenset()
+        self._set_vehicle(v, status="running", restarts=v.restarts + 1)
+        if not v.surfaced and not v.departing and v.dive_end > self.t:
+            v.resync_pending = True  # its surface event, still queued, resynchronises it
+            return True
+        if not v.surfaced or v.departing:  # its dive ended while it was gone: it surfaced then
+            assert v.dive_x1 is not None
+            v.departing = False
+            v.x = v.dive_x1.copy()
+            v.surfaced = True
+            v.t_surfaced = v.dive_end
+        self._push(self.t, _PRIO_RADIO, "resync", agent_id, None)
+        return True
+
+    def _resync(self, v: _Vehicle) -> Resync:
+        """The vehicle's (re-)admission now: it drifted with the current while surfaced, its fix, the round."""
+        v.resync_pending = False
+        drift_w = v.last_w if v.last_w is not None else np.zeros(2)
+        v.x = v.x + drift_w * max(0.0, self.t - v.t_surfaced)
+        v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
+        v.clock.surface(t_true=self.t, reads=v.clock.local(self.t), resync=self.scn.gps.resync_clock)
+        sch = self.schedule
+        k = max((i for i in range(sch.last_stop + 1) if sch.time(i) <= self.t + 1e-9), default=0)
+        x = self._gps_fix(v)
+        self._set_vehicle(v, rejoins=[*v.rejoins, {"t": float(self.t), "k": k, "x": [float(x[0]), float(x[1])]}])
+        return Resync(t=v.clock.local(self.t), x=x, k=k)
 
     def mark_fault(
         self, agent_id: int, kind: str, why: str, *, signal: str | None = None, returncode: int | None = None,
@@ -454,8 +503,18 @@ class WorldCore:
         while self._queue and self._queue[0][0] == t and self._queue[0][1] == prio:
             _, _, seq, kind, agent, payload = heapq.heappop(self._queue)
             v = self.vehicles[agent]
+            if kind == "resync":
+                if v.status != "running" or not v.surfaced:
+                    continue  # dead again before it could be resynchronised
+                events.setdefault(agent, []).append(self._resync(v))
+                continue
             if kind == "surface":
                 if v.status == "dead":
+                    continue
+                if v.resync_pending:  # back while it dived: its surfacing is its resynchronisation
+                    self._surface(v)
+                    surfaced_now = True
+                    events.setdefault(agent, []).append(self._resync(v))
                     continue
                 fix = self._surface(v)
                 surfaced_now = True
@@ -491,8 +550,8 @@ class WorldCore:
                     continue
                 if epoch is not None and (epoch != v.timer_epoch or v.departing):
                     continue  # cancelled by a dive
-                if seq < v.cancelled.get(tag, -1):
-                    continue  # cancelled by the agent
+                if seq < v.cancelled.get(tag, -1) or seq < v.timers_void_before:
+                    continue  # cancelled by the agent, or set by a process that has gone since
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
@@ -763,9 +822,12 @@ class WorldCore:
             if v.last_u_applied is not None and a.k > 0 else None,
             "neighbors": self._neighbors(v.id),
         }
-        if v.last_w is not None and a.k > 0:
+        if a.resync:  # no dive of its own ended here: it was (re-)admitted at this stop
+            rec["resync"] = True
+            rec["u_applied"] = None
+        elif v.last_w is not None and a.k > 0:
             rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]
-        if v.last_dive_stats is not None and a.k > 0:
+        if v.last_dive_stats is not None and a.k > 0 and not a.resync:
             rec["unicycle"] = v.last_dive_stats
         v.stops.append(rec)
         self._journal("stop", agent=v.id, stop=dict(rec))  # a copy: t_depart comes as its own fact

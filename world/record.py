@@ -25,7 +25,10 @@ Outcome and faults (additive; issue 12):
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
   ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
-* per agent ``restarts`` (0: nothing restarts agents yet), ``reached`` (final_error
+* per agent ``restarts`` (how many times its process came back after it was counted
+  dead and was re-admitted), ``rejoins`` (each re-admission: true time ``t``, the
+  fleet's round ``k`` it resumed at, the fix ``x``; its stop ``k`` there says
+  ``resync``), ``reached`` (final_error
   <= epsilon), ``world_saturated`` (dives whose |u| the world cut to u_max),
   ``world_saturations`` (the first 100 of them: t, u_requested, u_applied),
   ``refused_dives`` (dives ending before now or past the run's end, not flown);
@@ -136,6 +139,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "refused_dives": v.refused_dives,
             "fault": dict(v.fault) if v.fault is not None else None,
             "restarts": v.restarts,
+            "rejoins": list(v.rejoins),
             "start": list(scn.start(i)),
             "target": list(target),
             "stops": stops,

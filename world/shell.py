@@ -190,6 +190,12 @@ def run_world(
                     return
                 if item.kind == "put":
                     alive.add(agent_id)
+                    if core.started and core.vehicles[agent_id].status == "dead":
+                        if core.on_agent_back(agent_id):
+                            log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
+                        else:
+                            log.warning("agent %d is back at t=%.3f, but has nothing to rejoin (it had finished)",
+                                        agent_id, core.t)
                 else:
                     alive.discard(agent_id)
                     if core.started:

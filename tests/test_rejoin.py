@@ -1,0 +1,168 @@
+"""An agent can come back (issue 12, item 5): frozen past its lease and resumed, or restarted.
+
+The world re-admits an agent whose liveliness token reappears after it was counted dead:
+it hands it a Resync (its vehicle's fix, its clock, the fleet's round), and the agent
+rejoins at the next waypoint it hears. The record keeps the fault (the run is
+``degraded``) and says ``restarts`` and ``rejoins``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from auvfleet.engine import run_inproc
+from protocol.codec import decode_step, encode
+from protocol.messages import Resync, Step
+from protocol.scenario import load_scenario
+
+from .conftest import EXAMPLES, ROOT, pid_alive
+
+EX3 = EXAMPLES / "example3.toml"
+
+
+# ----------------------------------------------------------------- in process (sans-IO)
+@pytest.mark.parametrize("how", ["resume", "restart"])
+def test_an_agent_back_within_a_round_flies_on_as_if_nothing_happened(how):
+    """Killed at t = 30 during the dive to stop 8, back at t = 31 before it surfaced: the
+    world resynchronises it at its surfacing, and it ends where the undisturbed agent does."""
+    scn = load_scenario(EX3)
+    base = run_inproc(scn)
+    rec = run_inproc(scn, kill={3: 30.0}, revive={3: (31.0, how)})
+    a3 = rec["agents"]["3"]
+    assert rec["outcome"] == "degraded" and a3["fault"]["kind"] == "vanished"
+    assert a3["restarts"] == 1 and [r["k"] for r in a3["rejoins"]] == [8]
+    assert a3["status"] == base["agents"]["3"]["status"] == "arrived"
+    resync = [s for s in a3["stops"] if s.get("resync")]
+    assert [s["k"] for s in resync] == [8] and resync[0]["drift"] is None and resync[0]["u"] is None
+    # the same vehicle, the same currents, the waypoints of the same leader: the same end
+    assert a3["final_error"] == pytest.approx(base["agents"]["3"]["final_error"], abs=1e-9)
+    assert [s["k"] for s in a3["stops"]] == [s["k"] for s in base["agents"]["3"]["stops"]]
+    for i in "1245":  # nobody else noticed
+        assert rec["agents"][i]["stops"] == base["agents"][i]["stops"]
+
+
+def test_an_agent_gone_for_four_rounds_drifts_and_navigates_alone_to_the_end():
+    scn = load_scenario(EX3)
+    rec = run_inproc(scn, kill={3: 30.0}, revive={3: (45.0, "restart")})
+    a3 = rec["agents"]["3"]
+    (back,) = a3["rejoins"]
+    assert back["k"] == 11 and back["t"] == 44.0
+    # it finished its dive (stop 8 at t = 32) and drifted, surfaced, with that dive's current
+    stop8_x = run_inproc(scn)["agents"]["3"]["stops"][8]["x"]
+    current = run_inproc(scn)["agents"]["3"]["stops"][8]["current"]
+    expected = [stop8_x[d] + current[d] * (44.0 - 32.0) for d in range(2)]
+    assert back["x"] == pytest.approx(expected, abs=1e-9)  # (no GPS noise in example 3)
+    ks = [s["k"] for s in a3["stops"]]
+    assert ks[ks.index(11) - 1] == 7 and ks[-1] == 25  # stops 8-10 never happened for it
+    assert a3["status"] in ("lost", "missed", "arrived")  # the science: out of range of the others
+
+
+def test_a_resync_restarts_the_step_sequence_and_an_unexpected_one_is_ignored_once_finished():
+    from agents.config import AgentConfig
+    from agents.core import AgentCore, Mode
+
+    scn = load_scenario(EX3)
+    core = AgentCore(AgentConfig.from_scenario(scn, 3, strategy="h1", dissemination="broadcast"))
+    ack = core.on_step_bytes(encode(Step(step=17, agent=3, events=[Resync(t=40.0, x=(100.0, -20.0), k=10)])))
+    assert ack is not None and core.mode is Mode.LISTENING and core.k == 10
+    assert core.on_step_bytes(encode(Step(step=18, agent=3, events=[Resync(t=40.0, x=(0.0, 0.0), k=10)]))) is not None
+    assert core.on_step_bytes(encode(Step(step=25, agent=3, events=[Resync(t=44.0, x=(0.0, 0.0), k=11)]))) is not None
+    assert core.k == 11
+    assert decode_step(encode(Step(step=0, agent=3, events=[Resync(t=1.0, x=(1.0, 2.0), k=0)]))).events[0].k == 0
+
+
+# ----------------------------------------------------------------- over Zenoh processes
+def _start_run(args: list[str], out) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "run", *args, "--out", str(out), "--no-plots"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
+def _wait_mission(out, proc: subprocess.Popen, timeout: float = 60) -> dict:
+    deadline = time.monotonic() + timeout
+    log = out / "world.log"
+    while not (log.exists() and "mission starts" in log.read_text()):
+        assert time.monotonic() < deadline and proc.poll() is None, "the mission did not start"
+        time.sleep(0.05)
+    return json.loads((out / "run.json").read_text())
+
+
+def _stop(*procs: subprocess.Popen | None) -> None:
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+def test_a_follower_frozen_past_its_lease_resumes_and_rejoins(tmp_path):
+    """Example 5 (t_eps = 13.3 s) at 5x: frozen 1.6 s (8 s of mission, the lease is 1 s)."""
+    out = tmp_path / "run"
+    run = _start_run([str(EXAMPLES / "example5.toml"), "--speed", "5"], out)
+    pid = None
+    try:
+        info = _wait_mission(out, run)
+        pid = info["pids"]["agent-5"]
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(1.8)  # the lease is 1 s: the world counts it dead meanwhile
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        text, _ = run.communicate(timeout=90)
+    finally:
+        _stop(run)
+    assert run.returncode == 3, text  # degraded
+    rec = json.loads((out / "summary.json").read_text())
+    a5 = rec["agents"]["5"]
+    assert a5["fault"]["kind"] == "lease" and a5["restarts"] == 1, (a5["fault"], a5["restarts"])
+    (back,) = a5["rejoins"]
+    after = [s for s in a5["stops"] if s["k"] > back["k"]]
+    assert after and not all(s["lost"] for s in after), "it never heard a waypoint again"
+    assert a5["status"] in ("arrived", "missed") and a5["final_error"] < 3 * rec["mission"]["epsilon"]
+    assert "re-admitted" in (out / "world.log").read_text()
+    for p in rec["processes"].values():
+        assert not pid_alive(p["pid"])
+
+
+def test_a_killed_agent_started_again_with_rejoin_is_readmitted(tmp_path):
+    """The debugging loop: an external agent is killed (the user stops it to edit code) and
+    started again with the printed command plus --rejoin, without restarting the fleet."""
+    out = tmp_path / "run"
+    run = _start_run([str(EX3), "--speed", "5", "--external-agent", "3", "--external-timeout", "60"], out)
+    first = second = None
+    try:
+        line = ""
+        deadline = time.monotonic() + 30
+        while not line.startswith("start agent 3: "):
+            line = run.stdout.readline()
+            assert line and time.monotonic() < deadline, "no agent command printed"
+        cmd = shlex.split(line[len("start agent 3: "):].strip())
+        first = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_mission(out, run)
+        time.sleep(1.5)
+        first.kill()
+        first.wait()
+        time.sleep(1.0)
+        second = subprocess.Popen(cmd + ["--rejoin"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        text, _ = run.communicate(timeout=90)
+        second.wait(timeout=15)
+    finally:
+        _stop(run, first, second)
+    assert run.returncode == 3, text
+    rec = json.loads((out / "summary.json").read_text())
+    a3 = rec["agents"]["3"]
+    assert a3["restarts"] == 1 and a3["fault"] is not None and a3["pid"] == second.pid
+    (back,) = a3["rejoins"]
+    after = [s for s in a3["stops"] if s["k"] > back["k"]]
+    assert after and not all(s["lost"] for s in after), "it never heard a waypoint again"
+    assert a3["status"] in ("arrived", "missed", "lost")
+    assert second.returncode == 0
+    for p in rec["processes"].values():
+        assert not pid_alive(p["pid"])
