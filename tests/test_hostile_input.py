@@ -10,6 +10,8 @@ of 100 with five dead agents, recorded as complete.
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -46,11 +48,12 @@ def _strip(rec: dict) -> dict:
     return c
 
 
-def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
+def _launch_example3(tmp_path, **kw) -> tuple[threading.Thread, dict, dict]:
+    """Example 3 over Zenoh in a thread: (the thread, its result dict, run.json) once the mission runs."""
     path = EXAMPLES / "example3.toml"
     scn = load_scenario(path)
     result: dict = {}
-    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, speed=4.0)  # 100 s of mission in 25 s
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, **kw)
     runner = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)), daemon=True)
     runner.start()
     deadline = time.monotonic() + 60
@@ -59,7 +62,12 @@ def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
         assert time.monotonic() < deadline, "mission did not start"
         assert runner.is_alive(), "the run ended before the mission started"
         time.sleep(0.05)
-    info = json.loads((tmp_path / "run.json").read_text())
+    return runner, result, json.loads((tmp_path / "run.json").read_text())
+
+
+def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
+    scn = load_scenario(EXAMPLES / "example3.toml")
+    runner, result, info = _launch_example3(tmp_path, speed=4.0)  # 100 s of mission in 25 s
     peak: dict[str, float] = {}
     sampling = threading.Event()
 
@@ -124,25 +132,13 @@ with zenoh.open(conf) as s:
 def test_a_death_masked_by_a_forged_token_is_found_by_the_answer_timeout(tmp_path):
     """Someone holds a copy of agent 2's liveliness token, then agent 2 is killed: Zenoh
     keeps the token alive (it counts holders), so only the unanswered step shows the death."""
-    path = EXAMPLES / "example3.toml"
-    scn = load_scenario(path)
-    result: dict = {}
-    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, speed=5.0, answer_timeout=2.0)
-    runner = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)), daemon=True)
-    runner.start()
-    deadline = time.monotonic() + 60
-    log = tmp_path / "world.log"
-    while not (log.exists() and "mission starts" in log.read_text()):
-        assert time.monotonic() < deadline, "mission did not start"
-        time.sleep(0.05)
-    info = json.loads((tmp_path / "run.json").read_text())
+    runner, result, info = _launch_example3(tmp_path, speed=5.0, answer_timeout=2.0)
     holder = subprocess.Popen([sys.executable, "-c", _HOLD_TOKEN, info["endpoint"], f"auv/{info['fleet']}/alive/agent/2"],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
     try:
         assert holder.stdout.readline().strip() == "held"
         time.sleep(0.5)
-        os_kill = __import__("os").kill
-        os_kill(info["pids"]["agent-2"], __import__("signal").SIGKILL)
+        os.kill(info["pids"]["agent-2"], signal.SIGKILL)
         runner.join(timeout=90)
         assert not runner.is_alive(), "the run did not finish"
     finally:
