@@ -21,6 +21,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode_step
 from protocol.limits import message_max_bytes
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .config import AgentConfig
@@ -93,8 +94,12 @@ def run_agent(
     strategy: str | None = None,
     dissemination: str | None = None,
     world_timeout: float = 60.0,
+    security: Security | None = None,
 ) -> int:
-    """Run one agent process until the mission ends. Returns the exit code."""
+    """Run one agent process until the mission ends. Returns the exit code.
+
+    ``security``: this agent's profile (protocol.security), None for plain tcp.
+    """
     keys.validate_fleet(fleet)
     cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
     core = AgentCore(cfg, pid=os.getpid())
@@ -102,7 +107,8 @@ def run_agent(
     ack_key = keys.ack_key(fleet, agent_id)
     log.info("agent %d (%s) fleet %s connecting to %s", agent_id, "leader" if cfg.is_leader else "follower", fleet, ",".join(connect))
     # wait for the router as long as for the world: it may be the world itself, still starting
-    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000))
+    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000),
+                         security=security)
     with Bus(config) as bus:
         stop_signal = {"sig": None}
 

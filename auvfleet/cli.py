@@ -50,6 +50,35 @@ class RouterHost(str, Enum):
     world = "world"
 
 
+class SecureScheme(str, Enum):
+    tls = "tls"
+    usrpwd = "usrpwd"
+
+
+def _security(directory: Optional[Path], identity: str, *, hub: bool = False) -> Any:
+    """The profile of ``identity`` from ``--secure DIR`` (None without it); exit 2 if the material is unusable."""
+    if directory is None:
+        return None
+    from protocol.security import Security, SecurityError
+
+    try:
+        return Security.load(directory, identity, hub=hub)
+    except SecurityError as exc:
+        console.print(f"[red]error:[/red] --secure {directory}: {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+
+
+def _warn_exposed(listen: List[str], security: Any) -> None:
+    from protocol.transport import exposure_warning
+
+    warning = exposure_warning(listen, security)
+    if warning:
+        console.print(f"[yellow]{warning}[/yellow]", highlight=False)
+
+
+_SECURE_HELP = "credentials directory (auvfleet credentials, auvfleet compose --secure): TLS or user/password, ACL"
+
+
 class Spawn(str, Enum):
     auto = "auto"
     fork = "fork"
@@ -135,6 +164,10 @@ def run(
         "what they need, or a fresh interpreter each; auto: fork when the agents outnumber the CPU cores",
     ),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    secure: Optional[SecureScheme] = typer.Option(
+        None, help="Zenoh security (zenoh): --secure (tls: mutual TLS, a CA and a certificate per process) or "
+        "--secure usrpwd (user/password); access control in the router; credentials in OUT/credentials",
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
 
@@ -169,7 +202,7 @@ def run(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
-            spawn=spawn.value, forced=forced,
+            spawn=spawn.value, forced=forced, secure=_val(secure),
         )
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
@@ -377,6 +410,7 @@ def world(
     log_level: str = typer.Option("info"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
     """The world simulator process (true state, currents, clocks, GPS, radio relay, record).
 
@@ -388,6 +422,10 @@ def world(
     _check_timeout("--startup-timeout", startup_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     forced = _refuse_or_force(scn, scenario, force)
+    from protocol.security import WORLD
+
+    security = _security(secure, WORLD, hub=bool(listen))
+    _warn_exposed(listen, security)
     from agents.shell import setup_logging
     from world.shell import run_world
 
@@ -395,7 +433,7 @@ def world(
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
-        forced=forced,
+        forced=forced, security=security,
     )
     raise typer.Exit(rc)
 
@@ -411,31 +449,91 @@ def agent(
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
     """One AUV's onboard software as its own process."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
     if agent_id not in scn.ids:
         console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
         raise typer.Exit(2)
+    from protocol.security import agent_identity
+
+    security = _security(secure, agent_identity(agent_id))
     from agents.shell import run_agent, setup_logging
 
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
     rc = run_agent(
         scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
-        dissemination=_val(dissemination), world_timeout=world_timeout,
+        dissemination=_val(dissemination), world_timeout=world_timeout, security=security,
     )
     raise typer.Exit(rc)
 
 
 @app.command()
 def router(
-    listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on"),
+    listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on (tls/... with tls)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; the router enforces the fleet's ACL"),
 ) -> None:
     """A Zenoh router (for docker-compose or multi-host runs)."""
-    from protocol.transport import run_router
+    from protocol.security import ROUTER
+    from protocol.transport import InvalidEndpoint, run_router
 
-    console.print(f"router listening on {', '.join(listen)}")
-    run_router(listen=listen)
+    security = _security(secure, ROUTER, hub=True)
+    _warn_exposed(listen, security)
+    console.print(f"router listening on {', '.join(listen)}" + (f" ({security.scheme}, access control)" if security else ""))
+    try:
+        run_router(listen=listen, security=security)
+    except InvalidEndpoint as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+
+
+@app.command()
+def credentials(
+    directory: Path = typer.Argument(..., help="new directory for the credentials (made 0700)"),
+    scenario: Path = typer.Option(..., help="scenario TOML file (its agent ids)"),
+    fleet: Optional[str] = typer.Option(None, help="fleet name (default: the scenario's name)"),
+    scheme: SecureScheme = typer.Option(SecureScheme.tls, help="tls (a CA and a certificate each) or usrpwd"),
+    host: List[str] = typer.Option([], help="more names or addresses the router is reached by (tls)"),
+) -> None:
+    """Make a fleet's credentials by hand: for router/world/agent --secure DIR on several machines."""
+    from auvfleet.credentials import make_credentials
+    from protocol.security import SecurityError
+
+    scn = _load(scenario)
+    try:
+        make_credentials(directory, scheme=scheme.value, fleet=fleet or scn.name, agent_ids=scn.ids, hosts=host)
+    except (SecurityError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    console.print(f"wrote {scheme.value} credentials for fleet {fleet or scn.name} into {directory}: give each "
+                  f"machine ca.pem (tls), security.json and only its own directory (hub/ to the router)")
+
+
+@app.command()
+def observe(
+    endpoint: str = typer.Argument(..., help="the fleet's router, e.g. tls/router.example:7447"),
+    fleet: Optional[str] = typer.Option(None, help="fleet name (default: the one --secure's credentials are for)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
+    timeout: float = typer.Option(10.0, help="seconds to wait for the router"),
+) -> None:
+    """Print a running fleet's live progress as an outside client (the observer identity with --secure)."""
+    from auvfleet.observe import ObserveError, observe as run_observe
+    from protocol.security import OBSERVER, read_manifest
+
+    security = _security(secure, OBSERVER)
+    if fleet is None and secure is not None:
+        fleet = read_manifest(secure).get("fleet")
+    if not fleet:
+        console.print("[red]error:[/red] give --fleet (or --secure DIR, whose credentials name it)")
+        raise typer.Exit(EXIT_REFUSED)
+    try:
+        rc = run_observe(endpoint, fleet=fleet, security=security, timeout=timeout,
+                         say=lambda line: print(line, flush=True))
+    except ObserveError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(1) from None
+    raise typer.Exit(rc)
 
 
 # ---------------------------------------------------------------------- operator tools
@@ -501,7 +599,19 @@ def compose(
         print(text, end="")
 
 
+def _secure_default(argv: list[str]) -> list[str]:
+    """``run``/``compose``: a bare ``--secure`` means ``--secure tls`` (typer options take a value)."""
+    if len(argv) < 2 or argv[1] not in ("run", "compose"):
+        return argv
+    fixed = list(argv)
+    for i in range(len(fixed) - 1, 0, -1):
+        if fixed[i] == "--secure" and (i + 1 == len(fixed) or fixed[i + 1] not in {s.value for s in SecureScheme}):
+            fixed.insert(i + 1, SecureScheme.tls.value)
+    return fixed
+
+
 def main() -> None:
+    sys.argv = _secure_default(sys.argv)
     app()
 
 

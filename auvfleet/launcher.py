@@ -14,6 +14,12 @@ world's death stops everything, leaves no process behind and still writes a vali
 that with what the world recorded (auvfleet.faults): an agent the world saw vanish
 was ``killed``, ``exited`` or, alive long after, had its ``lease`` expire; the
 record's ``outcome`` is then decided again (world.record.outcome_of).
+
+With ``secure`` ("tls" or "usrpwd") the launcher first makes the run's credentials in
+``OUT/credentials`` (auvfleet.credentials: a private CA and a certificate per process, or
+passwords), every process gets ``--secure OUT/credentials`` and its own identity, the
+router (the world, or the launcher) enforces the fleet's access-control list, and the
+launcher watches the progress as the ``observer`` (protocol.security).
 """
 
 from __future__ import annotations
@@ -62,6 +68,12 @@ class LaunchOptions:
     router: str = "world"  # who hosts the fleet's router: "world" (one link less per message) or "launcher"
     spawn: str = "auto"  # how agent processes start: "fork" from a zygote, "exec" (an interpreter each), "auto"
     forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
+    secure: str | None = None  # None: plain tcp; "tls" or "usrpwd": credentials made for the run (protocol.security)
+
+    @property
+    def credentials_dir(self) -> Path:
+        """Where a secure run's credentials are: ``OUT/credentials``."""
+        return self.out_dir / "credentials"
 
 
 SPAWN_MODES = ("auto", "fork", "exec")
@@ -110,6 +122,8 @@ def world_command(opts: LaunchOptions, *, endpoint: str, fleet: str, startup_tim
         cmd += ["--speed", f"{opts.speed:g}"]
     if opts.forced:
         cmd += ["--force"]
+    if opts.secure:
+        cmd += ["--secure", str(opts.credentials_dir)]
     return cmd
 
 
@@ -123,6 +137,8 @@ def agent_args(
     ] + _common(opts)
     if world_timeout is not None:
         args += ["--world-timeout", f"{world_timeout:g}"]
+    if opts.secure:
+        args += ["--secure", str(opts.credentials_dir)]
     return args
 
 
@@ -170,7 +186,8 @@ def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
 
 
 def _connect_to_world(
-    world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None], stack: ExitStack
+    world: subprocess.Popen, endpoint: str, opts: LaunchOptions, say: Callable[[str], None], stack: ExitStack,
+    security: Any = None,
 ) -> Any:
     """A client session to the world's own router (closed with ``stack``), retried while the world starts.
 
@@ -184,7 +201,8 @@ def _connect_to_world(
     deadline = time.monotonic() + opts.startup_timeout
     while True:
         try:
-            return stack.enter_context(open_client([endpoint], connect_timeout_ms=100))  # short: notice a world gone
+            return stack.enter_context(open_client([endpoint], connect_timeout_ms=100,  # short: notice a world gone
+                                                   security=security))
         except BusOpenError as exc:
             if world.poll() is not None:
                 return None
@@ -279,7 +297,24 @@ def launch(
         raise LaunchError(f"--external-agent {unknown}: not in scenario {scenario.name} (agents {scenario.ids})")
     fleet = f"{scenario.name}-{secrets.token_hex(3)}"
     port = free_loopback_port()
-    endpoint = loopback_endpoint(port)
+    watch_as = hub_as = None  # the launcher's own security profiles: observer, and router (router="launcher")
+    credentials_s = None
+    if opts.secure:
+        import shutil
+
+        from auvfleet.credentials import make_credentials
+        from protocol.security import OBSERVER, ROUTER, SCHEMES, Security
+
+        if opts.secure not in SCHEMES:
+            raise LaunchError(f"secure {opts.secure!r}: one of {', '.join(SCHEMES)}")
+        t_cred = time.perf_counter()
+        shutil.rmtree(opts.credentials_dir, ignore_errors=True)  # (made for one run: never reused)
+        make_credentials(opts.credentials_dir, scheme=opts.secure, fleet=fleet, agent_ids=scenario.ids)
+        watch_as = Security.load(opts.credentials_dir, OBSERVER)
+        if opts.router != "world":
+            hub_as = Security.load(opts.credentials_dir, ROUTER, hub=True)
+        credentials_s = time.perf_counter() - t_cred
+    endpoint = loopback_endpoint(port, protocol="tls" if opts.secure == "tls" else "tcp")
     procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
     exited_at: dict[str, float] = {}  # process name -> wall time it was first seen gone
     stopped: set[str] = set()  # processes the launcher itself had to stop at the end
@@ -359,9 +394,9 @@ def launch(
                     # the world is the router: start it and the agents (their open retries
                     # while it starts), then connect to it (None: the run is already over)
                     start_all()
-                    hub = _connect_to_world(procs["world"], endpoint, opts, say, stack)
+                    hub = _connect_to_world(procs["world"], endpoint, opts, say, stack, security=watch_as)
                 else:
-                    hub = stack.enter_context(open_router([endpoint]))
+                    hub = stack.enter_context(open_router([endpoint], security=hub_as))
                 if hub is not None:
                     # (larger payloads are forged: the world counts them; here they are not even copied)
                     sub = hub.declare_subscriber(keys.progress_key(fleet),
@@ -466,6 +501,7 @@ def launch(
         for name, p in procs.items()
     }
     record["fleet"] = fleet
+    record["security"] = {"scheme": opts.secure or "none", "credentials_s": credentials_s}
     from world.shell import write_record
 
     write_record(record, opts.out_dir)

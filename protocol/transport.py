@@ -5,8 +5,13 @@ another client; one *router* joins them, all on loopback for local runs. This
 module is the only one besides the shells that imports zenoh. It offers:
 
 - :func:`make_config`: a session configuration with multicast and gossip
-  scouting off, explicit ``tcp/HOST:PORT`` endpoints, a short link lease, and
-  for clients a connect timeout that waits for a router that is still starting.
+  scouting off, explicit ``tcp/HOST:PORT`` (or ``tls/HOST:PORT``) endpoints, a
+  short link lease, for clients a connect timeout that waits for a router that is
+  still starting, and optionally a security profile
+  (:class:`protocol.security.Security`: mutual TLS or user/password, and a
+  router's access-control list).
+- :func:`exposure_warning`: what to tell a user who listens beyond loopback
+  without a security profile.
 - :class:`Inbox`: one FIFO that several zenoh callbacks push into, so that a
   shell's main loop waits on all of its subscriptions with one ``get``.
 - :class:`Bus`: one session as a context manager that always undeclares and
@@ -45,6 +50,7 @@ os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
 from .limits import INBOX_MAX_ITEMS, TRANSPORT_MAX_MESSAGE  # noqa: E402
+from .security import Security, link_protocol  # noqa: E402
 
 __all__ = [
     "Bus",
@@ -56,6 +62,7 @@ __all__ = [
     "InvalidKeyExpr",
     "SampleKindName",
     "free_loopback_port",
+    "exposure_warning",
     "loopback_endpoint",
     "make_config",
     "open_client",
@@ -88,11 +95,11 @@ _INGRESS_DROP = [{"messages": ["put", "delete"], "flows": ["ingress"], "overwrit
 _HOSTNAME = re.compile(
     r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
 )
-_ENDPOINT = re.compile(r"tcp/(?P<host>\[[^\]]*\]|[^:/\[\]]+):(?P<port>[0-9]{1,5})")
+_ENDPOINT = re.compile(r"(?P<proto>tcp|tls)/(?P<host>\[[^\]]*\]|[^:/\[\]]+):(?P<port>[0-9]{1,5})")
 
 
 class InvalidEndpoint(ValueError):
-    """An endpoint string is not of the form ``tcp/HOST:PORT``."""
+    """An endpoint string is not of the form ``tcp/HOST:PORT`` or ``tls/HOST:PORT``."""
 
 
 class InvalidKeyExpr(ValueError):
@@ -113,13 +120,13 @@ class BusClosed(RuntimeError):
 
 
 def validate_endpoint(endpoint: str, *, role: Literal["connect", "listen"]) -> str:
-    """Check that `endpoint` is ``tcp/HOST:PORT`` and return it unchanged.
+    """Check that `endpoint` is ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` and return it unchanged.
 
     Parameters
     ----------
     endpoint : str
-        For example ``"tcp/127.0.0.1:7447"``, ``"tcp/localhost:7447"`` or
-        ``"tcp/[::1]:7447"``.
+        For example ``"tcp/127.0.0.1:7447"``, ``"tcp/localhost:7447"``,
+        ``"tcp/[::1]:7447"`` or ``"tls/router:7447"``.
     role : {"connect", "listen"}
         Port 0 (an ephemeral port chosen by the OS) is allowed only to listen.
 
@@ -131,7 +138,7 @@ def validate_endpoint(endpoint: str, *, role: Literal["connect", "listen"]) -> s
     Raises
     ------
     InvalidEndpoint
-        If the protocol is not ``tcp``, the host is not a hostname, IPv4 or
+        If the protocol is not ``tcp`` or ``tls``, the host is not a hostname, IPv4 or
         bracketed IPv6 address, or the port is missing or out of range.
     """
     if not isinstance(endpoint, str):
@@ -139,7 +146,7 @@ def validate_endpoint(endpoint: str, *, role: Literal["connect", "listen"]) -> s
     match = _ENDPOINT.fullmatch(endpoint)
     if match is None:
         raise InvalidEndpoint(
-            f"{role} endpoint {endpoint!r} is not of the form tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447)"
+            f"{role} endpoint {endpoint!r} is not of the form tcp/HOST:PORT or tls/HOST:PORT (e.g. tcp/127.0.0.1:7447)"
         )
     host, port = match["host"], int(match["port"])
     if host.startswith("["):
@@ -167,6 +174,7 @@ def make_config(
     listen: Sequence[str] = (),
     lease_ms: int | None = 1000,
     connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS,
+    security: Security | None = None,
 ) -> zenoh.Config:
     """Build a session configuration for local, explicit-endpoint operation.
 
@@ -190,6 +198,11 @@ def make_config(
     connect_timeout_ms : int
         Client only: how long ``open`` keeps retrying the connect endpoints
         before failing (zenoh's client default is to fail at once).
+    security : Security or None
+        None: plain ``tcp/`` links, no authentication. A profile: its entries
+        (:meth:`Security.config_entries`); every endpoint must then use its
+        protocol (``tls/`` for tls, ``tcp/`` for usrpwd), and a router enforces
+        its access-control list on every client.
 
     Returns
     -------
@@ -201,7 +214,8 @@ def make_config(
         On an unknown mode, a client without connect endpoints or with listen
         endpoints, a session with no endpoint at all, or a non-positive time.
     InvalidEndpoint
-        If an endpoint is not ``tcp/HOST:PORT`` (a ValueError).
+        If an endpoint is not ``tcp/HOST:PORT`` or ``tls/HOST:PORT``, or not of
+        the security profile's protocol (a ValueError).
     """
     if mode not in ("client", "router", "peer"):
         raise ValueError(f"mode {mode!r} is not one of 'client', 'router', 'peer'")
@@ -209,6 +223,14 @@ def make_config(
         raise ValueError("connect and listen are sequences of endpoints, not a single str")
     connect_list = [validate_endpoint(e, role="connect") for e in connect]
     listen_list = [validate_endpoint(e, role="listen") for e in listen]
+    protocol = link_protocol(security)
+    for endpoint in (*connect_list, *listen_list):
+        if not endpoint.startswith(protocol + "/"):
+            raise InvalidEndpoint(
+                f"endpoint {endpoint!r}: a session "
+                + (f"with security {security.scheme!r}" if security is not None else "without security")
+                + f" uses {protocol}/HOST:PORT endpoints"
+            )
     if mode == "client":
         if not connect_list:
             raise ValueError("a client needs at least one connect endpoint (its router)")
@@ -241,9 +263,37 @@ def make_config(
         entries["scouting/delay"] = 0
     if lease_ms is not None:
         entries["transport/link/tx/lease"] = lease_ms
+    if security is not None:
+        entries.update(security.config_entries(mode=mode))
     for key, value in entries.items():
         config.insert_json5(key, json.dumps(value))
     return config
+
+
+def exposure_warning(listen: Sequence[str], security: Security | None) -> str | None:
+    """A warning for a session that listens beyond loopback without a security profile, else None.
+
+    Anyone who reaches such an endpoint can read every fix, waypoint and dive in
+    clear text and steer the fleet: put a forged step to an agent or a forged ack
+    to the world (README "Security").
+    """
+    if security is not None:
+        return None
+    exposed = []
+    for endpoint in listen:
+        match = _ENDPOINT.fullmatch(endpoint)
+        host = match["host"].strip("[]") if match else endpoint
+        try:
+            loopback = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            loopback = host == "localhost"
+        if not loopback:
+            exposed.append(endpoint)
+    if not exposed:
+        return None
+    return (f"warning: listening on {', '.join(exposed)} without --secure: anyone who can reach it can read "
+            f"every fix, waypoint and dive in clear text and steer the fleet (forged steps to agents, "
+            f"forged acks to the world); use --secure (README \"Security\")")
 
 
 def free_loopback_port() -> int:
@@ -257,11 +307,11 @@ def free_loopback_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def loopback_endpoint(port: int, host: str = "127.0.0.1") -> str:
-    """Return the endpoint ``tcp/HOST:PORT``, validated (IPv6 hosts get brackets)."""
+def loopback_endpoint(port: int, host: str = "127.0.0.1", *, protocol: str = "tcp") -> str:
+    """Return the endpoint ``PROTOCOL/HOST:PORT`` (tcp or tls), validated (IPv6 hosts get brackets)."""
     if ":" in host and not host.startswith("["):
         host = f"[{host}]"
-    return validate_endpoint(f"tcp/{host}:{port}", role="listen")
+    return validate_endpoint(f"{protocol}/{host}:{port}", role="listen")
 
 
 # --------------------------------------------------------------------------- #
@@ -544,7 +594,8 @@ class Bus:
 
 
 @contextmanager
-def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterator[zenoh.Session]:
+def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
+                security: Security | None = None) -> Iterator[zenoh.Session]:
     """Open a router-mode session listening on `listen`, closed on exit.
 
     For hosting the router inside another process (the launcher, a test).
@@ -555,6 +606,8 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
         ``tcp/HOST:PORT`` endpoints, at least one.
     lease_ms : int or None
         Link lease, see :func:`make_config`.
+    security : Security or None
+        A router's profile (loaded with ``hub=True``), see :func:`make_config`.
 
     Yields
     ------
@@ -562,14 +615,15 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
     """
     if not listen:
         raise ValueError("a router needs at least one listen endpoint")
-    with _session(make_config(mode="router", listen=listen, lease_ms=lease_ms),
+    with _session(make_config(mode="router", listen=listen, lease_ms=lease_ms, security=security),
                   f"could not open a router listening on {list(listen)}") as session:
         yield session
 
 
 @contextmanager
 def open_client(connect: Sequence[str], *, lease_ms: int | None = 1000,
-                connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS) -> Iterator[zenoh.Session]:
+                connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS,
+                security: Security | None = None) -> Iterator[zenoh.Session]:
     """Open a client session to the router at ``connect``, closed on exit.
 
     ``open`` keeps retrying for ``connect_timeout_ms`` (a router that is still
@@ -580,7 +634,8 @@ def open_client(connect: Sequence[str], *, lease_ms: int | None = 1000,
     BusOpenError
         If no router answered in time.
     """
-    with _session(make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms),
+    with _session(make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms,
+                              security=security),
                   f"could not connect to a router at {list(connect)}") as session:
         yield session
 
@@ -604,6 +659,7 @@ def run_router(
     stop: threading.Event | None = None,
     lease_ms: int | None = 1000,
     poll_s: float = 0.1,
+    security: Security | None = None,
 ) -> None:
     """Run a router listening on `listen` until `stop` is set or SIGINT/SIGTERM.
 
@@ -621,6 +677,8 @@ def run_router(
         Link lease, see :func:`make_config`.
     poll_s : float
         How often `stop` is checked, in seconds.
+    security : Security or None
+        The router's profile (its access-control list), see :func:`open_router`.
     """
     signalled = threading.Event()
     previous: dict[int, Any] = {}
@@ -632,7 +690,7 @@ def run_router(
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, on_signal)
     try:
-        with open_router(listen, lease_ms=lease_ms):
+        with open_router(listen, lease_ms=lease_ms, security=security):
             while not signalled.wait(poll_s):
                 if stop is not None and stop.is_set():
                     break

@@ -34,6 +34,11 @@ Outcome and faults (additive; issue 12):
   navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
+
+Security (additive, volatile; issue 13): ``security`` ``{"scheme", "credentials_s"}``,
+written by the launcher: ``none``, ``tls`` or ``usrpwd`` (auvfleet run --secure), and
+how long making the run's credentials took. A secure and a plain run of one scenario
+and seed have the same :func:`comparable` record.
 """
 
 from __future__ import annotations
@@ -50,7 +55,8 @@ __all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODE
            "apply_outcome", "exit_code"]
 
 #: fields that legitimately differ between two runs of the same scenario and seed
-VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at")
+VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at",
+                 "security")
 
 OUTCOMES = ("complete", "degraded", "aborted")
 #: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)

@@ -25,6 +25,7 @@ from protocol.codec import encode
 from protocol.limits import message_max_bytes
 from protocol.messages import Progress
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
@@ -94,6 +95,7 @@ def run_world(
     stall_timeout: float = 60.0,
     listen: Sequence[str] = (),
     forced: Sequence[str] = (),
+    security: Security | None = None,
 ) -> int:
     """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
 
@@ -101,6 +103,7 @@ def run_world(
     launcher connect to it): a step and its ack then cross one link each way instead
     of two. Otherwise it is a client of the router at ``connect``. ``forced``: the
     refusals (auvfleet.plan.refusals) the user overrode with ``--force``, for the record.
+    ``security``: the world's profile (protocol.security; with ``listen``, the router's too).
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
@@ -109,9 +112,9 @@ def run_world(
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
-        config = make_config(mode="router", listen=list(listen), connect=list(connect))
+        config = make_config(mode="router", listen=list(listen), connect=list(connect), security=security)
     else:
-        config = make_config(mode="client", connect=list(connect))
+        config = make_config(mode="client", connect=list(connect), security=security)
     with Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
