@@ -73,7 +73,7 @@ def _warn_exposed(listen: List[str], security: Any) -> None:
 
     warning = exposure_warning(listen, security)
     if warning:
-        console.print(f"[yellow]{warning}[/yellow]", highlight=False)
+        console.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)
 
 
 _SECURE_HELP = "credentials directory (auvfleet credentials, auvfleet compose --secure): TLS or user/password, ACL"
@@ -586,12 +586,35 @@ def sweep(
 def compose(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="compose file to write (default stdout)"),
+    secure: Optional[SecureScheme] = typer.Option(
+        None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
+        "(credentials/), TLS endpoints, access control in the router; needs -o",
+    ),
 ) -> None:
     """Write a docker-compose file: router, world and one service per agent."""
     scn = _load(scenario)
     from auvfleet.compose import compose_yaml
 
-    text = compose_yaml(scn, scenario_path=scenario)
+    if secure is not None:
+        from auvfleet.credentials import make_credentials
+        from protocol.security import SecurityError
+
+        if output is None:
+            console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
+            raise typer.Exit(EXIT_REFUSED)
+        try:
+            make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
+                             agent_ids=scn.ids)
+        except SecurityError as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False)
+            raise typer.Exit(EXIT_REFUSED) from None
+        console.print(f"wrote {secure.value} credentials into {output.parent / 'credentials'}")
+    else:
+        console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
+                      "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
+                      highlight=False, soft_wrap=True)
+    text = compose_yaml(scn, scenario_path=scenario, secure=_val(secure),
+                        **({"file": output.as_posix()} if output is not None else {}))
     if output:
         output.write_text(text, encoding="utf-8")
         console.print(f"wrote {output}")

@@ -25,6 +25,18 @@ Conventions
 - The fleet name is the scenario's name, so two compose projects of the same
   scenario must not share a router (each project has its own network anyway).
 
+Secure profile (``auvfleet compose SCENARIO --secure [usrpwd] -o docker/compose.secure.yaml``):
+the credentials are written beside the compose file (``credentials/``, made by
+:mod:`auvfleet.credentials` for the scenario's fleet), the router listens on
+``tls/0.0.0.0:PORT`` (or ``tcp/`` for usrpwd) with the fleet's access-control list, and
+every service mounts read-only only ``credentials/security.json``, the CA
+(``ca.pem``, tls) and its own directory (``credentials/<identity>/``: its key and
+certificate, or its password); the router also mounts ``credentials/hub/``. Each
+process gets ``--secure /credentials``. Credentials directory and compose file are
+the pair: regenerate both together. The files are the generating user's, private keys
+0600: the containers run as uid 1000 (``auv``), so generate them as that user (or
+``chown -R 1000`` the directory).
+
 The YAML text is written by a small emitter (:func:`dump_yaml`) so that the output
 is the same byte for byte on every machine and PyYAML is not needed at run time.
 """
@@ -41,6 +53,7 @@ __all__ = [
     "ComposeError",
     "RUNS_VOLUME",
     "SCENARIO_DIR",
+    "CREDENTIALS_DIR",
     "compose_spec",
     "compose_yaml",
     "dump_yaml",
@@ -50,6 +63,8 @@ __all__ = [
 RUNS_VOLUME = "auvfleet-runs"
 #: Where the scenario file is mounted inside the containers.
 SCENARIO_DIR = "/scenarios"
+#: Where the credentials are mounted inside the containers (secure profile).
+CREDENTIALS_DIR = "/credentials"
 _RUNS = "/runs"
 _ENV = {"PYTHONUNBUFFERED": "1"}
 
@@ -90,6 +105,8 @@ def compose_spec(
     router_port: int = 7447,
     out_dir: str | None = None,
     context: str = "..",
+    secure: str | None = None,
+    credentials: str = "credentials",
 ) -> dict[str, Any]:
     """The compose document for `scenario` as plain dicts and lists (what the YAML parses to).
 
@@ -107,6 +124,10 @@ def compose_spec(
         Run directory inside the containers; default ``/runs/<scenario name>``.
     context : str
         The repository root (build context) relative to the compose file's directory.
+    secure : {"tls", "usrpwd"} or None
+        The secure profile (module docstring); None: plain tcp, no access control.
+    credentials : str
+        The credentials directory relative to the compose file's directory (secure).
 
     Returns
     -------
@@ -130,7 +151,20 @@ def compose_spec(
         "type": "bind", "source": host, "target": in_image, "read_only": True,
         "bind": {"create_host_path": False},
     }
-    connect = ["--connect", f"tcp/router:{router_port}", "--fleet", fleet]
+    if secure not in (None, "tls", "usrpwd"):
+        raise ComposeError(f"secure {secure!r}: tls, usrpwd or None")
+    proto = "tls" if secure == "tls" else "tcp"
+    connect = ["--connect", f"{proto}/router:{router_port}", "--fleet", fleet]
+
+    def credential_mounts(identity: str) -> list[dict[str, Any]]:
+        """What one service sees of the credentials: the manifest, the CA, its own directory (read-only)."""
+        if secure is None:
+            return []
+        names = ["security.json", *(["ca.pem"] if secure == "tls" else []), identity, *(["hub"] if identity == "router" else [])]
+        return [{"type": "bind", "source": f"./{credentials}/{n}", "target": f"{CREDENTIALS_DIR}/{n}", "read_only": True,
+                 "bind": {"create_host_path": False}} for n in names]
+
+    secure_args = ["--secure", CREDENTIALS_DIR] if secure else []
 
     def service(command: list[str], *, mounts: list[dict[str, Any]] | None, depends: bool) -> dict[str, Any]:
         body: dict[str, Any] = {
@@ -147,16 +181,18 @@ def compose_spec(
         return body
 
     services: dict[str, Any] = {
-        "router": service(["router", "--listen", f"tcp/0.0.0.0:{router_port}"], mounts=None, depends=False),
+        "router": service(["router", "--listen", f"{proto}/0.0.0.0:{router_port}", *secure_args],
+                          mounts=credential_mounts("router") or None, depends=False),
         "world": service(
-            ["world", in_image, *connect, "--out", out_dir, "--log-file", f"{out_dir}/world.log"],
-            mounts=[scenario_mount, runs_mount], depends=True,
+            ["world", in_image, *connect, "--out", out_dir, "--log-file", f"{out_dir}/world.log", *secure_args],
+            mounts=[scenario_mount, runs_mount, *credential_mounts("world")], depends=True,
         ),
     }
     for agent_id in scenario.ids:
         services[f"agent-{agent_id}"] = service(
-            ["agent", in_image, "--id", str(agent_id), *connect, "--log-file", f"{out_dir}/agent-{agent_id}.log"],
-            mounts=[scenario_mount, runs_mount], depends=True,
+            ["agent", in_image, "--id", str(agent_id), *connect, "--log-file", f"{out_dir}/agent-{agent_id}.log",
+             *secure_args],
+            mounts=[scenario_mount, runs_mount, *credential_mounts(f"agent-{agent_id}")], depends=True,
         )
     return {
         "name": f"auvfleet-{name.lower()}",
@@ -173,32 +209,52 @@ def compose_yaml(
     router_port: int = 7447,
     out_dir: str | None = None,
     context: str = "..",
+    secure: str | None = None,
+    credentials: str = "credentials",
+    file: str = "docker/compose.yaml",
 ) -> str:
     """The compose file for `scenario` as YAML text, with a header that says how to run it.
 
-    Same parameters as :func:`compose_spec`; ``yaml.safe_load`` of the text (after the
+    Same parameters as :func:`compose_spec`, and ``file``: the compose file's path as
+    the header's commands name it (from the repository root); ``yaml.safe_load`` of the text (after the
     header comment) equals :func:`compose_spec` of the same arguments. The text is
     deterministic: the same arguments give the same bytes.
     """
     spec = compose_spec(
         scenario, scenario_path=scenario_path, image=image, router_port=router_port, out_dir=out_dir, context=context,
+        secure=secure, credentials=credentials,
     )
     out = _run_dir(scenario, out_dir)
     src = Path(scenario_path).as_posix()
     src = src if src.isprintable() else repr(src)  # a comment line must stay one line
     header = [
-        f"# Generated by `auvfleet compose {src}`: do not edit, regenerate.",
+        f"# Generated by `auvfleet compose {src}" + (f" --secure {secure} -o {file}" if secure else "")
+        + "`: do not edit, regenerate.",
         f"# Scenario {scenario.name!s}: agents {scenario.ids} (leader {scenario.leader_id}), each its own container,",
-        f"# plus the world simulator and a Zenoh router; the processes meet at tcp/router:{router_port}.",
+        f"# plus the world simulator and a Zenoh router; the processes meet at "
+        f"{'tls' if secure == 'tls' else 'tcp'}/router:{router_port}.",
         "#",
         "# Run from the repository root (builds the image on first use):",
-        "#   docker compose -f docker/compose.yaml up --abort-on-container-exit",
+        f"#   docker compose -f {file} up --abort-on-container-exit",
         "# add --exit-code-from world to get the world's exit code (0 = mission complete).",
         f"# The record is in the docker volume {RUNS_VOLUME} at {out}/ (summary.json, events.jsonl,",
         "# world.log, agent-<id>.log); copy it out with",
-        f"#   docker compose -f docker/compose.yaml cp world:{out} runs/",
-        "# Remove the containers with `docker compose -f docker/compose.yaml down`.",
+        f"#   docker compose -f {file} cp world:{out} runs/",
+        f"# Remove the containers with `docker compose -f {file} down`.",
     ]
+    if secure:
+        header += [
+            "#",
+            f"# Secure profile ({secure}): the credentials are in ./{credentials}/ beside this file, made with it",
+            "# (regenerate both together); each service mounts only its own key and the CA, the router",
+            "# enforces the fleet's access control. The containers run as uid 1000: the files must be its.",
+        ]
+    else:
+        header += [
+            "#",
+            f"# Plain profile: anyone who reaches port {router_port} can read and steer the fleet (no TLS, no",
+            "# access control); `auvfleet compose --secure` writes the secure profile.",
+        ]
     parts = ["\n".join(header), dump_yaml({"name": spec["name"]}).rstrip("\n")]
     services = [dump_yaml({k: v}, indent=2).rstrip("\n") for k, v in spec["services"].items()]
     parts.append("services:\n" + "\n\n".join(services))

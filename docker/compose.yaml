@@ -9,6 +9,9 @@
 # world.log, agent-<id>.log); copy it out with
 #   docker compose -f docker/compose.yaml cp world:/runs/example3 runs/
 # Remove the containers with `docker compose -f docker/compose.yaml down`.
+#
+# Plain profile: anyone who reaches port 7447 can read and steer the fleet (no TLS, no
+# access control); `auvfleet compose --secure` writes the secure profile.
 
 name: auvfleet-example3
 
