@@ -142,13 +142,14 @@ def access_control(*, scheme: Scheme, fleet: str, agent_ids: Sequence[int]) -> d
         _rule("world-in", ["put"], "ingress", [*steps, progress]),
         _rule("world-watch", watch, "ingress", [everything]),
         _rule("world-token", ["liveliness_token"], "ingress", [keys.world_token(fleet)]),
-        _rule("world-out", receive, "egress", [*acks, keys.agent_token_wildcard(fleet)]),
+        _rule("world-out", ["put"], "egress", acks),
+        _rule("world-tokens", ["liveliness_token", "reply"], "egress", [keys.agent_token_wildcard(fleet)]),
         _rule("subscriptions", ["declare_subscriber"], "egress", [everything]),
         _rule("observer-watch", watch, "ingress", [everything]),
         _rule("observer-out", receive, "egress", [everything]),
     ]
     subjects = [_subject(scheme, WORLD), _subject(scheme, OBSERVER)]
-    policies = [{"id": WORLD, "rules": ["world-in", "world-watch", "world-token", "world-out", "subscriptions"],
+    policies = [{"id": WORLD, "rules": ["world-in", "world-watch", "world-token", "world-out", "world-tokens", "subscriptions"],
                  "subjects": [WORLD]},
                 {"id": OBSERVER, "rules": ["observer-watch", "observer-out"], "subjects": [OBSERVER]}]
     for i in agent_ids:

@@ -21,7 +21,7 @@ times u_max) for every step number; print how many of each it sent.
 
 Identities: ``--as NAME`` with ``--dir`` (NAME's own credentials), ``--as none``
 (tls: the CA but no certificate; usrpwd: no login), ``--password`` (usrpwd: a wrong
-password for NAME), ``--plain`` (no security at all, e.g. tcp to a tls port).
+password for NAME), ``--plain`` (no security at all: tcp, also to a tls port).
 Without a session (refused at open) it prints ``{"opened": false, "error": ...}``.
 """
 
@@ -64,7 +64,10 @@ def profile(args: argparse.Namespace) -> Security | None:
 
 
 def open_bus(args: argparse.Namespace) -> Bus | dict:
-    config = make_config(mode="client", connect=[args.endpoint], connect_timeout_ms=args.timeout_ms,
+    endpoint = args.endpoint
+    if args.plain:  # plain tcp, whatever the router speaks (e.g. to its tls port)
+        endpoint = "tcp/" + endpoint.split("/", 1)[1]
+    config = make_config(mode="client", connect=[endpoint], connect_timeout_ms=args.timeout_ms,
                          security=profile(args))
     try:
         return Bus(config).__enter__()
