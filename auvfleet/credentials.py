@@ -106,6 +106,8 @@ def _tls(directory: Path, idents: list[str], hosts: Sequence[str]) -> None:
 def _usrpwd(directory: Path, idents: list[str]) -> None:
     lines = []
     for identity in idents:
+        if identity == ROUTER:
+            continue  # a router logs in nowhere: it holds the dictionary (hub/passwords)
         password = secrets.token_urlsafe(24)  # (no ':' in it: the dictionary's separator)
         _write(_own_dir(directory / identity) / "password", password.encode() + b"\n", secret=True)
         lines.append(f"{identity}:{password}\n")

@@ -269,7 +269,7 @@ def test_secure_run_gives_the_plain_record(tmp_path: Path, secure: str, router: 
     info = json.loads((tmp_path / "run.json").read_text())
     assert info["endpoint"].startswith("tls/" if secure == "tls" else "tcp/")
     secrets = [f for f in (tmp_path / "credentials").rglob("*") if f.name in ("key.pem", "password", "passwords")]
-    assert len(secrets) == (len(scn.ids) + 3 if secure == "tls" else len(scn.ids) + 4)
+    assert len(secrets) == len(scn.ids) + 3  # tls: world, observer, router; usrpwd: world, observer, dictionary
     for f in secrets:
         assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
     for name, p in rec["processes"].items():

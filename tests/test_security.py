@@ -111,7 +111,8 @@ def test_tls_credentials_one_certificate_per_identity_private_keys_0600(tmp_path
 def test_usrpwd_credentials_a_password_each_and_the_router_dictionary(tmp_path: Path) -> None:
     d = make_credentials(tmp_path / "c", scheme="usrpwd", fleet=FLEET, agent_ids=IDS)
     passwords = {}
-    for identity in identities(IDS):
+    assert not (d / ROUTER / "password").exists()  # the router logs in nowhere
+    for identity in set(identities(IDS)) - {ROUTER}:
         path = d / identity / "password"
         assert _mode(path) == 0o600 and not (d / identity / "key.pem").exists()
         passwords[identity] = path.read_text().strip()
