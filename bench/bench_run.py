@@ -99,9 +99,10 @@ def leftover_processes(pids: Iterable[int], *, marker: str) -> list[int]:
     return sorted(left)
 
 
-def _cli_run(scenario: Path, out_dir: Path, router: str = "world") -> dict[str, float]:
-    """One ``auvfleet run --no-plots`` through the console script, timed end to end."""
-    cmd = [str(console_script()), "run", str(scenario), "--no-plots", "--out", str(out_dir), "--router", router]
+def _cli_run(scenario: Path, out_dir: Path, router: str = "world", extra: Iterable[str] = ()) -> dict[str, float]:
+    """One ``auvfleet run --no-plots`` (and ``extra`` arguments) through the console script, timed end to end."""
+    cmd = [str(console_script()), "run", str(scenario), "--no-plots", "--out", str(out_dir), "--router", router,
+           *extra]
     t_wall = time.time()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=ROOT, stdin=subprocess.DEVNULL, capture_output=True, text=True)
@@ -123,6 +124,7 @@ def _cli_run(scenario: Path, out_dir: Path, router: str = "world") -> dict[str, 
     return {
         "e2e_s": e2e, "before_launch_s": before, "startup_s": startup, "mission_s": mission,
         "after_mission_s": e2e - before - startup - mission, "stops": float(count_stops(record)),
+        "credentials_s": float((record.get("security") or {}).get("credentials_s") or 0.0),
     }
 
 

@@ -9,6 +9,12 @@ Two topologies, as ``auvfleet run --router`` has them:
   :func:`protocol.transport.open_router` and two client processes, ping -> router
   -> pong -> router -> ping (the launcher-hosted router, or docker-compose).
 
+With ``--secure tls`` or ``--secure usrpwd`` every session has the profile of
+``auvfleet run --secure`` (credentials made for the benchmark: ping is the
+``world``, pong ``agent-1``, the separate router ``router``), and the router
+enforces the fleet's access-control list: the keys are a fleet's step, ack and
+liveliness keys, so each message is checked as a mission's are.
+
 Ping and pong are subprocesses of this same script (``--role ping`` / ``--role
 pong``), each a :class:`protocol.transport.Bus`, so the figure includes the
 Inbox's callback thread and queue hop on both sides.
@@ -17,6 +23,7 @@ Run from the repository root::
 
     .venv/bin/python -m bench.bench_transport            # 1000 round trips, 64 B
     .venv/bin/python -m bench.bench_transport -n 5000 --size 256
+    .venv/bin/python -m bench.bench_transport --secure tls
 """
 
 from __future__ import annotations
@@ -27,30 +34,43 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
 
+from protocol import keys
+from protocol.security import ROUTER, WORLD, Security, agent_identity
 from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config, open_router
 
 __all__ = ["main"]
 
 ROOT = Path(__file__).resolve().parents[1]
-PING_KEY, PONG_KEY, READY_KEY = "bench/ping", "bench/pong", "bench/ready/pong"
+FLEET = "bench"
+# a fleet's keys, so that a secure router's access-control list applies as in a mission
+PING_KEY, PONG_KEY, READY_KEY = keys.step_key(FLEET, 1), keys.ack_key(FLEET, 1), keys.agent_token(FLEET, 1)
+SECURITY = (None, "tls", "usrpwd")
 STOP = b""  # an empty ping tells the pong process to leave
 
 
-def _pong(endpoint: str) -> None:
-    with Bus(make_config(mode="client", connect=[endpoint])) as bus:
+def _profile(creds: str | None, identity: str, *, hub: bool = False) -> Security | None:
+    return Security.load(creds, identity, hub=hub) if creds else None
+
+
+def _pong(endpoint: str, creds: str | None = None) -> None:
+    with Bus(make_config(mode="client", connect=[endpoint], security=_profile(creds, agent_identity(1)))) as bus:
         bus.subscribe(PING_KEY, "ping")
         bus.declare_token(READY_KEY)  # after subscribing: the pinger's handshake
         while (item := bus.inbox.get(timeout=10.0)) is not None and item.payload != STOP:
             bus.publish(PONG_KEY, item.payload)
 
 
-def _ping(endpoint: str, *, round_trips: int, warmup: int, size: int, router: bool = False) -> None:
+def _ping(endpoint: str, *, round_trips: int, warmup: int, size: int, router: bool = False,
+          creds: str | None = None) -> None:
     samples_ns: list[int] = []
-    config = make_config(mode="router", listen=[endpoint]) if router else make_config(mode="client", connect=[endpoint])
+    security = _profile(creds, WORLD, hub=router)
+    config = (make_config(mode="router", listen=[endpoint], security=security) if router
+              else make_config(mode="client", connect=[endpoint], security=security))
     with Bus(config) as bus:
         bus.subscribe(PONG_KEY, "pong")
         bus.watch_liveliness(READY_KEY, "ready")
@@ -78,7 +98,8 @@ def _percentile(sorted_values: list[float], q: float) -> float:
     return sorted_values[rank - 1]
 
 
-def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64, router: str = "ping") -> dict[str, float]:
+def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64, router: str = "ping",
+         security: str | None = None) -> dict[str, float]:
     """Run the benchmark and return its figures in microseconds.
 
     Parameters
@@ -91,6 +112,8 @@ def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64, router: 
         Payload bytes (at least 8: a sequence number leads it).
     router : {"ping", "separate"}
         The ping process is the router, or a router of its own sits between them.
+    security : {None, "tls", "usrpwd"}
+        Plain tcp, or the profile of ``auvfleet run --secure`` (module docstring).
 
     Returns
     -------
@@ -101,18 +124,28 @@ def main(*, round_trips: int = 1000, warmup: int = 100, size: int = 64, router: 
         raise ValueError(f"need size >= 8, round_trips >= 1, warmup >= 0; got {size}, {round_trips}, {warmup}")
     if router not in ("ping", "separate"):
         raise ValueError(f"router must be 'ping' or 'separate', got {router!r}")
-    endpoint = loopback_endpoint(free_loopback_port())
+    if security not in SECURITY:
+        raise ValueError(f"security must be one of {SECURITY}, got {security!r}")
+    endpoint = loopback_endpoint(free_loopback_port(), protocol="tls" if security == "tls" else "tcp")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     script = ["-m", "bench.bench_transport"]
     with ExitStack() as stack:
+        creds: list[str] = []
+        if security is not None:
+            from auvfleet.credentials import make_credentials
+
+            tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="bench_transport_"))
+            make_credentials(Path(tmp) / "c", scheme=security, fleet=FLEET, agent_ids=[1])
+            creds = ["--secure-dir", str(Path(tmp) / "c")]
         if router == "separate":
-            stack.enter_context(open_router([endpoint]))
+            stack.enter_context(open_router([endpoint], security=_profile(creds[1] if creds else None, ROUTER, hub=True)))
         ping = subprocess.Popen(
             [sys.executable, *script, "--role", "ping", "--endpoint", endpoint,
-             "-n", str(round_trips), "--warmup", str(warmup), "--size", str(size), "--router", router],
+             "-n", str(round_trips), "--warmup", str(warmup), "--size", str(size), "--router", router, *creds],
             env=env, cwd=ROOT, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
-        pong = subprocess.Popen([sys.executable, *script, "--role", "pong", "--endpoint", endpoint], env=env, cwd=ROOT)
+        pong = subprocess.Popen([sys.executable, *script, "--role", "pong", "--endpoint", endpoint, *creds],
+                                env=env, cwd=ROOT)
         try:
             out, _ = ping.communicate(timeout=60 + round_trips * 0.01)
             pong.wait(timeout=10)
@@ -143,17 +176,20 @@ if __name__ == "__main__":
     parser.add_argument("--size", type=int, default=64, help="payload bytes")
     parser.add_argument("--router", choices=["ping", "separate"], default="ping",
                         help="the ping process is the router (as the world is), or a separate router")
+    parser.add_argument("--secure", choices=["tls", "usrpwd"], default=None, help="auvfleet run --secure's profile")
+    parser.add_argument("--secure-dir", default=None, help=argparse.SUPPRESS)  # (ping/pong roles)
     args = parser.parse_args()
     if args.role == "pong":
-        _pong(args.endpoint)
+        _pong(args.endpoint, args.secure_dir)
     elif args.role == "ping":
         _ping(args.endpoint, round_trips=args.round_trips, warmup=args.warmup, size=args.size,
-              router=args.router == "ping")
+              router=args.router == "ping", creds=args.secure_dir)
     else:
-        figures = main(round_trips=args.round_trips, warmup=args.warmup, size=args.size, router=args.router)
+        figures = main(round_trips=args.round_trips, warmup=args.warmup, size=args.size, router=args.router,
+                       security=args.secure)
         path = "ping->pong->ping" if args.router == "ping" else "ping->router->pong->router->ping"
         print(
-            f"round trip, {args.size}-byte payload, {path}, "
+            f"round trip, {args.size}-byte payload, {path}, {args.secure or 'plain tcp'}, "
             f"{int(figures['n'])} samples (after {args.warmup} warm-up), {os.cpu_count()} CPUs:"
         )
         print(
