@@ -85,11 +85,21 @@ def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int)
     if session is None:
         raise SystemExit(f"could not connect to {endpoint}")
     try:
+        # a client drops a put for which it knows no subscriber yet: wait until the world's
+        # subscription to the fleet's keys has reached this session (else the first puts,
+        # under load, never leave it and the count below is short)
+        probe = session.declare_publisher(prefix + f"agent/{agents[0]}/step")
+        deadline = time.monotonic() + 10
+        while not probe.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+        probe.undeclare()
         keys = [f"agent/{i}/{kind}" for i in [*agents, 99] for kind in ("step", "ack")]
         keys += ["world/progress", "alive/agent/2", "something/else", f"agent/{agents[0]}/ack/extra"]
 
         def put(rel: str, data: bytes, pub: zenoh.Publisher | None = None) -> None:
-            (pub.put(data) if pub is not None else session.put(prefix + rel, data))
+            # (BLOCK: a put's default, DROP, loses it in this client's own queue under load, uncounted)
+            (pub.put(data) if pub is not None else
+             session.put(prefix + rel, data, congestion_control=zenoh.CongestionControl.BLOCK))
             sent[rel] = sent.get(rel, 0) + 1
 
         # liveliness: unknown agents, a non-numeric id, and a duplicate of a live agent's token
