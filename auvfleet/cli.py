@@ -190,9 +190,11 @@ def run(
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 
-        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), forced=forced)
+        journal: list[dict[str, Any]] = []
+        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal,
+                            forced=forced)
         record["wall_s"] = time.time() - t0
-        write_record(record, out_dir)
+        write_record(record, out_dir, journal)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -295,6 +297,14 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
         f"rejected inputs: {record.get('rejected_inputs', 0)}"
     )
     out.print(line, highlight=False)
+    changes = [e for e in record.get("leadership", []) if e["reason"] != "scenario"]
+    if changes:
+        said = "; ".join(
+            f"k={e['k']} a{e['agent']} " + ("dead" if e["leader"] is None else
+                                             "took over" if e["leader"] == e["agent"] else f"follows a{e['leader']}")
+            for e in changes
+        )
+        out.print(f"leadership: {said}", highlight=False)
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
@@ -410,6 +420,10 @@ def world(
     log_level: str = typer.Option("info"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    answer_timeout: float = typer.Option(
+        30.0, help="seconds an agent may leave its step unanswered, its token still there, before it counts as dead"
+    ),
+    exempt: List[int] = typer.Option([], "--exempt", help="agent id that never times out (started by hand)"),
     secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
     """The world simulator process (true state, currents, clocks, GPS, radio relay, record).
@@ -420,6 +434,7 @@ def world(
         console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT, or --listen ENDPOINT to be the router")
         raise typer.Exit(2)
     _check_timeout("--startup-timeout", startup_timeout)
+    _check_timeout("--answer-timeout", answer_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     forced = _refuse_or_force(scn, scenario, force)
     from protocol.security import WORLD
@@ -433,7 +448,7 @@ def world(
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
-        forced=forced, security=security,
+        forced=forced, answer_timeout=answer_timeout, exempt=exempt, security=security,
     )
     raise typer.Exit(rc)
 
@@ -549,6 +564,28 @@ def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.
         raise typer.Exit(2) from None
     for p in paths:
         out.print(str(p))
+
+
+@app.command()
+def record(run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl")) -> None:
+    """Rebuild summary.json from events.jsonl (the world's journal), also of a run cut short."""
+    from world.events import rebuild_run, write_record
+    from world.journal import JournalError
+
+    try:
+        rec, notes = rebuild_run(run_dir)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl to rebuild the record from ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except JournalError as exc:
+        console.print(f"[red]error:[/red] {run_dir / 'events.jsonl'}: {exc}")
+        raise typer.Exit(2) from None
+    for note in notes:
+        console.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+    path = write_record(rec, run_dir)
+    stops = sum(len(a["stops"]) for a in rec["agents"].values())
+    state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
+    out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
 @app.command()

@@ -7,12 +7,14 @@ then runs the core: publish the steps of a batch, collect the acks, advance.
 Steps that stay unanswered are re-sent (agents answer duplicates idempotently),
 so a put lost on the way cannot stall the run. ``speed`` paces virtual time at
 ``speed`` times wall time. On SIGINT/SIGTERM the run is aborted and a valid
-partial record is still written.
+partial record is still written. The core's journal is appended to ``events.jsonl``
+as the run goes (world/events.py), flushed before every wait for input: a SIGKILL of
+the world leaves every instant up to the kill on disk, and the record can be rebuilt
+from it (``auvfleet record RUN_DIR``).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import signal
@@ -29,6 +31,7 @@ from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
+from .events import EventsWriter, write_record
 from .record import exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
@@ -60,25 +63,28 @@ RESEND_AFTER_S = 0.5
 PROGRESS_EVERY_S = 0.1
 
 
-def write_record(record: dict[str, Any], out_dir: Path, event_log: list[dict[str, Any]] | None = None) -> Path:
-    """Write summary.json (and events.jsonl) atomically into out_dir."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "summary.json.tmp"
-    tmp.write_text(json.dumps(record, indent=1, allow_nan=False, default=_json_default), encoding="utf-8")
-    tmp.replace(out_dir / "summary.json")
-    if event_log is not None:
-        with open(out_dir / "events.jsonl", "w", encoding="utf-8") as fh:
-            for entry in event_log:
-                fh.write(json.dumps(entry, default=_json_default) + "\n")
-    return out_dir / "summary.json"
+class _Unanswered:
+    """When each agent's outstanding step was first sent: which to re-send, which never answer."""
 
+    def __init__(self, timeout: float | None, *, exempt: Sequence[int] = ()) -> None:
+        self.timeout = timeout
+        self.exempt = frozenset(exempt)
+        self._sent: dict[int, float] = {}  # agent -> when its outstanding step first left
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, (bytes, bytearray)):
-        return obj.hex()
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    raise TypeError(f"cannot serialise {type(obj).__name__}")
+    def sent(self, agent_id: int, now: float) -> None:
+        """A new step left for ``agent_id`` (not a re-send)."""
+        self._sent[agent_id] = now
+
+    def due(self, core: WorldCore, now: float, after: float) -> list[tuple[int, bytes]]:
+        """The outstanding steps first sent more than ``after`` s ago (to re-send)."""
+        return [(i, b) for i, b in core.outstanding() if now - self._sent.get(i, now) >= after]
+
+    def overdue(self, core: WorldCore, now: float) -> list[int]:
+        """The agents waited for whose step has gone unanswered for longer than the timeout."""
+        if self.timeout is None:
+            return []
+        return [i for i in sorted(core.waiting)
+                if i not in self.exempt and now - self._sent.get(i, now) > self.timeout]
 
 
 def run_world(
@@ -95,6 +101,8 @@ def run_world(
     stall_timeout: float = 60.0,
     listen: Sequence[str] = (),
     forced: Sequence[str] = (),
+    answer_timeout: float | None = 30.0,
+    exempt: Sequence[int] = (),
     security: Security | None = None,
 ) -> int:
     """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
@@ -103,19 +111,28 @@ def run_world(
     launcher connect to it): a step and its ack then cross one link each way instead
     of two. Otherwise it is a client of the router at ``connect``. ``forced``: the
     refusals (auvfleet.plan.refusals) the user overrode with ``--force``, for the record.
+
+    An agent that has not answered its step for ``answer_timeout`` seconds of wall time
+    while its liveliness token is still there (a hung process, or a token someone else
+    declared on its key) is counted dead with a ``timeout`` fault, and the mission goes
+    on without it (None: wait for it forever, up to ``stall_timeout`` for the whole
+    fleet). Agents in ``exempt`` (started by hand, perhaps in a debugger) never time out.
+
     ``security``: the world's profile (protocol.security; with ``listen``, the router's too).
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced)
+    events = EventsWriter(out_dir)
+    events.write(core.drain_journal())  # the header: the journal exists from the start
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
         config = make_config(mode="router", listen=list(listen), connect=list(connect), security=security)
     else:
         config = make_config(mode="client", connect=list(connect), security=security)
-    with Bus(config) as bus:
+    with events, Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
         def on_signal(signum, frame):  # noqa: ARG001 - signal API
@@ -131,13 +148,17 @@ def run_world(
         bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
         bus.declare_token(keys.world_token(fleet))
         progress_key = keys.progress_key(fleet)
+        unanswered = _Unanswered(answer_timeout, exempt=exempt)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
-        def publish(out: list[tuple[int, bytes]]) -> None:
+        def publish(out: list[tuple[int, bytes]], *, new: bool = True) -> None:
             # never waits on a receiver that does not read (a frozen agent): a step
             # that cannot leave is dropped and re-sent until it is acknowledged
+            now = time.monotonic()
             for agent_id, data in out:
                 bus.publish(keys.step_key(fleet, agent_id), data, block=False)
+                if new:
+                    unanswered.sent(agent_id, now)
 
         def refuse(item: InboxItem, reason: str, why: str, source: int | None = None) -> None:
             core.reject_input(f"{item.key}: {why}", source=source, key=item.key[len(prefix):], reason=reason)
@@ -223,6 +244,7 @@ def run_world(
         last_progress = 0.0
         logged = {"n": 0}
         last_activity = time.monotonic()
+        next_check = last_activity + RESEND_AFTER_S
         wall0 = time.monotonic()
         t_virtual0 = core.t
         while not core.done:
@@ -238,24 +260,37 @@ def run_world(
                         last_progress = now
                         bus.publish(progress_key, encode(Progress(**core.progress())), block=False)
                     continue
+                events.write(core.drain_journal())  # what the applied batch made known
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
+                events.write(core.drain_journal())  # after the batch left: off the steps' path
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
-            if item is None:
-                if core.ready:
-                    continue
-                if time.monotonic() - last_activity > stall_timeout:
+            if item is not None:
+                taken = core.acks_taken
+                handle(item)
+                if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
+                    last_activity = time.monotonic()
+            # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
+            now = time.monotonic()
+            if not core.ready and not core.done and now >= next_check:
+                next_check = now + RESEND_AFTER_S / 4
+                if now - last_activity > stall_timeout:
                     core.stalled(stall_timeout)
                     break
-                resend = core.outstanding()
+                for i in unanswered.overdue(core, now):
+                    log.warning("agent %d: no answer to step %d for %.0f s: counted dead (timeout)",
+                                i, core.vehicles[i].outstanding, answer_timeout)
+                    core.mark_fault(i, "timeout", f"no answer to its step for {answer_timeout:g} s, "
+                                    "its liveliness token still there (a hung process, or a token held by another)",
+                                    noticed_at=time.time())
+                    core.on_agent_dead(i)
+                resend = unanswered.due(core, now, RESEND_AFTER_S)
                 if resend:
                     log.info("re-sending %d unanswered step(s) to %s", len(resend), [i for i, _ in resend])
-                    publish(resend)
+                    publish(resend, new=False)
                 continue
-            taken = core.acks_taken
-            handle(item)
-            if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
-                last_activity = time.monotonic()
+            if item is None:
+                continue
             if core.rejected_world > logged["n"]:
                 for r in core.rejections[logged["n"]:logged["n"] + 20]:
                     log.warning("rejected input (source %s): %s", r["source"], r["why"])
@@ -266,12 +301,13 @@ def run_world(
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
+        events.write(core.drain_journal())  # the last facts and the end
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
-        write_record(record, out_dir, core.log)
+        write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
         for aid, a in record["agents"].items():
             if a["fault"] is not None:
