@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -171,8 +171,8 @@ def access_control(*, scheme: Scheme, fleet: str, agent_ids: Sequence[int]) -> d
 
 
 def _subject(scheme: Scheme, identity: str) -> dict[str, Any]:
-    field = "cert_common_names" if scheme == "tls" else "usernames"
-    return {"id": identity, field: [identity]}
+    name = "cert_common_names" if scheme == "tls" else "usernames"
+    return {"id": identity, name: [identity]}
 
 
 def _read_secret(path: Path) -> str:
@@ -219,7 +219,7 @@ class Security:
     cert: str | None = None
     key: str | None = None
     user: str | None = None
-    password: str | None = None
+    password: str | None = field(default=None, repr=False)  # (never in a log or traceback)
     hub_acl: dict[str, Any] | None = None
     hub_passwords: str | None = None
 
@@ -239,21 +239,21 @@ class Security:
         directory = Path(directory)
         scheme: Scheme = read_manifest(directory)["scheme"]
         own = identity_dir(directory, identity)
-        fields: dict[str, Any] = {"scheme": scheme, "identity": identity}
+        values: dict[str, Any] = {"scheme": scheme, "identity": identity}
         if scheme == "tls":
-            fields.update(ca=_existing(directory / "ca.pem"), cert=_existing(own / "cert.pem"),
+            values.update(ca=_existing(directory / "ca.pem"), cert=_existing(own / "cert.pem"),
                           key=_existing(own / "key.pem"))
         elif not hub:  # a router logs in nowhere
-            fields.update(user=identity, password=_read_secret(own / "password"))
+            values.update(user=identity, password=_read_secret(own / "password"))
         if hub:
             acl_path = directory / HUB / "acl.json"
             try:
-                fields["hub_acl"] = json.loads(acl_path.read_text(encoding="utf-8"))
+                values["hub_acl"] = json.loads(acl_path.read_text(encoding="utf-8"))
             except (OSError, ValueError) as err:
                 raise SecurityError(f"{acl_path}: the router's access-control list is unreadable: {err}") from None
             if scheme == "usrpwd":
-                fields["hub_passwords"] = _existing(directory / HUB / "passwords")
-        return cls(**fields)
+                values["hub_passwords"] = _existing(directory / HUB / "passwords")
+        return cls(**values)
 
     @property
     def protocol(self) -> str:

@@ -144,6 +144,7 @@ def test_profile_entries_tls_client_and_router(tmp_path: Path) -> None:
 def test_profile_entries_usrpwd(tmp_path: Path) -> None:
     d = make_credentials(tmp_path / "c", scheme="usrpwd", fleet=FLEET, agent_ids=IDS)
     world = Security.load(d, WORLD)
+    assert world.password and world.password not in repr(world)
     conf = make_config(mode="client", connect=["tcp/127.0.0.1:7447"], security=world)
     assert json.loads(conf.get_json("transport/auth/usrpwd/user")) == "world"
     assert json.loads(conf.get_json("transport/auth/usrpwd/password")) == (d / "world" / "password").read_text().strip()
@@ -197,3 +198,20 @@ def test_exposure_warning_names_the_risk(listen: list[str], warns: bool) -> None
 ])
 def test_bare_secure_means_tls(argv: list[str], expected: list[str]) -> None:
     assert _secure_default(argv) == expected
+
+
+def test_plain_compose_warns_and_secure_compose_needs_a_file(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from auvfleet.cli import app
+
+    runner = CliRunner()
+    plain = runner.invoke(app, ["compose", "examples/example3.toml", "-o", str(tmp_path / "c.yaml")])
+    assert plain.exit_code == 0 and "warning" in plain.output and "steer the fleet" in plain.output
+    secure = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "tls"])
+    assert secure.exit_code == 2 and "-o FILE" in secure.output
+    secure = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "usrpwd", "-o", str(tmp_path / "s.yaml")])
+    assert secure.exit_code == 0 and "warning" not in secure.output
+    assert read_manifest(tmp_path / "credentials") == {"scheme": "usrpwd", "fleet": "example3", "agents": [1, 2, 3, 4, 5]}
+    again = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "usrpwd", "-o", str(tmp_path / "s.yaml")])
+    assert again.exit_code == 2 and "already holds credentials" in again.output
