@@ -187,6 +187,9 @@ def run(
         if external_agent:
             console.print("[red]error:[/red] --external-agent needs --transport zenoh")
             raise typer.Exit(2)
+        if secure is not None:
+            console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
+            raise typer.Exit(2)
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 

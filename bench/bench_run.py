@@ -125,6 +125,7 @@ def _cli_run(scenario: Path, out_dir: Path, router: str = "world", extra: Iterab
         "e2e_s": e2e, "before_launch_s": before, "startup_s": startup, "mission_s": mission,
         "after_mission_s": e2e - before - startup - mission, "stops": float(count_stops(record)),
         "credentials_s": float((record.get("security") or {}).get("credentials_s") or 0.0),
+        "world_cpu_s": float(record.get("world_cpu_s") or 0.0),
     }
 
 

@@ -8,8 +8,11 @@ machine's state), in the order plain, tls, usrpwd:
    credentials and access-control list of a fleet, ping ``world``, pong ``agent-1``);
 2. ``auvfleet run SCENARIO --no-plots [--secure tls|usrpwd]`` through the console
    script (bench.bench_run): the mission's cost per stop (``mission_s`` / stop
-   records), its start-up (``startup_s``) and, secure, how long making the run's
-   credentials took (``security.credentials_s``, part of the start-up).
+   records), the world's CPU per stop (``world_cpu_s`` / stop records: with the
+   world as the router, its TLS and access control included; less sensitive to a
+   loaded machine than wall time), its start-up (``startup_s``) and, secure, how
+   long making the run's credentials took (``security.credentials_s``, part of the
+   start-up).
 
 Medians over repeats are printed, and each profile's per-stop cost over plain tcp's
 (formed within a repeat). Target (issue 13): the secure profile costs at most 20 %
@@ -51,6 +54,7 @@ def measure(scenario: Path, *, out_dir: Path, profile: str, round_trips: int, ro
     fig["floor_us"] = floor["median_us"]
     fig["floor_p99_us"] = floor["p99_us"]
     fig["stop_us"] = fig["mission_s"] / fig["stops"] * 1e6
+    fig["world_cpu_stop_us"] = fig["world_cpu_s"] / fig["stops"] * 1e6  # less sensitive to the load than wall time
     return fig
 
 
@@ -59,6 +63,8 @@ ROWS = (
     ("floor_p99_us", "round-trip floor, p99", "us"),
     ("stop_us", "per stop (mission_s / stops)", "us"),
     ("stop_over_plain", "per stop / plain tcp's", "x"),
+    ("world_cpu_stop_us", "world CPU per stop", "us"),
+    ("cpu_over_plain", "world CPU per stop / plain's", "x"),
     ("startup_s", "start-up (record startup_s)", "s"),
     ("credentials_s", "  of it: credentials made", "s"),
     ("e2e_s", "end to end (auvfleet run)", "s"),
@@ -81,6 +87,7 @@ def main(*, scenario: Path, repeat: int, round_trips: int, router: str, as_json:
                 for p in PROFILES}
         for p in PROFILES:
             figs[p]["stop_over_plain"] = figs[p]["stop_us"] / figs["plain"]["stop_us"]
+            figs[p]["cpu_over_plain"] = figs[p]["world_cpu_stop_us"] / figs["plain"]["world_cpu_stop_us"]
         repeats.append(figs)
     shutil.rmtree(tmp, ignore_errors=True)
     med = {p: {k: statistics.median(f[p][k] for f in repeats) for k in repeats[0][p]} for p in PROFILES}

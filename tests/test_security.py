@@ -215,3 +215,12 @@ def test_plain_compose_warns_and_secure_compose_needs_a_file(tmp_path: Path) -> 
     assert read_manifest(tmp_path / "credentials") == {"scheme": "usrpwd", "fleet": "example3", "agents": [1, 2, 3, 4, 5]}
     again = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "usrpwd", "-o", str(tmp_path / "s.yaml")])
     assert again.exit_code == 2 and "already holds credentials" in again.output
+
+
+def test_secure_inproc_is_refused() -> None:
+    from typer.testing import CliRunner
+
+    from auvfleet.cli import app
+
+    result = CliRunner().invoke(app, ["run", "examples/example1.toml", "--transport", "inproc", "--secure", "tls"])
+    assert result.exit_code == 2 and "--secure needs --transport zenoh" in result.output
