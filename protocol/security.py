@@ -115,8 +115,8 @@ def access_control(*, scheme: Scheme, fleet: str, agent_ids: Sequence[int]) -> d
     (a declaration must be covered by a rule's key expression, not only meet it):
 
     - ``world``: put on every ``agent/N/step`` and ``world/progress``; subscribe to
-      the whole fleet (it counts refused inputs), so receive acks; hold and watch
-      ``alive/world`` and the agents' tokens.
+      the whole fleet (it counts refused inputs) and receive the acks; hold
+      ``alive/world``; watch (and receive) the agents' tokens.
     - ``agent-N``: subscribe to ``agent/N/step`` (and receive it), put on
       ``agent/N/ack``, hold ``alive/agent/N``, watch ``alive/world``; nothing else.
     - ``observer``: subscribe to and receive everything of the fleet (puts,
