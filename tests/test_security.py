@@ -224,3 +224,14 @@ def test_secure_inproc_is_refused() -> None:
 
     result = CliRunner().invoke(app, ["run", "examples/example1.toml", "--transport", "inproc", "--secure", "tls"])
     assert result.exit_code == 2 and "--secure needs --transport zenoh" in result.output
+
+
+def test_committed_secure_compose_file_equals_a_fresh_generation() -> None:
+    from auvfleet.compose import compose_yaml
+    from protocol.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    scenario = Path("examples/example3.toml")
+    fresh = compose_yaml(load_scenario(root / scenario), scenario_path=scenario, secure="tls",
+                         file="docker/compose.secure.yaml")
+    assert (root / "docker" / "compose.secure.yaml").read_text(encoding="utf-8") == fresh
