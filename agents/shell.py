@@ -21,6 +21,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode_step
 from protocol.limits import message_max_bytes
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .config import AgentConfig
@@ -95,13 +96,15 @@ def run_agent(
     world_timeout: float = 60.0,
     rejoin: bool = False,
     rejoin_grace: float = 10.0,
+    security: Security | None = None,
 ) -> int:
     """Run one agent process until the mission ends. Returns the exit code.
 
     ``rejoin``: the mission is already running (this agent's process was restarted): the
     world re-admits it with a resync instead of a start. ``rejoin_grace``: how long to
     wait for the link to come back when it went with the world's token (frozen past the
-    lease, a network cut) before giving up.
+    lease, a network cut) before giving up. ``security``: this agent's profile
+    (protocol.security), None for plain tcp.
     """
     keys.validate_fleet(fleet)
     cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
@@ -110,7 +113,8 @@ def run_agent(
     ack_key = keys.ack_key(fleet, agent_id)
     log.info("agent %d (%s) fleet %s connecting to %s", agent_id, "leader" if cfg.is_leader else "follower", fleet, ",".join(connect))
     # wait for the router as long as for the world: it may be the world itself, still starting
-    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000))
+    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000),
+                         security=security)
     with Bus(config) as bus:
         stop_signal = {"sig": None}
 
