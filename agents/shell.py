@@ -148,7 +148,7 @@ def _loop(
                 log.debug("world is alive")
             else:
                 log.warning("world token vanished: exiting (mode %s, stop %d)", core.mode.value, core.k)
-                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4  # auvfleet.faults.LOST_WORLD_RC
             continue
         if item.tag != "step":
             continue

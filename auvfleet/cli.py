@@ -433,14 +433,59 @@ def agent(
 
 
 @app.command()
+def agents(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    ids: str = typer.Option(..., "--ids", help="the agents this host runs, e.g. 1-50 or 2,4,6-9"),
+    connect: List[str] = typer.Option(..., help="this host's router, e.g. tcp/127.0.0.1:7447"),
+    fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/), the world's"),
+    out_dir: Path = typer.Option(Path("."), "--out", help="where the agents' logs and agents.json go"),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    log_level: str = typer.Option("info"),
+    spawn: Spawn = typer.Option(Spawn.auto, help="forked from a zygote or an interpreter each (as auvfleet run)"),
+    world_timeout: float = typer.Option(60.0, help="seconds each agent waits for its router and the world"),
+) -> None:
+    """A group of agents on this host (one process each, supervised): for fleets over several machines.
+
+    Exit code: 0 every agent shut down by the world at the mission's end, 3 some did not, 130 interrupted.
+    """
+    from auvfleet.hosts import GroupError, parse_ids, run_agents
+
+    _check_timeout("--world-timeout", world_timeout)
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    try:
+        chosen = parse_ids(ids, known=scn.ids)
+    except GroupError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    from protocol.keys import validate_fleet
+    from protocol.transport import InvalidEndpoint, validate_endpoint
+
+    try:
+        validate_fleet(fleet)
+        for ep in connect:
+            validate_endpoint(ep, role="connect")
+    except (InvalidEndpoint, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    rc = run_agents(scn, scenario_path=scenario, ids=chosen, connect=connect, fleet=fleet, out_dir=out_dir,
+                    strategy=_val(strategy), dissemination=_val(dissemination), log_level=log_level,
+                    spawn=spawn.value, world_timeout=world_timeout, say=lambda text: print(text, flush=True))
+    raise typer.Exit(rc)
+
+
+@app.command()
 def router(
     listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on"),
+    connect: List[str] = typer.Option(
+        [], help="another host's router to link to (repeat; Zenoh routes between meshed routers, retrying lost links)"
+    ),
 ) -> None:
-    """A Zenoh router (for docker-compose or multi-host runs)."""
+    """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
     from protocol.transport import run_router
 
-    console.print(f"router listening on {', '.join(listen)}")
-    run_router(listen=listen)
+    console.print(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else ""))
+    run_router(listen=listen, connect=connect)
 
 
 # ---------------------------------------------------------------------- operator tools

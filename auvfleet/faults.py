@@ -7,6 +7,9 @@ process's exit code and the wall time it saw it exit. Together:
 * the process was still alive well after the world noticed its token go (more than
   ``LEASE_SLACK_S``, or never exited by itself): it was frozen or cut off, and its
   Zenoh lease expired: ``lease``;
+* it exited by itself with :data:`LOST_WORLD_RC` (it saw the world's token vanish
+  before it arrived: the world and it were cut apart, a partition between hosts,
+  and each side's lease expired): ``lease`` too;
 * it died by a signal: ``killed`` (``signal`` names it, e.g. SIGKILL);
 * it exited with a code: ``exited`` (``returncode``).
 
@@ -24,11 +27,15 @@ from typing import Any, Mapping
 
 from world.record import apply_outcome
 
-__all__ = ["ProcessFacts", "LEASE_SLACK_S", "classify", "merge_process_faults", "signal_name"]
+__all__ = ["ProcessFacts", "LEASE_SLACK_S", "LOST_WORLD_RC", "classify", "merge_process_faults", "signal_name"]
 
 #: how much later than the world's notice a process may be seen exiting and still be
 #: the cause of the notice (the launcher polls every 0.05 s; the lease is 1 s)
 LEASE_SLACK_S = 0.5
+
+#: the exit code of an agent process that saw the world's liveliness token vanish
+#: before it arrived (agents.shell._loop)
+LOST_WORLD_RC = 4
 
 
 @dataclass(frozen=True)
@@ -70,10 +77,13 @@ def classify(world_fault: Mapping[str, Any] | None, facts: ProcessFacts, *, abor
     t = world_fault.get("t")
     at = f"t={t:.3f} s" if isinstance(t, (int, float)) else "?"
     late = facts.exited_at is None or (noticed is not None and facts.exited_at > noticed + LEASE_SLACK_S)
-    if rc is None or late or facts.stopped_by_launcher:
+    cut_off = rc == LOST_WORLD_RC and not facts.stopped_by_launcher
+    if rc is None or late or facts.stopped_by_launcher or cut_off:
         later = (f"; the process was still alive {facts.exited_at - noticed:.1f} s later"
                  if facts.exited_at is not None and noticed is not None else "")
         then = f", and then {_how(facts)}" if rc is not None else ""
+        if cut_off:
+            then += " (it had lost the world: cut off)"
         fault.update(kind="lease", signal=signal_name(rc), returncode=rc,
                      why=f"alive but silent (frozen or cut off): its lease expired at {at}{later}{then}")
         return fault

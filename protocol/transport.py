@@ -544,7 +544,8 @@ class Bus:
 
 
 @contextmanager
-def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterator[zenoh.Session]:
+def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
+                connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
     """Open a router-mode session listening on `listen`, closed on exit.
 
     For hosting the router inside another process (the launcher, a test).
@@ -555,6 +556,8 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
         ``tcp/HOST:PORT`` endpoints, at least one.
     lease_ms : int or None
         Link lease, see :func:`make_config`.
+    connect : sequence of str
+        Other routers to link to (see :func:`run_router`).
 
     Yields
     ------
@@ -562,7 +565,7 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000) -> Iterat
     """
     if not listen:
         raise ValueError("a router needs at least one listen endpoint")
-    with _session(make_config(mode="router", listen=listen, lease_ms=lease_ms),
+    with _session(make_config(mode="router", listen=listen, connect=connect, lease_ms=lease_ms),
                   f"could not open a router listening on {list(listen)}") as session:
         yield session
 
@@ -604,8 +607,13 @@ def run_router(
     stop: threading.Event | None = None,
     lease_ms: int | None = 1000,
     poll_s: float = 0.1,
+    connect: Sequence[str] = (),
 ) -> None:
     """Run a router listening on `listen` until `stop` is set or SIGINT/SIGTERM.
+
+    With `connect` it also links to other routers (one per host, meshed: Zenoh's own
+    router-to-router routing carries data and liveliness tokens between their clients;
+    a lost link is retried for as long as the router runs).
 
     Signal handlers are installed only when called from the main thread, and
     the previous handlers are restored on return. From another thread, pass
@@ -621,6 +629,8 @@ def run_router(
         Link lease, see :func:`make_config`.
     poll_s : float
         How often `stop` is checked, in seconds.
+    connect : sequence of str
+        ``tcp/HOST:PORT`` endpoints of other routers to link to.
     """
     signalled = threading.Event()
     previous: dict[int, Any] = {}
@@ -632,7 +642,7 @@ def run_router(
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, on_signal)
     try:
-        with open_router(listen, lease_ms=lease_ms):
+        with open_router(listen, lease_ms=lease_ms, connect=connect):
             while not signalled.wait(poll_s):
                 if stop is not None and stop.is_set():
                     break
