@@ -40,7 +40,16 @@ from typing import Any, Literal
 # round trip floor falls from about 229 to 183-204 us and a fleet step costs 4-6 % less
 # (bench/README.md). A ZENOH_RUNTIME already set by the user is kept.
 ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
+_RUNTIME_GIVEN = "ZENOH_RUNTIME" in os.environ
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+
+#: zenoh's own runtimes (pools of threads), for a router process (:func:`run_router`).
+#: Measured in network namespaces (tests/netns.py, three host routers linked to a
+#: shore router, example 3): with :data:`ZENOH_RUNTIME` in the routers, cutting one
+#: host's link made the shore router drop its links to the other hosts as well (every
+#: agent lost the world's token and the mission ended); with this, only the cut
+#: host's agents were lost and the rest arrived.
+ROUTER_RUNTIME = "()"
 
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
@@ -613,7 +622,8 @@ def run_router(
 
     With `connect` it also links to other routers (one per host, meshed: Zenoh's own
     router-to-router routing carries data and liveliness tokens between their clients;
-    a lost link is retried for as long as the router runs).
+    a lost link is retried for as long as the router runs). A router process runs on
+    zenoh's own runtimes (:data:`ROUTER_RUNTIME`) unless the user set ``ZENOH_RUNTIME``.
 
     Signal handlers are installed only when called from the main thread, and
     the previous handlers are restored on return. From another thread, pass
@@ -632,6 +642,8 @@ def run_router(
     connect : sequence of str
         ``tcp/HOST:PORT`` endpoints of other routers to link to.
     """
+    if not _RUNTIME_GIVEN:  # (only where no session has been opened in this process yet)
+        os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME
     signalled = threading.Event()
     previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
