@@ -40,7 +40,8 @@ from typing import Any, Literal
 # round trip floor falls from about 229 to 183-204 us and a fleet step costs 4-6 % less
 # (bench/README.md). A ZENOH_RUNTIME already set by the user is kept.
 ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
-_RUNTIME_GIVEN = "ZENOH_RUNTIME" in os.environ
+# (one set by a parent auvfleet process is this one, inherited: not the user's)
+_RUNTIME_GIVEN = os.environ.get("ZENOH_RUNTIME", ZENOH_RUNTIME) != ZENOH_RUNTIME
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
 #: zenoh's own runtimes (pools of threads), for a router process (:func:`run_router`).

@@ -181,6 +181,7 @@ class NetLab:
     relay_delay_ms: float = 0.0
     procs: list[_Proc] = field(default_factory=list)
     built: list[str] = field(default_factory=list)
+    seen_pids: set[int] = field(default_factory=set)  # every pid started or found in the namespaces at close
 
     @property
     def bridge_ns(self) -> str:
@@ -276,6 +277,9 @@ class NetLab:
         Returns the pids found still running in the namespaces after the lab's own
         processes were stopped (strays: none if every process was the lab's).
         """
+        self.seen_pids.update(p.popen.pid for p in self.procs)
+        for ns in self.built:
+            self.seen_pids.update(_ns_pids(ns))
         for p in reversed(self.procs):
             self.stop(p.popen, grace=2.0)
             p.log.close()
