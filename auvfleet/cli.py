@@ -474,6 +474,29 @@ def agents(
     raise typer.Exit(rc)
 
 
+@app.command("merge-hosts")
+def merge_hosts(
+    world_out: Path = typer.Argument(..., help="the world's --out directory (summary.json)"),
+    hosts: List[Path] = typer.Argument(..., help="each host's auvfleet agents --out directory (agents.json)"),
+) -> None:
+    """Merge the hosts' process facts into the world's record: why each lost agent stopped, and the outcome.
+
+    Exit code: the merged record's (0 complete, 3 degraded, 4 aborted); 2 if a file is missing or bad.
+    """
+    from auvfleet.hosts import GroupError, merge_host_facts
+    from world.shell import write_record
+
+    try:
+        record = json.loads((world_out / "summary.json").read_text(encoding="utf-8"))
+        merge_host_facts(record, hosts)
+    except (OSError, ValueError, KeyError, GroupError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    write_record(record, world_out)
+    _print_summary(record, world_out)
+    raise typer.Exit(EXIT_CODES[record["outcome"]])
+
+
 @app.command()
 def router(
     listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on"),

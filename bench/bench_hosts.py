@@ -51,11 +51,10 @@ def _rounds(record: dict[str, Any]) -> int:
 
 
 def _via(via: str, delay_ms: float) -> str:
-    if not delay_ms:
-        return "none"
+    """How the delay is made: "netem", "relay", or "none" (no delay asked, or auto at 0 ms)."""
     if via == "auto":
-        return "netem" if netns.netem_missing() is None else "relay"
-    return via
+        return "none" if not delay_ms else "netem" if netns.netem_missing() is None else "relay"
+    return "none" if not delay_ms and via == "netem" else via
 
 
 def _lab(prefix: str, hosts: int, *, delay_ms: float, via: str, jitter_ms: float = 0.0, loss_pct: float = 0.0,
@@ -68,7 +67,7 @@ def _lab(prefix: str, hosts: int, *, delay_ms: float, via: str, jitter_ms: float
                             link=netns.Link(delay_ms=delay_ms, jitter_ms=jitter_ms, loss_pct=loss_pct, rate=rate))
     if jitter_ms or loss_pct or rate:
         raise SystemExit("jitter, loss and rate need --via netem")
-    return netns.NetLab(prefix=prefix, hosts=hosts, relay_delay_ms=delay_ms if via == "relay" else 0.0)
+    return netns.NetLab(prefix=prefix, hosts=hosts, relay_delay_ms=delay_ms if via == "relay" else None)
 
 
 class _Interrupted(Exception):
@@ -92,7 +91,7 @@ def one_run(scenario: Path, *, out: Path, hosts: int = 3, delay_ms: float = 0.0,
     """One mission over a fresh lab (always torn down); returns tests.netfleet.FleetRun."""
     import time
 
-    via = _via(via, delay_ms)
+    via = via if via in ("none", "relay", "netem") and delay_ms == 0 else _via(via, delay_ms)
     lab = _lab(prefix or f"auvh-{os.getpid()}", hosts, delay_ms=delay_ms, via=via, jitter_ms=jitter_ms,
                loss_pct=loss_pct, rate=rate)
     _guard(lab)
@@ -148,16 +147,20 @@ def _scenarios(tmp: Path) -> dict[str, Path]:
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     delays = [float(d) for d in args.delays.split(",")]
+    # (delay, how): a relay's own cost is measured at 0 ms too, as the base of its rows
+    cases = [(d, _via(args.via, d)) for d in delays]
+    if any(v == "relay" for _, v in cases):
+        cases.insert(1 if cases and cases[0][0] == 0 else 0, (0.0, "relay"))
     rows = []
     with tempfile.TemporaryDirectory(prefix="auvfleet-bench-hosts-") as tmp:
         for name, path in _scenarios(Path(tmp)).items():
-            base = None
-            for d in delays:
+            bases: dict[str, float] = {}
+            for d, via in cases:
                 per = []
                 rec = None
                 for r in range(args.repeat):
                     try:
-                        run = one_run(path, out=Path(tmp) / f"{name}-{d:g}-{r}", hosts=3, delay_ms=d, via=args.via,
+                        run = one_run(path, out=Path(tmp) / f"{name}-{d:g}-{via}-{r}", hosts=3, delay_ms=d, via=via,
                                       prefix=f"auvh-{os.getpid()}-{len(rows)}-{r}")
                     except (_Interrupted, KeyboardInterrupt):
                         print("interrupted: everything stopped and removed")
@@ -170,9 +173,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 stop_s = statistics.median(per)
                 bps = rec["mission"]["batches"] / _rounds(rec)
                 if d == 0:
-                    base = stop_s / bps  # one batch over loopback and three routers
+                    bases[via] = stop_s / bps  # one batch at 0 ms: loopback, two routers (and the relay)
+                base = bases.get("relay" if via == "relay" else "none")
                 model = bps * (2 * d / 1e3 + base) if base is not None else None
-                rows.append({"scenario": name, "delay_ms": d, "via": _via(args.via, d), "stop_ms": stop_s * 1e3,
+                rows.append({"scenario": name, "delay_ms": d, "via": via, "stop_ms": stop_s * 1e3,
                              "batches_per_stop": bps, "batches": rec["mission"]["batches"], "rounds": _rounds(rec),
                              "model_ms": None if model is None else model * 1e3})
     print(f"{'scenario':9} {'delay ms':>8} {'via':>6} {'per stop ms':>11} {'batches/stop':>12} "

@@ -11,7 +11,6 @@ the record (auvfleet.hosts.merge_host_facts) and stops everything it started.
 from __future__ import annotations
 
 import json
-import re
 import secrets
 import subprocess
 import sys
@@ -133,10 +132,3 @@ def run_fleet(
                     wall_s=time.monotonic() - t0, notes=notes)
 
 
-def batches_of(record: Mapping[str, Any]) -> int | None:
-    """The record's ``mission.batches`` (round trips of the world's step loop), if it says."""
-    m = record.get("mission")
-    return m.get("batches") if isinstance(m, Mapping) else None
-
-
-_T = re.compile(r"t=([0-9.]+)")

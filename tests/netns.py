@@ -29,6 +29,7 @@ import asyncio
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -178,7 +179,7 @@ class NetLab:
     prefix: str
     hosts: int = 3
     link: Link = field(default_factory=Link)
-    relay_delay_ms: float = 0.0
+    relay_delay_ms: float | None = None  # None: no relay (0: a relay that adds no delay, to measure its cost)
     procs: list[_Proc] = field(default_factory=list)
     built: list[str] = field(default_factory=list)
     seen_pids: set[int] = field(default_factory=set)  # every pid started or found in the namespaces at close
@@ -302,7 +303,7 @@ class NetLab:
         self.start("router-shore", self.shore, [*cli, "router", "--listen", self.router_endpoint()], log_dir=log_dir)
         for k in range(1, self.hosts + 1):
             upstream = self.router_endpoint()
-            if self.relay_delay_ms:
+            if self.relay_delay_ms is not None:
                 relay_port = ROUTER_PORT + 1
                 self.start(f"relay-h{k}", self.host(k), [
                     sys.executable, "-m", "tests.netns", "relay", "--listen", f"127.0.0.1:{relay_port}",
@@ -351,6 +352,8 @@ async def _relay(listen: tuple[str, int], to: tuple[str, int], delay_s: float) -
         except OSError:
             writer.close()
             return
+        for w in (writer, up_writer):  # as zenoh's own links: no Nagle wait on top of the delay
+            w.get_extra_info("socket").setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         await asyncio.gather(_pipe(reader, up_writer, delay_s), _pipe(up_reader, writer, delay_s),
                              return_exceptions=True)
 

@@ -270,6 +270,17 @@ def test_partitioned_host_is_lost_the_rest_arrive(make_lab, tmp_path, name):
     assert run.world_rc == 3
     assert run.group_rcs == {1: 0, 2: 0, 3: 3}
     assert not [p for p in _agent_pids(run) if pid_alive(p)]
+    # the world alone knows only that their tokens vanished; merge-hosts adds why, on disk
+    world_dir = run.out_dir / "world"
+    own = json.loads((world_dir / "summary.json").read_text())
+    assert {own["agents"][i]["fault"]["kind"] for i in cut} == {"vanished"}
+    res = subprocess.run([sys.executable, "-m", "auvfleet.cli", "merge-hosts", str(world_dir),
+                          *(str(run.out_dir / f"h{k}") for k in groups)], capture_output=True, text=True,
+                         timeout=60, cwd=ROOT)
+    assert res.returncode == 3, res.stderr
+    merged = json.loads((world_dir / "summary.json").read_text())
+    assert {merged["agents"][i]["fault"]["kind"] for i in cut} == {"lease"}
+    assert merged["outcome"] == "degraded"
 
 
 @needs_netns
