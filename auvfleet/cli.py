@@ -505,8 +505,9 @@ def router(
     ),
 ) -> None:
     """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
-    from protocol.transport import run_router
+    from protocol.transport import run_router, use_router_runtime
 
+    use_router_runtime()  # before the session: see protocol.transport.ROUTER_RUNTIME
     console.print(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else ""))
     run_router(listen=listen, connect=connect)
 

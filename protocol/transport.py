@@ -44,7 +44,7 @@ ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app)
 _RUNTIME_GIVEN = os.environ.get("ZENOH_RUNTIME", ZENOH_RUNTIME) != ZENOH_RUNTIME
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
 
-#: zenoh's own runtimes (pools of threads), for a router process (:func:`run_router`).
+#: zenoh's own runtimes (pools of threads), for a router process (:func:`use_router_runtime`).
 #: Measured in network namespaces (tests/netns.py, three host routers linked to a
 #: shore router, example 3): with :data:`ZENOH_RUNTIME` in the routers, cutting one
 #: host's link made the shore router drop its links to the other hosts as well (every
@@ -71,6 +71,7 @@ __all__ = [
     "open_client",
     "open_router",
     "run_router",
+    "use_router_runtime",
     "validate_endpoint",
 ]
 
@@ -611,6 +612,19 @@ def _session(config: zenoh.Config, failed: str) -> Iterator[zenoh.Session]:
         session.close()
 
 
+def use_router_runtime() -> bool:
+    """Give this process zenoh's own runtimes (:data:`ROUTER_RUNTIME`); call it before its first session.
+
+    Unless the user set ``ZENOH_RUNTIME``. Returns whether it did. Zenoh reads the
+    variable at its first session, so this has no effect in a process that has
+    already opened one.
+    """
+    if _RUNTIME_GIVEN:
+        return False
+    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME
+    return True
+
+
 def run_router(
     *,
     listen: Sequence[str],
@@ -623,8 +637,8 @@ def run_router(
 
     With `connect` it also links to other routers (one per host, meshed: Zenoh's own
     router-to-router routing carries data and liveliness tokens between their clients;
-    a lost link is retried for as long as the router runs). A router process runs on
-    zenoh's own runtimes (:data:`ROUTER_RUNTIME`) unless the user set ``ZENOH_RUNTIME``.
+    a lost link is retried for as long as the router runs). A router process should
+    call :func:`use_router_runtime` first, as ``auvfleet router`` does.
 
     Signal handlers are installed only when called from the main thread, and
     the previous handlers are restored on return. From another thread, pass
@@ -643,8 +657,6 @@ def run_router(
     connect : sequence of str
         ``tcp/HOST:PORT`` endpoints of other routers to link to.
     """
-    if not _RUNTIME_GIVEN:  # (only where no session has been opened in this process yet)
-        os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME
     signalled = threading.Event()
     previous: dict[int, Any] = {}
     if threading.current_thread() is threading.main_thread():
