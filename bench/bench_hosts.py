@@ -217,6 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if why:
         print(f"cannot build the namespaces: {why}", file=sys.stderr)
         return 2
+    for ns in netns.sweep_stale("auvh-"):  # left by a run of this script that was killed outright
+        print(f"removed {ns}, left by a run that is gone", file=sys.stderr)
     return args.func(args)
 
 

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Sequence
 
-__all__ = ["Link", "NetLab", "missing", "netem_missing", "relay_main", "sweep", "lab_namespaces"]
+__all__ = ["Link", "NetLab", "missing", "netem_missing", "relay_main", "sweep", "sweep_stale", "lab_namespaces"]
 
 SUBNET = "198.18.0"
 SHORE_ADDR = f"{SUBNET}.1"
@@ -133,6 +133,19 @@ def sweep(prefix: str) -> list[str]:
         _kill_ns_processes(ns)
         _run("ip", "netns", "del", ns, check=False)
     return names
+
+
+def sweep_stale(kind: str = "auvt-") -> list[str]:
+    """Sweep the labs named ``KIND<pid>-...`` whose creating process ``pid`` is gone (a run killed outright)."""
+    stale = []
+    for ns in lab_namespaces(kind):
+        pid = ns[len(kind):].split("-", 1)[0]
+        if pid.isdigit() and not os.path.exists(f"/proc/{pid}"):
+            stale.append(ns)
+    for ns in stale:
+        _kill_ns_processes(ns)
+        _run("ip", "netns", "del", ns, check=False)
+    return stale
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,8 @@ def _sweep_leftovers():
     """Before and after the session: no namespace of this run's prefix is left (even after a crash)."""
     if _MISSING is None:
         netns.sweep(PREFIX)
+        netns.sweep_stale("auvt-")  # a run killed outright (SIGKILL) left its labs: their creator is gone
+        netns.sweep_stale("auvh-")
     yield
     if _MISSING is None:
         left = netns.sweep(PREFIX)
@@ -124,6 +126,29 @@ def test_parse_ids():
         parse_ids("1-")
     with pytest.raises(GroupError, match=r"agents \[9\] are not in the scenario"):
         parse_ids("1,9", known=[1, 2, 3])
+
+
+def test_netem_arguments():
+    assert SHAPED.netem_args() == ["netem", "delay", "20ms", "5ms", "loss", "1%", "rate", "10mbit"]
+    assert netns.Link(delay_ms=5).netem_args() == ["netem", "delay", "5ms"]
+    assert not netns.Link().shaped
+
+
+@needs_netns
+def test_stale_labs_of_a_dead_run_are_swept():
+    """A lab whose creating process is gone (killed outright) is swept; a live process's lab is not."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale, live = f"auvt-{dead.pid}-1-s", f"{PREFIX}{next(_n)}-s"
+    for ns in (stale, live):
+        subprocess.run(["ip", "netns", "add", ns], check=True)
+    try:
+        swept = netns.sweep_stale("auvt-")
+        assert stale in swept and live not in swept
+        assert netns.lab_namespaces(live) == [live] and not netns.lab_namespaces(stale)
+    finally:
+        netns.sweep(stale)
+        netns.sweep(live)
 
 
 def test_split_ids_deals_every_agent_once():
