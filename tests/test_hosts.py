@@ -50,8 +50,13 @@ def _strip(rec: dict) -> dict:
 
 
 def _root_links() -> set[str]:
+    """The links in the machine's own namespace that could be a lab's (its bridge ports, bridge, probes).
+
+    Only those: other sessions on the machine add and remove links of their own meanwhile.
+    """
     res = subprocess.run(["ip", "-o", "link", "show"], capture_output=True, text=True, check=True)
-    return {line.split(":")[1].strip().split("@")[0] for line in res.stdout.splitlines()}
+    names = {line.split(":")[1].strip().split("@")[0] for line in res.stdout.splitlines()}
+    return {n for n in names if n.startswith("v-") or n in ("br0", "p0", "p1", "b0")}
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -85,7 +90,7 @@ def make_lab(request):
         assert not netns.lab_namespaces(lab.prefix), f"namespaces of {lab.prefix} remain"
         alive = sorted(p for p in lab.seen_pids if pid_alive(p))
         assert not alive, f"processes of {lab.prefix} still running: {alive}"
-    assert _root_links() == before, "links were added to (or removed from) the machine's own namespace"
+    assert _root_links() == before, "a lab's links were left in (or moved to) the machine's own namespace"
 
 
 def _grid25(tmp: Path, dissemination: str) -> Path:
