@@ -157,9 +157,11 @@ def run(
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 
-        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), forced=forced)
+        journal: list[dict[str, Any]] = []
+        record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal,
+                            forced=forced)
         record["wall_s"] = time.time() - t0
-        write_record(record, out_dir)
+        write_record(record, out_dir, journal)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -262,6 +264,14 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
         f"rejected inputs: {record.get('rejected_inputs', 0)}"
     )
     out.print(line, highlight=False)
+    changes = [e for e in record.get("leadership", []) if e["reason"] != "scenario"]
+    if changes:
+        said = "; ".join(
+            f"k={e['k']} a{e['agent']} " + ("dead" if e["leader"] is None else
+                                             "took over" if e["leader"] == e["agent"] else f"follows a{e['leader']}")
+            for e in changes
+        )
+        out.print(f"leadership: {said}", highlight=False)
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
@@ -416,6 +426,10 @@ def agent(
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
+    rejoin: bool = typer.Option(False, "--rejoin", help="join a mission already running (this agent was restarted)"),
+    rejoin_grace: float = typer.Option(
+        10.0, help="seconds to wait for a lost link to the fleet to come back before giving up"
+    ),
 ) -> None:
     """One AUV's onboard software as its own process."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
@@ -427,7 +441,7 @@ def agent(
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
     rc = run_agent(
         scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
-        dissemination=_val(dissemination), world_timeout=world_timeout,
+        dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
     )
     raise typer.Exit(rc)
 
@@ -525,6 +539,28 @@ def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.
         raise typer.Exit(2) from None
     for p in paths:
         out.print(str(p))
+
+
+@app.command()
+def record(run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl")) -> None:
+    """Rebuild summary.json from events.jsonl (the world's journal), also of a run cut short."""
+    from world.events import rebuild_run, write_record
+    from world.journal import JournalError
+
+    try:
+        rec, notes = rebuild_run(run_dir)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl to rebuild the record from ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except JournalError as exc:
+        console.print(f"[red]error:[/red] {run_dir / 'events.jsonl'}: {exc}")
+        raise typer.Exit(2) from None
+    for note in notes:
+        console.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+    path = write_record(rec, run_dir)
+    stops = sum(len(a["stops"]) for a in rec["agents"].values())
+    state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
+    out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
 @app.command()

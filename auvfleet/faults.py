@@ -34,7 +34,7 @@ __all__ = ["ProcessFacts", "LEASE_SLACK_S", "LOST_WORLD_RC", "classify", "merge_
 LEASE_SLACK_S = 0.5
 
 #: the exit code of an agent process that saw the world's liveliness token vanish
-#: before it arrived (agents.shell._loop)
+#: before it arrived and did not see it come back (agents.shell._loop)
 LOST_WORLD_RC = 4
 
 

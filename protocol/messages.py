@@ -26,6 +26,7 @@ __all__ = [
     "Rx",
     "Timer",
     "Shutdown",
+    "Resync",
     "Event",
     "Step",
     "Tx",
@@ -35,6 +36,7 @@ __all__ = [
     "Listen",
     "StopRecord",
     "EstimateRecord",
+    "Lead",
     "Finish",
     "Action",
     "Ack",
@@ -101,7 +103,25 @@ class Shutdown(_Msg):
     reason: Annotated[str, Strict(), Field(max_length=200)]
 
 
-Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown], Field(discriminator="type")]
+class Resync(_Msg):
+    """This agent is (re-)admitted to a running mission: its vehicle is surfaced at ``x``.
+
+    Sent by the world to an agent whose process came back after it was counted dead
+    (it froze past its lease and resumed, or it was started again with ``--rejoin``):
+    ``x`` is a GPS fix of where its vehicle is now (it finished the dive it was on, then
+    drifted with the current, surfaced), ``t`` the clock reading, ``k`` the fleet's round
+    now (the stops of the mission's schedule at or before the world's time). The agent
+    takes stop ``k`` as its own and rejoins at the next waypoint it hears. A step that
+    carries a Resync starts the agent's step sequence anew from its number.
+    """
+
+    type: Literal["resync"] = "resync"
+    t: Finite
+    x: Vec2
+    k: Count
+
+
+Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown, Resync], Field(discriminator="type")]
 
 
 class Step(_Msg):
@@ -195,6 +215,7 @@ class StopRecord(_Msg):
     clipped: Flag = False
     lost: Flag = False
     rejoined: Flag = False
+    resync: Flag = False  # the stop the world resynchronised this agent at (after a restart)
     alone: Flag = False
 
 
@@ -210,6 +231,19 @@ class EstimateRecord(_Msg):
     replanned: Flag = False
 
 
+class Lead(_Msg):
+    """This agent's leadership changed at stop k: it took over (``leader`` is itself) or stepped down.
+
+    ``leader`` is whom it follows from now on; ``reason`` says why (issue 12: the
+    formation survives its leader). The world records it in ``leadership``.
+    """
+
+    type: Literal["lead"] = "lead"
+    k: Count
+    leader: AgentId
+    reason: Annotated[str, Strict(), Field(max_length=200)]
+
+
 class Finish(_Msg):
     """The agent has finished its mission with this status."""
 
@@ -218,7 +252,7 @@ class Finish(_Msg):
 
 
 Action = Annotated[
-    Union[Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Finish], Field(discriminator="type")
+    Union[Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Lead, Finish], Field(discriminator="type")
 ]
 
 
@@ -253,6 +287,11 @@ class WaypointFrame(_Msg):
     flooding basis is the leader (eq. 3.14), along a tree it is the parent (eq. 3.15).
     It also carries the leader's receipt for the reports of the last rounds
     (``acked``), so agents stop re-sending those (section 4.3's history, trimmed).
+
+    With leadership succession on (scenario ``[leadership]``), it also carries the
+    origin's disturbance estimate (``est_n`` reports, ``est_mu``, ``est_sigma``, eqs.
+    4.6, 4.7), so a successor carries it on. They are None (and not encoded: the frame
+    keeps its size) otherwise.
     """
 
     kind: Literal["waypoint"] = "waypoint"
@@ -268,6 +307,9 @@ class WaypointFrame(_Msg):
     # round acked_to - len(acked) + 1 + i; nobody re-sends a report it acknowledges
     acked_to: Annotated[int, Strict(), Field(ge=0, le=2**53)] = 0
     acked: list[Blob] = Field(default_factory=list, max_length=64)
+    est_n: Count | None = None
+    est_mu: Vec2 | None = None
+    est_sigma: tuple[Vec2, Vec2] | None = None
 
 
 class ReportEntry(_Msg):

@@ -89,7 +89,12 @@ def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int)
         keys += ["world/progress", "alive/agent/2", "something/else", f"agent/{agents[0]}/ack/extra"]
 
         def put(rel: str, data: bytes, pub: zenoh.Publisher | None = None) -> None:
-            (pub.put(data) if pub is not None else session.put(prefix + rel, data))
+            # BLOCK: none is dropped on our own side (a put's default is DROP), so each one counted
+            # here left this process; where it arrives, the router forwards it with DROP anyway
+            if pub is not None:
+                pub.put(data)
+            else:
+                session.put(prefix + rel, data, congestion_control=zenoh.CongestionControl.BLOCK)
             sent[rel] = sent.get(rel, 0) + 1
 
         # liveliness: unknown agents, a non-numeric id, and a duplicate of a live agent's token

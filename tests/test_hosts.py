@@ -300,8 +300,13 @@ def _partition(k: int, *, after_s: float, for_s: float):
     return during
 
 
+#: how long host 3 is cut: past the 1 s lease and the 2.5 s an agent whose own link (to its host's router)
+#: holds waits for the world's token before it takes the world for gone (agents.shell.WORLD_GONE_AFTER_S)
+CUT_S = 8.0
+
+
 def _partitioned_run(make_lab, tmp_path, name: str):
-    """Host 3 cut 1 s into the mission for 3 s (three 1 s leases), then healed; the mission paced at 10x.
+    """Host 3 cut 1 s into the mission for CUT_S, then healed; the mission paced at 10x.
 
     The grid floods its waypoints (broadcast): in a tree, the followers below a lost
     relay are lost too, and "the rest arrive" would not hold.
@@ -311,7 +316,7 @@ def _partitioned_run(make_lab, tmp_path, name: str):
     lab = make_lab(hosts=3)
     t0 = time.monotonic()
     run = run_fleet(lab, path, out_dir=tmp_path / "run", groups=groups, timeout_s=120,
-                    world_args=["--speed", "10"], during=_partition(3, after_s=1.0, for_s=3.0))
+                    world_args=["--speed", "10"], during=_partition(3, after_s=1.0, for_s=CUT_S))
     assert time.monotonic() - t0 < 110, "the run did not end by itself"
     assert run.record is not None, f"no record; notes {run.notes}"
     assert not run.notes, run.notes
@@ -348,8 +353,10 @@ def test_partitioned_host_is_lost_the_rest_arrive(make_lab, tmp_path, name):
 
 
 @needs_netns
-@pytest.mark.xfail(strict=True, reason="needs rejoin (issue 12 item 5): today an agent that lost the world exits; "
-                   "switch this on (remove the mark) once the world re-admits agents whose token comes back")
+@pytest.mark.xfail(strict=True, reason="needs rejoin behind a host router: an agent whose own link (to its host's "
+                   "router) holds takes the world for gone 2.5 s after its token went (agents.shell.WORLD_GONE_AFTER_S) "
+                   "and exits, though only the link beyond its router was cut; switch this on (remove the mark) once "
+                   "agents behind a host router wait out --rejoin-grace")
 def test_partitioned_host_rejoins_when_healed(make_lab, tmp_path):
     run, groups = _partitioned_run(make_lab, tmp_path, "example3")
     rec = run.record

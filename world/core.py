@@ -22,6 +22,10 @@ its surfacing on, its inputs are held until a report frame from each has arrived
 until the instant's radio is quiet, and then handed over in one step, in the order
 they arrived. Nothing moves in virtual time; the agent sees the same events in fewer
 steps, which is what a step costs (one process wake-up and round trip).
+
+Every fact the record is built from (a stop, an estimate, a connectivity snapshot, a
+vehicle's status, a rejection, the counters) is also appended to :attr:`WorldCore.journal`
+as it happens (world/journal.py), for the shell to drain and write after each batch.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import Ack, Fix, Rx, Shutdown, Start, Step, Timer
+from protocol.messages import Ack, Fix, Resync, Rx, Shutdown, Start, Step, Timer
 from protocol.scenario import Scenario
 
 from .clock import VehicleClock
@@ -90,7 +94,11 @@ class _Vehicle:
     # faults and physical limits, as the world sees them (see WorldCore.mark_fault, _saturate_dive,
     # _refuse_dive): each a small piece of state of its own, so that it can be journaled
     fault: dict[str, Any] | None = None  # why this agent's process stopped counting (None: it did not)
-    restarts: int = 0  # times its process was restarted (no restart feature yet: always 0)
+    restarts: int = 0  # times its process came back and was re-admitted (on_agent_back)
+    rejoins: list[dict[str, Any]] = field(default_factory=list)  # each re-admission: t, k, x
+    was: str = "running"  # its status when it was counted dead
+    timers_void_before: int = 0  # timers queued before this seq belong to a process that is gone
+    resync_pending: bool = False  # re-admitted while diving: resynchronised when it surfaces
     world_saturated: int = 0  # dives whose |u| the world cut to u_max
     world_saturations: list[dict[str, Any]] = field(default_factory=list)  # the first few: t, requested, applied
     refused_dives: int = 0  # dives the world refused (ending before now, or past the mission)
@@ -196,13 +204,26 @@ class WorldCore:
         self.rejected_world = 0
         self.rejections: list[dict[str, Any]] = []
         self.rejected_by: dict[str, dict[str, int]] = {}  # key -> reason -> count
-        self.log: list[dict[str, Any]] = []
+        #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
+        self.journal: list[dict[str, Any]] = []
+        self._journal_ended = False
         self.connectivity: list[dict[str, Any]] = []
         self.estimates: dict[int, dict[str, Any]] = {}
+        # leadership changes as the agents report them (Lead actions), and the deaths of
+        # agents leading; recorded with leadership succession on (scenario [leadership])
+        self.leadership: list[dict[str, Any]] = []
+        self._leading: set[int] = set()
+        if scenario.leadership is not None:
+            lid = scenario.leader_id
+            self.leadership.append({"k": 0, "t": float(m.t0), "agent": lid, "leader": lid, "reason": "scenario"})
+            self._leading.add(lid)
         self.stop_count = 0
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
         self.acks_taken = 0  # acks accepted (each answers one step)
+        from .journal import header  # pure; the journal's entries and their replay
+
+        self.journal.append(header(self))
 
     # ---------------------------------------------------------------- queries
     @property
@@ -245,6 +266,37 @@ class WorldCore:
             "done": self._finished,
         }
 
+    # ---------------------------------------------------------------- journal
+    def _journal(self, kind: str, **fields: Any) -> None:
+        """Record one fact of the run (world/journal.py lists the kinds and replays them)."""
+        self.journal.append({"kind": kind, **fields})
+
+    def _set_vehicle(self, v: _Vehicle, **changes: Any) -> None:
+        """Change attributes of a vehicle that the record shows, and journal the change."""
+        for name, value in changes.items():
+            setattr(v, name, value)
+        self._journal("vehicle", t=self.t, agent=v.id, **changes)
+
+    def drain_journal(self) -> list[dict[str, Any]]:
+        """The facts since the last drain, and the end (with the last counters) once the run is over.
+
+        Cheap when nothing happened (the shell calls it before every wait for input).
+        """
+        if self._finished and not self._journal_ended:
+            self._journal_ended = True
+            self._journal("end", aborted=self.aborted, **self._totals())
+        out, self.journal = self.journal, []
+        return out
+
+    def _totals(self) -> dict[str, Any]:
+        """The world's counters now (of the radio's, those that are not zero: a shorter line)."""
+        radio = vars(self.relay.counters)  # (not asdict: 10 us a call)
+        totals = {"t": self.t, "steps": self.steps_sent, "batches": self.batches, "rejected_world": self.rejected_world,
+                  "radio": {k: v for k, v in radio.items() if v}}
+        if self.rejected_by:  # every refusal by key and reason (the rejection entries keep only the first 1000)
+            totals["rejected_by"] = {k: dict(r) for k, r in self.rejected_by.items()}
+        return totals
+
     # ---------------------------------------------------------------- driving
     def start(self) -> list[Outgoing]:
         """Stop 0: every vehicle is surfaced at t0 with its first fix."""
@@ -286,9 +338,10 @@ class WorldCore:
             return
         v.acked = ack
         self.acks_taken += 1
-        if ack.pid is not None:
-            v.pid = ack.pid
-        v.rejected_reported = max(v.rejected_reported, ack.rejected)
+        if ack.pid is not None and ack.pid != v.pid:
+            self._set_vehicle(v, pid=ack.pid)
+        if ack.rejected > v.rejected_reported:
+            self._set_vehicle(v, rejected_reported=ack.rejected)
         self._waiting.discard(agent_id)
         if not self._waiting:
             self._apply_batch()
@@ -304,13 +357,17 @@ class WorldCore:
         if v is None or v.status == "dead":
             return
         prev = v.status
-        v.status = "dead"
+        self._set_vehicle(v, status="dead")
+        v.was = prev
         self.mark_fault(
             agent_id, "vanished", f"its liveliness token vanished at t={self.t:.3f} s (was {prev})",
             noticed_at=noticed_at,
         )
         self._moved()
-        self.log.append({"t": self.t, "agent": agent_id, "dead": True, "was": prev})
+        if agent_id in self._leading:
+            self._leading.discard(agent_id)
+            k = v.stops[-1]["k"] if v.stops else 0
+            self._lead_change({"k": k, "t": float(self.t), "agent": agent_id, "leader": None, "reason": "dead"})
         if v.held is not None:
             v.held = None
             self._held.discard(agent_id)
@@ -321,6 +378,50 @@ class WorldCore:
                 self._apply_batch()
         elif self._started and not self._waiting and not self._finished:
             self._check_finished()
+
+    def on_agent_back(self, agent_id: int) -> bool:
+        """The process of a dead agent is back (its liveliness token reappeared): re-admit it.
+
+        A process that froze past its lease and resumed, or one started again with
+        ``--rejoin``, joins the running mission (issue 12): while it was gone its vehicle
+        finished the dive it was on and stayed surfaced, drifting with the current of
+        that dive; now the world hands it a :class:`~protocol.messages.Resync` (a fix,
+        its clock, the fleet's round) at once, or when it surfaces if it is still diving.
+        Its ``fault`` stays (the run is ``degraded``); ``restarts`` and ``rejoins`` say
+        it came back. Returns False when there is nothing to rejoin (the agent was not
+        dead, had finished before it died, or the run is over).
+        """
+        v = self.vehicles.get(agent_id)
+        if v is None or v.status != "dead" or v.was != "running" or self._finished or not self._started:
+            return False
+        self._moved()
+        v.timers_void_before = self._seq  # whatever its old process set is void
+        v.hear_waypoints, v.hear_reports, v.report_srcs, v.gather = True, True, None, frozenset()
+        self._set_vehicle(v, status="running", restarts=v.restarts + 1)
+        if not v.surfaced and not v.departing and v.dive_end > self.t:
+            v.resync_pending = True  # its surface event, still queued, resynchronises it
+            return True
+        if not v.surfaced or v.departing:  # its dive ended while it was gone: it surfaced then
+            assert v.dive_x1 is not None
+            v.departing = False
+            v.x = v.dive_x1.copy()
+            v.surfaced = True
+            v.t_surfaced = v.dive_end
+        self._push(self.t, _PRIO_RADIO, "resync", agent_id, None)
+        return True
+
+    def _resync(self, v: _Vehicle) -> Resync:
+        """The vehicle's (re-)admission now: it drifted with the current while surfaced, its fix, the round."""
+        v.resync_pending = False
+        drift_w = v.last_w if v.last_w is not None else np.zeros(2)
+        v.x = v.x + drift_w * max(0.0, self.t - v.t_surfaced)
+        v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
+        v.clock.surface(t_true=self.t, reads=v.clock.local(self.t), resync=self.scn.gps.resync_clock)
+        sch = self.schedule
+        k = max((i for i in range(sch.last_stop + 1) if sch.time(i) <= self.t + 1e-9), default=0)
+        x = self._gps_fix(v)
+        self._set_vehicle(v, rejoins=[*v.rejoins, {"t": float(self.t), "k": k, "x": [float(x[0]), float(x[1])]}])
+        return Resync(t=v.clock.local(self.t), x=x, k=k)
 
     def mark_fault(
         self, agent_id: int, kind: str, why: str, *, signal: str | None = None, returncode: int | None = None,
@@ -336,9 +437,10 @@ class WorldCore:
         v = self.vehicles[agent_id]
         if v.fault is not None:
             return
-        v.fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
+        fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
         if noticed_at is not None:
-            v.fault["noticed_at"] = float(noticed_at)
+            fault["noticed_at"] = float(noticed_at)
+        self._set_vehicle(v, fault=fault)
 
     def stalled(self, seconds: float) -> None:
         """No answer from the agents waited for in ``seconds`` of wall time: each has a
@@ -401,8 +503,18 @@ class WorldCore:
         while self._queue and self._queue[0][0] == t and self._queue[0][1] == prio:
             _, _, seq, kind, agent, payload = heapq.heappop(self._queue)
             v = self.vehicles[agent]
+            if kind == "resync":
+                if v.status != "running" or not v.surfaced:
+                    continue  # dead again before it could be resynchronised
+                events.setdefault(agent, []).append(self._resync(v))
+                continue
             if kind == "surface":
                 if v.status == "dead":
+                    continue
+                if v.resync_pending:  # back while it dived: its surfacing is its resynchronisation
+                    self._surface(v)
+                    surfaced_now = True
+                    events.setdefault(agent, []).append(self._resync(v))
                     continue
                 fix = self._surface(v)
                 surfaced_now = True
@@ -438,8 +550,8 @@ class WorldCore:
                     continue
                 if epoch is not None and (epoch != v.timer_epoch or v.departing):
                     continue  # cancelled by a dive
-                if seq < v.cancelled.get(tag, -1):
-                    continue  # cancelled by the agent
+                if seq < v.cancelled.get(tag, -1) or seq < v.timers_void_before:
+                    continue  # cancelled by the agent, or set by a process that has gone since
                 events.setdefault(agent, []).append(Timer(t=v.clock.local(t), tag=tag))
         if surfaced_now:
             self._snapshot_connectivity()
@@ -502,6 +614,7 @@ class WorldCore:
         if len(self.rejections) < 1000:
             self.rejections.append({"t": self.t, "source": source, "key": key, "reason": reason, "why": why,
                                     **({"count": count} if count != 1 else {})})
+            self._journal("rejection", rejection=self.rejections[-1])
 
     def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
         v.fixes += 1
@@ -523,7 +636,8 @@ class WorldCore:
         return Fix(t=v.clock.local(self.t), x=fix)
 
     def _end_instant(self) -> None:
-        """Dives commanded during the instant now take effect."""
+        """Dives commanded during the instant now take effect; the instant's counters are journaled."""
+        self._journal("totals", **self._totals())
         self._moved()
         for v in self.vehicles.values():
             if v.departing:
@@ -551,8 +665,7 @@ class WorldCore:
             ack, v.acked = v.acked, None
             if ack is None:
                 continue
-            entry = {"t": t, "agent": i, "out": [a.type for a in ack.actions]}
-            self.log.append(entry)
+            self._journal("actions", t=t, agent=i, out=[a.type for a in ack.actions])
             for a in ack.actions:
                 kind = a.type
                 if kind == "tx":
@@ -595,9 +708,11 @@ class WorldCore:
                     self._record_stop(v, a)
                 elif kind == "estimate":
                     self._record_estimate(v, a)
+                elif kind == "lead":
+                    self._record_lead(v, a)
                 elif kind == "finish":
                     if v.status == "running":
-                        v.status = a.status
+                        self._set_vehicle(v, status=a.status)
         self._check_finished()
 
     def _check_finished(self) -> None:
@@ -644,7 +759,8 @@ class WorldCore:
             )
             v.theta = state.theta
             x1 = np.asarray(state.p, dtype=float)
-            v.saturations += stats.saturated_u1 + stats.saturated_u2
+            if stats.saturated_u1 + stats.saturated_u2:
+                self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
             v.last_dive_stats = stats.to_dict()
         else:
             x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
@@ -657,6 +773,7 @@ class WorldCore:
         self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
+            self._journal("depart", agent=v.id, t=t)
 
     def _saturate_dive(self, v: _Vehicle, u: np.ndarray) -> np.ndarray:
         """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.
@@ -669,17 +786,18 @@ class WorldCore:
         if norm <= u_max * (1.0 + _U_MAX_RTOL):
             return u
         applied = u * (u_max / norm)
-        v.world_saturated += 1
-        if len(v.world_saturations) < _KEEP_SATURATIONS:
-            v.world_saturations.append({
+        kept = v.world_saturations
+        if len(kept) < _KEEP_SATURATIONS:
+            kept = [*kept, {
                 "t": float(self.t), "u_requested": [float(u[0]), float(u[1])],
                 "u_applied": [float(applied[0]), float(applied[1])],
-            })
+            }]
+        self._set_vehicle(v, world_saturated=v.world_saturated + 1, world_saturations=kept)
         return applied
 
     def _refuse_dive(self, v: _Vehicle, why: str) -> None:
         """A dive the vehicle cannot fly: not applied, counted per agent and as a rejected input."""
-        v.refused_dives += 1
+        self._set_vehicle(v, refused_dives=v.refused_dives + 1)
         self.reject_input(f"agent {v.id}: {why}: refused", source=v.id)
 
     def _record_stop(self, v: _Vehicle, a: Any) -> None:
@@ -704,14 +822,18 @@ class WorldCore:
             if v.last_u_applied is not None and a.k > 0 else None,
             "neighbors": self._neighbors(v.id),
         }
-        if v.last_w is not None and a.k > 0:
+        if a.resync:  # no dive of its own ended here: it was (re-)admitted at this stop
+            rec["resync"] = True
+            rec["u_applied"] = None
+        elif v.last_w is not None and a.k > 0:
             rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]
-        if v.last_dive_stats is not None and a.k > 0:
+        if v.last_dive_stats is not None and a.k > 0 and not a.resync:
             rec["unicycle"] = v.last_dive_stats
         v.stops.append(rec)
+        self._journal("stop", agent=v.id, stop=dict(rec))  # a copy: t_depart comes as its own fact
 
     def _record_estimate(self, v: _Vehicle, a: Any) -> None:
-        self.estimates[a.k] = {
+        self.estimates[a.k] = estimate = {
             "k": a.k,
             "t": float(v.t_surfaced),
             "n": a.n,
@@ -721,6 +843,20 @@ class WorldCore:
             "replanned": a.replanned,
             "agent": v.id,
         }
+        self._journal("estimate", estimate=estimate)
+
+    def _record_lead(self, v: _Vehicle, a: Any) -> None:
+        """Agent v took over (a.leader is itself) or stepped down for a.leader (issue 12)."""
+        if a.leader == v.id:
+            self._leading.add(v.id)
+        else:
+            self._leading.discard(v.id)
+        self._lead_change({"k": a.k, "t": float(self.t), "agent": v.id, "leader": a.leader, "reason": a.reason})
+
+    def _lead_change(self, change: dict[str, Any]) -> None:
+        """A change of leader for the record's ``leadership`` (journaled)."""
+        self.leadership.append(change)
+        self._journal("leadership", change=change)
 
     def _up_positions(self) -> tuple[list[int], np.ndarray]:
         """Surfaced, live vehicles and their positions (for links in range), cached per change."""
@@ -744,12 +880,14 @@ class WorldCore:
         near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
         a_idx, b_idx = np.nonzero(np.triu(near, k=1))
         edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
-        self.connectivity.append({
+        snapshot = {
             "t": float(self.t),
             "surfaced": up,
             "edges": edges,
             "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
-        })
+        }
+        self.connectivity.append(snapshot)
+        self._journal("connectivity", snapshot=snapshot)
 
     # ---------------------------------------------------------------- record
     def record(self) -> dict[str, Any]:

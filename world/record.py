@@ -7,7 +7,8 @@ Fields beyond DESIGN.md's minimum (all additive): per agent ``start``, ``target`
 world only); top level ``complete``, ``aborted``, ``mission`` (the plan),
 ``connectivity`` (edges in range at each surfacing instant), ``estimate.history``
 and ``estimate.true``, ``radio`` with every counter, ``rejections`` (why inputs
-were refused).
+were refused). A record rebuilt from a journal that stops before the run's end
+(world/journal.py, the world died) is ``aborted``.
 
 Outcome and faults (additive; issue 12):
 
@@ -24,7 +25,10 @@ Outcome and faults (additive; issue 12):
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
   ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
-* per agent ``restarts`` (0: nothing restarts agents yet), ``reached`` (final_error
+* per agent ``restarts`` (how many times its process came back after it was counted
+  dead and was re-admitted), ``rejoins`` (each re-admission: true time ``t``, the
+  fleet's round ``k`` it resumed at, the fix ``x``; its stop ``k`` there says
+  ``resync``), ``reached`` (final_error
   <= epsilon), ``world_saturated`` (dives whose |u| the world cut to u_max),
   ``world_saturations`` (the first 100 of them: t, u_requested, u_applied),
   ``refused_dives`` (dives ending before now or past the run's end, not flown);
@@ -34,6 +38,12 @@ Outcome and faults (additive; issue 12):
   navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
+* ``leadership`` (only with scenario ``[leadership]``): every change
+of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader at
+k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
+stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
+that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
+with ``radio.outages``.
 """
 
 from __future__ import annotations
@@ -129,6 +139,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "refused_dives": v.refused_dives,
             "fault": dict(v.fault) if v.fault is not None else None,
             "restarts": v.restarts,
+            "rejoins": list(v.rejoins),
             "start": list(scn.start(i)),
             "target": list(target),
             "stops": stops,
@@ -149,7 +160,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "true": {"mu": list(mu_true), "sigma": [list(r) for r in sigma_true], "model": scn.current.model},
         "history": history,
     }
-    radio = w.relay.counters.to_dict()
+    radio = w.relay.counters.to_dict(outages=bool(scn.radio.outages))
     rejected = w.rejected_world + sum(v.rejected_reported for v in w.vehicles.values())
     m = scn.mission
     aborted = w.aborted if w.done or w.aborted else "the run had not finished when its record was taken"
@@ -187,6 +198,8 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "first": w.rejections[:100],
         },
     }
+    if scn.leadership is not None:
+        record["leadership"] = list(w.leadership)
     return apply_outcome(record)
 
 
