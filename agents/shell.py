@@ -139,10 +139,6 @@ def run_agent(
             log.info("%s", cpu.summary())
 
 
-#: with our link up, the world's token not back after this long means the world is gone
-WORLD_GONE_AFTER_S = 2.5
-
-
 def _linked(bus: Bus) -> bool:
     """Is this session connected to a router right now?"""
     try:
@@ -162,12 +158,12 @@ def _loop(
         item = bus.inbox.get(timeout=1.0 if cut_off_since is None else 0.25)
         if cut_off_since is not None:
             gone = time.monotonic() - cut_off_since
-            # linked again (or never cut) and still no world token after a lease and a
-            # reconnection's worth: the world itself is gone; cut off: wait out the grace
-            if gone > rejoin_grace or (gone > WORLD_GONE_AFTER_S and _linked(bus)):
+            # our own link may hold while the world is cut off beyond it (behind a host's
+            # router, issue 14): only the grace tells a world gone from a partition
+            if gone > rejoin_grace:
                 log.warning("world token gone for %.1f s (%s): exiting (mode %s, stop %d)", gone,
                             "our link holds" if _linked(bus) else "no link to the fleet", core.mode.value, core.k)
-                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4  # auvfleet.faults.LOST_WORLD_RC
         if item is None:
             if not seen_world and time.monotonic() - t_open > world_timeout:
                 log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)

@@ -45,7 +45,17 @@ from typing import Any, Literal
 # round trip floor falls from about 229 to 183-204 us and a fleet step costs 4-6 % less
 # (bench/README.md). A ZENOH_RUNTIME already set by the user is kept.
 ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
+# (one set by a parent auvfleet process is this one, inherited: not the user's)
+_RUNTIME_GIVEN = os.environ.get("ZENOH_RUNTIME", ZENOH_RUNTIME) != ZENOH_RUNTIME
 os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+
+#: zenoh's own runtimes (pools of threads), for a router process (:func:`use_router_runtime`).
+#: Measured in network namespaces (tests/netns.py, three host routers linked to a
+#: shore router, example 3): with :data:`ZENOH_RUNTIME` in the routers, cutting one
+#: host's link made the shore router drop its links to the other hosts as well (every
+#: agent lost the world's token and the mission ended); with this, only the cut
+#: host's agents were lost and the rest arrived.
+ROUTER_RUNTIME = "()"
 
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
@@ -68,6 +78,7 @@ __all__ = [
     "open_client",
     "open_router",
     "run_router",
+    "use_router_runtime",
     "validate_endpoint",
 ]
 
@@ -595,7 +606,7 @@ class Bus:
 
 @contextmanager
 def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
-                security: Security | None = None) -> Iterator[zenoh.Session]:
+                security: Security | None = None, connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
     """Open a router-mode session listening on `listen`, closed on exit.
 
     For hosting the router inside another process (the launcher, a test).
@@ -608,6 +619,8 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
         Link lease, see :func:`make_config`.
     security : Security or None
         A router's profile (loaded with ``hub=True``), see :func:`make_config`.
+    connect : sequence of str
+        Other routers to link to (see :func:`run_router`).
 
     Yields
     ------
@@ -615,7 +628,7 @@ def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
     """
     if not listen:
         raise ValueError("a router needs at least one listen endpoint")
-    with _session(make_config(mode="router", listen=listen, lease_ms=lease_ms, security=security),
+    with _session(make_config(mode="router", listen=listen, connect=connect, lease_ms=lease_ms, security=security),
                   f"could not open a router listening on {list(listen)}") as session:
         yield session
 
@@ -653,6 +666,19 @@ def _session(config: zenoh.Config, failed: str) -> Iterator[zenoh.Session]:
         session.close()
 
 
+def use_router_runtime() -> bool:
+    """Give this process zenoh's own runtimes (:data:`ROUTER_RUNTIME`); call it before its first session.
+
+    Unless the user set ``ZENOH_RUNTIME``. Returns whether it did. Zenoh reads the
+    variable at its first session, so this has no effect in a process that has
+    already opened one.
+    """
+    if _RUNTIME_GIVEN:
+        return False
+    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME
+    return True
+
+
 def run_router(
     *,
     listen: Sequence[str],
@@ -660,8 +686,14 @@ def run_router(
     lease_ms: int | None = 1000,
     poll_s: float = 0.1,
     security: Security | None = None,
+    connect: Sequence[str] = (),
 ) -> None:
     """Run a router listening on `listen` until `stop` is set or SIGINT/SIGTERM.
+
+    With `connect` it also links to other routers (one per host, meshed: Zenoh's own
+    router-to-router routing carries data and liveliness tokens between their clients;
+    a lost link is retried for as long as the router runs). A router process should
+    call :func:`use_router_runtime` first, as ``auvfleet router`` does.
 
     Signal handlers are installed only when called from the main thread, and
     the previous handlers are restored on return. From another thread, pass
@@ -679,6 +711,8 @@ def run_router(
         How often `stop` is checked, in seconds.
     security : Security or None
         The router's profile (its access-control list), see :func:`open_router`.
+    connect : sequence of str
+        ``tcp/HOST:PORT`` endpoints of other routers to link to.
     """
     signalled = threading.Event()
     previous: dict[int, Any] = {}
@@ -690,7 +724,7 @@ def run_router(
         for signum in (signal.SIGINT, signal.SIGTERM):
             previous[signum] = signal.signal(signum, on_signal)
     try:
-        with open_router(listen, lease_ms=lease_ms, security=security):
+        with open_router(listen, lease_ms=lease_ms, security=security, connect=connect):
             while not signalled.wait(poll_s):
                 if stop is not None and stop.is_set():
                     break
