@@ -749,6 +749,11 @@ def _secure_default(argv: list[str]) -> list[str]:
 
 
 def main() -> None:
+    # Ctrl-C stops a run even when this process was started with SIGINT ignored (a
+    # background job of a non-interactive shell: Python then keeps it ignored)
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     sys.argv = _secure_default(sys.argv)
     app()
 

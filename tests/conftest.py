@@ -11,6 +11,15 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C works in the tests however pytest was started: a background job of a
+    non-interactive shell starts with SIGINT ignored, and every process it starts would
+    inherit that (the tests of Ctrl-C would then test nothing)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 @pytest.fixture
 def examples() -> Path:
     return EXAMPLES
