@@ -52,6 +52,7 @@ import numpy as np
 
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
 from protocol.messages import (
+    PROTOCOL_VERSION,
     Ack,
     Dive,
     EstimateRecord,
@@ -134,6 +135,7 @@ class AgentCore:
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
+        self.shutdown_reason = ""
         self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
         self._fleet_index = fleet_index(self._fleet)
         self._listening: tuple[bool, bool] | None = None  # (waypoints, reports) told to the radio
@@ -219,7 +221,8 @@ class AgentCore:
         listen = self._listen_update()
         if listen is not None:
             actions.append(listen)
-        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
+        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected,
+                   protocol=PROTOCOL_VERSION if step.step == 0 else None)  # the handshake: the world checks it
 
     def _listen_update(self) -> Listen | None:
         """Tell the radio to drop what this agent would ignore now (no step for it).
@@ -268,6 +271,8 @@ class AgentCore:
 
     # ------------------------------------------------------------------ handlers
     def _on_start(self, ev: Start) -> list:
+        if ev.protocol is not None and ev.protocol != PROTOCOL_VERSION:  # the world will refuse this agent
+            self.log.append(f"the world speaks protocol version {ev.protocol}, this agent {PROTOCOL_VERSION}")
         self.k = 0
         self.x = np.asarray(ev.x, dtype=float)
         self.t_fix = ev.t
@@ -440,6 +445,7 @@ class AgentCore:
 
     def _on_shutdown(self, ev: Shutdown) -> list:
         self.shutdown_received = True
+        self.shutdown_reason = ev.reason
         if self.mode in (Mode.ARRIVED, Mode.STOPPED):
             self.mode = Mode.STOPPED
             return []

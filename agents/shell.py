@@ -30,6 +30,9 @@ __all__ = ["run_agent", "setup_logging"]
 
 log = logging.getLogger("auvfleet.agent")
 
+#: exit code of an agent the world refused (its protocol version is not the world's)
+EXIT_REFUSED = 5
+
 
 def setup_logging(*, name: str, level: str, log_file: Path | None) -> logging.Logger:
     """Log to stderr and, if given, to the process's own log file in the run directory."""
@@ -175,5 +178,8 @@ def _loop(
             a = decode_ack(ack)
             log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
         if core.mode is Mode.STOPPED and core.shutdown_received:
+            if core.shutdown_reason.startswith("protocol version mismatch"):
+                log.error("refused by the world: %s", core.shutdown_reason)
+                return EXIT_REFUSED
             log.info("shut down by the world; lost rounds %s", core.lost_rounds)
             return 0

@@ -538,6 +538,20 @@ def compose(
         print(text, end="")
 
 
+@app.command()
+def schema(
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="directory to write <message>.json into (default: print)"),
+) -> None:
+    """JSON Schema of every protocol message, generated from the message models (docs/protocol.md)."""
+    from protocol.schema import schemas, write_schemas
+
+    if out_dir is None:
+        print(json.dumps(schemas(), indent=2, sort_keys=True))
+        return
+    for path in write_schemas(out_dir):
+        console.print(f"wrote {path}", highlight=False)
+
+
 def main() -> None:
     app()
 

@@ -15,11 +15,14 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, Strict, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, Strict, WithJsonSchema, model_validator
 
-from .reports import Reports, ReportsError
+from .reports import MAX_ENTRIES, Reports, ReportsError
 
 __all__ = [
+    "PROTOCOL_VERSION",
+    "ProtocolMismatch",
+    "version_mismatch",
     "Vec2",
     "Start",
     "Fix",
@@ -57,6 +60,25 @@ Text = Annotated[str, Strict()]
 Blob = Annotated[bytes, Strict(), Field(max_length=1_048_576)]
 
 
+#: the version of this contract (docs/protocol.md). The world states it in the Start
+#: event of step 0 (``Start.protocol``), and every agent states its own in its answer to
+#: step 0 (``Ack.protocol``); the world refuses an agent whose version differs (or that
+#: states none). Raised whenever a message or its meaning changes incompatibly.
+PROTOCOL_VERSION = 1
+
+
+class ProtocolMismatch(ValueError):
+    """An agent and the world speak different versions of the protocol."""
+
+
+def version_mismatch(*, agent_id: int, agent: int | None, world: int = PROTOCOL_VERSION) -> str | None:
+    """Why agent ``agent_id``, stating protocol version ``agent``, is refused by a world speaking ``world`` (None: it is not)."""
+    if agent == world:
+        return None
+    said = "did not state its protocol version (Ack.protocol)" if agent is None else f"speaks protocol version {agent}"
+    return f"protocol version mismatch: agent {agent_id} {said}, the world speaks protocol version {world}"
+
+
 class _Msg(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -68,6 +90,8 @@ class Start(_Msg):
     type: Literal["start"] = "start"
     t: Finite
     x: Vec2
+    #: the world's protocol version (:data:`PROTOCOL_VERSION`; None from a world before versions)
+    protocol: Count | None = None
 
 
 class Fix(_Msg):
@@ -244,6 +268,9 @@ class Ack(_Msg):
     actions: list[Action] = Field(default_factory=list, max_length=10_000)
     pid: Annotated[int, Strict(), Field(ge=0)] | None = None
     rejected: Count = 0
+    #: the agent's protocol version (:data:`PROTOCOL_VERSION`): required in the answer to
+    #: step 0, where the world checks it; optional (and not checked) afterwards
+    protocol: Count | None = None
 
 
 class Progress(_Msg):
@@ -320,6 +347,11 @@ PackedReports = Annotated[
     Reports,
     PlainValidator(_reports_in),
     PlainSerializer(lambda r: r.to_bytes(), return_type=bytes),
+    WithJsonSchema({
+        "type": "string", "format": "binary", "maxLength": 32 * MAX_ENTRIES,
+        "description": "report rows packed 32 bytes each, little-endian: origin u32, round u32, "
+                       "w_bar[0] f64, w_bar[1] f64, dt f64 (a multiple of 32 bytes; see report_entry)",
+    }),
 ]
 
 

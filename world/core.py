@@ -38,7 +38,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import Ack, Fix, Rx, Shutdown, Start, Step, Timer
+from protocol.messages import PROTOCOL_VERSION, Ack, Fix, Rx, Shutdown, Start, Step, Timer, version_mismatch
 from protocol.scenario import Scenario
 
 from .clock import VehicleClock
@@ -217,6 +217,8 @@ class WorldCore:
         self.batches = 0  # batches of steps sent (start included): the causal waves of the run
         self.steps_sent = 0  # steps sent (re-sends of the same step not counted)
         self.acks_taken = 0  # acks accepted (each answers one step)
+        #: Shutdown steps for agents refused (_refuse_agent), for the shell to send and clear
+        self.refused: list[Outgoing] = []
         from .journal import header  # pure; the journal's entries and their replay
 
         self.journal.append(header(self))
@@ -306,7 +308,7 @@ class WorldCore:
         for i in self.ids:
             v = self.vehicles[i]
             fix = self._gps_fix(v)
-            out.append(self._send(v, [Start(t=v.clock.local(self.t), x=fix)]))
+            out.append(self._send(v, [Start(t=v.clock.local(self.t), x=fix, protocol=PROTOCOL_VERSION)]))
         self._snapshot_connectivity()
         return out
 
@@ -332,6 +334,11 @@ class WorldCore:
             self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})",
                               source=agent_id, key=f"agent/{agent_id}/ack", reason="unexpected step")
             return
+        if ack.step == 0:
+            mismatch = version_mismatch(agent_id=agent_id, agent=ack.protocol)
+            if mismatch is not None:
+                self._refuse_agent(v, mismatch)
+                return
         v.acked = ack
         self.acks_taken += 1
         if ack.pid is not None and ack.pid != v.pid:
@@ -341,6 +348,20 @@ class WorldCore:
         self._waiting.discard(agent_id)
         if not self._waiting:
             self._apply_batch()
+
+    def _refuse_agent(self, v: _Vehicle, why: str) -> None:
+        """Refuse agent v for good (its protocol version is not the world's): counted out like a dead one.
+
+        Its fault (kind ``protocol``) and the refusal (reason ``protocol version``) say
+        why; a Shutdown step with the same reason waits in :attr:`refused` for the shell
+        to send, so the agent can exit with the message.
+        """
+        self.reject_input(why, source=v.id, key=f"agent/{v.id}/ack", reason="protocol version")
+        self.mark_fault(v.id, "protocol", why)
+        step = Step(step=v.step_seq, agent=v.id, events=[Shutdown(reason=why[:200])])
+        v.step_seq += 1
+        self.refused.append((v.id, encode(step)))
+        self.on_agent_dead(v.id)
 
     def on_agent_dead(self, agent_id: int, *, noticed_at: float | None = None) -> None:
         """The agent's process is gone (liveliness token vanished): nobody waits for it.

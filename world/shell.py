@@ -264,6 +264,11 @@ def run_world(
             if item is not None:
                 taken = core.acks_taken
                 handle(item)
+                if core.refused:  # an agent refused (its protocol version): it is told why
+                    for i, _ in core.refused:
+                        log.error("agent %d refused: %s", i, core.vehicles[i].fault["why"])
+                    publish(core.refused, new=False)
+                    core.refused.clear()
                 if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
                     last_activity = time.monotonic()
             # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
