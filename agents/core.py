@@ -221,8 +221,7 @@ class AgentCore:
         listen = self._listen_update()
         if listen is not None:
             actions.append(listen)
-        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected,
-                   protocol=PROTOCOL_VERSION if step.step == 0 else None)  # the handshake: the world checks it
+        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
 
     def _listen_update(self) -> Listen | None:
         """Tell the radio to drop what this agent would ignore now (no step for it).

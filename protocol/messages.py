@@ -268,9 +268,12 @@ class Ack(_Msg):
     actions: list[Action] = Field(default_factory=list, max_length=10_000)
     pid: Annotated[int, Strict(), Field(ge=0)] | None = None
     rejected: Count = 0
-    #: the agent's protocol version (:data:`PROTOCOL_VERSION`): required in the answer to
-    #: step 0, where the world checks it; optional (and not checked) afterwards
-    protocol: Count | None = None
+    #: the agent's protocol version (:data:`PROTOCOL_VERSION`). It must be present in the
+    #: answer to step 0, where the world checks it (an ack built from these models always
+    #: carries it: the default); afterwards it is not checked
+    protocol: Count = Field(default=PROTOCOL_VERSION, description=(
+        "the agent's protocol version: must be present in the answer to step 0 (the world refuses the agent "
+        "otherwise, or if it differs from the world's); not checked afterwards"))
 
 
 class Progress(_Msg):

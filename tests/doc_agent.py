@@ -493,7 +493,17 @@ def main(argv: list[str] | None = None) -> int:
                  ("scouting/multicast/enabled", "false"), ("scouting/gossip/enabled", "false")):
         conf.insert_json5(k, v)
     inbox: queue.Queue = queue.Queue()
-    with zenoh.open(conf) as session:
+    session = None
+    for _ in range(60):  # the router may not be up yet (docs/protocol.md, "Joining"): retry for 30 s
+        try:
+            session = zenoh.open(conf)
+            break
+        except zenoh.ZError:
+            time.sleep(0.5)
+    if session is None:
+        print(f"doc_agent: no router at {args.connect}", file=sys.stderr)
+        return 3
+    with session:
         # subscribe to my steps first, then say I am alive: the world's first step cannot be missed
         # (kept in variables: each lives as long as its handle)
         steps = session.declare_subscriber(f"{prefix}/agent/{args.id}/step",

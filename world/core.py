@@ -335,7 +335,8 @@ class WorldCore:
                               source=agent_id, key=f"agent/{agent_id}/ack", reason="unexpected step")
             return
         if ack.step == 0:
-            mismatch = version_mismatch(agent_id=agent_id, agent=ack.protocol)
+            stated = ack.protocol if "protocol" in ack.model_fields_set else None  # (absent on the wire: not stated)
+            mismatch = version_mismatch(agent_id=agent_id, agent=stated)
             if mismatch is not None:
                 self._refuse_agent(v, mismatch)
                 return
@@ -359,6 +360,7 @@ class WorldCore:
         self.reject_input(why, source=v.id, key=f"agent/{v.id}/ack", reason="protocol version")
         self.mark_fault(v.id, "protocol", why)
         step = Step(step=v.step_seq, agent=v.id, events=[Shutdown(reason=why[:200])])
+        v.outstanding = v.step_seq  # (not waited for: its answer is taken as a duplicate, not refused)
         v.step_seq += 1
         self.refused.append((v.id, encode(step)))
         self.on_agent_dead(v.id)

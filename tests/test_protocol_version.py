@@ -1,0 +1,71 @@
+"""The protocol version in the handshake: the world states its own in Start, refuses an agent that states another or none."""
+
+from __future__ import annotations
+
+import msgpack
+
+from agents.config import AgentConfig
+from agents.core import AgentCore
+from protocol.codec import decode_ack, decode_step, encode
+from protocol.messages import PROTOCOL_VERSION, Ack, version_mismatch
+from protocol.scenario import load_scenario
+from world.core import WorldCore
+
+from .conftest import EXAMPLES
+
+
+def _answer_all_but(w: WorldCore, out, who: int, payload: bytes) -> None:
+    for i, data in out:
+        w.on_ack(i, payload if i == who else encode(Ack(step=decode_step(data).step, agent=i)))
+
+
+def test_start_states_the_world_version_and_auvfleet_agents_state_theirs():
+    scn = load_scenario(EXAMPLES / "example3.toml")
+    w = WorldCore(scn)
+    out = w.start()
+    start = decode_step(out[0][1]).events[0]
+    assert start.type == "start" and start.protocol == PROTOCOL_VERSION == 1
+    core = AgentCore(AgentConfig.from_scenario(scn, out[0][0]))
+    raw = msgpack.unpackb(core.on_step_bytes(out[0][1]))
+    assert raw["protocol"] == PROTOCOL_VERSION  # on the wire, not only a default of the model
+
+
+def test_an_agent_stating_another_version_is_refused_and_told_why():
+    w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
+    out = w.start()
+    _answer_all_but(w, out, 3, encode(Ack(step=0, agent=3, protocol=7)))
+    why = "protocol version mismatch: agent 3 speaks protocol version 7, the world speaks protocol version 1"
+    assert w.vehicles[3].status == "dead" and w.vehicles[3].fault["kind"] == "protocol"
+    assert w.vehicles[3].fault["why"] == why
+    assert w.rejected_by == {"agent/3/ack": {"protocol version": 1}}
+    assert w.ready  # the mission goes on without it
+    [(i, data)] = w.refused
+    step = decode_step(data)
+    assert i == 3 and step.step == 1 and step.events[0].type == "shutdown" and step.events[0].reason == why
+    # its answer to the shutdown is not one more refusal
+    w.on_ack(3, encode(Ack(step=1, agent=3, protocol=7)))
+    assert w.rejected_world == 1
+
+
+def test_an_agent_that_states_no_version_is_refused():
+    w = WorldCore(load_scenario(EXAMPLES / "example1.toml"))
+    out = w.start()
+    _answer_all_but(w, out, 1, msgpack.packb({"step": 0, "agent": 1, "actions": []}))
+    assert "agent 1 did not state its protocol version" in w.vehicles[1].fault["why"]
+    assert "the world speaks protocol version 1" in w.vehicles[1].fault["why"]
+    assert w.done and w.record()["outcome"] == "degraded"
+
+
+def test_the_version_is_checked_on_the_first_answer_only():
+    w = WorldCore(load_scenario(EXAMPLES / "example1.toml"))
+    out = w.start()
+    w.on_ack(1, encode(Ack(step=0, agent=1)))
+    assert w.vehicles[1].fault is None
+    ack = decode_ack(msgpack.packb({"step": 5, "agent": 1, "actions": []}))
+    assert ack.protocol == PROTOCOL_VERSION and "protocol" not in ack.model_fields_set
+
+
+def test_version_mismatch_names_both():
+    assert version_mismatch(agent_id=2, agent=1) is None
+    assert version_mismatch(agent_id=2, agent=3, world=1) == (
+        "protocol version mismatch: agent 2 speaks protocol version 3, the world speaks protocol version 1")
