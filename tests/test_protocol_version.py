@@ -38,7 +38,7 @@ def test_an_agent_stating_another_version_is_refused_and_told_why():
     assert w.vehicles[3].status == "dead" and w.vehicles[3].fault["kind"] == "protocol"
     assert w.vehicles[3].fault["why"] == why
     assert w.rejected_by == {"agent/3/ack": {"protocol version": 1}}
-    assert w.ready  # the mission goes on without it
+    assert all(w.vehicles[i].status != "dead" for i in (1, 2, 4, 5))  # the others go on
     [(i, data)] = w.refused
     step = decode_step(data)
     assert i == 3 and step.step == 1 and step.events[0].type == "shutdown" and step.events[0].reason == why
