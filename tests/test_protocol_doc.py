@@ -45,7 +45,7 @@ def _models() -> dict[str, type]:
 
 def _section(text: str, name: str) -> str:
     """The text of docs/protocol.md under the heading that names ``name`` (up to the next heading)."""
-    m = re.search(rf"^#+ .*`{name}`.*$\n(.*?)(?=^#)", text, flags=re.M | re.S)
+    m = re.search(rf"^#+ [^\n]*`{name}`[^\n]*\n(.*?)(?=^#|\Z)", text, flags=re.M | re.S)
     assert m, f"docs/protocol.md has no heading naming `{name}`"
     return m.group(1)
 
@@ -55,7 +55,9 @@ def test_protocol_md_documents_every_field_of_every_message(name):
     text = PROTOCOL_MD.read_text()
     section = _section(text, name)
     for field in _models()[name].model_fields:
-        assert f"`{field}`" in section, f"docs/protocol.md, section {name}: field `{field}` not documented"
+        # a row of the section's table for it, or the field named in code font
+        documented = re.search(rf"^\| {field} \|", section, flags=re.M) or f"`{field}`" in section
+        assert documented, f"docs/protocol.md, section {name}: field `{field}` not documented"
 
 
 def test_protocol_md_states_the_version_and_every_key():
