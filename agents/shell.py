@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Sequence
@@ -35,11 +36,18 @@ EXIT_REFUSED = 5
 
 
 def setup_logging(*, name: str, level: str, log_file: Path | None) -> logging.Logger:
-    """Log to stderr and, if given, to the process's own log file in the run directory."""
+    """Log to the process's own log file in the run directory, if given, else to stderr.
+
+    With a log file, records go to stderr too only when it is a terminal (someone
+    started the process by hand): the launcher sends a process's stderr to its own file
+    (``agent-N.stderr``), which then holds only what the logger did not (tracebacks,
+    prints, the zygote's notes), not a second copy of ``agent-N.log``.
+    """
     logger = logging.getLogger("auvfleet")
     logger.setLevel(getattr(logging, level.upper(), logging.INFO))
     fmt = logging.Formatter(f"%(asctime)s {name} %(levelname)s %(message)s")
-    handlers: list[logging.Handler] = [logging.StreamHandler()]
+    tee = log_file is None or sys.stderr.isatty()
+    handlers: list[logging.Handler] = [logging.StreamHandler()] if tee else []
     if log_file is not None:
         log_file.parent.mkdir(parents=True, exist_ok=True)
         handlers.append(logging.FileHandler(log_file, mode="a", encoding="utf-8"))

@@ -55,6 +55,7 @@ __all__ = [
     "SPECIAL_NAMES",
     "CSV_METRICS",
     "parse_set",
+    "percent",
     "wilson_interval",
     "SweepSpec",
     "SweepPoint",
@@ -223,13 +224,11 @@ def parse_set(spec: str) -> tuple[str, list[Any]]:
 # -- statistics ---------------------------------------------------------------
 
 
-def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval for a binomial proportion k/n (Wilson, 1927).
+def wilson_interval(k: int, n: int, *, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval for a binomial proportion k/n (Wilson, 1927), from scipy.stats.
 
-    The set of p with ``(k/n - p)^2 <= z^2 p (1 - p) / n``: the endpoints are
-
-    ``(p_hat + z^2/2n -+ z sqrt(p_hat (1 - p_hat)/n + z^2/4n^2)) / (1 + z^2/n)``.
-
+    The set of p with ``(k/n - p)^2 <= z^2 p (1 - p) / n`` for the normal quantile z of
+    ``confidence`` (two-sided): ``binomtest(k, n).proportion_ci(method="wilson")``.
     Unlike the normal (Wald) interval it stays in [0, 1] and is not empty at k = 0
     or k = n, which is where a sweep of safe epsilons lives. Not from the thesis.
 
@@ -239,8 +238,8 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
         Successes (here: runs that lost at least one agent), 0 <= k <= n.
     n : int
         Trials (runs), n >= 1.
-    z : float
-        The normal quantile; 1.96 for 95 %.
+    confidence : float
+        The confidence level, in (0, 1); 0.95 by default.
 
     Returns
     -------
@@ -253,16 +252,26 @@ def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
         raise ValueError(f"wilson_interval: n must be >= 1, got {n}")
     if not 0 <= k <= n:
         raise ValueError(f"wilson_interval: need 0 <= k <= n, got k={k}, n={n}")
-    if not (z > 0 and math.isfinite(z)):
-        raise ValueError(f"wilson_interval: z must be positive and finite, got {z}")
-    p = k / n
-    z2 = z * z
-    denom = 1.0 + z2 / n
-    center = (p + z2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4 * n * n)) / denom
-    lo = 0.0 if k == 0 else max(0.0, center - half)
-    hi = 1.0 if k == n else min(1.0, center + half)
+    if not 0 < confidence < 1:
+        raise ValueError(f"wilson_interval: confidence must be in (0, 1), got {confidence}")
+    from scipy.stats import binomtest  # (only the sweep's parent process needs it)
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    lo = 0.0 if k == 0 else max(0.0, float(ci.low))
+    hi = 1.0 if k == n else min(1.0, float(ci.high))
     return lo, hi
+
+
+def percent(x: float) -> str:
+    """x as a percentage with enough digits to be true: two significant figures of x, and of 1 - x.
+
+    0.0011 is "0.11", 0.000614 "0.061", 0.45 "45", 0.9989 "99.89"; 0 and 1 are "0" and "100".
+    """
+    v = 100.0 * x
+    if v <= 0.0 or v >= 100.0:
+        return f"{v:.0f}"
+    digits = max(max(0, 1 - math.floor(math.log10(d))) for d in (v, 100.0 - v))
+    return f"{v:.{min(digits, 6)}f}"
 
 
 # -- the grid -------------------------------------------------------------------
@@ -347,7 +356,7 @@ class SweepResult:
                 lo, hi = p["ci95"]
                 lines.append(
                     f"{label}: {p['any_lost']}/{p['runs']} runs lost an agent "
-                    f"({100 * p['share']:.0f} %, 95 % CI {100 * lo:.0f}-{100 * hi:.0f} %)"
+                    f"({percent(p['share'])} %, 95 % CI {percent(lo)}-{percent(hi)} %)"
                     + (f", {p['runs_with_missed']} ended an agent outside eps" if p.get("runs_with_missed") else "")
                     + (f", {p['errors']} failed" if p["errors"] else "")
                 )

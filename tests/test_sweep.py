@@ -28,6 +28,7 @@ from auvfleet.sweep import (
     mission_row,
     parse_set,
     run_sweep,
+    percent,
     wilson_interval,
 )
 from protocol.scenario import load_scenario
@@ -106,12 +107,15 @@ def test_parse_set_round_trips_floats(values):
 # -- wilson_interval ------------------------------------------------------------------
 
 
+Z95 = float(norm.ppf(0.975))  # 1.959964...
+
+
 def test_wilson_known_values():
     # closed forms: k = 0 gives (0, z^2 / (n + z^2)); k = n/2 is symmetric about 1/2
-    z2 = 1.96**2
+    z2 = Z95**2
     assert wilson_interval(0, 10) == (0.0, pytest.approx(z2 / (10 + z2), abs=1e-12))
     lo, hi = wilson_interval(5, 10)
-    assert (lo, hi) == (pytest.approx(0.236590, abs=1e-6), pytest.approx(0.763410, abs=1e-6))
+    assert (lo, hi) == (pytest.approx(0.236593, abs=1e-6), pytest.approx(0.763407, abs=1e-6))
     assert lo + hi == pytest.approx(1.0, abs=1e-12)
     assert wilson_interval(10, 10) == (pytest.approx(1 - z2 / (10 + z2), abs=1e-12), 1.0)
     # the usual table values (to 4 d.p.)
@@ -120,19 +124,19 @@ def test_wilson_known_values():
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (5, 10), (7, 12), (12, 12), (3, 200), (150, 200)])
-def test_wilson_matches_scipy(k, n):
+def test_wilson_is_scipys(k, n):
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    lo, hi = wilson_interval(k, n, z=float(norm.ppf(0.975)))
-    assert lo == pytest.approx(float(ci.low), abs=1e-12)
-    assert hi == pytest.approx(float(ci.high), abs=1e-12)
+    lo, hi = wilson_interval(k, n)
+    assert lo == (0.0 if k == 0 else float(ci.low))
+    assert hi == (1.0 if k == n else float(ci.high))
 
 
 @PROPERTY
 @given(st.integers(min_value=1, max_value=5000).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
 def test_wilson_defining_property(kn):
     k, n = kn
-    z = 1.96
-    lo, hi = wilson_interval(k, n, z)
+    z = Z95
+    lo, hi = wilson_interval(k, n)
     p = k / n
     assert 0.0 <= lo <= p <= hi <= 1.0
     # the endpoints are where the score test is exactly at z: (p_hat - p)^2 = z^2 p (1 - p) / n
@@ -143,14 +147,25 @@ def test_wilson_defining_property(kn):
     inside = (lo + hi) / 2
     assert (p - inside) ** 2 <= z * z * inside * (1 - inside) / n
     # mirror symmetry: k successes is n - k failures
-    lo2, hi2 = wilson_interval(n - k, n, z)
+    lo2, hi2 = wilson_interval(n - k, n)
     assert lo == pytest.approx(1 - hi2, abs=1e-12) and hi == pytest.approx(1 - lo2, abs=1e-12)
 
 
-def test_wilson_narrows_with_n_and_widens_with_z():
+def test_wilson_narrows_with_n_and_widens_with_confidence():
     widths = [wilson_interval(n // 4, n)[1] - wilson_interval(n // 4, n)[0] for n in (8, 40, 200, 1000)]
     assert widths == sorted(widths, reverse=True)
-    assert wilson_interval(3, 10, z=2.58)[0] < wilson_interval(3, 10, z=1.96)[0]
+    assert wilson_interval(3, 10, confidence=0.99)[0] < wilson_interval(3, 10, confidence=0.95)[0]
+
+
+def test_percent_shows_enough_digits_to_be_true():
+    # the case: 11 of 10000 runs is not "0 %, CI 0-0 %"
+    lo, hi = wilson_interval(11, 10000)
+    assert (percent(11 / 10000), percent(lo), percent(hi)) == ("0.11", "0.061", "0.20")
+    assert [percent(x) for x in (0.0, 1.0, 0.45, 0.5, 0.05, 0.9989, 0.999999)] == [
+        "0", "100", "45", "50", "5.0", "99.89", "99.99990"]
+    # never a nonzero share shown as 0 or a share below 1 shown as 100
+    for x in (1e-7, 3e-4, 0.0049, 0.995, 0.99996):
+        assert percent(x) not in ("0", "100") and float(percent(x)) != 0
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 0), (-1, 10), (11, 10), (1.5, 10), (True, 10)])
