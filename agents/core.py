@@ -124,6 +124,7 @@ class AgentCore:
         self.dive_final = False
         self.plan: Plan | None = None
         self.alone = False  # navigating alone after being lost
+        self.alone_last_leg = False  # alone only for the last leg of the schedule (_on_window_closed)
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         self.lost_rounds: list[int] = []
@@ -436,10 +437,13 @@ class AgentCore:
                 return took
         if self.cfg.on_lost == "stop":
             return self._finish("lost")
-        self.alone = True
+        was_alone, self.alone = self.alone, True
         plan = self._alone_plan()
         if plan is None:
             return self._finish("lost")
+        # lost for the last leg only: it knows that waypoint (its own target, theorem 3), so
+        # flying it alone is flying the formation's plan; it finishes arrived (or missed)
+        self.alone_last_leg = plan.final and not was_alone
         return self._adopt(plan)
 
     def _on_shutdown(self, ev: Shutdown) -> list:
@@ -615,7 +619,8 @@ class AgentCore:
         # an agent shut down before its first fix (a run aborted at start-up) has no stop to record
         actions: list = [] if self.x is None else [self._stop_record()]
         self.mode = Mode.ARRIVED if status == "arrived" else Mode.STOPPED
-        actions.append(Finish(status="lost" if (status == "arrived" and self.alone) else status))
+        lost = status == "arrived" and self.alone and not self.alone_last_leg
+        actions.append(Finish(status="lost" if lost else status))
         return actions
 
     def _stop_record(self) -> StopRecord:

@@ -141,6 +141,7 @@ class Agent:
         self.dive_dt = 0.0
         self.dive_final = False
         self.alone = self.lost_here = self.rejoined_here = False
+        self.alone_last_leg = False
         self.k_base = 0  # stops skipped (a clock running late)
         self.my_reports: list[tuple] = []  # (origin, round, wx, wy, dt), the last report_history
         # the leader's estimate (eqs. 4.6, 4.7)
@@ -335,9 +336,12 @@ class Agent:
         self.lost_here = True
         if self.cfg.on_lost == "stop":
             return self.finish("lost")
-        self.alone = True
+        was_alone, self.alone = self.alone, True
         plan = self.law_plan()
-        return self.finish("lost") if plan is None else self.dive(*plan)
+        if plan is None:
+            return self.finish("lost")
+        self.alone_last_leg = plan[2] and not was_alone  # it knows that waypoint: its target
+        return self.dive(*plan)
 
     # ---- the law and the dive
     def law_plan(self) -> tuple | None:
@@ -378,7 +382,8 @@ class Agent:
     def finish(self, status: str) -> list:
         actions = [] if self.x is None else [self.stop_record()]
         self.mode = "arrived" if status == "arrived" else "stopped"
-        return actions + [{"type": "finish", "status": "lost" if status == "arrived" and self.alone else status}]
+        lost = status == "arrived" and self.alone and not self.alone_last_leg
+        return actions + [{"type": "finish", "status": "lost" if lost else status}]
 
     def stop_record(self) -> dict:
         first = self.k == 0
