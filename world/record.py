@@ -21,7 +21,9 @@ Outcome and faults (additive; issue 12):
   rounds but alive are the science, not a fault: they keep ``complete``.
 * per agent ``fault``: null, or ``{"kind", "t", "signal", "returncode", "why"}``:
   ``vanished`` (the world saw its liveliness token go at virtual time ``t``),
-  ``timeout`` (the world waited for its answer in vain), and, where a launcher knew
+  ``timeout`` (the world waited for its answer in vain), ``protocol`` (the world refused
+  it: its answer to step 0 stated another protocol version, or none; ``why`` names both,
+  docs/protocol.md), and, where a launcher knew
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
   ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
@@ -32,7 +34,9 @@ Outcome and faults (additive; issue 12):
   per stop ``u_applied`` (the velocity the world applied to the dive from it).
 * ``status``: ``arrived`` (flew its schedule to the end and ended within eps of its
   target), ``missed`` (flew it to the end, farther than eps), ``lost`` (ended
-  navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
+  navigating alone; an agent alone only for the last leg, whose waypoint it knows, is
+  ``arrived`` or ``missed`` with that round in ``lost_rounds``), ``dead`` (its process
+  went, or it was refused), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
 * ``leadership`` (only with scenario ``[leadership]``): every change
