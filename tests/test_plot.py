@@ -61,9 +61,13 @@ def rec3_kill() -> dict:
 
 @pytest.fixture(scope="module")
 def rec5_lost() -> dict:
-    """Example 5 (eps too big for the range bound) over a seed where a5 is lost at the end."""
+    """Example 5 (eps too big for the range bound) over a seed where a5 is lost at the end.
+
+    It misses only the final approach's waypoint (stop N = 7), which it knows (its target):
+    it flies it alone and ends arrived, the stop marked lost (README, "How it ended").
+    """
     rec = run(5, seed=7)
-    assert rec["agents"]["5"]["status"] == "lost"
+    assert rec["agents"]["5"]["lost_rounds"] == [7] and rec["agents"]["5"]["status"] == "arrived"
     return rec
 
 
