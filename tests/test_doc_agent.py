@@ -161,6 +161,7 @@ def test_an_agent_of_another_protocol_version_is_refused_naming_both(tmp_path):
     assert a3["status"] == "dead" and record["outcome"] == "degraded"
     assert record["rejections"]["by_key"]["agent/3/ack"] == {"protocol version": 1}
     assert a3["stops"] == []  # refused at its first answer: nothing of it was taken
+    assert f"agent 3 refused: {why}" in (tmp_path / "run" / "world.log").read_text()
     # the others flew on without it (agent 5 heard the leader only through agent 3: lost)
     assert {i: a["status"] for i, a in record["agents"].items()} == {
         "1": "arrived", "2": "arrived", "3": "dead", "4": "arrived", "5": "lost"}

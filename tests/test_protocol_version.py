@@ -69,3 +69,53 @@ def test_version_mismatch_names_both():
     assert version_mismatch(agent_id=2, agent=1) is None
     assert version_mismatch(agent_id=2, agent=3, world=1) == (
         "protocol version mismatch: agent 2 speaks protocol version 3, the world speaks protocol version 1")
+
+
+def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
+    """auvfleet's agent process, driven by a stand-in world: it states its version on the wire, and exits 5 when refused."""
+    import subprocess
+    import sys
+    import time
+
+    from protocol import keys
+    from protocol.messages import Shutdown, Start, Step
+    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+
+    from .conftest import ROOT, pid_alive
+
+    endpoint, fleet = loopback_endpoint(free_loopback_port()), "version-test"
+    log = tmp_path / "agent-1.log"
+    agent = None
+    with Bus(make_config(mode="router", listen=[endpoint])) as bus:
+        bus.subscribe(keys.ack_key(fleet, 1), "ack")
+        bus.watch_liveliness(keys.agent_token(fleet, 1), "token")
+        bus.declare_token(keys.world_token(fleet))
+        try:
+            agent = subprocess.Popen(
+                [sys.executable, "-m", "auvfleet.cli", "agent", str(EXAMPLES / "example1.toml"), "--id", "1",
+                 "--connect", endpoint, "--fleet", fleet, "--log-file", str(log)],
+                cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            deadline = time.monotonic() + 30
+
+            def next_item(tag):
+                while time.monotonic() < deadline:
+                    item = bus.inbox.get(timeout=0.5)
+                    if item is not None and item.tag == tag:
+                        return item
+                raise AssertionError(f"no {tag} from the agent")
+
+            next_item("token")  # it is subscribed: step 0 cannot be lost
+            start = Step(step=0, agent=1, events=[Start(t=0.0, x=(0.0, 0.0), protocol=PROTOCOL_VERSION)])
+            bus.publish(keys.step_key(fleet, 1), encode(start))
+            ack = msgpack.unpackb(next_item("ack").payload)
+            assert ack["step"] == 0 and ack["protocol"] == PROTOCOL_VERSION
+            why = version_mismatch(agent_id=1, agent=1, world=2)
+            bus.publish(keys.step_key(fleet, 1), encode(Step(step=1, agent=1, events=[Shutdown(reason=why)])))
+            _, err = agent.communicate(timeout=30)
+        finally:
+            if agent is not None and agent.poll() is None:
+                agent.kill()
+                agent.wait()
+    assert agent.returncode == 5, err
+    assert f"refused by the world: {why}" in log.read_text()
+    assert not pid_alive(agent.pid)
