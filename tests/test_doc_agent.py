@@ -124,7 +124,8 @@ def _fly_external(tmp_path: Path, example: str, who: int, *extra: str) -> tuple[
                 break
         assert line.startswith(f"start agent {who}: "), line
         printed = shlex.split(line.split(": ", 1)[1])
-        opt = {k: printed[printed.index(k) + 1] for k in ("--connect", "--fleet", "--id")}
+        opt = {k: printed[printed.index(k) + 1]
+               for k in ("--connect", "--fleet", "--id", "--strategy", "--dissemination") if k in printed}
         agent = subprocess.Popen(
             [sys.executable, str(DOC_AGENT), str(EXAMPLES / example), *(x for kv in opt.items() for x in kv), *extra],
             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
