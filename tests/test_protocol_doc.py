@@ -76,16 +76,23 @@ def test_protocol_md_examples_are_valid_messages():
     text = PROTOCOL_MD.read_text()
     blocks = re.findall(r"<!-- example (\w+) -->\n```json\n(.*?)```", text, flags=re.S)
     assert len(blocks) >= 6
+    seen: set[str] = set()
     for kind, body in blocks:
         obj = json.loads(body)
         _bytes_in(obj)
         model = {"Step": Step, "Ack": Ack, "Progress": Progress}.get(kind)
         if model is not None:
-            model.model_validate(obj)
+            msg = model.model_validate(obj)
+            seen |= {x.type for x in getattr(msg, "events", []) + getattr(msg, "actions", [])}
+            seen.add(kind)
         else:
             import msgpack
 
-            decode_frame(msgpack.packb(obj, use_bin_type=True))
+            seen.add(type(decode_frame(msgpack.packb(obj, use_bin_type=True))).__name__)
+    # an example of every message, event and action
+    types = {m.model_fields["type"].default for name, m in _models().items() if "type" in m.model_fields}
+    assert seen >= types | {"Step", "Ack", "Progress", "WaypointFrame", "ReportFrame"}, sorted(
+        (types | {"Step", "Ack", "Progress", "WaypointFrame", "ReportFrame"}) - seen)
 
 
 def _bytes_in(obj):
