@@ -21,7 +21,6 @@ from .reports import MAX_ENTRIES, Reports, ReportsError
 
 __all__ = [
     "PROTOCOL_VERSION",
-    "ProtocolMismatch",
     "version_mismatch",
     "Vec2",
     "Start",
@@ -63,12 +62,8 @@ Blob = Annotated[bytes, Strict(), Field(max_length=1_048_576)]
 #: the version of this contract (docs/protocol.md). The world states it in the Start
 #: event of step 0 (``Start.protocol``), and every agent states its own in its answer to
 #: step 0 (``Ack.protocol``); the world refuses an agent whose version differs (or that
-#: states none). Raised whenever a message or its meaning changes incompatibly.
+#: states none). Bump it whenever a message or its meaning changes incompatibly.
 PROTOCOL_VERSION = 1
-
-
-class ProtocolMismatch(ValueError):
-    """An agent and the world speak different versions of the protocol."""
 
 
 def version_mismatch(*, agent_id: int, agent: int | None, world: int = PROTOCOL_VERSION) -> str | None:

@@ -119,3 +119,18 @@ def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
     assert agent.returncode == 5, err
     assert f"refused by the world: {why}" in log.read_text()
     assert not pid_alive(agent.pid)
+
+
+def test_a_refusal_is_journaled_and_rebuilt():
+    from world.journal import rebuild_record
+    from world.record import comparable
+
+    w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
+    out = w.start()
+    _answer_all_but(w, out, 3, encode(Ack(step=0, agent=3, protocol=2)))
+    journal = w.drain_journal()
+    w.abort("stopped here")
+    journal += w.drain_journal()
+    rebuilt = rebuild_record(journal)
+    assert rebuilt["agents"]["3"]["fault"]["kind"] == "protocol"
+    assert comparable(rebuilt) == comparable(w.record())
