@@ -67,7 +67,10 @@ PROTOCOL_VERSION = 1
 
 
 def version_mismatch(*, agent_id: int, agent: int | None, world: int = PROTOCOL_VERSION) -> str | None:
-    """Why agent ``agent_id``, stating protocol version ``agent``, is refused by a world speaking ``world`` (None: it is not)."""
+    """Why agent ``agent_id``, stating protocol version ``agent`` (None: none), is refused by a world speaking ``world``.
+
+    None when it is not refused. The message names both versions (docs/protocol.md).
+    """
     if agent == world:
         return None
     said = "did not state its protocol version (Ack.protocol)" if agent is None else f"speaks protocol version {agent}"

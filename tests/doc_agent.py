@@ -84,7 +84,8 @@ class Config:
             raise Unsupported("adaptive gamma (estimation.adaptive)")
         if float(comms.get("hold", 0.0)) > 0:
             raise Unsupported("comms.hold > 0")
-        if len(self.ids) > 1 and (self.dissemination != "broadcast" or comms.get("report_routing", "auto") not in ("auto", "flood")):
+        flooded = comms.get("report_routing", "auto") in ("auto", "flood")
+        if len(self.ids) > 1 and (self.dissemination != "broadcast" or not flooded):
             raise Unsupported(f"dissemination {self.dissemination!r} (only broadcast, reports flooded)")
         if len(self.ids) > 1 and me == self.leader:
             raise Unsupported("the leader of a fleet (only a leader alone, or a follower)")
