@@ -34,13 +34,23 @@ def test_auvfleet_schema_writes_them(tmp_path):
 
 
 def _models() -> dict[str, type]:
-    """Every model reachable from the messages: Step's events, Ack's actions, the frames."""
+    """Every model of the protocol: the messages, every event a Step may hold, every action of an Ack.
+
+    Read from the unions themselves, so a new event or action (``Resync``, ...) is not
+    documented until docs/protocol.md has a section for it.
+    """
+    import typing
+
     from protocol import messages as M
 
-    return {name: getattr(M, name) for name in (
-        "Step", "Start", "Fix", "Rx", "Timer", "Shutdown", "Ack", "Tx", "Dive", "SetTimer", "CancelTimer",
-        "Listen", "StopRecord", "EstimateRecord", "Lead", "Finish", "Progress", "WaypointFrame", "ReportFrame",
-        "ReportEntry")}
+    def members(union) -> list[type]:
+        args = typing.get_args(union)
+        inner = args[0] if args and typing.get_origin(union) is typing.Annotated else union
+        return list(typing.get_args(inner))
+
+    found = [M.Step, M.Ack, M.Progress, M.WaypointFrame, M.ReportFrame, M.ReportEntry]
+    found += members(M.Event) + members(M.Action)
+    return {m.__name__: m for m in found}
 
 
 def _section(text: str, name: str) -> str:
