@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Sequence
@@ -31,13 +32,23 @@ __all__ = ["run_agent", "setup_logging"]
 
 log = logging.getLogger("auvfleet.agent")
 
+#: exit code of an agent the world refused (its protocol version is not the world's)
+EXIT_REFUSED = 5
+
 
 def setup_logging(*, name: str, level: str, log_file: Path | None) -> logging.Logger:
-    """Log to stderr and, if given, to the process's own log file in the run directory."""
+    """Log to the process's own log file in the run directory, if given, else to stderr.
+
+    With a log file, records go to stderr too only when it is a terminal (someone
+    started the process by hand): the launcher sends a process's stderr to its own file
+    (``agent-N.stderr``), which then holds only what the logger did not (tracebacks,
+    prints, the zygote's notes), not a second copy of ``agent-N.log``.
+    """
     logger = logging.getLogger("auvfleet")
     logger.setLevel(getattr(logging, level.upper(), logging.INFO))
     fmt = logging.Formatter(f"%(asctime)s {name} %(levelname)s %(message)s")
-    handlers: list[logging.Handler] = [logging.StreamHandler()]
+    tee = log_file is None or sys.stderr.isatty()
+    handlers: list[logging.Handler] = [logging.StreamHandler()] if tee else []
     if log_file is not None:
         log_file.parent.mkdir(parents=True, exist_ok=True)
         handlers.append(logging.FileHandler(log_file, mode="a", encoding="utf-8"))
@@ -217,5 +228,8 @@ def _loop(
             a = decode_ack(ack)
             log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
         if core.mode is Mode.STOPPED and core.shutdown_received:
+            if core.shutdown_reason.startswith("protocol version mismatch"):
+                log.error("refused by the world: %s", core.shutdown_reason)
+                return EXIT_REFUSED
             log.info("shut down by the world; lost rounds %s", core.lost_rounds)
             return 0

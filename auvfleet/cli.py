@@ -737,6 +737,20 @@ def compose(
         print(text, end="")
 
 
+@app.command()
+def schema(
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="directory to write <message>.json into (default: print)"),
+) -> None:
+    """JSON Schema of every protocol message, generated from the message models (docs/protocol.md)."""
+    from protocol.schema import schemas, write_schemas
+
+    if out_dir is None:
+        print(json.dumps(schemas(), indent=2, sort_keys=True))
+        return
+    for path in write_schemas(out_dir):
+        console.print(f"wrote {path}", highlight=False)
+
+
 def _secure_default(argv: list[str]) -> list[str]:
     """``run``/``compose``: a bare ``--secure`` means ``--secure tls`` (typer options take a value)."""
     if len(argv) < 2 or argv[1] not in ("run", "compose"):

@@ -166,3 +166,43 @@ def test_a_killed_agent_started_again_with_rejoin_is_readmitted(tmp_path):
     assert second.returncode == 0
     for p in rec["processes"].values():
         assert not pid_alive(p["pid"])
+
+
+def test_a_readmitted_process_is_version_checked_too():
+    """A restarted process is a new process: its answer to the Resync states its protocol version."""
+    import msgpack
+
+    from protocol.codec import decode_ack
+
+    from world.core import WorldCore
+    from auvfleet.engine import build_agents
+
+    scn = load_scenario(EX3)
+    world = WorldCore(scn, seed=1, strategy="h1", dissemination="broadcast")
+    agents = build_agents(scn, strategy="h1", dissemination="broadcast")
+    out, killed, back = world.start(), False, False
+    while not world.done:
+        for i, data in out:
+            if world.vehicles[i].status == "dead":
+                continue
+            ack = agents[i].on_step_bytes(data)
+            if i == 3 and back and decode_step(data).events[0].type == "resync":
+                raw = msgpack.unpackb(ack, raw=False)
+                raw["protocol"] = 2  # an agent of another protocol came back
+                ack = msgpack.packb(raw, use_bin_type=True)
+                assert decode_ack(ack).protocol == 2
+            world.on_ack(i, ack)
+        if not killed and world.t >= 30.0:
+            world.on_agent_dead(3)
+            killed = True
+        elif killed and not back and world.t >= 40.0:
+            agents[3] = build_agents(scn, strategy="h1", dissemination="broadcast", ids=[3])[3]
+            assert world.on_agent_back(3)
+            back = True
+        if world.ready:
+            out = world.advance()
+    rec = world.record()
+    a3 = rec["agents"]["3"]
+    assert a3["status"] == "dead" and a3["restarts"] == 1
+    assert a3["fault"]["kind"] == "vanished"  # its first fault is kept
+    assert rec["rejections"]["by_key"]["agent/3/ack"]["protocol version"] == 1
