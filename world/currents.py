@@ -1,11 +1,18 @@
 """Current models acting on submerged vehicles: none, constant, normal-per-dive.
 
 normal-per-dive holds omega constant over each dive and draws it per agent per dive
-from N(mean, cov), keyed by (seed, agent, dive) (ERRATA, "Disturbance in the
-examples"), so the drift of dive k is delta_k = omega_k * dt_k (eq. 2.6).
+from N(mean, cov) (ERRATA, "Disturbance in the examples"), so the drift of dive k is
+delta_k = omega_k * dt_k (eq. 2.6). omega_k = mean + L z_k with L the Cholesky factor
+of cov and z_k row k-1 of one block of standard normals per (seed, agent): one
+generator keyed by (seed, "current", agent) draws the dives in order, so dive k's
+draw depends only on (seed, agent, k) (STYLE.md rule 8), and the batch engine
+(auvfleet/batch) draws a whole mission's dives in one call per agent
+(:func:`normal_block`), the same numbers the world draws one dive at a time.
 """
 
 from __future__ import annotations
+
+from collections import OrderedDict
 
 import numpy as np
 
@@ -13,7 +20,57 @@ from protocol.scenario import Current
 
 from .rng import keyed_rng
 
-__all__ = ["current_velocity"]
+__all__ = ["current_velocity", "normal_block", "cholesky_2x2", "velocities"]
+
+_BLOCK = 64  # dives drawn at once per (seed, agent); doubled when a mission needs more
+_CACHE: "OrderedDict[tuple[int, int], np.ndarray]" = OrderedDict()
+_CACHE_MAX = 4096
+
+
+def normal_block(seed: int, agent_id: int, n: int) -> np.ndarray:
+    """(n, 2) standard normals: row k-1 is z_k, agent ``agent_id``'s draw for dive k.
+
+    Prefix-stable: the first rows do not depend on n (the generator fills in order).
+    """
+    return keyed_rng(seed, "current", agent_id).standard_normal((n, 2))
+
+
+def _z(seed: int, agent_id: int, dive: int) -> np.ndarray:
+    key = (int(seed), int(agent_id))
+    block = _CACHE.get(key)
+    if block is None or dive > len(block):
+        size = _BLOCK if block is None else len(block)
+        while size < dive:
+            size *= 2
+        block = normal_block(seed, agent_id, size)
+        _CACHE[key] = block
+        if len(_CACHE) > _CACHE_MAX:
+            _CACHE.popitem(last=False)
+    return block[dive - 1]
+
+
+def cholesky_2x2(cov) -> tuple[float, float, float]:
+    """(l11, l21, l22) of a PSD 2x2 (works for a singular cov, where numpy's cholesky fails)."""
+    a, b, d = float(cov[0][0]), float(cov[0][1]), float(cov[1][1])
+    l11 = float(np.sqrt(max(a, 0.0)))
+    l21 = b / l11 if l11 > 0 else 0.0
+    l22 = float(np.sqrt(max(d - l21 * l21, 0.0)))
+    return l11, l21, l22
+
+
+def velocities(model: Current, z: np.ndarray) -> np.ndarray:
+    """omega = mean + L z for standard normals z of shape (..., 2); the same float
+    operations as :func:`current_velocity`, so the batch engine's omegas equal the world's."""
+    mean = np.asarray(model.mean, dtype=float)
+    if model.model == "none":
+        return np.zeros(z.shape)
+    if model.model == "constant":
+        return np.broadcast_to(mean, z.shape).copy()
+    l11, l21, l22 = cholesky_2x2(model.cov)
+    out = np.empty(z.shape)
+    out[..., 0] = mean[0] + l11 * z[..., 0]
+    out[..., 1] = mean[1] + (l21 * z[..., 0] + l22 * z[..., 1])
+    return out
 
 
 def current_velocity(model: Current, *, seed: int, agent_id: int, dive: int) -> np.ndarray:
@@ -23,12 +80,6 @@ def current_velocity(model: Current, *, seed: int, agent_id: int, dive: int) -> 
     mean = np.asarray(model.mean, dtype=float)
     if model.model == "constant":
         return mean
-    rng = keyed_rng(seed, "current", agent_id, dive)
-    z = rng.standard_normal(2)
-    cov = np.asarray(model.cov, dtype=float)
-    # Cholesky of a PSD 2x2 (works for singular cov, where numpy's cholesky fails)
-    a, b, d = cov[0, 0], cov[0, 1], cov[1, 1]
-    l11 = np.sqrt(max(a, 0.0))
-    l21 = b / l11 if l11 > 0 else 0.0
-    l22 = np.sqrt(max(d - l21 * l21, 0.0))
+    z = _z(seed, agent_id, dive)
+    l11, l21, l22 = cholesky_2x2(model.cov)
     return mean + np.array([l11 * z[0], l21 * z[0] + l22 * z[1]])
