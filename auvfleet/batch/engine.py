@@ -20,8 +20,11 @@ running agent of a seed (support.py lists what guarantees it):
    :func:`world.currents.normal_block`, the world's own draws.
 
 Every float is computed with the same operations, in the same order, as the event
-engine (agents/core.py, world/core.py), so states agree bit for bit; the estimate
-agrees to rounding (sums, not the leader's recursion in arrival order). A seed whose
+engine (agents/core.py, world/core.py), so states agree bit for bit. The leader's
+estimate is folded with the same recursion (eqs. 4.6, 4.7), its own report first, then
+the others by round and agent: the leader's order for one agent, within rounding for
+more (it folds reports in their order of arrival). That order would set adaptive
+gamma's schedule, so adaptive gamma with several agents runs on the event engine. A seed whose
 rounds would stop being synchronous (a lost agent's own schedule no longer meeting
 the leader's after an adaptive replan, a surfacing one rounding apart) is marked
 ``irregular``: the caller runs it on the event engine.
@@ -130,12 +133,15 @@ def _stop_dict(rec: dict[str, np.ndarray], s: int, m: int, k: int) -> dict[str, 
 
 
 def _saturate(u: np.ndarray, u_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """agents.control.saturate over (..., 2): math.hypot decides where np.hypot is near u_max."""
+    """agents.control.saturate over (..., 2): u cut to |u| <= u_max (eq. 2.9), direction kept.
+
+    The norm that decides and scales is math.hypot's, as the agent's: np.hypot picks the
+    candidates (it may differ from it by a rounding), math.hypot settles each of them.
+    """
     norm = np.hypot(u[..., 0], u[..., 1])
-    close = np.abs(norm - u_max) <= 1e-12 * u_max
-    if close.any():
-        for idx in zip(*np.nonzero(close)):
-            norm[idx] = math.hypot(float(u[idx][0]), float(u[idx][1]))
+    maybe = norm >= u_max * (1.0 - 1e-12)
+    for idx in zip(*np.nonzero(maybe)):
+        norm[idx] = math.hypot(float(u[idx][0]), float(u[idx][1]))
     clipped = norm > u_max
     safe = np.where(clipped, norm, 1.0)
     out = np.where(clipped[..., None], u * (u_max / safe)[..., None], u)
@@ -268,8 +274,8 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
     gamma_use = np.full(S, float(m_.gamma))
     replans = np.zeros(S, dtype=np.int64)
     n_est = np.zeros(S, dtype=np.int64)
-    sw = np.zeros((S, 2))
-    sww = np.zeros((S, 2, 2))
+    mu_est = np.zeros((S, 2))
+    sigma_est = np.zeros((S, 2, 2))
     wbars: list[np.ndarray] = []  # per round r (index r - 1): (S, M, 2)
     ingested: list[np.ndarray] = []  # per round: (S, M) bool
 
@@ -298,7 +304,7 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
             rec["has"] |= finishing
             # the leader folds its own report first (section 4.3)
             own = R[:, lid]
-            _fold(own, wbars[k - 1][:, lid], n_est, sw, sww)
+            _fold(own, wbars[k - 1][:, lid], n_est, mu_est, sigma_est)
             ingested[k - 1][:, lid] |= own
         listening = R & ~finishing
         planning = listening[:, lid]
@@ -308,7 +314,7 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
             want = planning & (n_est >= scenario.estimation.min_reports) & (k < sch.n + k_base)
             for s in np.flatnonzero(want).tolist():
                 _replan(s, k=k, sch=sch, k_base=k_base, x_ref=x_ref, aimed=aimed[s, lid], gamma_use=gamma_use,
-                        replans=replans, n=n_est, sw=sw, sww=sww, scenario=scenario)
+                        replans=replans, mu=mu_est, sigma=sigma_est, scenario=scenario)
         i_next = k + 1 - k_base
         over = planning & (i_next > sch.last)
         irregular |= over  # no stop left while leading: not a synchronous round
@@ -335,7 +341,7 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
             W = (w_lead[:, None, :] + offsets[None]) - offsets[lid]
         W[:, lid] = w_lead
 
-        # -- reports reaching the leader at t_k (section 4.3), folded as running sums (eqs. 4.4, 4.5)
+        # -- reports reaching the leader at t_k (section 4.3), folded one at a time (eqs. 4.6, 4.7)
         if k >= 1 and M > 1:
             relays = R
             if rparents:
@@ -349,13 +355,11 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
                 if new.any():
                     for m in range(M):
                         if m != lid and new[:, m].any():
-                            _fold(new[:, m], wbars[r - 1][:, m], n_est, sw, sww)
+                            _fold(new[:, m], wbars[r - 1][:, m], n_est, mu_est, sigma_est)
                     ingested[r - 1] |= new
         if k >= 1:
             has = R[:, lid]
-            mu = sw / np.maximum(n_est, 1)[:, None]
-            sigma = sww / np.maximum(n_est, 1)[:, None, None] - mu[:, :, None] * mu[:, None, :]
-            estimates.append({"has": has, "n": n_est.copy(), "mu": mu, "sigma": sigma,
+            estimates.append({"has": has, "n": n_est.copy(), "mu": mu_est.copy(), "sigma": sigma_est.copy(),
                               "gamma": gamma_use.copy(), "replanned": replans > 0})
         else:
             estimates.append({"has": np.zeros(S, dtype=bool)})
@@ -433,22 +437,23 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
                     status=status, irregular=irregular, stops=stops, estimates=estimates)
 
 
-def _fold(mask: np.ndarray, w: np.ndarray, n: np.ndarray, sw: np.ndarray, sww: np.ndarray) -> None:
-    """Add w (S, 2) to the running sums where mask: n, sum w, sum w w^T (eqs. 4.4, 4.5)."""
-    n += mask
-    wm = np.where(mask[:, None], w, 0.0)
-    sw += wm
-    sww += wm[:, :, None] * wm[:, None, :]
+def _fold(mask: np.ndarray, w: np.ndarray, n: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> None:
+    """Fold w (S, 2) into the estimate where mask, as RecursiveEstimate._fold (eqs. 4.6, 4.7)."""
+    i = n + 1
+    d = w - mu
+    new_sigma = (1.0 - 1.0 / i)[:, None, None] * (sigma + (d[:, :, None] * d[:, None, :]) / i[:, None, None])
+    new_mu = (1.0 - 1.0 / i)[:, None] * mu + w / i[:, None]
+    sigma[mask] = new_sigma[mask]
+    mu[mask] = new_mu[mask]
+    n[mask] = i[mask]
 
 
-def _replan(s, *, k, sch, k_base, x_ref, aimed, gamma_use, replans, n, sw, sww, scenario) -> None:
+def _replan(s, *, k, sch, k_base, x_ref, aimed, gamma_use, replans, mu, sigma, scenario) -> None:
     """Adaptive gamma for seed s (agents.planner.Planner.maybe_replan): gamma^k (eq. 4.13), schedule anew."""
     from agents.disturbance_set import gamma_k
 
     est = scenario.estimation
-    mu = sw[s] / n[s]
-    sigma = sww[s] / n[s] - np.outer(mu, mu)
-    g = float(gamma_k(mu=mu, sigma=sigma, k=est.confidence_k))
+    g = float(gamma_k(mu=mu[s], sigma=sigma[s], k=est.confidence_k))
     if not (g > 0 and np.isfinite(g)):
         return
     i = k - k_base[s]

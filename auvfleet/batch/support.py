@@ -5,7 +5,8 @@ running agent surfaces at the same true instant t_k (eq. 2.23) and hears all rad
 of that instant at once. That holds for integrator dynamics (eq. 2.5), perfect
 clocks (section 2.4 with offset = skew = tau = 0), exact GPS fixes, a radio with no
 loss, latency, bitrate, frame limit, rate limit or outage, no hold at the surface,
-and no leadership succession. Anything else runs on the event engine
+no leadership succession, and adaptive gamma only for a lone vehicle (its
+estimate must be folded in the leader's order of arrival). Anything else runs on the event engine
 (:func:`auvfleet.engine.run_inproc`); :func:`unsupported` says why.
 """
 
@@ -47,6 +48,10 @@ def unsupported(scenario: Scenario) -> list[str]:
     lw = scenario.comms.listen_window
     if not MIN_WINDOW < lw < t_eps - MIN_WINDOW:
         why.append(f"comms.listen_window = {lw} (the batch engine needs 0 < window < t_eps = {t_eps:g} s)")
+    if scenario.estimation.adaptive and len(scenario.agents) > 1:
+        # gamma^k (eq. 4.13) of an estimate folded in the leader's order of arrival:
+        # another order changes it by a rounding, and the schedule (eq. 2.21's floor) with it
+        why.append("estimation.adaptive with more than one agent")
     if scenario.leadership is not None:
         why.append("[leadership] succession")
     return why
