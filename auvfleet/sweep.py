@@ -7,10 +7,16 @@ grid point is a set of dotted scenario overrides (plus, optionally, the strategy
 and the dissemination, which go to :func:`auvfleet.engine.run_inproc` rather than
 to the scenario); every point is run for the same seeds.
 
-The grid is validated in full before any mission runs. Missions run in a
-``spawn`` process pool (never ``fork``: the parent may hold zenoh's threads) in
-chunks, and the rows are sorted by (grid point, seed), so the output does not
-depend on the number of workers (``wall_s`` aside). Outputs, in ``out_dir``:
+The grid is validated in full before any mission runs. Each grid point runs on the
+batch engine (auvfleet/batch: many seeds at once, vectorised) when it models the
+scenario, else on the event engine (``engine="auto"``; ``"batch"`` refuses a point it
+cannot run, ``"event"`` uses the event engine throughout); the ``engine`` column says
+which produced each row, and both give the same row for the same point and seed
+(tests/test_batch.py). Missions run in chunks of seeds in a ``spawn`` process pool
+(never ``fork``: the parent may hold zenoh's threads), or on a Dask cluster
+(``cluster``: auvfleet.cluster), and the rows are sorted by (grid point, seed), so
+the output does not depend on the number of workers or where they run (``wall_s``
+aside). Outputs, in ``out_dir``:
 
 ``sweep.csv``
     one row per mission (see :data:`CSV_METRICS`).
@@ -51,6 +57,7 @@ from protocol.scenario import DISSEMINATIONS, STRATEGIES, Scenario, ScenarioErro
 
 __all__ = [
     "SweepError",
+    "ENGINES",
     "SHORT_NAMES",
     "SPECIAL_NAMES",
     "CSV_METRICS",
@@ -103,7 +110,12 @@ CSV_METRICS: tuple[str, ...] = (
     "max_u",
     "wall_s",
     "error",
+    "engine",
 )
+
+#: ``SweepSpec.engine`` values: per grid point the batch engine where it models the
+#: scenario ("auto"), always ("batch": a point it cannot run refuses the sweep), never ("event")
+ENGINES: tuple[str, ...] = ("auto", "batch", "event")
 
 _SEGMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _INT = re.compile(r"^[+-]?\d+$")
@@ -290,6 +302,11 @@ class SweepSpec:
     force : bool
         Run grid points whose mission ``auvfleet plan`` refuses (auvfleet.plan.refusals:
         an unreachable target); without it such a point refuses the whole sweep.
+    engine : str
+        ``auto``, ``batch`` or ``event`` (:data:`ENGINES`).
+    cluster : str | None
+        A ``dask.distributed`` scheduler address (``tcp://host:8786``), or ``local``
+        for a LocalCluster of ``workers`` processes; None: the local process pool.
     """
 
     scenario: str | Path
@@ -300,6 +317,8 @@ class SweepSpec:
     dissemination: str | None = None
     workers: int | None = field(default_factory=lambda: os.cpu_count() or 1)
     force: bool = False
+    engine: str = "auto"
+    cluster: str | None = None
 
     def worker_count(self) -> int:
         """``workers``, with None meaning every core."""
@@ -381,6 +400,10 @@ def _check_spec(spec: SweepSpec) -> None:
         raise SweepError(f"sweep: seed_base must be a non-negative integer, got {spec.seed_base!r}")
     if spec.workers is not None and (isinstance(spec.workers, bool) or not isinstance(spec.workers, int) or spec.workers < 1):
         raise SweepError(f"sweep: workers must be an integer >= 1, got {spec.workers!r}")
+    if spec.engine not in ENGINES:
+        raise SweepError(f"sweep: unknown engine {spec.engine!r}; choose from {list(ENGINES)}")
+    if spec.cluster is not None and (not isinstance(spec.cluster, str) or not spec.cluster.strip()):
+        raise SweepError(f"sweep: cluster must be a scheduler address or 'local', got {spec.cluster!r}")
     for name in SPECIAL_NAMES:
         default = getattr(spec, name)
         if default is not None and default not in SPECIAL_NAMES[name]:
@@ -435,8 +458,26 @@ def validate_grid(spec: SweepSpec) -> list[tuple[SweepPoint, Scenario]]:
             raise SweepError(
                 f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}): {'; '.join(why)} (--force runs it anyway)"
             )
+        if spec.engine == "batch":
+            from auvfleet.batch import unsupported
+
+            missing = unsupported(scn)
+            if missing:
+                raise SweepError(
+                    f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}): the batch engine does not model "
+                    f"{', '.join(missing)} (--engine auto runs it on the event engine)"
+                )
         out.append((p, scn))
     return out
+
+
+def point_engine(spec: SweepSpec, scenario: Scenario) -> str:
+    """The engine that runs a grid point: "batch" or "event" (see :data:`ENGINES`)."""
+    if spec.engine == "event":
+        return "event"
+    from auvfleet.batch import unsupported
+
+    return "batch" if not unsupported(scenario) else "event"
 
 
 # -- one mission ------------------------------------------------------------------
@@ -471,18 +512,22 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
         max_u=max((a["max_u"] for a in agents.values()), default=None),
         wall_s=record.get("wall_s"),
         error="",
+        engine="event",
     )
     return row
 
 
-def _error_row(point: SweepPoint, seed: int, exc: BaseException) -> dict[str, Any]:
+def _error_row(point: SweepPoint, seed: int, exc: BaseException, *, engine: str = "event") -> dict[str, Any]:
     row = {k: v for k, v in point.values.items() if k not in SPECIAL_NAMES}
     row.update({k: None for k in CSV_METRICS})
-    row.update(seed=seed, strategy=point.strategy, dissemination=point.dissemination, error=f"{type(exc).__name__}: {exc}")
+    row.update(seed=seed, strategy=point.strategy, dissemination=point.dissemination,
+               error=f"{type(exc).__name__}: {exc}", engine=engine)
     return row
 
 
 _Task = tuple[SweepPoint, Scenario, int]
+#: a unit of work: a grid point, its scenario, some of its seeds, and the engine to run them on
+_Chunk = tuple[SweepPoint, Scenario, tuple[int, ...], str]
 
 
 def _run_one(point: SweepPoint, scenario: Scenario, seed: int) -> dict[str, Any]:
@@ -494,9 +539,40 @@ def _run_one(point: SweepPoint, scenario: Scenario, seed: int) -> dict[str, Any]
     return mission_row(record, point=point, seed=seed)
 
 
-def _run_chunk(tasks: list[_Task]) -> list[tuple[int, int, dict[str, Any]]]:
+def _run_batch(point: SweepPoint, scenario: Scenario, seeds: tuple[int, ...]) -> list[dict[str, Any]]:
+    """Rows of these seeds from the batch engine; the seeds it leaves (irregular) from the event engine."""
+    from auvfleet.batch import mission_metrics, run_batch
+
+    t0 = time.perf_counter()
+    try:
+        run = run_batch(scenario, seeds, strategy=point.strategy, dissemination=point.dissemination)
+        metrics = mission_metrics(run)
+    except Exception as exc:  # noqa: BLE001 - an engine bug: reported in the rows' error column
+        return [_error_row(point, seed, exc, engine="batch") for seed in seeds]
+    wall = (time.perf_counter() - t0) / max(1, len(seeds))
+    rows = []
+    base = {k: v for k, v in point.values.items() if k not in SPECIAL_NAMES}
+    for n, seed in enumerate(seeds):
+        if run.irregular[n]:
+            rows.append(_run_one(point, scenario, seed))
+            continue
+        row = dict(base)
+        row.update(seed=seed, strategy=point.strategy, dissemination=point.dissemination, **metrics[n],
+                   wall_s=wall, error="", engine="batch")
+        rows.append(row)
+    return rows
+
+
+def _run_chunk(chunk: _Chunk) -> list[tuple[int, int, dict[str, Any]]]:
     """Worker entry point: run a chunk of missions, return (point index, seed, row) each."""
-    return [(p.index, seed, _run_one(p, scn, seed)) for p, scn, seed in tasks]
+    p, scn, seeds, engine = chunk
+    if engine == "batch":
+        return [(p.index, seed, row) for seed, row in zip(seeds, _run_batch(p, scn, seeds))]
+    return [(p.index, seed, _run_one(p, scn, seed)) for seed in seeds]
+
+
+def _size(chunk: _Chunk) -> int:
+    return len(chunk[2])
 
 
 def _worker_init() -> None:
@@ -628,8 +704,28 @@ def _short(dotted: str) -> str:
 # -- the driver ---------------------------------------------------------------------
 
 
-def _chunks(tasks: list[_Task], *, size: int) -> list[list[_Task]]:
-    return [tasks[i : i + size] for i in range(0, len(tasks), size)]
+def _chunks(spec: SweepSpec, validated: list[tuple[SweepPoint, Scenario]], *, workers: int) -> list[_Chunk]:
+    """Seed-major chunks (an interrupted sweep has about as many runs at every point).
+
+    A batch chunk holds many seeds of one point (the engine's cost per round is paid
+    once for all of them); an event chunk a few: little queued work to drain on
+    Ctrl-C, while pickling one is ~1 ms next to a ~0.1 s mission.
+    """
+    seeds = list(range(spec.seed_base, spec.seed_base + spec.seeds))
+    engines = [point_engine(spec, scn) for _, scn in validated]
+    total = len(seeds) * len(validated)
+    event_size = max(1, min(4, total // (workers * 8)))
+    # ~4 batch chunks per worker, each of 16..1000 seeds
+    block = max(16, min(1000, -(-len(seeds) // (4 * workers))))
+    out: list[_Chunk] = []
+    for b in range(0, len(seeds), block):
+        part = tuple(seeds[b : b + block])
+        for (p, scn), engine in zip(validated, engines):
+            if engine == "batch":
+                out.append((p, scn, part, "batch"))
+            else:
+                out.extend((p, scn, part[i : i + event_size], "event") for i in range(0, len(part), event_size))
+    return out
 
 
 def _progress(enabled: bool):
@@ -688,15 +784,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     validated = validate_grid(spec)
     points = [p for p, _ in validated]
     scenario_name = validated[0][1].name
-    # Seed-major order: an interrupted sweep has about as many runs at every point.
-    tasks: list[_Task] = [
-        (p, scn, seed) for seed in range(spec.seed_base, spec.seed_base + spec.seeds) for p, scn in validated
-    ]
-    total = len(tasks)
-    # Small chunks: little queued work to drain on Ctrl-C; pickling one is ~1 ms next to a
-    # ~0.1 s mission, so the pool's per-chunk overhead stays negligible.
-    size = max(1, min(4, total // (spec.worker_count() * 8)))
-    chunks = _chunks(tasks, size=size)
+    total = spec.seeds * len(validated)
+    chunks = _chunks(spec, validated, workers=spec.worker_count())
     n_workers = min(spec.worker_count(), len(chunks))
 
     out = Path(out_dir)
@@ -710,8 +799,14 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     with bar:
         task_id = bar.add_task(f"sweep {scenario_name}", total=total)
         try:
-            if n_workers <= 1:
-                interrupted, abandoned = _run_serial(tasks, results, bar, task_id)
+            if spec.cluster is not None:
+                from auvfleet.cluster import run_on_cluster
+
+                interrupted, abandoned = run_on_cluster(
+                    chunks, results, bar, task_id, address=spec.cluster, workers=spec.worker_count(), console=console
+                )
+            elif n_workers <= 1:
+                interrupted, abandoned = _run_serial(chunks, results, bar, task_id)
             else:
                 interrupted, abandoned = _run_pool(chunks, results, bar, task_id, workers=n_workers, console=console)
         except BaseException as exc:  # noqa: BLE001 - write what finished, then re-raise
@@ -735,6 +830,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         "seeds": spec.seeds,
         "seed_base": spec.seed_base,
         "workers": n_workers,
+        "engine": spec.engine,
+        "cluster": spec.cluster,
+        "rows_by_engine": {e: sum(1 for r in rows if r.get("engine") == e) for e in ("batch", "event")},
         "total_runs": total,
         "finished_runs": len(rows),
         "error_runs": sum(1 for r in rows if r["error"]),
@@ -777,18 +875,24 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     )
 
 
-def _run_serial(tasks: list[_Task], results: list, bar, task_id) -> tuple[bool, int]:
+def _run_serial(chunks: list[_Chunk], results: list, bar, task_id) -> tuple[bool, int]:
     """Run in this process; return (interrupted, missions abandoned mid-run)."""
-    try:
-        for p, scn, seed in tasks:
-            results.append((p.index, seed, _run_one(p, scn, seed)))
-            bar.advance(task_id)
-    except KeyboardInterrupt:
-        return True, 1  # the mission that was running is dropped
+    for chunk in chunks:
+        p, scn, seeds, engine = chunk
+        try:
+            if engine == "batch":
+                results.extend(_run_chunk(chunk))
+                bar.advance(task_id, len(seeds))
+                continue
+            for n, seed in enumerate(seeds):
+                results.append((p.index, seed, _run_one(p, scn, seed)))
+                bar.advance(task_id)
+        except KeyboardInterrupt:
+            return True, 1 if engine == "event" else len(seeds)  # the missions that were running are dropped
     return False, 0
 
 
-def _submit(pool: ProcessPoolExecutor, chunk: list[_Task], *, workers: int) -> Future:
+def _submit(pool: ProcessPoolExecutor, chunk: _Chunk, *, workers: int) -> Future:
     """Submit a chunk; while the pool may still start a worker, with SIGINT ignored.
 
     A spawned worker inherits an ignored SIGINT through exec, so a Ctrl-C sent to the
@@ -806,7 +910,7 @@ def _submit(pool: ProcessPoolExecutor, chunk: list[_Task], *, workers: int) -> F
         signal.signal(signal.SIGINT, previous)
 
 
-def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers: int, console) -> tuple[bool, int]:
+def _run_pool(chunks: list[_Chunk], results: list, bar, task_id, *, workers: int, console) -> tuple[bool, int]:
     """Run in a spawn pool; return (interrupted, missions abandoned mid-run)."""
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
@@ -837,7 +941,7 @@ def _run_pool(chunks: list[list[_Task]], results: list, bar, task_id, *, workers
         try:
             while True:
                 while len(inflight) < window and (chunk := next(pending, None)) is not None:
-                    inflight[_submit(pool, chunk, workers=workers)] = len(chunk)
+                    inflight[_submit(pool, chunk, workers=workers)] = _size(chunk)
                 if not inflight:
                     return False, 0
                 # A timeout so that Ctrl-C is seen promptly while waiting.

@@ -170,12 +170,13 @@ def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 
 def _no_wall(rows: list[dict[str, str]]) -> list[dict[str, str]]:
-    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    """Rows without what depends on how they ran: the wall time and the engine (both give the same row)."""
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "engine")} for r in rows]
 
 
-def _spec(workers: int, seeds: int = SEEDS) -> SweepSpec:
+def _spec(workers: int, seeds: int = SEEDS, engine: str = "auto") -> SweepSpec:
     return SweepSpec(EXAMPLE5, params=[parse_set("epsilon=10,20")], seeds=seeds, strategy="h1",
-                     dissemination="broadcast", workers=workers)
+                     dissemination="broadcast", workers=workers, engine=engine)
 
 
 @pytest.fixture(scope="module")
@@ -218,8 +219,10 @@ def test_sweep_row_matches_a_direct_run(two_workers):
     assert row["max_final_error"] == max(a["final_error"] for a in rec["agents"].values())
     assert row["max_error_at_tN"] == max(a["error_at_tN"] for a in rec["agents"].values())
     point = sw.SweepPoint(index=0, values={"mission.epsilon": 20.0}, overrides={}, strategy="h1", dissemination="broadcast")
-    assert {k: v for k, v in mission_row(rec, point=point, seed=3).items() if k != "wall_s"} == {
-        k: v for k, v in row.items() if k != "wall_s"
+    # example 5 runs on the batch engine; its row must equal the one reduced from the event engine's record
+    assert row["engine"] == "batch"
+    assert {k: v for k, v in mission_row(rec, point=point, seed=3).items() if k not in ("wall_s", "engine")} == {
+        k: v for k, v in row.items() if k not in ("wall_s", "engine")
     }
 
 
@@ -346,7 +349,7 @@ def _check_partial(result, full):
 
 def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers):
     state = _interrupt_on_wait(monkeypatch)
-    result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     assert state["first"] is not None
     _check_partial(result, two_workers)
     assert result.abandoned == 0
@@ -356,7 +359,7 @@ def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers
 
 def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_workers):
     _interrupt_on_wait(monkeypatch, again=True)
-    result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     _check_partial(result, two_workers)
     assert result.abandoned > 0
     assert json.loads(result.summary_path.read_text())["abandoned_runs"] == result.abandoned
@@ -373,6 +376,46 @@ def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
         return real(*args)
 
     monkeypatch.setattr(sw, "_run_one", run_one)
-    result = run_sweep(_spec(1, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(1, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     assert result.finished == 5 and result.abandoned == 1  # the mission running at Ctrl-C is dropped
     _check_partial(result, one_worker)
+
+
+# -- engines ----------------------------------------------------------------------------
+
+
+def test_engines_give_the_same_rows(tmp_path, two_workers):
+    """The batch engine's rows (the fixtures: example 5 is batch-capable) equal the event engine's."""
+    event = run_sweep(_spec(2, engine="event"), out_dir=tmp_path / "event", progress=False)
+    assert {r["engine"] for r in two_workers.rows} == {"batch"}
+    assert {r["engine"] for r in event.rows} == {"event"}
+    assert _no_wall(_read(event.csv_path)[1]) == _no_wall(_read(two_workers.csv_path)[1])
+    assert json.loads(event.summary_path.read_text())["rows_by_engine"] == {"batch": 0, "event": 2 * SEEDS}
+
+
+def test_auto_runs_what_the_batch_engine_cannot_on_the_event_engine(tmp_path):
+    spec = SweepSpec(EXAMPLE5, params=[parse_set("latency=0,0.1")], seeds=3, workers=1)
+    result = run_sweep(spec, out_dir=tmp_path, progress=False)
+    by_latency = {(r["radio.latency"], r["engine"]) for r in result.rows}
+    assert by_latency == {(0.0, "batch"), (0.1, "event")}
+    with pytest.raises(SweepError, match="batch engine does not model radio.latency"):
+        run_sweep(SweepSpec(EXAMPLE5, params=[parse_set("latency=0,0.1")], seeds=3, workers=1, engine="batch"),
+                  out_dir=tmp_path / "b", progress=False)
+
+
+def test_irregular_seeds_fall_back_to_the_event_engine(tmp_path, monkeypatch):
+    """Seeds the batch engine marks irregular are run, and marked, on the event engine."""
+    from auvfleet.batch import engine as be
+
+    real = be._run
+
+    def mark_odd(*args, **kwargs):
+        run = real(*args, **kwargs)
+        run.irregular = run.seeds % 2 == 1
+        return run
+
+    monkeypatch.setattr(be, "_run", mark_odd)
+    result = run_sweep(_spec(1, seeds=4), out_dir=tmp_path, progress=False)
+    assert [(r["seed"], r["engine"]) for r in result.rows[:4]] == [(0, "batch"), (1, "event"), (2, "batch"), (3, "event")]
+    ref = run_sweep(_spec(1, seeds=4, engine="event"), out_dir=tmp_path / "ref", progress=False)
+    assert _no_wall(_read(result.csv_path)[1]) == _no_wall(_read(ref.csv_path)[1])
