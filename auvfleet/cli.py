@@ -501,19 +501,25 @@ def sweep(
     workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
     out_dir: Optional[Path] = typer.Option(None, "--out"),
     force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
+    engine: str = typer.Option("auto", "--engine", help="auto: the batch engine where it models the point, "
+                               "else the event engine; batch: refuse points it cannot run; event: never batch"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", help="a dask.distributed scheduler address "
+                                          "(tcp://host:8786), or 'local' for a LocalCluster of --workers processes"),
 ) -> None:
-    """Monte Carlo over a parameter grid with the in-process engine: CSV + loss-share figure."""
+    """Monte Carlo over a parameter grid with the in-process engines: CSV + loss-share figure."""
     from auvfleet import sweep as sw
+    from auvfleet.cluster import ClusterError
 
     try:
         params = [sw.parse_set(s) for s in set_]
         spec = sw.SweepSpec(
             scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
             strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
+            engine=engine, cluster=cluster,
         )
         out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
         result = sw.run_sweep(spec, out_dir=out_dir)
-    except (ScenarioError, ValueError) as exc:
+    except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", highlight=False)

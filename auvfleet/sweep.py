@@ -715,8 +715,9 @@ def _chunks(spec: SweepSpec, validated: list[tuple[SweepPoint, Scenario]], *, wo
     engines = [point_engine(spec, scn) for _, scn in validated]
     total = len(seeds) * len(validated)
     event_size = max(1, min(4, total // (workers * 8)))
-    # ~4 batch chunks per worker, each of 16..1000 seeds
-    block = max(16, min(1000, -(-len(seeds) // (4 * workers))))
+    # ~2 batch chunks per worker, each of 64..2000 seeds: a chunk's rounds cost ~10 ms
+    # whatever its size, ~0.2 ms a seed on top
+    block = max(64, min(2000, -(-len(seeds) // (2 * workers))))
     out: list[_Chunk] = []
     for b in range(0, len(seeds), block):
         part = tuple(seeds[b : b + block])

@@ -164,7 +164,10 @@ def test_killed_leader_over_many_seeds(dissemination: str, n_seeds: int) -> None
 
 # ---------------------------------------------------------------- a partition that heals
 @pytest.mark.parametrize("dissemination", ["broadcast", "tree-bfs", "tree-mst"])
-@pytest.mark.parametrize("seed", [0, 1, 2])
+# seeds on which no link breaks by drift after the outage (example 3's eps = 10 breaks the
+# range bound: with seed 2 a3 loses a1 again at stop 12 and, rightly, takes over again);
+# re-chosen when the current draws became one block per agent (issue 15)
+@pytest.mark.parametrize("seed", [0, 1, 3])
 def test_partitioned_leader_comes_back_and_ranks_decide(dissemination: str, seed: int) -> None:
     """a1's radio is out for stops 8 and 9: successors take over, then step down when a1 is heard again."""
     scn = ex3(**{"radio.outages": [{"agent": 1, "from": 31.0, "to": 39.0}]})

@@ -61,8 +61,8 @@ def rec3_kill() -> dict:
 
 @pytest.fixture(scope="module")
 def rec5_lost() -> dict:
-    """Example 5 (eps too big for the range bound) over a seed where a5 is lost at the end."""
-    rec = run(5, seed=7)
+    """Example 5 (eps too big for the range bound) over a seed where a5, and only a5, is lost at the end."""
+    rec = run(5, seed=121)  # only a5 lost; re-chosen when the current draws became one block per agent (issue 15)
     assert rec["agents"]["5"]["status"] == "lost"
     return rec
 

@@ -439,13 +439,15 @@ def _run(scenario: Scenario, seeds, *, strategy: str | None, dissemination: str 
 
 def _fold(mask: np.ndarray, w: np.ndarray, n: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> None:
     """Fold w (S, 2) into the estimate where mask, as RecursiveEstimate._fold (eqs. 4.6, 4.7)."""
-    i = n + 1
-    d = w - mu
-    new_sigma = (1.0 - 1.0 / i)[:, None, None] * (sigma + (d[:, :, None] * d[:, None, :]) / i[:, None, None])
-    new_mu = (1.0 - 1.0 / i)[:, None] * mu + w / i[:, None]
-    sigma[mask] = new_sigma[mask]
-    mu[mask] = new_mu[mask]
-    n[mask] = i[mask]
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return
+    i = n[idx] + 1
+    m, s_, w = mu[idx], sigma[idx], w[idx]
+    d = w - m
+    sigma[idx] = (1.0 - 1.0 / i)[:, None, None] * (s_ + (d[:, :, None] * d[:, None, :]) / i[:, None, None])
+    mu[idx] = (1.0 - 1.0 / i)[:, None] * m + w / i[:, None]
+    n[idx] = i
 
 
 def _replan(s, *, k, sch, k_base, x_ref, aimed, gamma_use, replans, mu, sigma, scenario) -> None:
