@@ -212,3 +212,66 @@ def test_unsupported_features_are_named():
         assert any(word in w for w in why), (dotted, why)
         with pytest.raises(BatchError, match=word):
             run_batch(scn, [0])
+
+
+def test_a_report_does_not_cross_between_agents_of_one_depth():
+    """A diamond: a2 and a3 both one hop from the leader and near each other. When a3's link to
+    the leader breaks, its report must not reach the leader through a2 (relays repeat only
+    reports from agents farther from the leader): the batch engine must lose it too."""
+    data = {
+        "name": "diamond", "strategy": "h1", "dissemination": "broadcast",
+        "mission": {"t0": 0.0, "t_target": 60.0, "epsilon": 20.0, "gamma": 2.0, "u_max": 20.0,
+                    "start": [0.0, 0.0], "target": [300.0, 0.0]},
+        "current": {"model": "normal-per-dive", "mean": [0.0, 0.5], "cov": [[0.5, 0.0], [0.0, 0.5]]},
+        "radio": {"range": 58.0}, "comms": {"listen_window": 2.0},
+        "agents": [{"id": 1, "role": "leader"}, {"id": 2, "offset": [-50.0, 15.0]}, {"id": 3, "offset": [-50.0, -15.0]}],
+    }
+    scn = parse_scenario(data)
+    seeds = list(range(40))
+    assert check(scn, seeds) == len(seeds)
+    # and the case occurs: some report never reaches the leader
+    run = run_batch(scn, seeds)
+    made = [sum(len(a["stops"]) - 1 for a in run.agent_view(s)["agents"].values()) for s in range(len(seeds))]
+    got = [run.agent_view(s)["estimate"]["history"][-1]["n"] for s in range(len(seeds))]
+    assert any(g < m for g, m in zip(got, made))
+
+
+# -- the reachability functions, against paths enumerated one by one ---------------------
+
+def _paths_to(adj, sink, relays, ok_hop):
+    """Agents with a path of relays to sink whose every hop (a -> b) satisfies ok_hop(a, b)."""
+    m = len(relays)
+    reach = {sink} if relays[sink] else set()
+    changed = True
+    while changed:
+        changed = False
+        for a in range(m):
+            if a not in reach and relays[a] and any(adj[a][b] and b in reach and ok_hop(a, b) for b in range(m)):
+                reach.add(a)
+                changed = True
+    return reach
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.integers(2, 7).flatmap(lambda m: st.tuples(
+    st.lists(st.lists(st.booleans(), min_size=m, max_size=m), min_size=m, max_size=m),
+    st.lists(st.booleans(), min_size=m, max_size=m),
+    st.lists(st.integers(1, 4), min_size=m, max_size=m),
+)))
+def test_reachability_matches_enumerated_paths(case):
+    from auvfleet.batch.reach import flood_adopters, reports_flooded
+
+    links, relays, depth = case
+    m = len(relays)
+    adj = np.array([[links[min(a, b)][max(a, b)] and a != b for b in range(m)] for a in range(m)])
+    depth = np.array([0] + depth[1:])
+    relays = np.array(relays)
+    relays[0] = True
+    got = reports_flooded(adj[None], sink=0, relays=relays[None], depth=depth)[0]
+    want = _paths_to(adj, 0, relays, lambda a, b: depth[b] < depth[a])
+    assert set(np.flatnonzero(got).tolist()) == want
+    listening = relays.copy()
+    listening[0] = False
+    got = flood_adopters(adj[None], source=0, sending=np.array([True]), listening=listening[None])[0]
+    want = _paths_to(adj, 0, np.array([True, *listening[1:]]), lambda a, b: True) - {0}
+    assert set(np.flatnonzero(got).tolist()) == want
