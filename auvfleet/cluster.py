@@ -17,7 +17,10 @@ import logging
 import uuid
 from typing import Any
 
-__all__ = ["ClusterError", "run_on_cluster"]
+__all__ = ["ClusterError", "run_on_cluster", "CONNECT_TIMEOUT"]
+
+#: seconds to wait for the scheduler (a cluster starting its scheduler may take a while)
+CONNECT_TIMEOUT = 30
 
 
 class ClusterError(RuntimeError):
@@ -36,7 +39,7 @@ def _client(address: str, *, workers: int):
                                silence_logs=logging.ERROR)
         return Client(cluster), cluster
     try:
-        return Client(address, timeout=30), None
+        return Client(address, timeout=CONNECT_TIMEOUT), None
     except (OSError, TimeoutError) as exc:
         raise ClusterError(f"--cluster {address}: cannot reach the Dask scheduler: {exc}") from None
 

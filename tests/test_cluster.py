@@ -129,3 +129,14 @@ def test_a_worker_lost_mid_sweep_costs_only_its_chunks(dask_cluster, tmp_path):
     ref = run_sweep(SweepSpec(EXAMPLES / "example3.toml", **spec, workers=1), out_dir=tmp_path / "ref", progress=False)
     strip = lambda rows: [{k: v for k, v in r.items() if k != "engine"} for r in rows]  # noqa: E731
     assert strip(_rows(remote.csv_path)) == strip(_rows(ref.csv_path))
+
+
+def test_an_unreachable_scheduler_is_named(tmp_path, monkeypatch):
+    from auvfleet import cluster
+    from auvfleet.cluster import ClusterError
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 2)
+    port = _free_port()  # nothing listens there
+    spec = SweepSpec(EXAMPLES / "example5.toml", seeds=2, workers=1, cluster=f"tcp://127.0.0.1:{port}")
+    with pytest.raises(ClusterError, match=f"127.0.0.1:{port}"):
+        run_sweep(spec, out_dir=tmp_path, progress=False)

@@ -294,6 +294,8 @@ def test_invalid_override_is_refused_before_any_run(tmp_path, monkeypatch):
         (SweepSpec(EXAMPLE5, params=[parse_set("epsilon=5"), parse_set("epsilon=6")], seeds=2), "more than once"),
         (SweepSpec(EXAMPLE5, seeds=0), "seeds"),
         (SweepSpec(EXAMPLE5, seeds=2, workers=0), "workers"),
+        (SweepSpec(EXAMPLE5, seeds=2, engine="fast"), "unknown engine 'fast'"),
+        (SweepSpec(EXAMPLE5, seeds=2, cluster=" "), "cluster"),
         (SweepSpec(EXAMPLE5, seeds=2, strategy="h9"), "strategy"),
         (SweepSpec(ROOT / "examples" / "nope.toml", seeds=2), "cannot read"),
     ],
