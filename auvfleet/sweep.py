@@ -786,7 +786,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     points = [p for p, _ in validated]
     scenario_name = validated[0][1].name
     total = spec.seeds * len(validated)
-    chunks = _chunks(spec, validated, workers=spec.worker_count())
+    # a remote cluster's size is not known here: chunk as for many workers, so all of them get work
+    remote = spec.cluster is not None and spec.cluster != "local"
+    chunks = _chunks(spec, validated, workers=max(spec.worker_count(), 64) if remote else spec.worker_count())
     n_workers = min(spec.worker_count(), len(chunks))
 
     out = Path(out_dir)

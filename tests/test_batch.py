@@ -12,6 +12,7 @@ adaptive gamma, current models) and on the shipped examples.
 from __future__ import annotations
 
 import math
+import random
 from pathlib import Path
 
 import numpy as np
@@ -85,11 +86,13 @@ def check(scenario, seeds, *, strategy=None, dissemination=None) -> int:
 
 # -- random scenarios ----------------------------------------------------------------
 
-@st.composite
-def scenarios(draw):
-    m = draw(st.integers(1, 6))
-    spacing = draw(st.floats(20.0, 80.0))
-    shape = draw(st.sampled_from(["line", "chevron", "random"]))
+def random_scenario(rng: random.Random) -> dict:
+    """A random scenario (as TOML data) within what the batch engine models: formation shape and
+    size, range, eps, gamma, horizon, window, current, law, scheme, routing, policies, estimation."""
+    u = rng.uniform
+    m = rng.randint(1, 6)
+    spacing = u(20.0, 80.0)
+    shape = rng.choice(["line", "chevron", "random"])
     offsets = []
     for j in range(1, m):
         if shape == "line":
@@ -99,39 +102,35 @@ def scenarios(draw):
             row = (j + 1) // 2
             offsets.append((-spacing * row, side * spacing * row))
         else:
-            offsets.append((draw(st.floats(-150, 0)), draw(st.floats(-150, 150))))
-    eps = draw(st.floats(5.0, 30.0))
-    gamma = draw(st.floats(1.0, 3.5))
-    horizon = draw(st.floats(40.0, 120.0))
+            offsets.append((u(-150, 0), u(-150, 150)))
+    eps, gamma, horizon = u(5.0, 30.0), u(1.0, 3.5), u(40.0, 120.0)
     t_eps = eps / gamma
     if t_eps > horizon / 2:
         horizon = 3 * t_eps
-    window = draw(st.floats(0.2, 0.9)) * t_eps
-    cur = draw(st.sampled_from(["normal-per-dive", "normal-per-dive", "constant", "none"]))
-    sd = draw(st.floats(0.1, 0.8))
-    data = {
+    sd = u(0.1, 0.8)
+    t0 = rng.choice([0.0, 3.0])
+    return {
         "name": "prop",
-        "strategy": draw(st.sampled_from(["h1", "h2"])),
-        "dissemination": draw(st.sampled_from(["broadcast", "tree-bfs", "tree-mst"])),
-        "mission": {"t0": draw(st.sampled_from([0.0, 3.0])), "epsilon": eps, "gamma": gamma,
-                    "u_max": draw(st.floats(4.0, 20.0)), "start": [0.0, 0.0],
-                    "target": [draw(st.floats(100, 500)), draw(st.floats(-200, 200))]},
-        "current": {"model": cur, "mean": [draw(st.floats(-1.5, 1.5)), draw(st.floats(-1.5, 1.5))],
-                    "cov": [[sd * sd, 0.0], [0.0, sd * sd]]},
-        "radio": {"range": draw(st.sampled_from([spacing * 1.1, spacing * 1.5, spacing * 2.2, math.inf]))},
-        "comms": {"listen_window": window, "on_lost": draw(st.sampled_from(["continue", "stop"])),
-                  "report_history": draw(st.integers(1, 6)),
-                  "report_routing": draw(st.sampled_from(["auto", "flood", "tree"])),
-                  "tree_links": draw(st.sampled_from(["range", "range", "sure"]))},
-        "gps": {"resync_clock": draw(st.booleans())},
-        "estimation": {"adaptive": draw(st.booleans()), "min_reports": draw(st.integers(2, 12)),
-                       "confidence_k": draw(st.floats(1.0, 3.0))},
+        "strategy": rng.choice(["h1", "h2"]),
+        "dissemination": rng.choice(["broadcast", "tree-bfs", "tree-mst"]),
+        "mission": {"t0": t0, "t_target": t0 + horizon, "epsilon": eps, "gamma": gamma, "u_max": u(4.0, 20.0),
+                    "start": [0.0, 0.0], "target": [u(100, 500), u(-200, 200)]},
+        "current": {"model": rng.choice(["normal-per-dive", "normal-per-dive", "constant", "none"]),
+                    "mean": [u(-1.5, 1.5), u(-1.5, 1.5)], "cov": [[sd * sd, 0.0], [0.0, sd * sd]]},
+        "radio": {"range": rng.choice([spacing * 1.1, spacing * 1.5, spacing * 2.2, math.inf])},
+        "comms": {"listen_window": u(0.2, 0.9) * t_eps, "on_lost": rng.choice(["continue", "stop"]),
+                  "report_history": rng.randint(1, 6), "report_routing": rng.choice(["auto", "flood", "tree"]),
+                  "tree_links": rng.choice(["range", "range", "sure"])},
+        "gps": {"resync_clock": rng.random() < 0.5},
+        "estimation": {"adaptive": rng.random() < 0.5, "min_reports": rng.randint(2, 12),
+                       "confidence_k": u(1.0, 3.0)},
         "agents": [{"id": 1, "role": "leader"}]
-        + [{"id": j + 1, "offset": list(o), **({"on_lost": "stop"} if draw(st.integers(0, 5)) == 0 else {})}
+        + [{"id": j + 1, "offset": list(o), **({"on_lost": "stop"} if rng.randint(0, 5) == 0 else {})}
            for j, o in enumerate(offsets, start=1)],
     }
-    data["mission"]["t_target"] = data["mission"]["t0"] + horizon
-    return data
+
+
+scenarios = st.randoms(use_true_random=False).map(random_scenario)
 
 
 def _build(data):
@@ -144,7 +143,7 @@ def _build(data):
 
 
 @settings(max_examples=45, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(data=scenarios(), first=st.integers(0, 10_000))
+@given(data=scenarios, first=st.integers(0, 10_000))
 def test_random_scenarios_agree(data, first):
     scn, _ = _build(data)
     if scn is None:
@@ -154,28 +153,25 @@ def test_random_scenarios_agree(data, first):
 
 def test_random_scenarios_exercise_every_branch():
     """The generator reaches what the comparison must cover: losses, stops, rejoins, clipping, replans."""
-    from hypothesis import find
-
-    seen = set()
-
-    def tally(data):
-        scn, _ = _build(data)
+    want = {"lost", "rejoined", "clipped", "stopped", "replanned"}
+    seen: set[str] = set()
+    for n in range(300):
+        scn, _ = _build(random_scenario(random.Random(n)))
         if scn is None:
-            return False
+            continue
         run = run_batch(scn, range(6))
         for s in range(6):
             view = run.agent_view(s)
             for a in view["agents"].values():
                 stops = a["stops"]
-                seen.update({"lost"} if a["lost_rounds"] else set())
-                seen.update({"rejoined"} if a["rejoined_rounds"] else set())
-                seen.update({"clipped"} if any(st_["clipped"] for st_ in stops) else set())
-                seen.update({"stopped"} if a["status"] == "lost" and not stops[-1]["alone"] else set())
-            seen.update({"replanned"} if any(e["replanned"] for e in view["estimate"]["history"]) else set())
-        return {"lost", "rejoined", "clipped", "stopped", "replanned"} <= seen
-
-    find(scenarios(), tally, settings=settings(max_examples=400, deadline=None, derandomize=True,
-                                               database=None, suppress_health_check=list(HealthCheck)))
+                seen |= {"lost"} if a["lost_rounds"] else set()
+                seen |= {"rejoined"} if a["rejoined_rounds"] else set()
+                seen |= {"clipped"} if any(st_["clipped"] for st_ in stops) else set()
+                seen |= {"stopped"} if a["status"] == "lost" and not stops[-1]["alone"] else set()
+            seen |= {"replanned"} if any(e["replanned"] for e in view["estimate"]["history"]) else set()
+        if want <= seen:
+            return
+    assert want <= seen, f"never seen: {sorted(want - seen)}"
 
 
 # -- the shipped examples ------------------------------------------------------------
