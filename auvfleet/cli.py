@@ -50,6 +50,35 @@ class RouterHost(str, Enum):
     world = "world"
 
 
+class SecureScheme(str, Enum):
+    tls = "tls"
+    usrpwd = "usrpwd"
+
+
+def _security(directory: Optional[Path], identity: str, *, hub: bool = False) -> Any:
+    """The profile of ``identity`` from ``--secure DIR`` (None without it); exit 2 if the material is unusable."""
+    if directory is None:
+        return None
+    from protocol.security import Security, SecurityError
+
+    try:
+        return Security.load(directory, identity, hub=hub)
+    except SecurityError as exc:
+        console.print(f"[red]error:[/red] --secure {directory}: {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+
+
+def _warn_exposed(listen: List[str], security: Any) -> None:
+    from protocol.transport import exposure_warning
+
+    warning = exposure_warning(listen, security)
+    if warning:
+        console.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)
+
+
+_SECURE_HELP = "credentials directory (auvfleet credentials, auvfleet compose --secure): TLS or user/password, ACL"
+
+
 class Spawn(str, Enum):
     auto = "auto"
     fork = "fork"
@@ -135,6 +164,10 @@ def run(
         "what they need, or a fresh interpreter each; auto: fork when the agents outnumber the CPU cores",
     ),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    secure: Optional[SecureScheme] = typer.Option(
+        None, help="Zenoh security (zenoh): --secure (tls: mutual TLS, a CA and a certificate per process) or "
+        "--secure usrpwd (user/password); access control in the router; credentials in OUT/credentials",
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
 
@@ -154,6 +187,9 @@ def run(
         if external_agent:
             console.print("[red]error:[/red] --external-agent needs --transport zenoh")
             raise typer.Exit(2)
+        if secure is not None:
+            console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
+            raise typer.Exit(2)
         from auvfleet.engine import run_inproc
         from world.shell import write_record
 
@@ -171,7 +207,7 @@ def run(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
-            spawn=spawn.value, forced=forced,
+            spawn=spawn.value, forced=forced, secure=_val(secure),
         )
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
@@ -391,6 +427,7 @@ def world(
         30.0, help="seconds an agent may leave its step unanswered, its token still there, before it counts as dead"
     ),
     exempt: List[int] = typer.Option([], "--exempt", help="agent id that never times out (started by hand)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
     """The world simulator process (true state, currents, clocks, GPS, radio relay, record).
 
@@ -403,6 +440,10 @@ def world(
     _check_timeout("--answer-timeout", answer_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     forced = _refuse_or_force(scn, scenario, force)
+    from protocol.security import WORLD
+
+    security = _security(secure, WORLD, hub=bool(listen))
+    _warn_exposed(listen, security)
     from agents.shell import setup_logging
     from world.shell import run_world
 
@@ -410,7 +451,7 @@ def world(
     rc = run_world(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
-        forced=forced, answer_timeout=answer_timeout, exempt=exempt,
+        forced=forced, answer_timeout=answer_timeout, exempt=exempt, security=security,
     )
     raise typer.Exit(rc)
 
@@ -426,31 +467,166 @@ def agent(
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
+    rejoin: bool = typer.Option(False, "--rejoin", help="join a mission already running (this agent was restarted)"),
+    rejoin_grace: float = typer.Option(
+        10.0, help="seconds to wait for a lost link to the fleet to come back before giving up"
+    ),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
     """One AUV's onboard software as its own process."""
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
     if agent_id not in scn.ids:
         console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
         raise typer.Exit(2)
+    from protocol.security import agent_identity
+
+    security = _security(secure, agent_identity(agent_id))
     from agents.shell import run_agent, setup_logging
 
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
     rc = run_agent(
         scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
-        dissemination=_val(dissemination), world_timeout=world_timeout,
+        dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
+        security=security,
     )
     raise typer.Exit(rc)
 
 
 @app.command()
-def router(
-    listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on"),
+def agents(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    ids: str = typer.Option(..., "--ids", help="the agents this host runs, e.g. 1-50 or 2,4,6-9"),
+    connect: List[str] = typer.Option(..., help="this host's router, e.g. tcp/127.0.0.1:7447"),
+    fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/), the world's"),
+    out_dir: Path = typer.Option(Path("."), "--out", help="where the agents' logs and agents.json go"),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    log_level: str = typer.Option("info"),
+    spawn: Spawn = typer.Option(Spawn.auto, help="forked from a zygote or an interpreter each (as auvfleet run)"),
+    world_timeout: float = typer.Option(60.0, help="seconds each agent waits for its router and the world"),
 ) -> None:
-    """A Zenoh router (for docker-compose or multi-host runs)."""
-    from protocol.transport import run_router
+    """A group of agents on this host (one process each, supervised): for fleets over several machines.
 
-    console.print(f"router listening on {', '.join(listen)}")
-    run_router(listen=listen)
+    Exit code: 0 every agent shut down by the world at the mission's end, 3 some did not, 130 interrupted.
+    """
+    from auvfleet.hosts import GroupError, parse_ids, run_agents
+
+    _check_timeout("--world-timeout", world_timeout)
+    scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
+    try:
+        chosen = parse_ids(ids, known=scn.ids)
+    except GroupError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    from protocol.keys import validate_fleet
+    from protocol.transport import InvalidEndpoint, validate_endpoint
+
+    try:
+        validate_fleet(fleet)
+        for ep in connect:
+            validate_endpoint(ep, role="connect")
+    except (InvalidEndpoint, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    rc = run_agents(scn, scenario_path=scenario, ids=chosen, connect=connect, fleet=fleet, out_dir=out_dir,
+                    strategy=_val(strategy), dissemination=_val(dissemination), log_level=log_level,
+                    spawn=spawn.value, world_timeout=world_timeout, say=lambda text: print(text, flush=True))
+    raise typer.Exit(rc)
+
+
+@app.command("merge-hosts")
+def merge_hosts(
+    world_out: Path = typer.Argument(..., help="the world's --out directory (summary.json)"),
+    hosts: List[Path] = typer.Argument(..., help="each host's auvfleet agents --out directory (agents.json)"),
+) -> None:
+    """Merge the hosts' process facts into the world's record: why each lost agent stopped, and the outcome.
+
+    Exit code: the merged record's (0 complete, 3 degraded, 4 aborted); 2 if a file is missing or bad.
+    """
+    from auvfleet.hosts import GroupError, merge_host_facts
+    from world.shell import write_record
+
+    try:
+        record = json.loads((world_out / "summary.json").read_text(encoding="utf-8"))
+        merge_host_facts(record, hosts)
+    except (OSError, ValueError, KeyError, GroupError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    write_record(record, world_out)
+    _print_summary(record, world_out)
+    raise typer.Exit(EXIT_CODES[record["outcome"]])
+
+
+@app.command()
+def router(
+    listen: List[str] = typer.Option(["tcp/127.0.0.1:7447"], help="endpoint(s) to listen on (tls/... with tls)"),
+    connect: List[str] = typer.Option(
+        [], help="another host's router to link to (repeat; Zenoh routes between meshed routers, retrying lost links)"
+    ),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; the router enforces the fleet's ACL"),
+) -> None:
+    """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
+    from protocol.security import ROUTER
+    from protocol.transport import InvalidEndpoint, run_router, use_router_runtime
+
+    use_router_runtime()  # before the session: see protocol.transport.ROUTER_RUNTIME
+    security = _security(secure, ROUTER, hub=True)
+    _warn_exposed(listen, security)
+    console.print(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else "")
+                  + (f" ({security.scheme}, access control)" if security else ""))
+    try:
+        run_router(listen=listen, connect=connect, security=security)
+    except InvalidEndpoint as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+
+
+@app.command()
+def credentials(
+    directory: Path = typer.Argument(..., help="new directory for the credentials (made 0700)"),
+    scenario: Path = typer.Option(..., help="scenario TOML file (its agent ids)"),
+    fleet: Optional[str] = typer.Option(None, help="fleet name (default: the scenario's name)"),
+    scheme: SecureScheme = typer.Option(SecureScheme.tls, help="tls (a CA and a certificate each) or usrpwd"),
+    host: List[str] = typer.Option([], help="more names or addresses the router is reached by (tls)"),
+) -> None:
+    """Make a fleet's credentials by hand: for router/world/agent --secure DIR on several machines."""
+    from auvfleet.credentials import make_credentials
+    from protocol.security import SecurityError
+
+    scn = _load(scenario)
+    try:
+        make_credentials(directory, scheme=scheme.value, fleet=fleet or scn.name, agent_ids=scn.ids, hosts=host)
+    except (SecurityError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    console.print(f"wrote {scheme.value} credentials for fleet {fleet or scn.name} into {directory}: give each "
+                  f"machine ca.pem (tls), security.json and only its own directory (hub/ to the router)")
+
+
+@app.command()
+def observe(
+    endpoint: str = typer.Argument(..., help="the fleet's router, e.g. tls/router.example:7447"),
+    fleet: Optional[str] = typer.Option(None, help="fleet name (default: the one --secure's credentials are for)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
+    timeout: float = typer.Option(10.0, help="seconds to wait for the router"),
+) -> None:
+    """Print a running fleet's live progress as an outside client (the observer identity with --secure)."""
+    from auvfleet.observe import ObserveError, observe as run_observe
+    from protocol.security import OBSERVER, read_manifest
+
+    security = _security(secure, OBSERVER)
+    if fleet is None and secure is not None:
+        fleet = read_manifest(secure).get("fleet")
+    if not fleet:
+        console.print("[red]error:[/red] give --fleet (or --secure DIR, whose credentials name it)")
+        raise typer.Exit(EXIT_REFUSED)
+    try:
+        rc = run_observe(endpoint, fleet=fleet, security=security, timeout=timeout,
+                         say=lambda line: print(line, flush=True))
+    except ObserveError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(1) from None
+    raise typer.Exit(rc)
 
 
 # ---------------------------------------------------------------------- operator tools
@@ -531,12 +707,35 @@ def sweep(
 def compose(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="compose file to write (default stdout)"),
+    secure: Optional[SecureScheme] = typer.Option(
+        None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
+        "(credentials/), TLS endpoints, access control in the router; needs -o",
+    ),
 ) -> None:
     """Write a docker-compose file: router, world and one service per agent."""
     scn = _load(scenario)
     from auvfleet.compose import compose_yaml
 
-    text = compose_yaml(scn, scenario_path=scenario)
+    if secure is not None:
+        from auvfleet.credentials import make_credentials
+        from protocol.security import SecurityError
+
+        if output is None:
+            console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
+            raise typer.Exit(EXIT_REFUSED)
+        try:
+            make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
+                             agent_ids=scn.ids)
+        except SecurityError as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False)
+            raise typer.Exit(EXIT_REFUSED) from None
+        console.print(f"wrote {secure.value} credentials into {output.parent / 'credentials'}")
+    else:
+        console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
+                      "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
+                      highlight=False, soft_wrap=True)
+    text = compose_yaml(scn, scenario_path=scenario, secure=_val(secure),
+                        **({"file": output.as_posix()} if output is not None else {}))
     if output:
         output.write_text(text, encoding="utf-8")
         console.print(f"wrote {output}")
@@ -544,7 +743,19 @@ def compose(
         print(text, end="")
 
 
+def _secure_default(argv: list[str]) -> list[str]:
+    """``run``/``compose``: a bare ``--secure`` means ``--secure tls`` (typer options take a value)."""
+    if len(argv) < 2 or argv[1] not in ("run", "compose"):
+        return argv
+    fixed = list(argv)
+    for i in range(len(fixed) - 1, 0, -1):
+        if fixed[i] == "--secure" and (i + 1 == len(fixed) or fixed[i + 1] not in {s.value for s in SecureScheme}):
+            fixed.insert(i + 1, SecureScheme.tls.value)
+    return fixed
+
+
 def main() -> None:
+    sys.argv = _secure_default(sys.argv)
     app()
 
 

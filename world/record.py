@@ -25,7 +25,10 @@ Outcome and faults (additive; issue 12):
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
   ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
-* per agent ``restarts`` (0: nothing restarts agents yet), ``reached`` (final_error
+* per agent ``restarts`` (how many times its process came back after it was counted
+  dead and was re-admitted), ``rejoins`` (each re-admission: true time ``t``, the
+  fleet's round ``k`` it resumed at, the fix ``x``; its stop ``k`` there says
+  ``resync``), ``reached`` (final_error
   <= epsilon), ``world_saturated`` (dives whose |u| the world cut to u_max),
   ``world_saturations`` (the first 100 of them: t, u_requested, u_applied),
   ``refused_dives`` (dives ending before now or past the run's end, not flown);
@@ -41,6 +44,11 @@ k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."
 stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
 that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
 with ``radio.outages``.
+
+Security (additive, volatile; issue 13): ``security`` ``{"scheme", "credentials_s"}``,
+written by the launcher: ``none``, ``tls`` or ``usrpwd`` (auvfleet run --secure), and
+how long making the run's credentials took. A secure and a plain run of one scenario
+and seed have the same :func:`comparable` record.
 """
 
 from __future__ import annotations
@@ -57,7 +65,8 @@ __all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODE
            "apply_outcome", "exit_code"]
 
 #: fields that legitimately differ between two runs of the same scenario and seed
-VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at")
+VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at",
+                 "security")
 
 OUTCOMES = ("complete", "degraded", "aborted")
 #: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)
@@ -136,6 +145,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "refused_dives": v.refused_dives,
             "fault": dict(v.fault) if v.fault is not None else None,
             "restarts": v.restarts,
+            "rejoins": list(v.rejoins),
             "start": list(scn.start(i)),
             "target": list(target),
             "stops": stops,

@@ -27,6 +27,7 @@ from protocol.codec import encode
 from protocol.limits import message_max_bytes
 from protocol.messages import Progress
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
@@ -102,6 +103,7 @@ def run_world(
     forced: Sequence[str] = (),
     answer_timeout: float | None = 30.0,
     exempt: Sequence[int] = (),
+    security: Security | None = None,
 ) -> int:
     """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
 
@@ -115,6 +117,8 @@ def run_world(
     declared on its key) is counted dead with a ``timeout`` fault, and the mission goes
     on without it (None: wait for it forever, up to ``stall_timeout`` for the whole
     fleet). Agents in ``exempt`` (started by hand, perhaps in a debugger) never time out.
+
+    ``security``: the world's profile (protocol.security; with ``listen``, the router's too).
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
@@ -125,9 +129,9 @@ def run_world(
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
-        config = make_config(mode="router", listen=list(listen), connect=list(connect))
+        config = make_config(mode="router", listen=list(listen), connect=list(connect), security=security)
     else:
-        config = make_config(mode="client", connect=list(connect))
+        config = make_config(mode="client", connect=list(connect), security=security)
     with events, Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
@@ -190,6 +194,12 @@ def run_world(
                     return
                 if item.kind == "put":
                     alive.add(agent_id)
+                    if core.started and core.vehicles[agent_id].status == "dead":
+                        if core.on_agent_back(agent_id):
+                            log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
+                        else:
+                            log.warning("agent %d is back at t=%.3f, but has nothing to rejoin (it had finished)",
+                                        agent_id, core.t)
                 else:
                     alive.discard(agent_id)
                     if core.started:
