@@ -337,7 +337,9 @@ def test_partitioned_host_is_lost_the_rest_arrive(make_lab, tmp_path, name):
             assert a["restarts"] >= 1 and a["rejoins"], (aid, a["restarts"], a["rejoins"])
             assert a["status"] != "dead", (aid, a["status"])  # they flew on to the end after the heal
         else:
-            assert a["status"] == "arrived" and a["fault"] is None, (aid, a["status"], a["fault"])
+            # flew to the end, no fault; within eps of its target ("arrived") or not ("missed": an
+            # h1 agent's last drift, eq. 2.28, is the draw's; issue 15 changed the draws)
+            assert a["status"] in ("arrived", "missed") and a["fault"] is None, (aid, a["status"], a["fault"])
     assert rec["outcome"] == "degraded" and not rec["aborted"]
     assert run.world_rc == 3
     assert run.group_rcs[1] == run.group_rcs[2] == 0, run.group_rcs
