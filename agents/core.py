@@ -465,7 +465,7 @@ class AgentCore:
         self.drift = np.zeros(2)
         self.u_last = self.u_req_last = self.dive_from = None
         self.clipped_last = self.dive_final = False
-        self.alone = self.lost_at_stop = self.rejoined_at_stop = False
+        self.alone = self.lost_at_stop = self.rejoined_at_stop = self.alone_last_leg = False
         self.silent_rounds = 0
         self._answer = None
         self._resynced = True  # its stop record says so, with nothing of a dive
