@@ -135,6 +135,8 @@ def run(
         "what they need, or a fresh interpreter each; auto: fork when the agents outnumber the CPU cores",
     ),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
+    view: bool = typer.Option(False, "--view", help="watch the fleet live in the browser (zenoh; prints the URL)"),
+    view_port: int = typer.Option(0, help="the viewer's port (0: a free one)"),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
 
@@ -151,8 +153,9 @@ def run(
     out_dir = out_dir or _default_out(scn)
     t0 = time.time()
     if transport is Transport.inproc:
-        if external_agent:
-            console.print("[red]error:[/red] --external-agent needs --transport zenoh")
+        if external_agent or view:
+            console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
+                          " (auvfleet view RUN_DIR replays an inproc run)")
             raise typer.Exit(2)
         from auvfleet.engine import run_inproc
         from world.shell import write_record
@@ -171,8 +174,9 @@ def run(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
-            spawn=spawn.value, forced=forced,
+            spawn=spawn.value, forced=forced, view_port=view_port if view else None,
         )
+        viewers: list[Any] = []
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("t={task.completed:.1f}/{task.total:.0f} s"),
             TextColumn("{task.fields[stops]} stops, {task.fields[live]} live"), TimeElapsedColumn(),
@@ -201,8 +205,9 @@ def run(
                 print(text, flush=True)
 
             try:
-                record = launch(scn, opts, say=say, on_progress=on_progress)
+                record = launch(scn, opts, say=say, on_progress=on_progress, viewer=viewers)
             except LaunchError as exc:
+                _stop_viewers(viewers)
                 console.print(f"[red]error:[/red] {exc}")
                 raise typer.Exit(EXIT_REFUSED) from None
     if plots:
@@ -213,7 +218,31 @@ def run(
         except Exception as exc:  # figures must never lose the record
             console.print(f"[yellow]warning:[/yellow] figures not drawn: {exc}")
     _print_summary(record, out_dir)
+    if transport is Transport.zenoh and viewers:
+        if sys.stdin.isatty():
+            console.print("the viewer still shows the run: Ctrl-C to stop it", highlight=False)
+            try:
+                while any(v.poll() is None for v in viewers):
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                pass
+        _stop_viewers(viewers)
     raise typer.Exit(EXIT_CODES[record["outcome"]])
+
+
+def _stop_viewers(viewers: list[Any]) -> None:
+    """End the viewer processes the launcher started (SIGTERM, then SIGKILL after 3 s)."""
+    import subprocess
+
+    for v in viewers:
+        if v.poll() is None:
+            v.terminate()
+    for v in viewers:
+        try:
+            v.wait(timeout=3)
+        except subprocess.TimeoutExpired:
+            v.kill()
+            v.wait(timeout=5)
 
 
 def _fmt(x: Any, nd: int = 2) -> str:
@@ -492,6 +521,68 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     stops = sum(len(a["stops"]) for a in rec["agents"].values())
     state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
     out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
+
+
+@app.command()
+def view(
+    source: str = typer.Argument(..., help="a run directory (replay) or a router's endpoint tcp/HOST:PORT (live)"),
+    fleet: Optional[str] = typer.Option(None, help="the fleet to watch (live; default: the one running there)"),
+    host: str = typer.Option("127.0.0.1", help="address the page is served on"),
+    port: int = typer.Option(0, help="port of the page (0: a free one)"),
+    secure: Optional[Path] = typer.Option(None, help="connect with the observer identity of this secure profile"),
+    run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
+) -> None:
+    """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
+    from auvfleet.view.server import serve
+    from auvfleet.view.source import JournalLines, ViewSourceError, load_run
+    from protocol.transport import InvalidEndpoint, validate_endpoint
+    from world.journal import JournalError
+
+    path = Path(source)
+    if path.is_dir():
+        try:
+            journal = load_run(path)
+        except (ViewSourceError, JournalError, OSError) as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            raise typer.Exit(2) from None
+        live = None
+    else:
+        try:
+            validate_endpoint(source, role="connect")
+        except InvalidEndpoint as exc:
+            console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
+            raise typer.Exit(2) from None
+        journal = JournalLines(mode="live")
+        live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        serve(journal, host=host, port=port, say=say, live=live)
+    except OSError as exc:
+        console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}")
+        raise typer.Exit(2) from None
+
+
+@app.command()
+def export(
+    run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
+    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),
+) -> None:
+    """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
+    from auvfleet.export import export_mcap
+    from world.journal import JournalError
+
+    try:
+        counts = export_mcap(run_dir, mcap)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except (JournalError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    out.print(f"wrote {mcap}: {sum(counts.values())} messages on {len(counts)} channels", highlight=False)
 
 
 @app.command()

@@ -65,6 +65,8 @@ class LaunchOptions:
     answer_timeout: float | None = None  # None: the world's default (30 s)
     spawn: str = "auto"  # how agent processes start: "fork" from a zygote, "exec" (an interpreter each), "auto"
     forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
+    view_port: int | None = None  # start a viewer (auvfleet view) of the fleet on this port (0: a free one)
+    view_host: str = "127.0.0.1"
 
 
 SPAWN_MODES = ("auto", "fork", "exec")
@@ -142,6 +144,14 @@ def agent_command(
 
 #: how much lower the launched agents' CPU priority is than the world's (a nice value)
 AGENT_NICE = 5
+#: the viewer's: below the agents too (it watches; the mission never waits for it)
+VIEW_NICE = 10
+
+
+def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None) -> list[str]:
+    """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F``)."""
+    return _cli() + ["view", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
+        ["--run-dir", str(run_dir)] if run_dir is not None else [])
 
 
 def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
@@ -269,8 +279,14 @@ def launch(
     *,
     say: Callable[[str], None] = print,
     on_progress: Callable[[dict[str, Any]], None] | None = None,
+    viewer: list[Any] | None = None,
 ) -> dict[str, Any]:
-    """Run the scenario as separate processes over Zenoh; return the record (also on disk)."""
+    """Run the scenario as separate processes over Zenoh; return the record (also on disk).
+
+    With ``opts.view_port`` a viewer process (``auvfleet view``) watches the fleet; it is
+    not one of the fleet's processes (not in the record). It is appended to ``viewer``
+    (and left running: the caller ends it) if that is given, else stopped at the end.
+    """
     from protocol.codec import DecodeError, decode_progress
     from protocol.limits import PROGRESS_MAX_BYTES
     from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
@@ -353,12 +369,28 @@ def launch(
         }, indent=1), encoding="utf-8")
         tmp.replace(opts.out_dir / "run.json")  # whole or not at all, for whoever reads it meanwhile
 
+    views: list[Any] = []
+
+    def start_view() -> None:
+        port = opts.view_port or free_loopback_port()
+        vlog = open(opts.out_dir / "view.log", "ab")
+        logs.append(vlog)
+        views.append(subprocess.Popen(
+            view_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir), stdout=vlog, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+        ))
+        yield_to_world(views[-1].pid, VIEW_NICE)
+        host = f"[{opts.view_host}]" if ":" in opts.view_host else opts.view_host
+        say(f"view: http://{host}:{port}/")
+
     def start_all() -> None:
         """The world, the agents, and run.json with their pids (the world's first, then everyone's)."""
         start_world()
         write_run_json()
         start_agents()
         write_run_json()
+        if opts.view_port is not None:  # (after the zygote: it kills what it finds under the fleet's name)
+            start_view()
 
     sub = None
     try:
@@ -448,6 +480,10 @@ def launch(
     except _NoHub as exc:
         reason = str(exc)
     finally:
+        if viewer is not None:
+            viewer.extend(views)
+        else:
+            _terminate({f"view-{n}": p for n, p in enumerate(views)})
         for fh in logs:
             fh.close()
     world_rc = procs["world"].returncode if "world" in procs else None

@@ -8,7 +8,14 @@ key                                    direction   payload
 ``auv/<fleet>/alive/agent/<id>``       liveliness  token of a live agent process
 ``auv/<fleet>/alive/world``            liveliness  token of the live world process
 ``auv/<fleet>/world/progress``         world->any  :class:`protocol.messages.Progress`
+``auv/<fleet>/world/view``             world->any  the journal's new lines (observers)
+``auv/<fleet>/world/journal``          queryable   the journal so far (observers)
 =====================================  ==========  =====================================
+
+The view and journal payloads are UTF-8 text: a first line with the index (from 0)
+of the first entry that follows, then one JSON entry per line (world/journal.py),
+exactly as events.jsonl holds them. The world publishes the view only while someone
+subscribes to it, and never waits for them (auvfleet/view/).
 
 Radio frames between agents never have keys of their own: an agent hands them to
 the world inside its :class:`~protocol.messages.Ack` (``Tx`` actions) and the
@@ -30,6 +37,8 @@ __all__ = [
     "agent_token_wildcard",
     "world_token",
     "progress_key",
+    "view_key",
+    "journal_key",
     "agent_id_from_key",
     "fleet_prefix",
     "classify",
@@ -77,6 +86,14 @@ def progress_key(fleet: str) -> str:
     return f"auv/{fleet}/world/progress"
 
 
+def view_key(fleet: str) -> str:
+    return f"auv/{fleet}/world/view"
+
+
+def journal_key(fleet: str) -> str:
+    return f"auv/{fleet}/world/journal"
+
+
 def agent_id_from_key(key: str) -> int:
     """Return the agent id in ``auv/<fleet>/agent/<id>/...`` or ``.../alive/agent/<id>``."""
     parts = key.split("/")
@@ -98,7 +115,7 @@ _ROLES = {("agent", "step"): "step", ("agent", "ack"): "ack"}
 
 
 def classify(key: str, fleet: str) -> str:
-    """Which key of the scheme `key` is: "step", "ack", "progress", "token", or "other".
+    """Which key of the scheme `key` is: "step", "ack", "progress", "view", "token", or "other".
 
     "step" and "ack" need a numeric agent id (``agent/<digits>/step``); anything
     else under the fleet's prefix, or outside it, is "other".
@@ -111,6 +128,8 @@ def classify(key: str, fleet: str) -> str:
         return _ROLES.get((parts[0], parts[2]), "other")
     if parts == ["world", "progress"]:
         return "progress"
+    if parts == ["world", "view"]:
+        return "view"
     if parts[0] == "alive":
         return "token"
     return "other"

@@ -50,6 +50,7 @@ __all__ = [
     "Bus",
     "BusClosed",
     "BusOpenError",
+    "Feed",
     "Inbox",
     "InboxItem",
     "InvalidEndpoint",
@@ -515,6 +516,32 @@ class Bus:
             self._publishers[key if block else "\0" + key] = publisher
         publisher.put(bytes(payload))
 
+    def declare_feed(self, key: str) -> "Feed":
+        """A publisher on `key` for observers: it knows whether anyone subscribes, and never waits.
+
+        Congestion control DROP (at most 1 ms, then dropped) and a matching listener
+        that keeps :attr:`Feed.wanted` current, so a process with no observer pays one
+        attribute read per put it would make (``if feed.wanted: feed.put(...)``).
+        """
+        publisher = self.session.declare_publisher(
+            _key_expr(key, what="feed"), congestion_control=zenoh.CongestionControl.DROP,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        feed = Feed(publisher)
+        self._declared.append(publisher.declare_matching_listener(feed._on_matching))
+        self._declared.append(publisher)
+        return feed
+
+    def declare_queryable(self, key: str, answer: Callable[[str], bytes | None]) -> None:
+        """Answer ``get`` on `key` with ``answer(parameters)`` (None: no reply), from zenoh's thread."""
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = answer(str(query.parameters))
+            if payload is not None:
+                query.reply(query.key_expr, payload)
+
+        self._declared.append(self.session.declare_queryable(_key_expr(key, what="queryable"), on_query))
+
     def close(self) -> None:
         """Undeclare everything, then close the session. Idempotent.
 
@@ -536,6 +563,22 @@ class Bus:
                         pass  # already undeclared; closing the session covers it anyway
         finally:
             session.close()
+
+
+class Feed:
+    """A publisher for observers (:meth:`Bus.declare_feed`): ``wanted`` while a subscriber matches."""
+
+    def __init__(self, publisher: zenoh.Publisher) -> None:
+        self._publisher = publisher
+        #: True while at least one subscriber matches the key (set from zenoh's thread)
+        self.wanted = bool(publisher.matching_status.matching)
+
+    def _on_matching(self, status: Any) -> None:
+        self.wanted = bool(status.matching)
+
+    def put(self, payload: bytes) -> None:
+        """Put `payload` (dropped, never waited for, when the link is congested)."""
+        self._publisher.put(payload)
 
 
 # --------------------------------------------------------------------------- #

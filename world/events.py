@@ -52,12 +52,19 @@ class EventsWriter:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.path = out_dir / EVENTS_FILE
         self._fh = open(self.path, "w", encoding="utf-8")
+        #: entries written so far (the index of the next one)
+        self.count = 0
 
-    def write(self, entries: list[dict[str, Any]]) -> None:
-        if entries:
-            encode = _ENCODER.encode
-            self._fh.write("".join([encode(e) + "\n" for e in entries]))
-            self._fh.flush()
+    def write(self, entries: list[dict[str, Any]]) -> str:
+        """Append ``entries``; returns the lines written (for an observer: the same text, not encoded twice)."""
+        if not entries:
+            return ""
+        encode = _ENCODER.encode
+        text = "".join([encode(e) + "\n" for e in entries])
+        self._fh.write(text)
+        self._fh.flush()
+        self.count += len(entries)
+        return text
 
     def close(self) -> None:
         self._fh.close()

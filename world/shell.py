@@ -31,6 +31,7 @@ from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record
+from .observe import Observers
 from .record import exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
@@ -56,6 +57,7 @@ log = logging.getLogger("auvfleet.world")
 _NOT_OURS = {
     "step": ("not from the world", "a step not published by the world (its agent refuses it too)"),
     "progress": ("not from the world", "progress not published by the world"),
+    "view": ("not from the world", "a view not published by the world"),
 }
 
 RESEND_AFTER_S = 0.5
@@ -143,6 +145,7 @@ def run_world(
         bus.subscribe(prefix + "**", "fleet", max_bytes=message_max_bytes(len(expected)), remote_only=True)
         bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
         bus.declare_token(keys.world_token(fleet))
+        journal = Observers(bus, fleet, events)  # events.jsonl, and the view while anyone watches
         progress_key = keys.progress_key(fleet)
         unanswered = _Unanswered(answer_timeout, exempt=exempt)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
@@ -262,10 +265,10 @@ def run_world(
                         last_progress = now
                         bus.publish(progress_key, encode(Progress(**core.progress())), block=False)
                     continue
-                events.write(core.drain_journal())  # what the applied batch made known
+                journal.write(core.drain_journal())  # what the applied batch made known
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
-                events.write(core.drain_journal())  # after the batch left: off the steps' path
+                journal.write(core.drain_journal())  # after the batch left: off the steps' path
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
             if item is not None:
                 taken = core.acks_taken
@@ -303,7 +306,7 @@ def run_world(
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
-        events.write(core.drain_journal())  # the last facts and the end
+        journal.write(core.drain_journal())  # the last facts and the end
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
@@ -311,6 +314,7 @@ def run_world(
         record["started_at"] = started_at
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
+        log.info("view: %d chunks published", journal.published)
         for aid, a in record["agents"].items():
             if a["fault"] is not None:
                 log.warning("agent %s: %s: %s", aid, a["fault"]["kind"], a["fault"]["why"])

@@ -1,0 +1,136 @@
+"""The viewer's web server: the page, and a websocket that sends it the journal as it grows.
+
+Starlette (ASGI) served by uvicorn, on 127.0.0.1 unless told otherwise. Routes:
+``/`` the page, ``/static/...`` its script and style (shipped in the package),
+``/ws`` the websocket, ``/journal?from=N`` the same lines as JSON (for scripts).
+
+Each websocket has its own cursor into :class:`~auvfleet.view.source.JournalLines`
+and is sent what is new at most :data:`SEND_EVERY_S` apart: a slow browser gets
+larger messages less often, and nothing it does reaches the world (the live source
+only ever reads the fleet's view key).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any, Callable
+
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from .source import JournalLines
+
+__all__ = ["SEND_EVERY_S", "make_app", "serve"]
+
+log = logging.getLogger("auvfleet.view")
+
+STATIC = Path(__file__).parent / "static"
+#: the websocket's pace: at most 10 messages a second to each page
+SEND_EVERY_S = 0.1
+
+
+def _message(journal: JournalLines, start: int, lines: list[str]) -> str:
+    # the lines are JSON already: no decoding and encoding again
+    import json
+
+    head = json.dumps({"mode": journal.mode, "status": journal.status, "from": start})
+    return head[:-1] + ', "entries": [' + ",".join(lines) + "]}"
+
+
+def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = None,
+             on_shutdown: Callable[[], None] | None = None) -> Starlette:
+    """The viewer's ASGI app over ``journal``."""
+
+    async def index(request: Request) -> Response:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
+
+    async def lines(request: Request) -> Response:
+        start = int(request.query_params.get("from", "0") or 0)
+        import json
+
+        return JSONResponse({"mode": journal.mode, "status": journal.status, "from": start, "count": len(journal),
+                             "entries": [json.loads(x) for x in journal.since(start)]})
+
+    async def ws(socket: WebSocket) -> None:
+        await socket.accept()
+        cursor, said = 0, None
+        try:
+            while True:
+                new = journal.since(cursor)
+                if new or journal.status != said:
+                    said = journal.status
+                    await socket.send_text(_message(journal, cursor, new))
+                    cursor += len(new)
+                await asyncio.sleep(SEND_EVERY_S)
+        except WebSocketDisconnect:
+            pass  # the page was closed
+        except RuntimeError as exc:  # sent on a socket that closed meanwhile
+            log.info("websocket closed: %s", exc)
+
+    @asynccontextmanager
+    async def lifespan(app: Starlette):  # noqa: ARG001 - Starlette API
+        if on_startup is not None:
+            on_startup()
+        try:
+            yield
+        finally:
+            if on_shutdown is not None:
+                on_shutdown()
+
+    return Starlette(routes=[
+        Route("/", index),
+        Route("/journal", lines),
+        Route("/favicon.ico", lambda request: Response(status_code=204)),
+        WebSocketRoute("/ws", ws),
+        Mount("/static", StaticFiles(directory=STATIC), name="static"),
+    ], lifespan=lifespan)
+
+
+def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say: Callable[[str], None] = print,
+          live: dict[str, Any] | None = None) -> None:
+    """Serve the page until SIGINT/SIGTERM; says its URL. ``live``: run_live's arguments (a live fleet)."""
+    import socket
+
+    import uvicorn
+
+    stop = threading.Event()
+    thread: threading.Thread | None = None
+    failure: list[BaseException] = []
+
+    def follow() -> None:
+        from .source import run_live
+
+        try:
+            run_live(journal, stop=stop, **(live or {}))
+        except Exception as exc:  # said on the page and the console: the page still serves what it has
+            failure.append(exc)
+            journal.status = f"live source stopped: {exc}"
+            log.error("live source stopped: %s", exc)
+
+    def start() -> None:
+        nonlocal thread
+        if live is not None:
+            thread = threading.Thread(target=follow, name="auvfleet-view-live", daemon=True)
+            thread.start()
+
+    def shutdown() -> None:
+        stop.set()
+        if thread is not None:
+            thread.join(timeout=5)
+
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    shown = f"[{host}]" if ":" in host else host
+    say(f"view: http://{shown}:{sock.getsockname()[1]}/")
+    config = uvicorn.Config(make_app(journal, on_startup=start, on_shutdown=shutdown), log_level="warning",
+                            ws="websockets-sansio", lifespan="on")
+    uvicorn.Server(config).run(sockets=[sock])

@@ -1,0 +1,222 @@
+"""The journal a viewer draws: lines in order, from a live fleet or a run directory.
+
+:class:`JournalLines` holds the journal's lines (world/journal.py entries, one JSON text
+each) in order, thread-safe: the live source appends from its Zenoh thread, every
+websocket reads from the server's event loop. A live chunk (world/observe.py) that
+starts past the lines held means lines were dropped on the way (a slow viewer: the
+world never waits for it): they are asked of the world's journal queryable.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from protocol import keys
+
+__all__ = ["JournalLines", "ViewSourceError", "find_fleets", "load_run", "run_live"]
+
+log = logging.getLogger("auvfleet.view")
+
+#: catch-up queries at most this often (each makes the world read its events.jsonl)
+CATCH_UP_EVERY_S = 0.5
+
+
+class ViewSourceError(RuntimeError):
+    """A fleet or run directory that cannot be watched (which, and why)."""
+
+
+class JournalLines:
+    """The journal's lines in order, and what the viewer knows of its source (thread-safe)."""
+
+    def __init__(self, *, mode: str) -> None:
+        self.mode = mode  # "live" or "replay"
+        self.status = "waiting for the world" if mode == "live" else "replay"
+        self._lines: list[str] = []
+        self._pending: dict[int, list[str]] = {}  # chunks that came ahead of a gap, by first index
+        self._lock = threading.Lock()
+        self.dropped_chunks = 0  # chunks that arrived after a gap (lines lost on the way, fetched again)
+
+    def __len__(self) -> int:
+        return len(self._lines)
+
+    def merge(self, seq: int, lines: list[str]) -> bool:
+        """Add the lines ``seq``, ``seq + 1``, ... (those already held are skipped). True if a gap is left."""
+        with self._lock:
+            if seq > len(self._lines):
+                self._pending[seq] = lines
+                self.dropped_chunks += 1
+                return True
+            self._extend(seq, lines)
+            while self._pending:
+                ready = [s for s in self._pending if s <= len(self._lines)]
+                if not ready:
+                    return True
+                for s in sorted(ready):
+                    self._extend(s, self._pending.pop(s))
+            return False
+
+    def _extend(self, seq: int, lines: list[str]) -> None:
+        skip = len(self._lines) - seq
+        if skip < len(lines):
+            self._lines.extend(lines[skip:])
+
+    def since(self, cursor: int, limit: int = 20_000) -> list[str]:
+        """The lines from index ``cursor`` on (at most ``limit``)."""
+        with self._lock:
+            return self._lines[cursor:cursor + limit]
+
+    def gap(self) -> bool:
+        with self._lock:
+            return bool(self._pending)
+
+
+def load_run(run_dir: Path) -> JournalLines:
+    """The journal of a finished (or aborted) run, from its events.jsonl (checked as ``auvfleet record`` does)."""
+    from world.events import EVENTS_FILE, SUMMARY_FILE, read_events
+
+    path = run_dir / EVENTS_FILE
+    if not path.exists():
+        raise ViewSourceError(f"{run_dir}: no {EVENTS_FILE} (a run directory written by auvfleet run or world)")
+    entries, cut = read_events(path)  # JournalError (a ValueError) if a line is bad
+    if not entries or entries[0].get("kind") != "header":
+        raise ViewSourceError(f"{path}: does not start with the journal's header")
+    journal = JournalLines(mode="replay")
+    journal.merge(0, [json.dumps(e, allow_nan=False) for e in entries])
+    summary = run_dir / SUMMARY_FILE
+    outcome = None
+    if summary.exists():
+        try:
+            outcome = json.loads(summary.read_text(encoding="utf-8")).get("outcome")
+        except ValueError as exc:
+            log.warning("%s: not read: %s", summary, exc)
+    journal.status = f"replay of {run_dir}" + (f" ({outcome})" if outcome else "") + (f"; {cut}" if cut else "")
+    return journal
+
+
+def find_fleets(session: Any, *, timeout: float = 2.0) -> list[str]:
+    """The fleets whose world's liveliness token the router at the session's end knows."""
+    fleets = []
+    for reply in session.liveliness().get("auv/*/alive/world", timeout=timeout):
+        if reply.ok is not None:
+            parts = str(reply.ok.key_expr).split("/")
+            if len(parts) == 4:
+                fleets.append(parts[1])
+    return sorted(set(fleets))
+
+
+def _secure_config(config: Any, secure_dir: Path) -> Any:
+    """Hook for ``--secure DIR``: connect with the fleet's observer identity (the secure profile).
+
+    The secure profile (branch ``secure``) is not on this line yet: when it is, its
+    observer certificate and key in ``secure_dir`` go into ``config`` here.
+    """
+    raise ViewSourceError(f"--secure {secure_dir}: the secure profile is not in this auvfleet yet")
+
+
+def _from_file(journal: JournalLines, run_dir: Path | None) -> bool:
+    """Whatever the journal lacks, from ``run_dir``'s events.jsonl (a run that ended, or the world gone); True if read."""
+    from world.events import EVENTS_FILE
+
+    if run_dir is None or not (run_dir / EVENTS_FILE).exists():
+        return False
+    text = (run_dir / EVENTS_FILE).read_text(encoding="utf-8", errors="replace")
+    lines = text[: text.rfind("\n") + 1].splitlines()
+    journal.merge(0, [line for line in lines if line.strip()])
+    return True
+
+
+def run_live(
+    journal: JournalLines, *, endpoint: str, fleet: str | None, stop: threading.Event,
+    secure: Path | None = None, ready: threading.Event | None = None, run_dir: Path | None = None,
+) -> None:
+    """Follow a running fleet until ``stop``: subscribe to its view, fetch what came before, merge.
+
+    ``fleet`` None: the one fleet whose world the router knows (ViewSourceError if none or several).
+    ``run_dir``: the run's directory on this host (``auvfleet run --view``): once the world
+    is gone (a short run can be over before the viewer is up), what is missing is read
+    from its events.jsonl.
+    """
+    from protocol.transport import Bus, BusOpenError, make_config
+    from world.observe import parse_chunk
+
+    config = make_config(mode="client", connect=[endpoint])
+    if secure is not None:
+        config = _secure_config(config, secure)
+    try:
+        bus = Bus(config).__enter__()
+    except BusOpenError:
+        if _from_file(journal, run_dir):
+            journal.status = f"fleet {fleet}: the world is gone; the run as written to {run_dir}"
+            return
+        raise
+    try:
+        if fleet is None:
+            found = find_fleets(bus.session)
+            if not found:
+                raise ViewSourceError(f"{endpoint}: no fleet's world is running there")
+            if len(found) > 1:
+                raise ViewSourceError(f"{endpoint}: fleets {', '.join(found)} run there: say which with --fleet")
+            fleet = found[0]
+        keys.validate_fleet(fleet)
+        journal.status = f"live: fleet {fleet} at {endpoint}"
+        bus.subscribe(keys.view_key(fleet), "view", remote_only=True)
+        bus.watch_liveliness(keys.world_token(fleet), "world")
+        if ready is not None:
+            ready.set()
+        asked = 0.0
+        opened = time.monotonic()
+        need = True  # the journal so far (the header first)
+        while not stop.is_set():
+            now = time.monotonic()
+            if need and now - asked >= CATCH_UP_EVERY_S:
+                asked = now
+                need = _catch_up(bus, fleet, journal, parse_chunk)
+                if need and not len(journal) and now - opened > 2.0 and _from_file(journal, run_dir):
+                    journal.status = f"fleet {fleet}: no world answers; the run as written to {run_dir}"
+            item = bus.inbox.get(timeout=0.1)
+            if item is None:
+                continue
+            if item.tag == "world":
+                if item.kind == "delete":
+                    journal.status = f"fleet {fleet}: the world is gone (the run is over or died)"
+                    time.sleep(0.2)  # (its last lines are flushed before its token goes)
+                    if _from_file(journal, run_dir):
+                        journal.status += f"; the run as written to {run_dir}"
+                    need = journal.gap()
+                else:
+                    journal.status = f"live: fleet {fleet} at {endpoint}"
+                continue
+            try:
+                seq, lines = parse_chunk(item.payload)
+            except ValueError as exc:
+                log.warning("%s: not a journal chunk: %s", item.key, exc)
+                continue
+            if journal.merge(seq, lines):
+                need = True
+    finally:
+        bus.close()
+
+
+def _catch_up(bus: Any, fleet: str, journal: JournalLines, parse_chunk: Any) -> bool:
+    """Ask the world's journal queryable for the lines from ``len(journal)``; True while some are missing."""
+    for _ in range(64):  # (each reply is at most world.observe.REPLY_MAX_BYTES)
+        start = len(journal)
+        got = False
+        for reply in bus.session.get(f"{keys.journal_key(fleet)}?from={start}", timeout=5.0):
+            if reply.ok is None:
+                continue
+            try:
+                seq, lines = parse_chunk(reply.ok.payload.to_bytes())
+            except ValueError as exc:
+                log.warning("journal reply: %s", exc)
+                continue
+            got = bool(lines)
+            journal.merge(seq, lines)
+        if not got or not journal.gap():
+            break
+    return start == 0 and len(journal) == 0 or journal.gap()
