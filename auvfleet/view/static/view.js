@@ -65,9 +65,9 @@ function apply(e) {
       const a = agent(e.agent);
       if ("status" in e) { a.status.push({ t: e.t, status: e.status }); }
       if ("restarts" in e) a.restarts = e.restarts;
-      const said = Object.keys(e).filter(k => !["kind", "t", "agent"].includes(k))
+      const said = Object.keys(e).filter(k => !["kind", "t", "agent", "pid"].includes(k))
         .map(k => k === "fault" && e.fault ? `fault ${e.fault.kind}` : `${k} ${JSON.stringify(e[k])}`);
-      S.events.push({ t: e.t, text: `a${e.agent}: ${said.join(", ")}` });
+      if (said.length) S.events.push({ t: e.t, text: `a${e.agent}: ${said.join(", ")}` });
       seen(e.t);
       break;
     }
@@ -200,7 +200,7 @@ function render() {
       d.disc.setAttribute("cx", w[0]); d.disc.setAttribute("cy", -w[1]); d.disc.setAttribute("r", S.eps);
       d.disc.setAttribute("visibility", "visible");
     } else d.disc.setAttribute("visibility", "hidden");
-    const tag = [v.status, v.surfaced ? "surfaced" : "diving", v.lost ? "lost" : "", leaders.includes(id) ? "leader" : "",
+    const tag = [v.status, v.status === "dead" ? "" : v.surfaced ? "surfaced" : "diving", v.lost ? "lost" : "", leaders.includes(id) ? "leader" : "",
       v.restarts ? `restarted x${v.restarts}` : ""].filter(Boolean).join(", ");
     rows.push(`<tr class="${v.status === "dead" ? "dead" : v.lost ? "lost" : v.surfaced ? "surfaced" : ""}"><td>a${id}</td>` +
       `<td>${tag}</td><td>${x.toFixed(1)}, ${y.toFixed(1)}</td><td>${v.stop ? v.stop.k : "-"}</td></tr>`);

@@ -1,0 +1,181 @@
+"""The viewer in a real browser: headless Chromium (Debian's, driven by Playwright) on the live page and a replay.
+
+Skipped, with the reason, only where Chromium or Playwright cannot be had (.ci/run
+installs Debian's chromium when it is missing). Screenshots are saved to
+``test-artifacts/`` (or $AUVFLEET_ARTIFACTS).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from auvfleet.engine import run_inproc
+from protocol.scenario import load_scenario
+from world.events import write_record
+
+from .conftest import EXAMPLES, ROOT, pid_alive
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = Path(os.environ.get("AUVFLEET_ARTIFACTS", ROOT / "test-artifacts"))
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture
+def page(tmp_path):
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install -y chromium; .ci/run does)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:
+        pytest.skip(f"the playwright package is not installed ({exc})")
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch_persistent_context(
+            str(tmp_path / "chromium-profile"), executable_path=CHROMIUM, args=FLAGS, headless=True,
+            viewport={"width": 1300, "height": 800},
+        )
+        try:
+            pg = browser.new_page()
+            errors: list[str] = []
+            pg.on("pageerror", lambda e: errors.append(str(e)))
+            yield pg
+            assert not errors, errors
+        finally:
+            browser.close()
+
+
+def _read_url(proc: subprocess.Popen, lines: list[str], timeout: float) -> str:
+    def pump() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line.rstrip("\n"))
+
+    threading.Thread(target=pump, daemon=True).start()
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for line in lines:
+            if line.startswith("view: http://127.0.0.1:"):
+                return line.removeprefix("view: ")
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"no viewer URL said: {lines}")
+
+
+def _goto(page, url: str, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while True:  # the viewer process may still be starting
+        try:
+            page.goto(url, timeout=5000)
+            return
+        except Exception:  # noqa: BLE001 - playwright's error for a refused connection
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.3)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+def test_live_page_of_example3_over_zenoh_shows_five_vehicles_time_and_a_killed_follower(page, tmp_path):
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--view", "--speed", "8",
+         "--out", str(run_dir), "--no-plots"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, cwd=ROOT,
+    )
+    lines: list[str] = []
+    try:
+        url = _read_url(proc, lines, 60)
+        _goto(page, url)
+        page.wait_for_function("document.body.dataset.vehicles === '5' && document.querySelectorAll('g.vehicle').length === 5",
+                               timeout=30_000)
+        t1 = float(page.evaluate("document.body.dataset.t"))
+        page.wait_for_function(f"+document.body.dataset.t > {t1} + 4", timeout=20_000)  # virtual time advances
+        assert page.evaluate("auvView.S.mode") == "live"
+        pids = json.loads((run_dir / "run.json").read_text())["pids"]
+        os.kill(pids["agent-5"], signal.SIGKILL)  # a follower
+        page.wait_for_selector("g.vehicle[data-agent='5'][data-status='dead']", state="attached", timeout=20_000)
+        drawn = {v["agent"]: v for v in page.evaluate("auvView.drawn()")}
+        assert set(drawn) == {1, 2, 3, 4, 5} and drawn[5]["status"] == "dead"
+        assert all(drawn[i]["status"] != "dead" for i in (1, 2, 3, 4))
+        assert "a5" in page.inner_text("#agents") and "dead" in page.inner_text("#agents")
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "view-live-example3.png"))
+        assert proc.wait(timeout=60) == 3  # degraded: the follower died, the mission ran to its end
+    finally:
+        _stop(proc)
+    record = json.loads((run_dir / "summary.json").read_text())
+    assert record["agents"]["5"]["status"] == "dead"
+    for name, p in record["processes"].items():
+        assert not pid_alive(p["pid"]), name
+
+
+def _expected_at(agent: dict, t: float) -> tuple[float, float]:
+    """The true position at t from the record's stops: surfaced until t_depart, then a straight dive (eq. 2.9)."""
+    stops = agent["stops"]
+    i = max(n for n, s in enumerate(stops) if s["t"] <= t)
+    s = stops[i]
+    dep = s["t_depart"]
+    if i + 1 == len(stops) or dep is None or t <= dep:
+        return tuple(s["x"])
+    nxt = stops[i + 1]
+    f = (t - dep) / (nxt["t"] - dep)
+    return (s["x"][0] + (nxt["x"][0] - s["x"][0]) * f, s["x"][1] + (nxt["x"][1] - s["x"][1]) * f)
+
+
+def test_replay_scrubbed_to_50_s_draws_the_records_positions_and_lists_the_frames(page, tmp_path):
+    journal: list[dict] = []
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml"), journal=journal)
+    run_dir = tmp_path / "run"
+    write_record(rec, run_dir, journal)
+    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                            cwd=ROOT)
+    lines: list[str] = []
+    try:
+        url = _read_url(proc, lines, 60)
+        _goto(page, url)
+        page.wait_for_function(f"auvView.S.n === {len(journal)}", timeout=30_000)
+        assert page.evaluate("auvView.S.mode") == "replay"
+        page.locator("#slider").fill("50")  # scrub with the slider, as a user does
+        page.wait_for_function("+document.body.dataset.t === 50", timeout=5_000)
+        drawn = {v["agent"]: v for v in page.evaluate("auvView.drawn()")}
+        assert set(drawn) == {1, 2, 3, 4, 5}
+        for aid, a in rec["agents"].items():
+            x, y = _expected_at(a, 50.0)
+            assert drawn[int(aid)]["x"] == pytest.approx(x, abs=1e-6), aid
+            assert drawn[int(aid)]["y"] == pytest.approx(y, abs=1e-6), aid
+        # the frames exchanged at the instant (the last one at or before t = 50), listed beside the map
+        instant = max(e["t"] for e in journal if e["kind"] == "actions" and e["t"] <= 50)
+        want = [f"a{e['agent']}: {' '.join(e['out'])}" for e in journal if e["kind"] == "actions" and e["t"] == instant]
+        listed = page.locator("#frames .frame").all_inner_texts()
+        assert listed[: len(want)] == want and float(page.inner_text("#instant")) == instant
+        # scrubbing back moves them back: at t = 0 they are at their starts
+        page.locator("#slider").fill("0")
+        page.wait_for_function("+document.body.dataset.t === 0", timeout=5_000)
+        drawn0 = {v["agent"]: v for v in page.evaluate("auvView.drawn()")}
+        assert all((drawn0[int(i)]["x"], drawn0[int(i)]["y"]) == tuple(a["stops"][0]["x"]) for i, a in rec["agents"].items())
+        page.locator("#slider").fill("50")
+        page.wait_for_function("+document.body.dataset.t === 50", timeout=5_000)
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "view-replay-example3-t50.png"))
+    finally:
+        _stop(proc)
