@@ -526,6 +526,7 @@ class Bus:
         publisher = self.session.declare_publisher(
             _key_expr(key, what="feed"), congestion_control=zenoh.CongestionControl.DROP,
             reliability=zenoh.Reliability.RELIABLE,
+            allowed_destination=zenoh.Locality.REMOTE,  # (the process's own wildcard subscriber is not a watcher)
         )
         feed = Feed(publisher)
         self._declared.append(publisher.declare_matching_listener(feed._on_matching))

@@ -157,7 +157,7 @@ def test_a_slow_viewer_is_dropped_not_waited_for(tmp_path):
 def _published(world_log: Path) -> str:
     import re
 
-    m = re.search(r"view: (\d+) chunks published", world_log.read_text())
+    m = re.search(r"view: (\d+) chunks published \(", world_log.read_text())
     assert m, "the world says how many view chunks it published"
     return m[1]
 
@@ -211,3 +211,15 @@ def test_a_frozen_observer_never_blocks_the_feed():
         finally:
             release.set()
             viewer.close()
+
+
+def test_the_feed_is_not_wanted_by_its_own_sessions_wildcard_subscriber():
+    """The world subscribes to auv/<fleet>/** itself: that must not count as a viewer (a run nobody watches puts nothing)."""
+    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+
+    endpoint = loopback_endpoint(free_loopback_port())
+    with Bus(make_config(mode="router", listen=[endpoint])) as world:
+        world.subscribe("auv/t/**", "fleet", remote_only=True)
+        feed = world.declare_feed("auv/t/world/view")
+        time.sleep(0.3)
+        assert not feed.wanted

@@ -13,6 +13,7 @@ from index N on (read back from events.jsonl, at most :data:`REPLY_MAX_BYTES` a 
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
 from protocol import keys
@@ -23,6 +24,10 @@ from .events import EventsWriter
 __all__ = ["Observers", "REPLY_MAX_BYTES", "parse_chunk"]
 
 log = logging.getLogger("auvfleet.world")
+
+#: lines are put at most this often (a chunk holds what came meanwhile): the page draws at 10 Hz anyway,
+#: and one put per batch cost the world 14 ms of CPU over example 3's 0.4 s mission (250 puts)
+VIEW_EVERY_S = 0.1
 
 #: the largest catch-up reply (the link refuses messages above 16 MiB); a viewer asks again for the rest
 REPLY_MAX_BYTES = 4 * 1024 * 1024
@@ -45,14 +50,29 @@ class Observers:
         self.events = events
         self.feed = bus.declare_feed(keys.view_key(fleet))
         self.published = 0  # chunks put on the view key (for the log)
+        self.put_s = 0.0  # wall time spent putting them
+        self._first = 0  # index of the first line not yet put
+        self._held: list[str] = []  # lines written since the last put
+        self._last = 0.0
         bus.declare_queryable(keys.journal_key(fleet), self._answer)
 
-    def write(self, entries: list[dict[str, Any]]) -> None:
-        first = self.events.count
+    def write(self, entries: list[dict[str, Any]], *, final: bool = False) -> None:
+        """Append ``entries`` to events.jsonl; put what is new on the view every VIEW_EVERY_S (and at ``final``)."""
         text = self.events.write(entries)
-        if text and self.feed.wanted:
-            self.feed.put(f"{first}\n{text}".encode("utf-8"))
+        if not self.feed.wanted:
+            self._held.clear()
+            self._first = self.events.count
+            return
+        if text:
+            self._held.append(text)
+        now = time.monotonic()
+        if self._held and (final or now - self._last >= VIEW_EVERY_S):
+            self._last = now
+            self.feed.put(f"{self._first}\n{''.join(self._held)}".encode("utf-8"))
+            self._held.clear()
+            self._first = self.events.count
             self.published += 1
+            self.put_s += time.monotonic() - now
 
     def _answer(self, parameters: str) -> bytes | None:
         """The lines of events.jsonl from index ``from`` (a query parameter, default 0), on zenoh's thread."""

@@ -306,7 +306,7 @@ def run_world(
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
-        journal.write(core.drain_journal())  # the last facts and the end
+        journal.write(core.drain_journal(), final=True)  # the last facts and the end
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
@@ -314,7 +314,7 @@ def run_world(
         record["started_at"] = started_at
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
-        log.info("view: %d chunks published", journal.published)
+        log.info("view: %d chunks published (%.1f ms putting them)", journal.published, journal.put_s * 1e3)
         for aid, a in record["agents"].items():
             if a["fault"] is not None:
                 log.warning("agent %s: %s: %s", aid, a["fault"]["kind"], a["fault"]["why"])

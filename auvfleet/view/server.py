@@ -132,5 +132,5 @@ def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say:
     shown = f"[{host}]" if ":" in host else host
     say(f"view: http://{shown}:{sock.getsockname()[1]}/")
     config = uvicorn.Config(make_app(journal, on_startup=start, on_shutdown=shutdown), log_level="warning",
-                            ws="websockets-sansio", lifespan="on")
+                            ws="websockets-sansio", lifespan="on", timeout_graceful_shutdown=1)
     uvicorn.Server(config).run(sockets=[sock])

@@ -1,0 +1,242 @@
+"""The viewer's cost to the mission, and the page's update rate with 100 agents.
+
+1. **Cost of an attached viewer** (example 3's mission phase, record ``mission_s`` and
+   ``world_cpu_s``): runs back to back, alternating, with agent 5 left external
+   (``--external-agent``) so the bench can start it only once the viewer is attached:
+   *bare* (nobody watches), *viewer* (an ``auvfleet view`` process subscribed and
+   caught up) and, where Debian's Chromium and Playwright are there, *viewer+page*
+   (headless Chromium showing the live page too). Full speed: the mission takes
+   what the messaging allows, the case where a viewer could cost the most. Target: a
+   viewer adds under 10 % to the mission phase (median against median).
+2. **The page's update rate with 100 agents**: the 100-agent grid of bench_fleet
+   (21 rounds) run in process, replayed in headless Chromium at 20x: renders a second
+   and the time of one render (mean and max: the reducer's state at T, every
+   vehicle, track, disc, link and the side panel).
+
+Run from the repository root::
+
+    .venv/bin/python -m bench.bench_view [--repeat 5] [--no-browser] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+from bench.bench_run import load_average
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+class BenchError(RuntimeError):
+    """A benchmark step could not be measured."""
+
+
+def _browser():
+    if not os.path.exists(CHROMIUM):
+        return None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return None
+    return sync_playwright
+
+
+def _wait_count(url: str, at_least: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(url + "journal?from=0", timeout=2) as r:  # noqa: S310 - loopback
+                if json.loads(r.read())["count"] >= at_least:
+                    return
+        except OSError:
+            pass
+        time.sleep(0.1)
+    raise BenchError(f"the viewer at {url} never held {at_least} lines")
+
+
+def _cpu_s(pid: int) -> float | None:
+    """A live process's CPU time so far (user + system), from /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
+    """Example 3 over Zenoh with agent 5 started by the bench once the viewer (if any) is attached."""
+    from auvfleet.launcher import VIEW_NICE, LaunchOptions, launch, view_command, yield_to_world
+    from protocol.scenario import load_scenario
+
+    path = ROOT / "examples" / "example3.toml"
+    out = Path(tempfile.mkdtemp(prefix=f"view-{mode}-", dir=work))
+    said: list[str] = []
+    opts = LaunchOptions(scenario_path=path, out_dir=out, external=[5], external_timeout=120)
+    result: dict[str, Any] = {}
+    th = threading.Thread(target=lambda: result.update(rec=launch(load_scenario(path), opts, say=said.append)))
+    th.start()
+    viewer = agent = browser = None
+    try:
+        deadline = time.monotonic() + 60
+        while not any(s.startswith("start agent 5: ") for s in said) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        cmd = shlex.split(next(s for s in said if s.startswith("start agent 5: ")).removeprefix("start agent 5: "))
+        # once the launcher has started its agents (its zygote ends what it finds under the fleet's name)
+        run: dict[str, Any] = {}
+        while "agent-4" not in run.get("pids", {}) and time.monotonic() < deadline:
+            time.sleep(0.02)
+            try:
+                run = json.loads((out / "run.json").read_text())
+            except (OSError, ValueError):
+                pass
+        if mode != "bare":
+            from protocol.transport import free_loopback_port
+
+            port = free_loopback_port()
+            viewer = subprocess.Popen(view_command(run["endpoint"], run["fleet"], port=port), stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, start_new_session=True)
+            yield_to_world(viewer.pid, VIEW_NICE)  # as auvfleet run --view starts it
+            url = f"http://127.0.0.1:{port}/"
+            _wait_count(url, 1, 60)  # subscribed, and caught up with the header
+            if mode == "viewer+page":
+                browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+                page = browser.new_page()
+                page.goto(url)
+                page.wait_for_function("auvView.S.n >= 1", timeout=30_000)
+        agent = subprocess.Popen(cmd, stdout=open(out / "agent-5.out", "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 start_new_session=True)
+        th.join(timeout=120)
+        if th.is_alive() or "rec" not in result:
+            raise BenchError(f"{mode}: the run did not end; agent 5: {(out / 'agent-5.out').read_text()[-800:]}")
+        rec = result["rec"]
+        if not rec["complete"]:
+            raise BenchError(f"{mode}: {rec.get('aborted')}")
+        fig = {"mode": mode, "mission_s": rec["mission_s"], "world_cpu_s": rec["world_cpu_s"]}
+        import re
+
+        said_put = re.search(r"view: (\d+) chunks published \(([\d.]+) ms", (out / "world.log").read_text())
+        if said_put:
+            fig["view_puts"], fig["view_put_ms"] = int(said_put[1]), float(said_put[2])
+        if viewer is not None:
+            fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
+        if mode == "viewer+page":
+            fig["page_entries"] = page.evaluate("auvView.S.n")
+        return fig
+    finally:
+        th.join(timeout=60)
+        for p in (agent, viewer):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                p.wait(timeout=10)
+        if browser is not None:
+            browser.close()
+
+
+def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str, Any]:
+    """Replay of the n-agent grid at 20x in headless Chromium: renders a second and ms a render."""
+    from auvfleet.engine import run_inproc
+    from bench.bench_fleet import grid_scenario
+    from world.events import write_record
+
+    journal: list[dict[str, Any]] = []
+    rec = run_inproc(grid_scenario(n, dissemination="broadcast"), journal=journal)
+    run_dir = work / f"grid{n}"
+    write_record(rec, run_dir, journal)
+    from protocol.transport import free_loopback_port
+
+    port = free_loopback_port()
+    viewer = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(run_dir), "--port", str(port)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+                              start_new_session=True)
+    try:
+        _wait_count(f"http://127.0.0.1:{port}/", len(journal), 60)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1300, "height": 800})
+            t0 = time.perf_counter()
+            page.goto(f"http://127.0.0.1:{port}/")
+            page.wait_for_function(f"auvView.S.n === {len(journal)}", timeout=60_000)
+            loaded_s = time.perf_counter() - t0
+            page.select_option("#speed", "20")
+            page.evaluate("auvView.view.stats.renders = 0; auvView.view.stats.maxRenderMs = 0")
+            page.click("#play")
+            t0 = time.perf_counter()
+            samples = []
+            while time.perf_counter() - t0 < seconds:
+                time.sleep(0.1)
+                samples.append(page.evaluate("auvView.view.stats.renderMs"))
+            stats = page.evaluate("auvView.view.stats")
+            wall = time.perf_counter() - t0
+            return {"agents": n, "entries": len(journal), "journal_bytes": (run_dir / "events.jsonl").stat().st_size,
+                    "load_s": loaded_s, "renders_per_s": stats["renders"] / wall,
+                    "render_ms_mean": statistics.fmean(samples), "render_ms_max": stats["maxRenderMs"]}
+        finally:
+            browser.close()
+    finally:
+        viewer.send_signal(signal.SIGTERM)
+        viewer.wait(timeout=10)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--no-browser", action="store_true")
+    ap.add_argument("--agents", type=int, default=100)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    sp = None if args.no_browser else _browser()
+    modes = ["bare", "viewer"] + (["viewer+page"] if sp is not None else [])
+    figs: list[dict[str, Any]] = []
+    rate = None
+    with tempfile.TemporaryDirectory(prefix="bench-view-") as tmp:
+        work = Path(tmp)
+        ctx = sp() if sp is not None else None
+        pw = ctx.__enter__() if ctx is not None else None
+        try:
+            for _ in range(args.repeat):
+                for mode in modes:
+                    figs.append(one_run(mode, work, pw))
+            if pw is not None:
+                rate = page_rate(args.agents, work, pw)
+        finally:
+            if ctx is not None:
+                ctx.__exit__(None, None, None)
+    med = {m: {k: statistics.median(f[k] for f in figs if f["mode"] == m) for k in ("mission_s", "world_cpu_s")}
+           for m in modes}
+    cost = {m: med[m]["mission_s"] / med["bare"]["mission_s"] - 1 for m in modes if m != "bare"}
+    report = {"load": load_average(), "runs": figs, "median": med, "cost": cost, "page": rate,
+              "target_met": all(c < 0.10 for c in cost.values())}
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return 0
+    print(f"example 3, mission phase, {args.repeat} runs each (load {report['load']})")
+    for m in modes:
+        c = f"{cost[m] * 100:+.1f} %" if m in cost else ""
+        print(f"  {m:12s} mission {med[m]['mission_s'] * 1000:7.1f} ms  world cpu {med[m]['world_cpu_s'] * 1000:7.1f} ms  {c}")
+    print(f"  target: a viewer adds < 10 % -> {'met' if report['target_met'] else 'MISSED'}")
+    if rate:
+        print(f"page, {rate['agents']} agents ({rate['entries']} entries, {rate['journal_bytes'] / 1e6:.1f} MB): "
+              f"loaded in {rate['load_s']:.2f} s, {rate['renders_per_s']:.0f} renders/s at 20x, "
+              f"{rate['render_ms_mean']:.1f} ms a render (max {rate['render_ms_max']:.1f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
