@@ -552,6 +552,15 @@ def view(
         except InvalidEndpoint as exc:
             console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
             raise typer.Exit(2) from None
+        if secure is not None:  # (the observer identity: refused now, not after the page is up)
+            from auvfleet.view.source import _secure_config
+            from protocol.transport import make_config
+
+            try:
+                _secure_config(make_config(mode="client", connect=[source]), secure)
+            except ViewSourceError as exc:
+                console.print(f"[red]error:[/red] {exc}")
+                raise typer.Exit(2) from None
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
 

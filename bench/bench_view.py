@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.bench_run import load_average
+from protocol import keys
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -92,7 +93,8 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     result: dict[str, Any] = {}
     th = threading.Thread(target=lambda: result.update(rec=launch(load_scenario(path), opts, say=said.append)))
     th.start()
-    viewer = agent = browser = None
+    viewer = agent = browser = session = None
+    counted: list[int] = []
     try:
         deadline = time.monotonic() + 60
         while not any(s.startswith("start agent 5: ") for s in said) and time.monotonic() < deadline:
@@ -106,7 +108,16 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
                 run = json.loads((out / "run.json").read_text())
             except (OSError, ValueError):
                 pass
-        if mode != "bare":
+        if mode in ("subscriber", "connected"):  # a Zenoh session in this process: the world's side of the cost alone
+            import zenoh
+
+            from protocol.transport import make_config
+
+            session = zenoh.open(make_config(mode="client", connect=[run["endpoint"]]))
+            sub = session.declare_subscriber(
+                keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
+                lambda sample: counted.append(len(sample.payload)))
+        elif mode != "bare":
             from protocol.transport import free_loopback_port
 
             port = free_loopback_port()
@@ -136,6 +147,8 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             fig["view_puts"], fig["view_put_ms"] = int(said_put[1]), float(said_put[2])
         if viewer is not None:
             fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
+        if session is not None:
+            fig["received"] = len(counted)
         if mode == "viewer+page":
             fig["page_entries"] = page.evaluate("auvView.S.n")
         return fig
@@ -147,6 +160,9 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
                 p.wait(timeout=10)
         if browser is not None:
             browser.close()
+        if session is not None:
+            sub.undeclare()
+            session.close()
 
 
 def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str, Any]:
@@ -200,9 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-browser", action="store_true")
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--modes", default="bare,subscriber,viewer,viewer+page",
+                    help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), viewer, viewer+page")
     args = ap.parse_args(argv)
     sp = None if args.no_browser else _browser()
-    modes = ["bare", "viewer"] + (["viewer+page"] if sp is not None else [])
+    modes = [m for m in args.modes.split(",") if m != "viewer+page" or sp is not None]
+    if "bare" not in modes:
+        raise SystemExit("--modes: bare is what the others are compared with")
     figs: list[dict[str, Any]] = []
     rate = None
     with tempfile.TemporaryDirectory(prefix="bench-view-") as tmp:
@@ -221,14 +241,15 @@ def main(argv: list[str] | None = None) -> int:
     med = {m: {k: statistics.median(f[k] for f in figs if f["mode"] == m) for k in ("mission_s", "world_cpu_s")}
            for m in modes}
     cost = {m: med[m]["mission_s"] / med["bare"]["mission_s"] - 1 for m in modes if m != "bare"}
-    report = {"load": load_average(), "runs": figs, "median": med, "cost": cost, "page": rate,
-              "target_met": all(c < 0.10 for c in cost.values())}
+    cpu_cost = {m: med[m]["world_cpu_s"] / med["bare"]["world_cpu_s"] - 1 for m in modes if m != "bare"}
+    report = {"load": load_average(), "runs": figs, "median": med, "cost": cost, "world_cpu_cost": cpu_cost,
+              "page": rate, "target_met": all(c < 0.10 for c in cost.values())}
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
     print(f"example 3, mission phase, {args.repeat} runs each (load {report['load']})")
     for m in modes:
-        c = f"{cost[m] * 100:+.1f} %" if m in cost else ""
+        c = f"{cost[m] * 100:+.1f} % (world cpu {cpu_cost[m] * 100:+.1f} %)" if m in cost else ""
         print(f"  {m:12s} mission {med[m]['mission_s'] * 1000:7.1f} ms  world cpu {med[m]['world_cpu_s'] * 1000:7.1f} ms  {c}")
     print(f"  target: a viewer adds < 10 % -> {'met' if report['target_met'] else 'MISSED'}")
     if rate:

@@ -435,7 +435,7 @@ class Bus:
         self._config = config
         self.inbox: Inbox = inbox if inbox is not None else Inbox()
         self._session: zenoh.Session | None = None
-        self._declared: list[zenoh.Subscriber[Any] | zenoh.LivelinessToken] = []  # undeclared in reverse
+        self._declared: list[Any] = []  # subscribers, tokens, feeds, queryables: undeclared in reverse
         self._publishers: dict[str, zenoh.Publisher] = {}
 
     def __enter__(self) -> Bus:
@@ -529,8 +529,8 @@ class Bus:
             allowed_destination=zenoh.Locality.REMOTE,  # (the process's own wildcard subscriber is not a watcher)
         )
         feed = Feed(publisher)
-        self._declared.append(publisher.declare_matching_listener(feed._on_matching))
         self._declared.append(publisher)
+        self._declared.append(publisher.declare_matching_listener(feed._on_matching))  # (undeclared first)
         return feed
 
     def declare_queryable(self, key: str, answer: Callable[[str], bytes | None]) -> None:

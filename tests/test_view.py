@@ -223,3 +223,21 @@ def test_the_feed_is_not_wanted_by_its_own_sessions_wildcard_subscriber():
         feed = world.declare_feed("auv/t/world/view")
         time.sleep(0.3)
         assert not feed.wanted
+
+
+def test_view_refuses_what_it_cannot_watch(tmp_path):
+    import subprocess
+    import sys
+
+    from .conftest import ROOT
+
+    def view(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", *args], capture_output=True, text=True,
+                              timeout=60, cwd=ROOT)
+
+    done = view("nowhere")
+    assert done.returncode == 2 and "not a run directory" in done.stderr
+    done = view(str(tmp_path))  # a directory without events.jsonl
+    assert done.returncode == 2 and "no events.jsonl" in done.stderr
+    done = view("tcp/127.0.0.1:7447", "--secure", str(tmp_path))
+    assert done.returncode == 2 and "secure profile" in done.stderr

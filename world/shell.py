@@ -10,7 +10,8 @@ so a put lost on the way cannot stall the run. ``speed`` paces virtual time at
 partial record is still written. The core's journal is appended to ``events.jsonl``
 as the run goes (world/events.py), flushed before every wait for input: a SIGKILL of
 the world leaves every instant up to the kill on disk, and the record can be rebuilt
-from it (``auvfleet record RUN_DIR``).
+from it (``auvfleet record RUN_DIR``). While an observer (``auvfleet view``) subscribes,
+the same lines also go to ``auv/<fleet>/world/view``, never waited for (world/observe.py).
 """
 
 from __future__ import annotations

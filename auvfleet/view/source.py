@@ -22,6 +22,9 @@ __all__ = ["JournalLines", "ViewSourceError", "find_fleets", "load_run", "run_li
 
 log = logging.getLogger("auvfleet.view")
 
+#: the largest view chunk taken (a chunk holds 0.1 s of journal: tens of KB at 100 agents)
+VIEW_MAX_BYTES = 8 * 1024 * 1024
+
 #: catch-up queries at most this often (each makes the world read its events.jsonl)
 CATCH_UP_EVERY_S = 0.5
 
@@ -73,6 +76,18 @@ class JournalLines:
     def gap(self) -> bool:
         with self._lock:
             return bool(self._pending)
+
+
+def _check_lines(lines: list[str]) -> None:
+    """Each line is one JSON object with a ``kind`` (the page is sent them as they are): ValueError if not."""
+    for n, line in enumerate(lines):
+        entry = json.loads(line, parse_constant=_no_constant)
+        if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
+            raise ValueError(f"line {n}: not a journal entry")
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
 
 
 def load_run(run_dir: Path) -> JournalLines:
@@ -164,7 +179,7 @@ def run_live(
             fleet = found[0]
         keys.validate_fleet(fleet)
         journal.status = f"live: fleet {fleet} at {endpoint}"
-        bus.subscribe(keys.view_key(fleet), "view", remote_only=True)
+        bus.subscribe(keys.view_key(fleet), "view", remote_only=True, max_bytes=VIEW_MAX_BYTES)
         bus.watch_liveliness(keys.world_token(fleet), "world")
         if ready is not None:
             ready.set()
@@ -191,9 +206,13 @@ def run_live(
                 else:
                     journal.status = f"live: fleet {fleet} at {endpoint}"
                 continue
+            if item.refused is not None:
+                log.warning("%s: %s", item.key, item.refused)
+                continue
             try:
                 seq, lines = parse_chunk(item.payload)
-            except ValueError as exc:
+                _check_lines(lines)
+            except ValueError as exc:  # (not the world's: anyone may put on the key without --secure)
                 log.warning("%s: not a journal chunk: %s", item.key, exc)
                 continue
             if journal.merge(seq, lines):
@@ -212,6 +231,7 @@ def _catch_up(bus: Any, fleet: str, journal: JournalLines, parse_chunk: Any) -> 
                 continue
             try:
                 seq, lines = parse_chunk(reply.ok.payload.to_bytes())
+                _check_lines(lines)
             except ValueError as exc:
                 log.warning("journal reply: %s", exc)
                 continue

@@ -139,6 +139,7 @@ function stateAt(T) {
 }
 
 // ------------------------------------------------------------------ drawing
+const esc = v => String(v).replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 const map = document.getElementById("map");
 const layers = {};
 for (const name of ["discs", "links", "tracks", "est", "vehicles"]) {
@@ -202,8 +203,8 @@ function render() {
     } else d.disc.setAttribute("visibility", "hidden");
     const tag = [v.status, v.status === "dead" ? "" : v.surfaced ? "surfaced" : "diving", v.lost ? "lost" : "", leaders.includes(id) ? "leader" : "",
       v.restarts ? `restarted x${v.restarts}` : ""].filter(Boolean).join(", ");
-    rows.push(`<tr class="${v.status === "dead" ? "dead" : v.lost ? "lost" : v.surfaced ? "surfaced" : ""}"><td>a${id}</td>` +
-      `<td>${tag}</td><td>${x.toFixed(1)}, ${y.toFixed(1)}</td><td>${v.stop ? v.stop.k : "-"}</td></tr>`);
+    rows.push(`<tr class="${v.status === "dead" ? "dead" : v.lost ? "lost" : v.surfaced ? "surfaced" : ""}"><td>a${esc(id)}</td>` +
+      `<td>${esc(tag)}</td><td>${(+x).toFixed(1)}, ${(+y).toFixed(1)}</td><td>${v.stop ? esc(v.stop.k) : "-"}</td></tr>`);
   }
   // radio links in range at the last surfacing (dashed, as in figures 5.6-5.16)
   const ci = lastAtOrBefore(S.conn, T, c => c.t);
@@ -249,9 +250,9 @@ function render() {
     const dlt = k => (now[k] || 0) - (was[k] || 0);
     lines.push(`radio: ${dlt("frames_tx")} frames sent, ${dlt("frames_rx")} delivered, ${dlt("dropped_range")} out of range`);
   }
-  document.getElementById("frames").innerHTML = lines.map(l => `<div class="frame">${l}</div>`).join("");
+  document.getElementById("frames").innerHTML = lines.map(l => `<div class="frame">${esc(l)}</div>`).join("");
   document.getElementById("events").innerHTML = S.events.filter(e => e.t <= T).slice(-30).reverse()
-    .map(e => `<div>t=${e.t.toFixed(1)} ${e.text}</div>`).join("");
+    .map(e => `<div>t=${(+e.t).toFixed(1)} ${esc(e.text)}</div>`).join("");
   const slider = document.getElementById("slider");
   slider.max = S.tMax; if (document.activeElement !== slider) slider.value = T;
   const ms = performance.now() - t0;
