@@ -29,6 +29,11 @@ Entries (``"kind"`` and the fields it carries; ``t`` is true time):
   counters that are not zero): the world's counters at the end of each instant.
 - ``end``: ``aborted`` (None: the run is over and complete) and the totals' fields.
 
+The world's shell also puts the same lines on ``auv/<fleet>/world/view`` while an
+observer subscribes (world/observe.py): ``auvfleet view`` draws live and replay from
+one reducer of these entries (auvfleet/view/static/view.js), and ``auvfleet export``
+writes them as MCAP.
+
 A new fact is one call in the core, ``self._journal("kind", **fields)``, and one
 function here, registered with ``@_replays("kind")``, that applies it to the world
 being rebuilt. A vehicle attribute needs neither: ``self._set_vehicle(v, attr=value)``.

@@ -62,6 +62,8 @@ def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = N
     async def ws(socket: WebSocket) -> None:
         await socket.accept()
         cursor, said = 0, None
+        # the page sends nothing; receiving tells when it (or the server, shutting down) closes
+        receiver = asyncio.ensure_future(socket.receive())
         try:
             while True:
                 new = journal.since(cursor)
@@ -69,11 +71,17 @@ def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = N
                     said = journal.status
                     await socket.send_text(_message(journal, cursor, new))
                     cursor += len(new)
-                await asyncio.sleep(SEND_EVERY_S)
+                done, _ = await asyncio.wait({receiver}, timeout=SEND_EVERY_S)
+                if receiver in done:
+                    if receiver.result()["type"] == "websocket.disconnect":
+                        return
+                    receiver = asyncio.ensure_future(socket.receive())
         except WebSocketDisconnect:
             pass  # the page was closed
         except RuntimeError as exc:  # sent on a socket that closed meanwhile
             log.info("websocket closed: %s", exc)
+        finally:
+            receiver.cancel()
 
     @asynccontextmanager
     async def lifespan(app: Starlette):  # noqa: ARG001 - Starlette API
