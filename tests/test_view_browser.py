@@ -179,3 +179,28 @@ def test_replay_scrubbed_to_50_s_draws_the_records_positions_and_lists_the_frame
         page.screenshot(path=str(ARTIFACTS / "view-replay-example3-t50.png"))
     finally:
         _stop(proc)
+
+
+def test_replay_shows_an_agent_dead_then_restarted_and_resynced(page, tmp_path):
+    rec_journal: list[dict] = []
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml"), kill={3: 30.0}, revive={3: (45.0, "restart")},
+                     journal=rec_journal)
+    (back,) = rec["agents"]["3"]["rejoins"]
+    run_dir = tmp_path / "run"
+    write_record(rec, run_dir, rec_journal)
+    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(run_dir)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                            cwd=ROOT)
+    try:
+        _goto(page, _read_url(proc, [], 60))
+        page.wait_for_function(f"auvView.S.n === {len(rec_journal)}", timeout=30_000)
+        a3 = "g.vehicle[data-agent='3']"
+        page.locator("#slider").fill("40")
+        page.wait_for_selector(f"{a3}[data-status='dead']", state="attached", timeout=5_000)
+        page.locator("#slider").fill(str(back["t"] + 2))
+        page.wait_for_selector(f"{a3}[data-status='running']", state="attached", timeout=5_000)
+        row = page.locator("#agents tr", has_text="a3").inner_text()
+        assert "restarted x1" in row
+        assert f"a3 resynced (k={back['k']})" in page.inner_text("#events")
+    finally:
+        _stop(proc)
