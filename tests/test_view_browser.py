@@ -168,6 +168,12 @@ def test_replay_scrubbed_to_50_s_draws_the_records_positions_and_lists_the_frame
         want = [f"a{e['agent']}: {' '.join(e['out'])}" for e in journal if e["kind"] == "actions" and e["t"] == instant]
         listed = page.locator("#frames .frame").all_inner_texts()
         assert listed[: len(want)] == want and float(page.inner_text("#instant")) == instant
+        # and the radio frames of that instant: the counters at its end less those at the end of the one before
+        totals = [e for e in journal if e["kind"] == "totals"]
+        now = [e for e in totals if e["t"] == instant][-1]["radio"]
+        was = ([e for e in totals if e["t"] < instant] or [{"radio": {}}])[-1]["radio"]
+        sent = now.get("frames_tx", 0) - was.get("frames_tx", 0)
+        assert sent > 0 and listed[len(want)].startswith(f"radio: {sent} frames sent, ")
         # scrubbing back moves them back: at t = 0 they are at their starts
         page.locator("#slider").fill("0")
         page.wait_for_function("+document.body.dataset.t === 0", timeout=5_000)

@@ -246,7 +246,9 @@ function render() {
   const lines = tI === null ? [] : S.actions.filter(e => e.t === tI).map(e => `a${e.agent}: ${e.out.join(" ")}`);
   const ti = lastAtOrBefore(S.totals, T, e => e.t);
   if (ti >= 0) {
-    const now = S.totals[ti].radio || {}, was = ti > 0 ? S.totals[ti - 1].radio || {} : {};
+    let pj = ti - 1;  // the counters at the end of the instant before (an instant may have several totals)
+    while (pj >= 0 && S.totals[pj].t === S.totals[ti].t) pj--;
+    const now = S.totals[ti].radio || {}, was = pj >= 0 ? S.totals[pj].radio || {} : {};
     const dlt = k => (now[k] || 0) - (was[k] || 0);
     lines.push(`radio: ${dlt("frames_tx")} frames sent, ${dlt("frames_rx")} delivered, ${dlt("dropped_range")} out of range`);
   }
