@@ -244,7 +244,7 @@ function render() {
   const tI = ai >= 0 ? S.actionTimes[ai] : null;
   document.getElementById("instant").textContent = tI === null ? "-" : tI.toFixed(2);
   const lines = tI === null ? [] : S.actions.filter(e => e.t === tI).map(e => `a${e.agent}: ${e.out.join(" ")}`);
-  const ti = lastAtOrBefore(S.totals, T, e => e.t);
+  const ti = tI === null ? -1 : lastAtOrBefore(S.totals, tI, e => e.t);  // (the counters of that instant)
   if (ti >= 0) {
     let pj = ti - 1;  // the counters at the end of the instant before (an instant may have several totals)
     while (pj >= 0 && S.totals[pj].t === S.totals[ti].t) pj--;
