@@ -157,7 +157,11 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
         for p in (agent, viewer):
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
-                p.wait(timeout=10)
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(timeout=5)
         if browser is not None:
             browser.close()
         if session is not None:
@@ -207,7 +211,11 @@ def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str,
             browser.close()
     finally:
         viewer.send_signal(signal.SIGTERM)
-        viewer.wait(timeout=10)
+        try:
+            viewer.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            viewer.kill()
+            viewer.wait(timeout=5)
 
 
 def main(argv: list[str] | None = None) -> int:
