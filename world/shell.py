@@ -10,7 +10,8 @@ so a put lost on the way cannot stall the run. ``speed`` paces virtual time at
 partial record is still written. The core's journal is appended to ``events.jsonl``
 as the run goes (world/events.py), flushed before every wait for input: a SIGKILL of
 the world leaves every instant up to the kill on disk, and the record can be rebuilt
-from it (``auvfleet record RUN_DIR``).
+from it (``auvfleet record RUN_DIR``). While an observer (``auvfleet view``) subscribes,
+the same lines also go to ``auv/<fleet>/world/view``, never waited for (world/observe.py).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record
+from .observe import Observers
 from .record import exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
@@ -57,6 +59,7 @@ log = logging.getLogger("auvfleet.world")
 _NOT_OURS = {
     "step": ("not from the world", "a step not published by the world (its agent refuses it too)"),
     "progress": ("not from the world", "progress not published by the world"),
+    "view": ("not from the world", "a view not published by the world"),
 }
 
 RESEND_AFTER_S = 0.5
@@ -147,6 +150,7 @@ def run_world(
         bus.subscribe(prefix + "**", "fleet", max_bytes=message_max_bytes(len(expected)), remote_only=True)
         bus.watch_liveliness(keys.agent_token_wildcard(fleet), "agent")
         bus.declare_token(keys.world_token(fleet))
+        journal = Observers(bus, fleet, events)  # events.jsonl, and the view while anyone watches
         progress_key = keys.progress_key(fleet)
         unanswered = _Unanswered(answer_timeout, exempt=exempt)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
@@ -266,10 +270,10 @@ def run_world(
                         last_progress = now
                         bus.publish(progress_key, encode(Progress(**core.progress())), block=False)
                     continue
-                events.write(core.drain_journal())  # what the applied batch made known
+                journal.write(core.drain_journal())  # what the applied batch made known
                 item = bus.inbox.get(timeout=min(wait, 0.5))
             else:
-                events.write(core.drain_journal())  # after the batch left: off the steps' path
+                journal.write(core.drain_journal())  # after the batch left: off the steps' path
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
             if item is not None:
                 taken = core.acks_taken
@@ -312,7 +316,7 @@ def run_world(
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
-        events.write(core.drain_journal())  # the last facts and the end
+        journal.write(core.drain_journal(), final=True)  # the last facts and the end
         record = core.record()
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
@@ -320,6 +324,7 @@ def run_world(
         record["started_at"] = started_at
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
+        log.info("view: %d chunks published (%.1f ms putting them)", journal.published, journal.put_s * 1e3)
         for aid, a in record["agents"].items():
             if a["fault"] is not None:
                 log.warning("agent %s: %s: %s", aid, a["fault"]["kind"], a["fault"]["why"])
