@@ -75,7 +75,7 @@ def _differences(a, b, path=()) -> set[tuple]:
 @pytest.mark.parametrize(("example", "who", "strategy", "seed"), [
     ("example1.toml", 1, "h1", 1), ("example1.toml", 1, "h2", 1), ("example1.toml", 1, "h1", 7),
     ("example3.toml", 3, "h1", 1), ("example3.toml", 2, "h2", 2),
-    ("example5.toml", 4, "h1", 1),  # lost at stop 1, navigating alone, rejoined at stop 2
+    ("example5.toml", 5, "h1", 1),  # lost at stops 1-2, navigating alone, rejoined at stop 3
     ("example5.toml", 5, "h2", 3),
 ])
 def test_doc_agent_gives_the_same_record_in_process(example, who, strategy, seed):
@@ -86,8 +86,8 @@ def test_doc_agent_gives_the_same_record_in_process(example, who, strategy, seed
 
 
 def test_the_lost_and_rejoined_path_is_exercised():
-    real = _inproc(EXAMPLES / "example5.toml", None, seed=1)
-    assert real["agents"]["4"]["lost_rounds"] and real["agents"]["4"]["rejoined_rounds"]
+    real = _inproc(EXAMPLES / "example5.toml", None, seed=1)  # (seed re-chosen with the block current draws)
+    assert real["agents"]["5"]["lost_rounds"] and real["agents"]["5"]["rejoined_rounds"]
 
 
 def test_leaving_out_listen_changes_only_the_steps_and_the_filtered_frames():
