@@ -141,6 +141,7 @@ def _actions(w: "WorldCore", e: Entry) -> None:
 @_replays("stop")
 def _stop(w: "WorldCore", e: Entry) -> None:
     _vehicle(w, e).stops.append(dict(e["stop"]))
+    w.t = max(w.t, e["stop"]["t"])
 
 
 @_replays("depart")
@@ -159,6 +160,7 @@ def _estimate(w: "WorldCore", e: Entry) -> None:
 @_replays("connectivity")
 def _connectivity(w: "WorldCore", e: Entry) -> None:
     w.connectivity.append(e["snapshot"])
+    w.t = max(w.t, e["snapshot"]["t"])  # the journal saw this instant (its totals come at its end)
 
 
 @_replays("vehicle")
@@ -187,7 +189,7 @@ def _rejection(w: "WorldCore", e: Entry) -> None:
 def _totals(w: "WorldCore", e: Entry) -> None:
     from .relay import RadioCounters
 
-    w.t = e["t"]
+    w.t = max(w.t, e["t"])
     w.steps_sent = e["steps"]
     w.batches = e["batches"]
     w.rejected_world = e["rejected_world"]
