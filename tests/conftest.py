@@ -29,3 +29,14 @@ def pid_alive(pid: int) -> bool:
             return fh.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:  # noqa: ARG001
+    """The container tests' measurements (tests/podman_env.py TIMINGS), when they ran."""
+    from . import podman_env
+
+    if podman_env.TIMINGS:
+        terminalreporter.write_sep("-", "real containers (podman)")
+        for key, value in podman_env.TIMINGS.items():
+            shown = f"{value:.1f}" if isinstance(value, float) else value
+            terminalreporter.write_line(f"{key}: {shown}")

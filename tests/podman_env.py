@@ -1,0 +1,323 @@
+"""Real containers for the container tests: Podman set up as /work/shared/CONTAINERS.md says.
+
+Everything specific to the test machines lives here, never in ``docker/Dockerfile`` or
+the compose files:
+
+- a ``containers.conf`` (runtime runc, cgroupfs, low default ulimits), used through
+  ``CONTAINERS_CONF`` by every podman and podman-compose call of the tests;
+- a stand-in ``docker.io/library/python:3.11-slim`` when no such image is present (no
+  image registry is reachable here): Debian bookworm from ``debootstrap
+  --variant=minbase --include=python3-venv``, a venv at /opt/python first on PATH (as
+  the real image's pip, it installs system-wide), and the host's certificate authority
+  as ``PIP_CERT``;
+- the wheels the image needs, fetched once on the host with ``pip download`` (the
+  host venv's versions, so the image computes with the same numpy and scipy as the
+  in-process run it is compared with) and given to the build read-only with a pip.conf
+  (``no-index``, ``find-links``) mounted only while ``docker/Dockerfile`` is built
+  unchanged: the build needs no network;
+- the project image, tagged ``localhost/auvfleet-test:<hash>`` where the hash covers
+  every file the Dockerfile copies, the Dockerfile, the base image and the wheel set,
+  so changed sources give a new image and unchanged ones reuse it.
+
+The base image and the project image are kept on purpose between runs (a cache: about
+1.5 minutes of debootstrap and build); the three newest project images are kept and
+older ``auvfleet-test`` images removed. Every container, network and volume a test
+starts carries a test-unique name and is removed by that test.
+
+:func:`prepare` raises :class:`Unavailable` (the tests skip with its text) only when
+podman cannot run containers here: no podman, runc or podman-compose, ``podman info``
+failing, no root for debootstrap, or a trivial container that does not start. Any
+other failure (a build, a download) is an error, never a skip.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCKERFILE = ROOT / "docker" / "Dockerfile"
+#: image that docker/Dockerfile starts FROM
+BASE_IMAGE = "docker.io/library/python:3.11-slim"
+#: Debian imported from the debootstrap tree (the stand-in's only layer below it)
+DEBIAN_IMAGE = "localhost/auvfleet-debian:bookworm"
+#: repository of the project images the tests build (tag: hash of the sources)
+TEST_REPO = "localhost/auvfleet-test"
+KEEP_IMAGES = 3
+CACHE = Path(os.environ.get("AUVFLEET_CONTAINER_CACHE", Path.home() / ".cache" / "auvfleet-containers"))
+HOST_CA = Path("/etc/ssl/certs/ca-certificates.crt")
+
+CONTAINERS_CONF = """\
+# containers.conf for the auvfleet container tests (CONTAINERS.md): crun fails here
+# ("cgroups in hybrid mode not supported"), runc needs cgroupfs (no systemd), and the
+# sandbox cannot raise podman's default ulimits (no CAP_SYS_RESOURCE).
+[containers]
+default_ulimits = ["nofile=1024:1024", "nproc=4096:4096"]
+[engine]
+runtime = "runc"
+cgroup_manager = "cgroupfs"
+"""
+
+STAND_IN = """\
+# A stand-in for python:3.11-slim (no image registry reachable): Debian 12's python3 is 3.11.
+FROM {debian}
+COPY host-ca.crt /etc/ssl/certs/auvfleet-host-ca.crt
+ENV LANG=C.UTF-8 \\
+    PATH=/opt/python/bin:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \\
+    PIP_CERT=/etc/ssl/certs/auvfleet-host-ca.crt
+RUN python3 -m venv /opt/python \\
+ && ln -s /opt/python/bin/python /usr/local/bin/python \\
+ && ln -s /opt/python/bin/pip /usr/local/bin/pip \\
+ && python --version && pip --version
+LABEL auvfleet.stand-in="debootstrap --variant=minbase bookworm + python3-venv"
+"""
+
+#: mounted at /etc/pip.conf while docker/Dockerfile builds: the wheels, no index
+BUILD_PIP_CONF = "[global]\nno-index = true\nfind-links = /wheels\n"
+
+#: directories dropped from the debootstrap tree before import (documentation, caches)
+_TRIM = ("usr/share/doc", "usr/share/man", "usr/share/info", "usr/share/locale", "var/cache/apt", "var/lib/apt/lists")
+
+
+class Unavailable(Exception):
+    """Podman cannot run containers on this machine; the text says exactly why."""
+
+
+class PodmanError(RuntimeError):
+    """A podman (or podman-compose, debootstrap, pip) command failed: its command line and output."""
+
+
+#: what preparing took, for the tests' report (conftest prints it) and the bench
+TIMINGS: dict[str, Any] = {}
+
+
+def podman_env() -> dict[str, str]:
+    """The environment for podman and podman-compose: ours plus CONTAINERS_CONF."""
+    return {**os.environ, "CONTAINERS_CONF": str(CACHE / "containers.conf")}
+
+
+def compose_command() -> list[str]:
+    """podman-compose: the one installed beside this interpreter, else on PATH."""
+    here = Path(sys.executable).parent / "podman-compose"
+    found = str(here) if here.is_file() else shutil.which("podman-compose")
+    if found is None:
+        raise Unavailable("podman-compose is not installed (pip install podman-compose)")
+    return [found]
+
+
+def run(args: list[str], *, timeout: float, check: bool = True, input: bytes | None = None,
+        cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """Run one command with :func:`podman_env`; :class:`PodmanError` with its output if it fails."""
+    try:
+        proc = subprocess.run(args, env=podman_env(), capture_output=True, timeout=timeout, input=input, cwd=cwd)
+    except subprocess.TimeoutExpired as exc:
+        raise PodmanError(f"{' '.join(args)}: no answer after {timeout} s\n{_text(exc.stdout)}{_text(exc.stderr)}") from exc
+    out = subprocess.CompletedProcess(args, proc.returncode, _text(proc.stdout), _text(proc.stderr))
+    if check and proc.returncode != 0:
+        raise PodmanError(f"{' '.join(args)}: exit {proc.returncode}\n{out.stdout[-3000:]}{out.stderr[-3000:]}")
+    return out
+
+
+def podman(*args: str, timeout: float = 60, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return run(["podman", *args], timeout=timeout, check=check)
+
+
+def _text(data: bytes | str | None) -> str:
+    if data is None:
+        return ""
+    return data if isinstance(data, str) else data.decode("utf-8", errors="replace")
+
+
+def image_exists(ref: str) -> bool:
+    return podman("image", "exists", ref, check=False).returncode == 0
+
+
+def image_label(ref: str, label: str) -> str | None:
+    out = podman("image", "inspect", "--format", "{{json .Labels}}", ref).stdout.strip()
+    return (json.loads(out) or {}).get(label)
+
+
+@contextlib.contextmanager
+def _locked() -> Iterator[None]:
+    """One preparer at a time on this machine (several worktrees share podman's store)."""
+    CACHE.mkdir(parents=True, exist_ok=True)
+    with open(CACHE / "lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+# --------------------------------------------------------------------------- #
+# The steps
+# --------------------------------------------------------------------------- #
+
+
+def check_podman() -> None:
+    """:class:`Unavailable` unless podman, runc and podman-compose are here and podman answers."""
+    for tool, how in (("podman", "apt-get install podman"), ("runc", "apt-get install runc")):
+        if shutil.which(tool) is None:
+            raise Unavailable(f"{tool} is not installed ({how}; .ci/run installs it)")
+    compose_command()
+    ensure_conf()
+    info = podman("info", "--format", "{{.Host.OCIRuntime.Name}}", check=False, timeout=60)
+    if info.returncode != 0:
+        raise Unavailable(f"`podman info` fails here, so podman cannot run containers: {info.stderr.strip()[-500:]}")
+
+
+def ensure_conf() -> Path:
+    """Write the containers.conf of CONTAINERS.md into the cache unless it is there already."""
+    path = CACHE / "containers.conf"
+    CACHE.mkdir(parents=True, exist_ok=True)
+    if not path.is_file() or path.read_text(encoding="utf-8") != CONTAINERS_CONF:
+        path.write_text(CONTAINERS_CONF, encoding="utf-8")
+    return path
+
+
+def ensure_base() -> None:
+    """The stand-in python:3.11-slim, built once per machine unless an image of that name exists."""
+    if image_exists(BASE_IMAGE):
+        return
+    if os.geteuid() != 0:
+        raise Unavailable(f"no {BASE_IMAGE} image and debootstrap needs root to build the stand-in (uid {os.geteuid()})")
+    if shutil.which("debootstrap") is None:
+        raise Unavailable(f"no {BASE_IMAGE} image and debootstrap is not installed to build the stand-in "
+                          "(apt-get install debootstrap; .ci/run installs it)")
+    t0 = time.perf_counter()
+    if not image_exists(DEBIAN_IMAGE):
+        with tempfile.TemporaryDirectory(prefix="auvfleet-rootfs-") as tmp:
+            rootfs = Path(tmp) / "rootfs"
+            run(["debootstrap", "--variant=minbase", "--include=python3-venv", "bookworm", str(rootfs),
+                 "http://deb.debian.org/debian"], timeout=900)
+            for sub in _TRIM:
+                shutil.rmtree(rootfs / sub, ignore_errors=True)
+            TIMINGS["debootstrap_s"] = time.perf_counter() - t0
+            tar = subprocess.run(["tar", "-C", str(rootfs), "-c", "."], capture_output=True, check=True).stdout
+            run(["podman", "import", "-", DEBIAN_IMAGE], input=tar, timeout=300)
+    probe = podman("run", "--rm", "--network", "none", DEBIAN_IMAGE, "true", check=False, timeout=120)
+    if probe.returncode != 0:
+        raise Unavailable(f"podman cannot start a container here (`podman run {DEBIAN_IMAGE} true`: exit "
+                          f"{probe.returncode}): {probe.stderr.strip()[-500:]}")
+    with tempfile.TemporaryDirectory(prefix="auvfleet-stand-in-") as tmp:
+        ctx = Path(tmp)
+        (ctx / "Containerfile").write_text(STAND_IN.format(debian=DEBIAN_IMAGE), encoding="utf-8")
+        shutil.copyfile(HOST_CA, ctx / "host-ca.crt")
+        podman("build", "--network", "none", "--pull=never", "-t", BASE_IMAGE, str(ctx), timeout=600)
+    TIMINGS["base_build_s"] = time.perf_counter() - t0
+
+
+def _requirements() -> list[str]:
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    return [*project["project"]["dependencies"], *project["build-system"]["requires"]]
+
+
+def ensure_wheels() -> tuple[Path, str]:
+    """The wheels the image installs, at the host venv's versions: (directory, key of the set)."""
+    freeze = run([sys.executable, "-m", "pip", "freeze", "--exclude-editable"], timeout=120).stdout
+    reqs = _requirements()
+    key = hashlib.sha256(json.dumps([reqs, freeze]).encode()).hexdigest()[:16]
+    wheels = CACHE / "wheels"
+    stamp = wheels / ".key"
+    if stamp.is_file() and stamp.read_text() == key:
+        return wheels, key
+    t0 = time.perf_counter()
+    shutil.rmtree(wheels, ignore_errors=True)
+    wheels.mkdir(parents=True)
+    constraints = wheels / ".constraints.txt"
+    constraints.write_text(freeze, encoding="utf-8")
+    run([sys.executable, "-m", "pip", "download", "-q", "--only-binary=:all:", "--python-version", "3.11",
+         "-d", str(wheels), "-c", str(constraints), *reqs], timeout=600)
+    stamp.write_text(key)
+    TIMINGS["wheels_s"] = time.perf_counter() - t0
+    return wheels, key
+
+
+def _copied_sources() -> list[Path]:
+    """Every file the Dockerfile COPYs from the context (the sources the image is made of)."""
+    files: list[Path] = []
+    for line in DOCKERFILE.read_text(encoding="utf-8").splitlines():
+        words = line.split()
+        if not words or words[0].upper() != "COPY":
+            continue
+        for src in words[1:-1]:
+            path = ROOT / src
+            if path.is_dir():
+                files += sorted(p for p in path.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                                and p.suffix != ".pyc")
+            else:
+                files.append(path)
+    return files
+
+
+def source_hash(base_id: str, wheel_key: str) -> str:
+    h = hashlib.sha256()
+    for path in [DOCKERFILE, *_copied_sources()]:
+        h.update(path.relative_to(ROOT).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(base_id.encode() + wheel_key.encode())
+    return h.hexdigest()[:16]
+
+
+def ensure_project_image() -> str:
+    """``localhost/auvfleet-test:<hash>`` built from docker/Dockerfile unchanged, or reused."""
+    wheels, key = ensure_wheels()
+    base_id = podman("image", "inspect", "--format", "{{.Id}}", BASE_IMAGE).stdout.strip()
+    tag = f"{TEST_REPO}:{source_hash(base_id, key)}"
+    if image_exists(tag):
+        return tag
+    t0 = time.perf_counter()
+    conf = CACHE / "build-pip.conf"
+    conf.write_text(BUILD_PIP_CONF, encoding="utf-8")
+    podman("build", "--pull=never", "--network", "none", "-f", str(DOCKERFILE), "-t", tag,
+           "-v", f"{wheels}:/wheels:ro", "-v", f"{conf}:/etc/pip.conf:ro",
+           "--label", "auvfleet.test=1", str(ROOT), timeout=900)
+    TIMINGS["project_build_s"] = time.perf_counter() - t0
+    _prune()
+    return tag
+
+
+def _prune() -> None:
+    """Remove all but the newest KEEP_IMAGES test images (one may be in use elsewhere: then it stays)."""
+    out = podman("images", "--filter", "label=auvfleet.test=1", "--format", "{{.ID}} {{.CreatedAt}}").stdout
+    rows = sorted((line.split(" ", 1) for line in out.splitlines() if line.strip()), key=lambda r: r[1], reverse=True)
+    for image_id, _ in rows[KEEP_IMAGES:]:
+        podman("rmi", image_id, check=False)
+
+
+def image_size(ref: str) -> int:
+    return int(podman("image", "inspect", "--format", "{{.Size}}", ref).stdout.strip())
+
+
+@dataclass
+class Prepared:
+    """What the container tests run: the project image, and what preparing it took."""
+
+    image: str
+    timings: dict[str, Any] = field(default_factory=dict)
+
+
+def prepare() -> Prepared:
+    """Everything the container tests need, made or reused (see the module docstring)."""
+    check_podman()
+    t0 = time.perf_counter()
+    with _locked():
+        ensure_base()
+        image = ensure_project_image()
+    TIMINGS["prepare_s"] = time.perf_counter() - t0
+    TIMINGS["image"] = image
+    TIMINGS["image_mb"] = image_size(image) / 1e6
+    TIMINGS["base_mb"] = image_size(BASE_IMAGE) / 1e6
+    return Prepared(image=image, timings=dict(TIMINGS))

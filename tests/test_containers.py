@@ -1,0 +1,382 @@
+"""The compose files in real containers: Podman and podman-compose (marker ``containers``).
+
+tests/test_compose.py proves the compose file's commands as local processes in
+seconds; these tests run the same files in real containers, built from
+``docker/Dockerfile`` unchanged (tests/podman_env.py prepares Podman, the stand-in
+base and the image, and reuses them when present). Each run gets a test-unique
+compose project (``-p``) and a second compose file that only points every service
+at the test's image and renames the runs volume, so a user's ``auvfleet-runs`` and
+``auvfleet:latest`` are never touched and two test runs on one machine do not meet;
+``down`` must leave no container, network or volume of the project behind.
+
+Where podman cannot run containers the tests skip with the reason
+(:class:`tests.podman_env.Unavailable`); anything else that fails is a failure.
+``pytest -m containers`` runs only these, ``-m "not containers"`` all but these.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from auvfleet.engine import run_inproc
+from protocol.scenario import load_scenario
+from world.record import EXIT_CODES, comparable
+
+from . import podman_env
+from .podman_env import PodmanError, compose_command, podman
+
+pytestmark = pytest.mark.containers
+
+ROOT = podman_env.ROOT
+COMPOSE = ROOT / "docker" / "compose.yaml"
+EXAMPLE3 = ROOT / "examples" / "example3.toml"
+UP_TIMEOUT = 240  # s: seven containers start one after another, then the mission
+
+#: a scenario of the test's own, outside examples/: three agents, its own name and seed
+TRIO = """\
+name = "Trio_ro"
+seed = 11
+
+[mission]
+t0 = 0.0
+t_target = 120.0
+epsilon = 6.0
+gamma = 1.0
+u_max = 5.0
+target = [150.0, 40.0]
+
+[[agents]]
+id = 3
+role = "leader"
+
+[[agents]]
+id = 8
+offset = [-12.0, 8.0]
+
+[[agents]]
+id = 9
+offset = [-12.0, -8.0]
+"""
+
+
+@pytest.fixture(scope="session")
+def image() -> str:
+    """The project image (built or reused); skips, saying why, where podman cannot run containers."""
+    try:
+        return podman_env.prepare().image
+    except podman_env.Unavailable as exc:
+        pytest.skip(f"real containers cannot run here: {exc}")
+
+
+class Fleet:
+    """One compose project of the tests: `files` (the compose file first), its own name and volume."""
+
+    def __init__(self, compose_file: Path, image: str, *, world_args: tuple[str, ...] = ()) -> None:
+        spec = yaml.safe_load(compose_file.read_text(encoding="utf-8"))
+        self.project = f"auvfleet-test-{os.getpid()}-{secrets.token_hex(3)}"
+        self.volume = f"{self.project}-runs"
+        self.services: list[str] = list(spec["services"])
+        override: dict[str, Any] = {
+            "services": {name: {"image": image} for name in self.services},
+            "volumes": {"runs": {"name": self.volume}},
+        }
+        if world_args:
+            override["services"]["world"]["command"] = [*spec["services"]["world"]["command"], *world_args]
+        self.override = compose_file.with_name(f".{self.project}.override.yaml")
+        self.override.write_text(yaml.safe_dump(override, sort_keys=False), encoding="utf-8")
+        self.files = [compose_file, self.override]
+        self.out_dir = spec["services"]["world"]["command"][spec["services"]["world"]["command"].index("--out") + 1]
+
+    def compose(self, *args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+        argv = [*compose_command(), "-p", self.project]
+        for f in self.files:
+            argv += ["-f", str(f)]
+        return podman_env.run([*argv, *args], timeout=timeout, check=False, cwd=ROOT)
+
+    def popen(self, *args: str, out: Path) -> subprocess.Popen[bytes]:
+        argv = [*compose_command(), "-p", self.project]
+        for f in self.files:
+            argv += ["-f", str(f)]
+        with open(out, "wb") as fh:
+            return subprocess.Popen([*argv, *args], cwd=ROOT, env=podman_env.podman_env(), stdin=subprocess.DEVNULL,
+                                    stdout=fh, stderr=subprocess.STDOUT)
+
+    def wait_mission_start(self, timeout: float = 120) -> None:
+        """Until the world's log says the mission starts (read in the volume, on the host)."""
+        deadline = time.monotonic() + timeout
+        log = None
+        while True:
+            if log is None and podman("volume", "exists", self.volume, check=False).returncode == 0:
+                log = self.volume_path() / Path(self.out_dir).relative_to("/runs") / "world.log"
+            if log is not None and log.is_file() and "mission starts" in log.read_text(errors="replace"):
+                return
+            assert time.monotonic() < deadline, f"the mission did not start in {timeout} s\n{self.logs()}"
+            time.sleep(0.1)
+
+    def container(self, service: str) -> str:
+        return f"{self.project}_{service}_1"
+
+    def inspect(self, service: str) -> dict[str, Any]:
+        return json.loads(podman("inspect", self.container(service)).stdout)[0]
+
+    def exit_code(self, service: str) -> int:
+        return int(self.inspect(service)["State"]["ExitCode"])
+
+    def volume_path(self) -> Path:
+        return Path(podman("volume", "inspect", "--format", "{{.Mountpoint}}", self.volume).stdout.strip())
+
+    def copy_record(self, dest: Path) -> dict[str, Any]:
+        """``podman cp`` the run directory out of the world container; the parsed summary.json."""
+        podman("cp", f"{self.container('world')}:{self.out_dir}", str(dest), timeout=60)
+        return json.loads((dest / "summary.json").read_text(encoding="utf-8"))
+
+    def leftovers(self) -> list[str]:
+        label = f"label=io.podman.compose.project={self.project}"
+        left = [f"container {n}" for n in podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()]
+        left += [f"network {n}" for n in podman("network", "ls", "--format", "{{.Name}}").stdout.split()
+                 if n.startswith(self.project)]
+        left += [f"volume {n}" for n in podman("volume", "ls", "--format", "{{.Name}}").stdout.split()
+                 if n.startswith(self.project)]
+        return left
+
+    def down(self) -> list[str]:
+        """``down -v``; what it left of the project (then removed by force, and reported).
+
+        podman-compose removes containers without their anonymous volumes (``podman rm``,
+        not ``rm -v``): the router, which mounts nothing at the image's ``VOLUME /runs``,
+        leaves one. Those, and only those, are removed here and not counted as left.
+        """
+        label = f"label=io.podman.compose.project={self.project}"
+        names = podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()
+        anonymous = set()
+        for name in names:
+            for mount in json.loads(podman("inspect", name).stdout)[0]["Mounts"]:
+                if mount["Type"] == "volume" and mount["Name"] != self.volume:
+                    anonymous.add(mount["Name"])
+        self.compose("down", "-v", "-t", "5", timeout=120)
+        left = self.leftovers()
+        for thing in left:
+            kind, name = thing.split(" ", 1)
+            podman(*({"container": ["rm", "-f", "-v"], "network": ["network", "rm", "-f"],
+                      "volume": ["volume", "rm", "-f"]}[kind]), name, check=False)
+        for name in anonymous:
+            podman("volume", "rm", "-f", name, check=False)
+        still = [f"volume {n}" for n in anonymous if podman("volume", "exists", n, check=False).returncode == 0]
+        self.override.unlink(missing_ok=True)
+        return left + still
+
+    def logs(self) -> str:
+        path = self.volume_path() if podman("volume", "exists", self.volume, check=False).returncode == 0 else None
+        parts = []
+        for service in self.services:
+            if service == "router":
+                continue
+            name = "world.log" if service == "world" else f"{service}.log"
+            text = ""
+            if path is not None:
+                log = path / Path(self.out_dir).relative_to("/runs") / name
+                text = log.read_text(errors="replace")[-1500:] if log.is_file() else "<no log>"
+            parts.append(f"--- {service}\n{text}")
+        return "\n".join(parts)
+
+
+def _inproc(scenario: Path) -> dict[str, Any]:
+    return comparable(run_inproc(load_scenario(scenario)))
+
+
+def _fly(fleet: Fleet, dest: Path) -> dict[str, Any]:
+    """The README's command (up --abort-on-container-exit --exit-code-from world): the record, then down."""
+    t0 = time.perf_counter()
+    try:
+        up = fleet.compose("up", "--no-build", "--abort-on-container-exit", "--exit-code-from", "world",
+                           timeout=UP_TIMEOUT)
+        up_s = time.perf_counter() - t0
+        assert up.returncode == EXIT_CODES["complete"], f"up: exit {up.returncode}\n{up.stdout[-3000:]}\n{fleet.logs()}"
+        assert fleet.exit_code("world") == 0
+        record = fleet.copy_record(dest)
+        record["_world_inspect"] = fleet.inspect("world")
+    finally:
+        left = fleet.down()
+    assert not left, f"down left {left} behind"
+    podman_env.TIMINGS.setdefault("runs", []).append({"project": fleet.project, "up_s": round(up_s, 1),
+                                                      "startup_s": record.get("startup_s"),
+                                                      "mission_s": record.get("mission_s")})
+    return record
+
+
+def _one_container_each(record: dict[str, Any], inspect: dict[str, Any], services: list[str]) -> None:
+    agents = {f"agent-{a}" for a in record["agents"]}
+    assert agents == {s for s in services if s.startswith("agent-")}
+    assert inspect["Config"]["User"] == "auv", "the image runs as its non-root user"
+
+
+# --------------------------------------------------------------------------- #
+# (1) docker/compose.yaml: example 3 in seven containers
+# --------------------------------------------------------------------------- #
+
+
+def test_example3_compose_file_flies_in_containers_with_the_inproc_record(image: str, tmp_path: Path) -> None:
+    fleet = Fleet(COMPOSE, image)
+    assert fleet.services == ["router", "world"] + [f"agent-{i}" for i in range(1, 6)]
+    record = _fly(fleet, tmp_path / "example3")
+    inspect = record.pop("_world_inspect")
+    assert record["outcome"] == "complete" and record["complete"] is True
+    assert all(a["status"] == "arrived" and a["fault"] is None for a in record["agents"].values()), record["agents"]
+    _one_container_each(record, inspect, fleet.services)
+    assert comparable(record) == _inproc(EXAMPLE3)
+    for log in ["world.log"] + [f"agent-{i}.log" for i in range(1, 6)]:
+        assert (tmp_path / "example3" / log).stat().st_size > 0, f"{log} is empty"
+
+
+# --------------------------------------------------------------------------- #
+# (2) a compose file auvfleet compose writes for a scenario outside examples/
+# --------------------------------------------------------------------------- #
+
+
+def test_generated_compose_file_for_a_scenario_outside_examples(image: str, tmp_path: Path) -> None:
+    scenario = tmp_path / "scenarios" / "trio.toml"
+    scenario.parent.mkdir()
+    scenario.write_text(TRIO, encoding="utf-8")
+    compose_file = tmp_path / "compose.yaml"
+    gen = subprocess.run([sys.executable, "-m", "auvfleet.cli", "compose", str(scenario), "-o", str(compose_file)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert gen.returncode == 0, gen.stdout + gen.stderr
+    fleet = Fleet(compose_file, image)
+    assert fleet.services == ["router", "world", "agent-3", "agent-8", "agent-9"]
+    record = _fly(fleet, tmp_path / "trio")
+    inspect = record.pop("_world_inspect")
+    mounts = {m["Destination"]: m for m in inspect["Mounts"]}
+    assert mounts["/scenarios/trio.toml"]["Source"] == str(scenario)
+    assert mounts["/scenarios/trio.toml"]["RW"] is False, "the scenario is mounted read-only"
+    assert record["scenario"] == "Trio_ro" and record["outcome"] == "complete"
+    _one_container_each(record, inspect, fleet.services)
+    assert comparable(record) == _inproc(scenario)
+
+
+# --------------------------------------------------------------------------- #
+# (3) podman kill of one agent container mid-mission
+# --------------------------------------------------------------------------- #
+
+
+def test_a_killed_agent_container_makes_the_run_degraded(image: str, tmp_path: Path) -> None:
+    # paced (--speed) so that "mid-mission" lasts long enough to kill in; detached, because
+    # --abort-on-container-exit would stop the whole fleet at the first container that exits
+    fleet = Fleet(COMPOSE, image, world_args=("--speed", "20"))
+    try:
+        up = fleet.compose("up", "-d", "--no-build", timeout=UP_TIMEOUT)
+        assert up.returncode == 0, up.stdout[-3000:] + up.stderr[-3000:]
+        fleet.wait_mission_start()
+        time.sleep(0.5)
+        podman("kill", fleet.container("agent-5"))
+        code = int(podman("wait", fleet.container("world"), timeout=180).stdout.strip())
+        assert code == EXIT_CODES["degraded"] == 3, f"world exit {code}\n{fleet.logs()}"
+        assert fleet.exit_code("agent-5") == 137  # SIGKILL
+        record = fleet.copy_record(tmp_path / "example3")
+        agents_exit = {f"agent-{i}": int(podman("wait", fleet.container(f"agent-{i}"), timeout=60).stdout) for i in range(1, 5)}
+    finally:
+        left = fleet.down()
+    assert not left, f"down left {left} behind"
+    assert agents_exit == {f"agent-{i}": 0 for i in range(1, 5)}
+    assert record["outcome"] == "degraded" and record["complete"] is False and record["aborted"] is None
+    a5 = record["agents"]["5"]
+    assert a5["status"] == "dead", a5
+    assert a5["fault"]["kind"] == "vanished", a5["fault"]  # the world's view: no launcher knows container pids
+    full = len(record["agents"]["1"]["stops"])
+    assert 0 < a5["fault"]["t"] and 1 < len(a5["stops"]) < full, "killed mid-mission: after some stops, before the end"
+    assert all(record["agents"][i]["status"] == "arrived" and record["agents"][i]["fault"] is None for i in "1234")
+
+
+def test_abort_on_container_exit_stops_the_whole_fleet_at_a_killed_agent(image: str, tmp_path: Path) -> None:
+    """Why the kill test runs detached: ``up --abort-on-container-exit --exit-code-from world``
+    stops every container once the first one exits, so a killed agent takes the rest of the
+    fleet down with it and compose's exit code is not the world's (podman-compose 1.6 gives
+    up on its attached processes and returns 247); the run is never reported complete."""
+    fleet = Fleet(COMPOSE, image, world_args=("--speed", "5"))  # 20 s of mission: stopped well before its end
+    out = tmp_path / "up.out"
+    proc = fleet.popen("up", "--no-build", "--abort-on-container-exit", "--exit-code-from", "world", out=out)
+    try:
+        fleet.wait_mission_start()
+        time.sleep(0.5)
+        podman("kill", fleet.container("agent-5"))
+        code = proc.wait(timeout=120)
+        world = int(podman("wait", fleet.container("world"), timeout=60).stdout.strip())
+        record = fleet.copy_record(tmp_path / "example3")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        left = fleet.down()
+    assert not left, f"down left {left} behind"
+    assert code != 0 and world != 0, (code, world)
+    assert record["outcome"] in ("degraded", "aborted") and world == EXIT_CODES[record["outcome"]], (record["outcome"], world)
+    assert record["agents"]["5"]["status"] == "dead"
+    stopped = [i for i in "1234" if record["agents"][i]["status"] != "arrived"]
+    assert stopped or record["aborted"], "compose stopped the rest of the fleet, so not all four can have arrived"
+
+
+# --------------------------------------------------------------------------- #
+# (4) the secure profile: each container holds only its own key
+# --------------------------------------------------------------------------- #
+
+
+def _has_secure_profile() -> bool:
+    out = subprocess.run([sys.executable, "-m", "auvfleet.cli", "compose", "--help"], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "COLUMNS": "200"})
+    return "--secure" in out.stdout
+
+
+def test_secure_compose_file_flies_each_container_with_only_its_own_key(image: str, tmp_path: Path) -> None:
+    if not _has_secure_profile():
+        pytest.skip("needs the secure profile (auvfleet compose --secure)")
+    compose_file = tmp_path / "compose.secure.yaml"
+    gen = subprocess.run([sys.executable, "-m", "auvfleet.cli", "compose", str(EXAMPLE3), "--secure", "-o",
+                          str(compose_file)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert gen.returncode == 0, gen.stdout + gen.stderr
+    credentials = tmp_path / "credentials"
+    identities = {p.name for p in credentials.iterdir() if p.is_dir() and p.name != "hub"}
+    assert identities >= {"router", "world", *(f"agent-{i}" for i in range(1, 6))}
+    subprocess.run(["chown", "-R", "1000:1000", str(credentials)], check=True, timeout=30)  # the image's user, auv
+    fleet = Fleet(compose_file, image)
+    held: dict[str, set[str]] = {}
+    t0 = time.perf_counter()
+    try:
+        up = fleet.compose("up", "--no-build", "--abort-on-container-exit", "--exit-code-from", "world",
+                           timeout=UP_TIMEOUT)
+        assert up.returncode == 0, f"up: exit {up.returncode}\n{up.stdout[-3000:]}\n{fleet.logs()}"
+        for service in fleet.services:
+            mounts = fleet.inspect(service)["Mounts"]
+            held[service] = {Path(m["Source"]).name for m in mounts if Path(m["Source"]).parent == credentials
+                             and (credentials / Path(m["Source"]).name).is_dir()}
+            assert all(m["RW"] is False for m in mounts if m["Destination"].startswith("/credentials")), service
+        record = fleet.copy_record(tmp_path / "example3")
+    finally:
+        left = fleet.down()
+    assert not left, f"down left {left} behind"
+    podman_env.TIMINGS.setdefault("runs", []).append({"project": fleet.project, "secure": True,
+                                                      "up_s": round(time.perf_counter() - t0, 1)})
+    assert held == {s: ({s, "hub"} if s == "router" else {s}) for s in fleet.services}, held
+    assert record["outcome"] == "complete"
+    assert comparable(record) == _inproc(EXAMPLE3)
+
+
+def test_skip_reason_names_what_is_missing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without podman the fixture's reason says so (and never pretends to have run)."""
+    monkeypatch.setattr(shutil, "which", lambda name: None if name == "podman" else "/usr/bin/" + name)
+    with pytest.raises(podman_env.Unavailable, match=r"podman is not installed \(apt-get install podman"):
+        podman_env.check_podman()
+
+
+def test_a_failing_command_is_an_error_with_its_output() -> None:
+    with pytest.raises(PodmanError, match="exit 3"):
+        podman_env.run([sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], timeout=30)
