@@ -31,12 +31,21 @@ def pid_alive(pid: int) -> bool:
         return False
 
 
+def pytest_collection_modifyitems(config, items) -> None:  # noqa: ARG001
+    """The container tests last: .ci/run prepares their images beside the rest of the suite."""
+    items.sort(key=lambda item: item.get_closest_marker("containers") is not None)  # stable sort
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:  # noqa: ARG001
     """The container tests' measurements (tests/podman_env.py TIMINGS), when they ran."""
     from . import podman_env
 
-    if podman_env.TIMINGS:
-        terminalreporter.write_sep("-", "real containers (podman)")
-        for key, value in podman_env.TIMINGS.items():
-            shown = f"{value:.1f}" if isinstance(value, float) else value
-            terminalreporter.write_line(f"{key}: {shown}")
+    if not podman_env.TIMINGS:
+        return
+    terminalreporter.write_sep("-", "real containers (podman)")
+    shown = {**podman_env.TIMINGS}
+    last = podman_env.last_build()
+    if last is not None and not any(k in shown for k in ("base_build_s", "wheels_s", "project_build_s")):
+        shown["last_build"] = {k: round(v, 1) if isinstance(v, float) else v for k, v in last.items()}
+    for key, value in shown.items():
+        terminalreporter.write_line(f"{key}: {value:.1f}" if isinstance(value, float) else f"{key}: {value}")

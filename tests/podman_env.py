@@ -42,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -56,6 +57,7 @@ DEBIAN_IMAGE = "localhost/auvfleet-debian:bookworm"
 TEST_REPO = "localhost/auvfleet-test"
 KEEP_IMAGES = 3
 CACHE = Path(os.environ.get("AUVFLEET_CONTAINER_CACHE", Path.home() / ".cache" / "auvfleet-containers"))
+LAST_BUILD = CACHE / "last-build.json"
 HOST_CA = Path("/etc/ssl/certs/ca-certificates.crt")
 
 CONTAINERS_CONF = """\
@@ -314,10 +316,47 @@ def prepare() -> Prepared:
     check_podman()
     t0 = time.perf_counter()
     with _locked():
-        ensure_base()
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            wheels = pool.submit(ensure_wheels)  # on the host's network while debootstrap runs
+            ensure_base()
+            wheels.result()
         image = ensure_project_image()
-    TIMINGS["prepare_s"] = time.perf_counter() - t0
-    TIMINGS["image"] = image
-    TIMINGS["image_mb"] = image_size(image) / 1e6
-    TIMINGS["base_mb"] = image_size(BASE_IMAGE) / 1e6
+        built = any(k in TIMINGS for k in ("base_build_s", "wheels_s", "project_build_s"))
+        TIMINGS["prepare_s"] = time.perf_counter() - t0
+        TIMINGS["image"] = image
+        TIMINGS["image_mb"] = image_size(image) / 1e6
+        TIMINGS["base_mb"] = image_size(BASE_IMAGE) / 1e6
+        if built:  # for the report of a later process that only reuses (.ci/run prepares beside pytest)
+            LAST_BUILD.write_text(json.dumps({"at": time.strftime("%Y-%m-%d %H:%M:%S"), **TIMINGS}), encoding="utf-8")
     return Prepared(image=image, timings=dict(TIMINGS))
+
+
+def last_build() -> dict[str, Any] | None:
+    """What the last preparation that built something on this machine took (None if unknown)."""
+    try:
+        return json.loads(LAST_BUILD.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def main() -> int:
+    """``python -m tests.podman_env``: prepare ahead of the tests (.ci/run does, beside the suite).
+
+    Prints what it made or reused and its timings; exit 0, or 0 with the reason where
+    podman cannot run containers (the tests then skip with the same reason), 1 on an error.
+    """
+    try:
+        prepared = prepare()
+    except Unavailable as exc:
+        print(f"podman_env: real containers cannot run here: {exc}")
+        return 0
+    except (PodmanError, OSError, subprocess.SubprocessError) as exc:
+        print(f"podman_env: preparing failed: {exc}")
+        return 1
+    print("podman_env: ready: " + ", ".join(f"{k}={v:.1f}" if isinstance(v, float) else f"{k}={v}"
+                                             for k, v in prepared.timings.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
