@@ -37,6 +37,7 @@ import fcntl
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import subprocess
 import sys
@@ -46,6 +47,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
+
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
@@ -228,14 +231,16 @@ def _requirements() -> list[str]:
 
 
 def ensure_wheels() -> tuple[Path, str]:
-    """The wheels the image installs, at the host venv's versions: (directory, key of the set)."""
+    """The wheels the image installs, at the host venv's versions: (directory, key of the set).
+
+    Kept per host venv (its ``pip freeze``) in ``CACHE/wheels-<key>``; the newest few kept."""
     freeze = run([sys.executable, "-m", "pip", "freeze", "--exclude-editable"], timeout=120).stdout
     reqs = _requirements()
     key = hashlib.sha256(json.dumps([reqs, freeze]).encode()).hexdigest()[:16]
-    wheels = CACHE / "wheels"
-    stamp = wheels / ".key"
-    if stamp.is_file() and stamp.read_text() == key:
-        return wheels, key
+    wheels = CACHE / f"wheels-{key}"
+    stamp = wheels / ".complete"
+    if stamp.is_file():
+        return wheels, _set_key(wheels)
     t0 = time.perf_counter()
     shutil.rmtree(wheels, ignore_errors=True)
     wheels.mkdir(parents=True)
@@ -243,9 +248,17 @@ def ensure_wheels() -> tuple[Path, str]:
     constraints.write_text(freeze, encoding="utf-8")
     run([sys.executable, "-m", "pip", "download", "-q", "--only-binary=:all:", "--python-version", "3.11",
          "-d", str(wheels), "-c", str(constraints), *reqs], timeout=600)
+    older = sorted((d for d in CACHE.glob("wheels-*") if d != wheels), key=lambda d: d.stat().st_mtime)
+    for old in older[: max(0, len(older) - (KEEP_IMAGES - 1))]:  # the sets of the kept images
+        shutil.rmtree(old, ignore_errors=True)
     stamp.write_text(key)
     TIMINGS["wheels_s"] = time.perf_counter() - t0
-    return wheels, key
+    return wheels, _set_key(wheels)
+
+
+def _set_key(wheels: Path) -> str:
+    """What the image is made of: the wheel files' names (a venv with more packages, same set)."""
+    return hashlib.sha256("\n".join(sorted(p.name for p in wheels.glob("*.whl"))).encode()).hexdigest()[:16]
 
 
 def _copied_sources() -> list[Path]:
@@ -301,6 +314,123 @@ def _prune() -> None:
 
 def image_size(ref: str) -> int:
     return int(podman("image", "inspect", "--format", "{{.Size}}", ref).stdout.strip())
+
+
+class Fleet:
+    """One compose project of the tests: `files` (the compose file first), its own name and volume.
+
+    The second file points every service at the test's `image` and renames the runs
+    volume (``<project>-runs``), so a user's ``auvfleet:latest`` and ``auvfleet-runs`` are
+    never touched; `world_args` are appended to the world's command (``--speed``).
+    """
+
+    def __init__(self, compose_file: Path, image: str, *, world_args: tuple[str, ...] = ()) -> None:
+        spec = yaml.safe_load(compose_file.read_text(encoding="utf-8"))
+        self.project = f"auvfleet-test-{os.getpid()}-{secrets.token_hex(3)}"
+        self.volume = f"{self.project}-runs"
+        self.services: list[str] = list(spec["services"])
+        override: dict[str, Any] = {
+            "services": {name: {"image": image} for name in self.services},
+            "volumes": {"runs": {"name": self.volume}},
+        }
+        if world_args:
+            override["services"]["world"]["command"] = [*spec["services"]["world"]["command"], *world_args]
+        self.override = Path(tempfile.gettempdir()) / f"{self.project}.override.yaml"  # no paths in it
+        self.override.write_text(yaml.safe_dump(override, sort_keys=False), encoding="utf-8")
+        self.files = [compose_file, self.override]
+        self.out_dir = spec["services"]["world"]["command"][spec["services"]["world"]["command"].index("--out") + 1]
+
+    def compose(self, *args: str, timeout: float) -> subprocess.CompletedProcess[str]:
+        argv = [*compose_command(), "-p", self.project]
+        for f in self.files:
+            argv += ["-f", str(f)]
+        return run([*argv, *args], timeout=timeout, check=False, cwd=ROOT)
+
+    def popen(self, *args: str, out: Path) -> subprocess.Popen[bytes]:
+        argv = [*compose_command(), "-p", self.project]
+        for f in self.files:
+            argv += ["-f", str(f)]
+        with open(out, "wb") as fh:
+            return subprocess.Popen([*argv, *args], cwd=ROOT, env=podman_env(), stdin=subprocess.DEVNULL,
+                                    stdout=fh, stderr=subprocess.STDOUT)
+
+    def wait_mission_start(self, timeout: float = 120) -> None:
+        """Until the world's log says the mission starts (read in the volume, on the host)."""
+        deadline = time.monotonic() + timeout
+        log = None
+        while True:
+            if log is None and podman("volume", "exists", self.volume, check=False).returncode == 0:
+                log = self.volume_path() / Path(self.out_dir).relative_to("/runs") / "world.log"
+            if log is not None and log.is_file() and "mission starts" in log.read_text(errors="replace"):
+                return
+            assert time.monotonic() < deadline, f"the mission did not start in {timeout} s\n{self.logs()}"
+            time.sleep(0.1)
+
+    def container(self, service: str) -> str:
+        return f"{self.project}_{service}_1"
+
+    def inspect(self, service: str) -> dict[str, Any]:
+        return json.loads(podman("inspect", self.container(service)).stdout)[0]
+
+    def exit_code(self, service: str) -> int:
+        return int(self.inspect(service)["State"]["ExitCode"])
+
+    def volume_path(self) -> Path:
+        return Path(podman("volume", "inspect", "--format", "{{.Mountpoint}}", self.volume).stdout.strip())
+
+    def copy_record(self, dest: Path) -> dict[str, Any]:
+        """``podman cp`` the run directory out of the world container; the parsed summary.json."""
+        podman("cp", f"{self.container('world')}:{self.out_dir}", str(dest), timeout=60)
+        return json.loads((dest / "summary.json").read_text(encoding="utf-8"))
+
+    def leftovers(self) -> list[str]:
+        label = f"label=io.podman.compose.project={self.project}"
+        left = [f"container {n}" for n in podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()]
+        left += [f"network {n}" for n in podman("network", "ls", "--format", "{{.Name}}").stdout.split()
+                 if n.startswith(self.project)]
+        left += [f"volume {n}" for n in podman("volume", "ls", "--format", "{{.Name}}").stdout.split()
+                 if n.startswith(self.project)]
+        return left
+
+    def down(self) -> list[str]:
+        """``down -v``; what it left of the project (then removed by force, and reported).
+
+        podman-compose removes containers without their anonymous volumes (``podman rm``,
+        not ``rm -v``): the router, which mounts nothing at the image's ``VOLUME /runs``,
+        leaves one. Those, and only those, are removed here and not counted as left.
+        """
+        label = f"label=io.podman.compose.project={self.project}"
+        names = podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()
+        anonymous = set()
+        for name in names:
+            for mount in json.loads(podman("inspect", name).stdout)[0]["Mounts"]:
+                if mount["Type"] == "volume" and mount["Name"] != self.volume:
+                    anonymous.add(mount["Name"])
+        self.compose("down", "-v", "-t", "5", timeout=120)
+        left = self.leftovers()
+        for thing in left:
+            kind, name = thing.split(" ", 1)
+            podman(*({"container": ["rm", "-f", "-v"], "network": ["network", "rm", "-f"],
+                      "volume": ["volume", "rm", "-f"]}[kind]), name, check=False)
+        for name in anonymous:
+            podman("volume", "rm", "-f", name, check=False)
+        still = [f"volume {n}" for n in anonymous if podman("volume", "exists", n, check=False).returncode == 0]
+        self.override.unlink(missing_ok=True)
+        return left + still
+
+    def logs(self) -> str:
+        path = self.volume_path() if podman("volume", "exists", self.volume, check=False).returncode == 0 else None
+        parts = []
+        for service in self.services:
+            if service == "router":
+                continue
+            name = "world.log" if service == "world" else f"{service}.log"
+            text = ""
+            if path is not None:
+                log = path / Path(self.out_dir).relative_to("/runs") / name
+                text = log.read_text(errors="replace")[-1500:] if log.is_file() else "<no log>"
+            parts.append(f"--- {service}\n{text}")
+        return "\n".join(parts)
 
 
 @dataclass

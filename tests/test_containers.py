@@ -16,9 +16,7 @@ Where podman cannot run containers the tests skip with the reason
 
 from __future__ import annotations
 
-import json
 import os
-import secrets
 import shutil
 import subprocess
 import sys
@@ -27,14 +25,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
-
 from auvfleet.engine import run_inproc
 from protocol.scenario import load_scenario
 from world.record import EXIT_CODES, comparable
 
 from . import podman_env
-from .podman_env import PodmanError, compose_command, podman
+from .podman_env import Fleet, PodmanError, podman
 
 pytestmark = pytest.mark.containers
 
@@ -77,118 +73,6 @@ def image() -> str:
         return podman_env.prepare().image
     except podman_env.Unavailable as exc:
         pytest.skip(f"real containers cannot run here: {exc}")
-
-
-class Fleet:
-    """One compose project of the tests: `files` (the compose file first), its own name and volume."""
-
-    def __init__(self, compose_file: Path, image: str, *, world_args: tuple[str, ...] = ()) -> None:
-        spec = yaml.safe_load(compose_file.read_text(encoding="utf-8"))
-        self.project = f"auvfleet-test-{os.getpid()}-{secrets.token_hex(3)}"
-        self.volume = f"{self.project}-runs"
-        self.services: list[str] = list(spec["services"])
-        override: dict[str, Any] = {
-            "services": {name: {"image": image} for name in self.services},
-            "volumes": {"runs": {"name": self.volume}},
-        }
-        if world_args:
-            override["services"]["world"]["command"] = [*spec["services"]["world"]["command"], *world_args]
-        self.override = compose_file.with_name(f".{self.project}.override.yaml")
-        self.override.write_text(yaml.safe_dump(override, sort_keys=False), encoding="utf-8")
-        self.files = [compose_file, self.override]
-        self.out_dir = spec["services"]["world"]["command"][spec["services"]["world"]["command"].index("--out") + 1]
-
-    def compose(self, *args: str, timeout: float) -> subprocess.CompletedProcess[str]:
-        argv = [*compose_command(), "-p", self.project]
-        for f in self.files:
-            argv += ["-f", str(f)]
-        return podman_env.run([*argv, *args], timeout=timeout, check=False, cwd=ROOT)
-
-    def popen(self, *args: str, out: Path) -> subprocess.Popen[bytes]:
-        argv = [*compose_command(), "-p", self.project]
-        for f in self.files:
-            argv += ["-f", str(f)]
-        with open(out, "wb") as fh:
-            return subprocess.Popen([*argv, *args], cwd=ROOT, env=podman_env.podman_env(), stdin=subprocess.DEVNULL,
-                                    stdout=fh, stderr=subprocess.STDOUT)
-
-    def wait_mission_start(self, timeout: float = 120) -> None:
-        """Until the world's log says the mission starts (read in the volume, on the host)."""
-        deadline = time.monotonic() + timeout
-        log = None
-        while True:
-            if log is None and podman("volume", "exists", self.volume, check=False).returncode == 0:
-                log = self.volume_path() / Path(self.out_dir).relative_to("/runs") / "world.log"
-            if log is not None and log.is_file() and "mission starts" in log.read_text(errors="replace"):
-                return
-            assert time.monotonic() < deadline, f"the mission did not start in {timeout} s\n{self.logs()}"
-            time.sleep(0.1)
-
-    def container(self, service: str) -> str:
-        return f"{self.project}_{service}_1"
-
-    def inspect(self, service: str) -> dict[str, Any]:
-        return json.loads(podman("inspect", self.container(service)).stdout)[0]
-
-    def exit_code(self, service: str) -> int:
-        return int(self.inspect(service)["State"]["ExitCode"])
-
-    def volume_path(self) -> Path:
-        return Path(podman("volume", "inspect", "--format", "{{.Mountpoint}}", self.volume).stdout.strip())
-
-    def copy_record(self, dest: Path) -> dict[str, Any]:
-        """``podman cp`` the run directory out of the world container; the parsed summary.json."""
-        podman("cp", f"{self.container('world')}:{self.out_dir}", str(dest), timeout=60)
-        return json.loads((dest / "summary.json").read_text(encoding="utf-8"))
-
-    def leftovers(self) -> list[str]:
-        label = f"label=io.podman.compose.project={self.project}"
-        left = [f"container {n}" for n in podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()]
-        left += [f"network {n}" for n in podman("network", "ls", "--format", "{{.Name}}").stdout.split()
-                 if n.startswith(self.project)]
-        left += [f"volume {n}" for n in podman("volume", "ls", "--format", "{{.Name}}").stdout.split()
-                 if n.startswith(self.project)]
-        return left
-
-    def down(self) -> list[str]:
-        """``down -v``; what it left of the project (then removed by force, and reported).
-
-        podman-compose removes containers without their anonymous volumes (``podman rm``,
-        not ``rm -v``): the router, which mounts nothing at the image's ``VOLUME /runs``,
-        leaves one. Those, and only those, are removed here and not counted as left.
-        """
-        label = f"label=io.podman.compose.project={self.project}"
-        names = podman("ps", "-a", "--filter", label, "--format", "{{.Names}}").stdout.split()
-        anonymous = set()
-        for name in names:
-            for mount in json.loads(podman("inspect", name).stdout)[0]["Mounts"]:
-                if mount["Type"] == "volume" and mount["Name"] != self.volume:
-                    anonymous.add(mount["Name"])
-        self.compose("down", "-v", "-t", "5", timeout=120)
-        left = self.leftovers()
-        for thing in left:
-            kind, name = thing.split(" ", 1)
-            podman(*({"container": ["rm", "-f", "-v"], "network": ["network", "rm", "-f"],
-                      "volume": ["volume", "rm", "-f"]}[kind]), name, check=False)
-        for name in anonymous:
-            podman("volume", "rm", "-f", name, check=False)
-        still = [f"volume {n}" for n in anonymous if podman("volume", "exists", n, check=False).returncode == 0]
-        self.override.unlink(missing_ok=True)
-        return left + still
-
-    def logs(self) -> str:
-        path = self.volume_path() if podman("volume", "exists", self.volume, check=False).returncode == 0 else None
-        parts = []
-        for service in self.services:
-            if service == "router":
-                continue
-            name = "world.log" if service == "world" else f"{service}.log"
-            text = ""
-            if path is not None:
-                log = path / Path(self.out_dir).relative_to("/runs") / name
-                text = log.read_text(errors="replace")[-1500:] if log.is_file() else "<no log>"
-            parts.append(f"--- {service}\n{text}")
-        return "\n".join(parts)
 
 
 def _inproc(scenario: Path) -> dict[str, Any]:
