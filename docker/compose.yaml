@@ -4,7 +4,8 @@
 #
 # Run from the repository root (builds the image on first use):
 #   docker compose -f docker/compose.yaml up --abort-on-container-exit
-# add --exit-code-from world to get the world's exit code (0 = mission complete).
+# add --exit-code-from world to get the world's exit code (0 complete, 3 degraded, 4 aborted); but the first
+# container to exit stops them all: to fly on past a lost agent, `up -d` and wait for the world's exit code.
 # The record is in the docker volume auvfleet-runs at /runs/example3/ (summary.json, events.jsonl,
 # world.log, agent-<id>.log); copy it out with
 #   docker compose -f docker/compose.yaml cp world:/runs/example3 runs/
