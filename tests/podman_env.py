@@ -191,6 +191,14 @@ def ensure_conf() -> Path:
     return path
 
 
+def probe(image: str) -> None:
+    """:class:`Unavailable` unless a trivial container of `image` starts (namespaces, cgroups, runtime)."""
+    out = podman("run", "--rm", "--network", "none", image, "true", check=False, timeout=120)
+    if out.returncode != 0:
+        raise Unavailable(f"podman cannot start a container here (`podman run {image} true`: exit "
+                          f"{out.returncode}): {out.stderr.strip()[-500:]}")
+
+
 def ensure_base() -> None:
     """The stand-in python:3.11-slim, built once per machine unless an image of that name exists."""
     if image_exists(BASE_IMAGE):
@@ -211,10 +219,7 @@ def ensure_base() -> None:
             TIMINGS["debootstrap_s"] = time.perf_counter() - t0
             tar = subprocess.run(["tar", "-C", str(rootfs), "-c", "."], capture_output=True, check=True).stdout
             run(["podman", "import", "-", DEBIAN_IMAGE], input=tar, timeout=300)
-    probe = podman("run", "--rm", "--network", "none", DEBIAN_IMAGE, "true", check=False, timeout=120)
-    if probe.returncode != 0:
-        raise Unavailable(f"podman cannot start a container here (`podman run {DEBIAN_IMAGE} true`: exit "
-                          f"{probe.returncode}): {probe.stderr.strip()[-500:]}")
+    probe(DEBIAN_IMAGE)
     with tempfile.TemporaryDirectory(prefix="auvfleet-stand-in-") as tmp:
         ctx = Path(tmp)
         (ctx / "Containerfile").write_text(STAND_IN.format(debian=DEBIAN_IMAGE), encoding="utf-8")
@@ -449,6 +454,7 @@ def prepare() -> Prepared:
         with ThreadPoolExecutor(max_workers=1) as pool:
             wheels = pool.submit(ensure_wheels)  # on the host's network while debootstrap runs
             ensure_base()
+            probe(BASE_IMAGE)  # also when the base was there already
             wheels.result()
         image = ensure_project_image()
         built = any(k in TIMINGS for k in ("base_build_s", "wheels_s", "project_build_s"))

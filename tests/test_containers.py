@@ -264,3 +264,13 @@ def test_skip_reason_names_what_is_missing(monkeypatch: pytest.MonkeyPatch) -> N
 def test_a_failing_command_is_an_error_with_its_output() -> None:
     with pytest.raises(PodmanError, match="exit 3"):
         podman_env.run([sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"], timeout=30)
+
+
+def test_a_container_that_cannot_start_is_a_skip_reason(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No namespaces (or no root) shows as `podman run` failing: that text is the reason."""
+    def fake(*args: str, **_: object) -> subprocess.CompletedProcess[str]:
+        return subprocess.CompletedProcess(["podman", *args], 125, "", "Error: cannot clone: Operation not permitted")
+
+    monkeypatch.setattr(podman_env, "podman", fake)
+    with pytest.raises(podman_env.Unavailable, match=r"podman cannot start a container here .*Operation not permitted"):
+        podman_env.probe(podman_env.BASE_IMAGE)
