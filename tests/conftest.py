@@ -31,8 +31,14 @@ def pid_alive(pid: int) -> bool:
         return False
 
 
-def pytest_collection_modifyitems(config, items) -> None:  # noqa: ARG001
-    """The container tests last: .ci/run prepares their images beside the rest of the suite."""
+def pytest_collection_modifyitems(config, items) -> None:
+    """The container tests last (.ci/run prepares their images beside the rest of the suite);
+    those marked ``containers_more`` only when a ``-m`` expression selects them (CI's time)."""
+    if not config.option.markexpr:
+        more = [item for item in items if item.get_closest_marker("containers_more") is not None]
+        if more:
+            config.hook.pytest_deselected(items=more)
+            items[:] = [item for item in items if item.get_closest_marker("containers_more") is None]
     items.sort(key=lambda item: item.get_closest_marker("containers") is not None)  # stable sort
 
 

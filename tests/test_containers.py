@@ -11,7 +11,8 @@ at the test's image and renames the runs volume, so a user's ``auvfleet-runs`` a
 
 Where podman cannot run containers the tests skip with the reason
 (:class:`tests.podman_env.Unavailable`); anything else that fails is a failure.
-``pytest -m containers`` runs only these, ``-m "not containers"`` all but these.
+``pytest -m containers`` runs only these (all of them), ``-m "not containers"`` all but
+these; plain ``pytest`` leaves out those also marked ``containers_more`` (CI's time).
 """
 
 from __future__ import annotations
@@ -181,6 +182,7 @@ def test_a_killed_agent_container_makes_the_run_degraded(image: str, tmp_path: P
     assert all(record["agents"][i]["status"] == "arrived" and record["agents"][i]["fault"] is None for i in "1234")
 
 
+@pytest.mark.containers_more
 def test_abort_on_container_exit_stops_the_whole_fleet_at_a_killed_agent(image: str, tmp_path: Path) -> None:
     """Why the kill test runs detached: ``up --abort-on-container-exit --exit-code-from world``
     stops every container once the first one exits, so a killed agent takes the rest of the
