@@ -333,6 +333,7 @@ class Fleet:
         spec = yaml.safe_load(compose_file.read_text(encoding="utf-8"))
         self.project = f"auvfleet-test-{os.getpid()}-{secrets.token_hex(3)}"
         self.volume = f"{self.project}-runs"
+        self.image = image
         self.services: list[str] = list(spec["services"])
         override: dict[str, Any] = {
             "services": {name: {"image": image} for name in self.services},

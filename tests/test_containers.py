@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 from auvfleet.engine import run_inproc
 from protocol.scenario import load_scenario
 from world.record import EXIT_CODES, comparable
@@ -90,7 +91,7 @@ def _fly(fleet: Fleet, dest: Path) -> dict[str, Any]:
         assert up.returncode == EXIT_CODES["complete"], f"up: exit {up.returncode}\n{up.stdout[-3000:]}\n{fleet.logs()}"
         assert fleet.exit_code("world") == 0
         record = fleet.copy_record(dest)
-        record["_world_inspect"] = fleet.inspect("world")
+        record["_inspect"] = {service: fleet.inspect(service) for service in fleet.services}
     finally:
         left = fleet.down()
     assert not left, f"down left {left} behind"
@@ -100,10 +101,19 @@ def _fly(fleet: Fleet, dest: Path) -> dict[str, Any]:
     return record
 
 
-def _one_container_each(record: dict[str, Any], inspect: dict[str, Any], services: list[str]) -> None:
-    agents = {f"agent-{a}" for a in record["agents"]}
-    assert agents == {s for s in services if s.startswith("agent-")}
-    assert inspect["Config"]["User"] == "auv", "the image runs as its non-root user"
+def _one_container_each(record: dict[str, Any], fleet: Fleet, compose_file: Path) -> dict[str, Any]:
+    """Every service ran in its own container of the test image, as the compose file says; the world's."""
+    inspect = record.pop("_inspect")
+    spec = yaml.safe_load(compose_file.read_text(encoding="utf-8"))["services"]
+    assert {f"agent-{a}" for a in record["agents"]} == {s for s in fleet.services if s.startswith("agent-")}
+    assert len({c["Id"] for c in inspect.values()}) == len(fleet.services)
+    for service, c in inspect.items():
+        assert c["Config"]["Cmd"] == spec[service]["command"], service
+        assert c["ImageName"] == fleet.image, service
+        assert c["Config"]["User"] == "auv", f"{service}: the image runs as its non-root user"
+        if service != "router":  # stopped by compose once the world exits
+            assert c["State"]["ExitCode"] == 0, f"{service}: exit {c['State']['ExitCode']}"
+    return inspect["world"]
 
 
 # --------------------------------------------------------------------------- #
@@ -115,10 +125,9 @@ def test_example3_compose_file_flies_in_containers_with_the_inproc_record(image:
     fleet = Fleet(COMPOSE, image)
     assert fleet.services == ["router", "world"] + [f"agent-{i}" for i in range(1, 6)]
     record = _fly(fleet, tmp_path / "example3")
-    inspect = record.pop("_world_inspect")
+    _one_container_each(record, fleet, COMPOSE)
     assert record["outcome"] == "complete" and record["complete"] is True
     assert all(a["status"] == "arrived" and a["fault"] is None for a in record["agents"].values()), record["agents"]
-    _one_container_each(record, inspect, fleet.services)
     assert comparable(record) == _inproc(EXAMPLE3)
     for log in ["world.log"] + [f"agent-{i}.log" for i in range(1, 6)]:
         assert (tmp_path / "example3" / log).stat().st_size > 0, f"{log} is empty"
@@ -140,12 +149,11 @@ def test_generated_compose_file_for_a_scenario_outside_examples(image: str, tmp_
     fleet = Fleet(compose_file, image)
     assert fleet.services == ["router", "world", "agent-3", "agent-8", "agent-9"]
     record = _fly(fleet, tmp_path / "trio")
-    inspect = record.pop("_world_inspect")
+    inspect = _one_container_each(record, fleet, compose_file)
     mounts = {m["Destination"]: m for m in inspect["Mounts"]}
     assert mounts["/scenarios/trio.toml"]["Source"] == str(scenario)
     assert mounts["/scenarios/trio.toml"]["RW"] is False, "the scenario is mounted read-only"
     assert record["scenario"] == "Trio_ro" and record["outcome"] == "complete"
-    _one_container_each(record, inspect, fleet.services)
     assert comparable(record) == _inproc(scenario)
 
 
