@@ -52,6 +52,7 @@ import numpy as np
 
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
 from protocol.messages import (
+    PROTOCOL_VERSION,
     Ack,
     Dive,
     EstimateRecord,
@@ -124,6 +125,7 @@ class AgentCore:
         self.dive_final = False
         self.plan: Plan | None = None
         self.alone = False  # navigating alone after being lost
+        self.alone_last_leg = False  # alone only for the last leg of the schedule (_on_window_closed)
         self.lost_at_stop = False
         self.rejoined_at_stop = False
         self.lost_rounds: list[int] = []
@@ -135,6 +137,7 @@ class AgentCore:
         self._last_ack: bytes | None = None
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
+        self.shutdown_reason = ""
         self._fleet = tuple(sorted(config.ids))  # the bit order of the leader's receipts
         self._fleet_index = fleet_index(self._fleet)
         self._listening: tuple[bool, bool] | None = None  # (waypoints, reports) told to the radio
@@ -271,6 +274,8 @@ class AgentCore:
 
     # ------------------------------------------------------------------ handlers
     def _on_start(self, ev: Start) -> list:
+        if ev.protocol is not None and ev.protocol != PROTOCOL_VERSION:  # the world will refuse this agent
+            self.log.append(f"the world speaks protocol version {ev.protocol}, this agent {PROTOCOL_VERSION}")
         self.k = 0
         self.x = np.asarray(ev.x, dtype=float)
         self.t_fix = ev.t
@@ -435,10 +440,13 @@ class AgentCore:
                 return took
         if self.cfg.on_lost == "stop":
             return self._finish("lost")
-        self.alone = True
+        was_alone, self.alone = self.alone, True
         plan = self._alone_plan()
         if plan is None:
             return self._finish("lost")
+        # lost for the last leg only: it knows that waypoint (its own target, theorem 3), so
+        # flying it alone is flying the formation's plan; it finishes arrived (or missed)
+        self.alone_last_leg = plan.final and not was_alone
         return self._adopt(plan)
 
     def _on_resync(self, ev: Resync) -> list:
@@ -457,7 +465,7 @@ class AgentCore:
         self.drift = np.zeros(2)
         self.u_last = self.u_req_last = self.dive_from = None
         self.clipped_last = self.dive_final = False
-        self.alone = self.lost_at_stop = self.rejoined_at_stop = False
+        self.alone = self.lost_at_stop = self.rejoined_at_stop = self.alone_last_leg = False
         self.silent_rounds = 0
         self._answer = None
         self._resynced = True  # its stop record says so, with nothing of a dive
@@ -468,6 +476,7 @@ class AgentCore:
 
     def _on_shutdown(self, ev: Shutdown) -> list:
         self.shutdown_received = True
+        self.shutdown_reason = ev.reason
         if self.mode in (Mode.ARRIVED, Mode.STOPPED):
             self.mode = Mode.STOPPED
             return []
@@ -638,7 +647,8 @@ class AgentCore:
         # an agent shut down before its first fix (a run aborted at start-up) has no stop to record
         actions: list = [] if self.x is None else [self._stop_record()]
         self.mode = Mode.ARRIVED if status == "arrived" else Mode.STOPPED
-        actions.append(Finish(status="lost" if (status == "arrived" and self.alone) else status))
+        lost = status == "arrived" and self.alone and not self.alone_last_leg
+        actions.append(Finish(status="lost" if lost else status))
         return actions
 
     def _stop_record(self) -> StopRecord:

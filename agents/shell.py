@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Sequence
@@ -21,6 +22,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode_step
 from protocol.limits import message_max_bytes
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .config import AgentConfig
@@ -30,13 +32,23 @@ __all__ = ["run_agent", "setup_logging"]
 
 log = logging.getLogger("auvfleet.agent")
 
+#: exit code of an agent the world refused (its protocol version is not the world's)
+EXIT_REFUSED = 5
+
 
 def setup_logging(*, name: str, level: str, log_file: Path | None) -> logging.Logger:
-    """Log to stderr and, if given, to the process's own log file in the run directory."""
+    """Log to the process's own log file in the run directory, if given, else to stderr.
+
+    With a log file, records go to stderr too only when it is a terminal (someone
+    started the process by hand): the launcher sends a process's stderr to its own file
+    (``agent-N.stderr``), which then holds only what the logger did not (tracebacks,
+    prints, the zygote's notes), not a second copy of ``agent-N.log``.
+    """
     logger = logging.getLogger("auvfleet")
     logger.setLevel(getattr(logging, level.upper(), logging.INFO))
     fmt = logging.Formatter(f"%(asctime)s {name} %(levelname)s %(message)s")
-    handlers: list[logging.Handler] = [logging.StreamHandler()]
+    tee = log_file is None or sys.stderr.isatty()
+    handlers: list[logging.Handler] = [logging.StreamHandler()] if tee else []
     if log_file is not None:
         log_file.parent.mkdir(parents=True, exist_ok=True)
         handlers.append(logging.FileHandler(log_file, mode="a", encoding="utf-8"))
@@ -95,13 +107,15 @@ def run_agent(
     world_timeout: float = 60.0,
     rejoin: bool = False,
     rejoin_grace: float = 10.0,
+    security: Security | None = None,
 ) -> int:
     """Run one agent process until the mission ends. Returns the exit code.
 
     ``rejoin``: the mission is already running (this agent's process was restarted): the
     world re-admits it with a resync instead of a start. ``rejoin_grace``: how long to
     wait for the link to come back when it went with the world's token (frozen past the
-    lease, a network cut) before giving up.
+    lease, a network cut) before giving up. ``security``: this agent's profile
+    (protocol.security), None for plain tcp.
     """
     keys.validate_fleet(fleet)
     cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
@@ -110,7 +124,8 @@ def run_agent(
     ack_key = keys.ack_key(fleet, agent_id)
     log.info("agent %d (%s) fleet %s connecting to %s", agent_id, "leader" if cfg.is_leader else "follower", fleet, ",".join(connect))
     # wait for the router as long as for the world: it may be the world itself, still starting
-    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000))
+    config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000),
+                         security=security)
     with Bus(config) as bus:
         stop_signal = {"sig": None}
 
@@ -135,10 +150,6 @@ def run_agent(
             log.info("%s", cpu.summary())
 
 
-#: with our link up, the world's token not back after this long means the world is gone
-WORLD_GONE_AFTER_S = 2.5
-
-
 def _linked(bus: Bus) -> bool:
     """Is this session connected to a router right now?"""
     try:
@@ -158,12 +169,12 @@ def _loop(
         item = bus.inbox.get(timeout=1.0 if cut_off_since is None else 0.25)
         if cut_off_since is not None:
             gone = time.monotonic() - cut_off_since
-            # linked again (or never cut) and still no world token after a lease and a
-            # reconnection's worth: the world itself is gone; cut off: wait out the grace
-            if gone > rejoin_grace or (gone > WORLD_GONE_AFTER_S and _linked(bus)):
+            # our own link may hold while the world is cut off beyond it (behind a host's
+            # router, issue 14): only the grace tells a world gone from a partition
+            if gone > rejoin_grace:
                 log.warning("world token gone for %.1f s (%s): exiting (mode %s, stop %d)", gone,
                             "our link holds" if _linked(bus) else "no link to the fleet", core.mode.value, core.k)
-                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4
+                return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4  # auvfleet.faults.LOST_WORLD_RC
         if item is None:
             if not seen_world and time.monotonic() - t_open > world_timeout:
                 log.error("no world on fleet %s after %.0f s; giving up", fleet, world_timeout)
@@ -217,5 +228,8 @@ def _loop(
             a = decode_ack(ack)
             log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)
         if core.mode is Mode.STOPPED and core.shutdown_received:
+            if core.shutdown_reason.startswith("protocol version mismatch"):
+                log.error("refused by the world: %s", core.shutdown_reason)
+                return EXIT_REFUSED
             log.info("shut down by the world; lost rounds %s", core.lost_rounds)
             return 0

@@ -61,9 +61,14 @@ def rec3_kill() -> dict:
 
 @pytest.fixture(scope="module")
 def rec5_lost() -> dict:
-    """Example 5 (eps too big for the range bound) over a seed where a5 is lost at the end."""
-    rec = run(5, seed=7)
-    assert rec["agents"]["5"]["status"] == "lost"
+    """Example 5 (eps too big for the range bound) over a seed where a5, and only a5, is lost at the end.
+
+    It misses only the final approach's waypoint (stop N = 7), which it knows (its target):
+    it flies it alone and ends arrived, the stop marked lost (README, "How it ended").
+    """
+    rec = run(5, seed=121)  # only a5 lost; re-chosen when the current draws became one block per agent (issue 15)
+    assert rec["agents"]["5"]["lost_rounds"] == [7] and rec["agents"]["5"]["status"] == "arrived"
+    assert not any(a["lost_rounds"] for i, a in rec["agents"].items() if i != "5")
     return rec
 
 

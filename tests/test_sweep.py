@@ -28,6 +28,7 @@ from auvfleet.sweep import (
     mission_row,
     parse_set,
     run_sweep,
+    percent,
     wilson_interval,
 )
 from protocol.scenario import load_scenario
@@ -106,12 +107,15 @@ def test_parse_set_round_trips_floats(values):
 # -- wilson_interval ------------------------------------------------------------------
 
 
+Z95 = float(norm.ppf(0.975))  # 1.959964...
+
+
 def test_wilson_known_values():
     # closed forms: k = 0 gives (0, z^2 / (n + z^2)); k = n/2 is symmetric about 1/2
-    z2 = 1.96**2
+    z2 = Z95**2
     assert wilson_interval(0, 10) == (0.0, pytest.approx(z2 / (10 + z2), abs=1e-12))
     lo, hi = wilson_interval(5, 10)
-    assert (lo, hi) == (pytest.approx(0.236590, abs=1e-6), pytest.approx(0.763410, abs=1e-6))
+    assert (lo, hi) == (pytest.approx(0.236593, abs=1e-6), pytest.approx(0.763407, abs=1e-6))
     assert lo + hi == pytest.approx(1.0, abs=1e-12)
     assert wilson_interval(10, 10) == (pytest.approx(1 - z2 / (10 + z2), abs=1e-12), 1.0)
     # the usual table values (to 4 d.p.)
@@ -120,19 +124,19 @@ def test_wilson_known_values():
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (1, 10), (5, 10), (7, 12), (12, 12), (3, 200), (150, 200)])
-def test_wilson_matches_scipy(k, n):
+def test_wilson_is_scipys(k, n):
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    lo, hi = wilson_interval(k, n, z=float(norm.ppf(0.975)))
-    assert lo == pytest.approx(float(ci.low), abs=1e-12)
-    assert hi == pytest.approx(float(ci.high), abs=1e-12)
+    lo, hi = wilson_interval(k, n)
+    assert lo == (0.0 if k == 0 else float(ci.low))
+    assert hi == (1.0 if k == n else float(ci.high))
 
 
 @PROPERTY
 @given(st.integers(min_value=1, max_value=5000).flatmap(lambda n: st.tuples(st.integers(0, n), st.just(n))))
 def test_wilson_defining_property(kn):
     k, n = kn
-    z = 1.96
-    lo, hi = wilson_interval(k, n, z)
+    z = Z95
+    lo, hi = wilson_interval(k, n)
     p = k / n
     assert 0.0 <= lo <= p <= hi <= 1.0
     # the endpoints are where the score test is exactly at z: (p_hat - p)^2 = z^2 p (1 - p) / n
@@ -143,14 +147,25 @@ def test_wilson_defining_property(kn):
     inside = (lo + hi) / 2
     assert (p - inside) ** 2 <= z * z * inside * (1 - inside) / n
     # mirror symmetry: k successes is n - k failures
-    lo2, hi2 = wilson_interval(n - k, n, z)
+    lo2, hi2 = wilson_interval(n - k, n)
     assert lo == pytest.approx(1 - hi2, abs=1e-12) and hi == pytest.approx(1 - lo2, abs=1e-12)
 
 
-def test_wilson_narrows_with_n_and_widens_with_z():
+def test_wilson_narrows_with_n_and_widens_with_confidence():
     widths = [wilson_interval(n // 4, n)[1] - wilson_interval(n // 4, n)[0] for n in (8, 40, 200, 1000)]
     assert widths == sorted(widths, reverse=True)
-    assert wilson_interval(3, 10, z=2.58)[0] < wilson_interval(3, 10, z=1.96)[0]
+    assert wilson_interval(3, 10, confidence=0.99)[0] < wilson_interval(3, 10, confidence=0.95)[0]
+
+
+def test_percent_shows_enough_digits_to_be_true():
+    # the issue's case: 11 of 10000 runs is not "0 %, CI 0-0 %"
+    lo, hi = wilson_interval(11, 10000)
+    assert (percent(11 / 10000), percent(lo), percent(hi)) == ("0.11", "0.061", "0.20")
+    assert [percent(x) for x in (0.0, 1.0, 0.45, 0.5, 0.05, 0.9989, 0.999999)] == [
+        "0", "100", "45", "50", "5.0", "99.89", "99.99990"]
+    # never a nonzero share shown as 0 or a share below 1 shown as 100
+    for x in (1e-7, 3e-4, 0.0049, 0.995, 0.99996):
+        assert percent(x) not in ("0", "100") and float(percent(x)) != 0
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 0), (-1, 10), (11, 10), (1.5, 10), (True, 10)])
@@ -170,12 +185,13 @@ def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 
 def _no_wall(rows: list[dict[str, str]]) -> list[dict[str, str]]:
-    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    """Rows without what depends on how they ran: the wall time and the engine (both give the same row)."""
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "engine")} for r in rows]
 
 
-def _spec(workers: int, seeds: int = SEEDS) -> SweepSpec:
+def _spec(workers: int, seeds: int = SEEDS, engine: str = "auto") -> SweepSpec:
     return SweepSpec(EXAMPLE5, params=[parse_set("epsilon=10,20")], seeds=seeds, strategy="h1",
-                     dissemination="broadcast", workers=workers)
+                     dissemination="broadcast", workers=workers, engine=engine)
 
 
 @pytest.fixture(scope="module")
@@ -218,8 +234,10 @@ def test_sweep_row_matches_a_direct_run(two_workers):
     assert row["max_final_error"] == max(a["final_error"] for a in rec["agents"].values())
     assert row["max_error_at_tN"] == max(a["error_at_tN"] for a in rec["agents"].values())
     point = sw.SweepPoint(index=0, values={"mission.epsilon": 20.0}, overrides={}, strategy="h1", dissemination="broadcast")
-    assert {k: v for k, v in mission_row(rec, point=point, seed=3).items() if k != "wall_s"} == {
-        k: v for k, v in row.items() if k != "wall_s"
+    # example 5 runs on the batch engine; its row must equal the one reduced from the event engine's record
+    assert row["engine"] == "batch"
+    assert {k: v for k, v in mission_row(rec, point=point, seed=3).items() if k not in ("wall_s", "engine")} == {
+        k: v for k, v in row.items() if k not in ("wall_s", "engine")
     }
 
 
@@ -291,6 +309,8 @@ def test_invalid_override_is_refused_before_any_run(tmp_path, monkeypatch):
         (SweepSpec(EXAMPLE5, params=[parse_set("epsilon=5"), parse_set("epsilon=6")], seeds=2), "more than once"),
         (SweepSpec(EXAMPLE5, seeds=0), "seeds"),
         (SweepSpec(EXAMPLE5, seeds=2, workers=0), "workers"),
+        (SweepSpec(EXAMPLE5, seeds=2, engine="fast"), "unknown engine 'fast'"),
+        (SweepSpec(EXAMPLE5, seeds=2, cluster=" "), "cluster"),
         (SweepSpec(EXAMPLE5, seeds=2, strategy="h9"), "strategy"),
         (SweepSpec(ROOT / "examples" / "nope.toml", seeds=2), "cannot read"),
     ],
@@ -346,7 +366,7 @@ def _check_partial(result, full):
 
 def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers):
     state = _interrupt_on_wait(monkeypatch)
-    result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     assert state["first"] is not None
     _check_partial(result, two_workers)
     assert result.abandoned == 0
@@ -356,7 +376,7 @@ def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers
 
 def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_workers):
     _interrupt_on_wait(monkeypatch, again=True)
-    result = run_sweep(_spec(2, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     _check_partial(result, two_workers)
     assert result.abandoned > 0
     assert json.loads(result.summary_path.read_text())["abandoned_runs"] == result.abandoned
@@ -373,6 +393,46 @@ def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
         return real(*args)
 
     monkeypatch.setattr(sw, "_run_one", run_one)
-    result = run_sweep(_spec(1, seeds=200), out_dir=tmp_path, progress=False)
+    result = run_sweep(_spec(1, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     assert result.finished == 5 and result.abandoned == 1  # the mission running at Ctrl-C is dropped
     _check_partial(result, one_worker)
+
+
+# -- engines ----------------------------------------------------------------------------
+
+
+def test_engines_give_the_same_rows(tmp_path, two_workers):
+    """The batch engine's rows (the fixtures: example 5 is batch-capable) equal the event engine's."""
+    event = run_sweep(_spec(2, engine="event"), out_dir=tmp_path / "event", progress=False)
+    assert {r["engine"] for r in two_workers.rows} == {"batch"}
+    assert {r["engine"] for r in event.rows} == {"event"}
+    assert _no_wall(_read(event.csv_path)[1]) == _no_wall(_read(two_workers.csv_path)[1])
+    assert json.loads(event.summary_path.read_text())["rows_by_engine"] == {"batch": 0, "event": 2 * SEEDS}
+
+
+def test_auto_runs_what_the_batch_engine_cannot_on_the_event_engine(tmp_path):
+    spec = SweepSpec(EXAMPLE5, params=[parse_set("latency=0,0.1")], seeds=3, workers=1)
+    result = run_sweep(spec, out_dir=tmp_path, progress=False)
+    by_latency = {(r["radio.latency"], r["engine"]) for r in result.rows}
+    assert by_latency == {(0.0, "batch"), (0.1, "event")}
+    with pytest.raises(SweepError, match="batch engine does not model radio.latency"):
+        run_sweep(SweepSpec(EXAMPLE5, params=[parse_set("latency=0,0.1")], seeds=3, workers=1, engine="batch"),
+                  out_dir=tmp_path / "b", progress=False)
+
+
+def test_irregular_seeds_fall_back_to_the_event_engine(tmp_path, monkeypatch):
+    """Seeds the batch engine marks irregular are run, and marked, on the event engine."""
+    from auvfleet.batch import engine as be
+
+    real = be._run
+
+    def mark_odd(*args, **kwargs):
+        run = real(*args, **kwargs)
+        run.irregular = run.seeds % 2 == 1
+        return run
+
+    monkeypatch.setattr(be, "_run", mark_odd)
+    result = run_sweep(_spec(1, seeds=4), out_dir=tmp_path, progress=False)
+    assert [(r["seed"], r["engine"]) for r in result.rows[:4]] == [(0, "batch"), (1, "event"), (2, "batch"), (3, "event")]
+    ref = run_sweep(_spec(1, seeds=4, engine="event"), out_dir=tmp_path / "ref", progress=False)
+    assert _no_wall(_read(result.csv_path)[1]) == _no_wall(_read(ref.csv_path)[1])

@@ -21,7 +21,9 @@ Outcome and faults (additive; issue 12):
   rounds but alive are the science, not a fault: they keep ``complete``.
 * per agent ``fault``: null, or ``{"kind", "t", "signal", "returncode", "why"}``:
   ``vanished`` (the world saw its liveliness token go at virtual time ``t``),
-  ``timeout`` (the world waited for its answer in vain), and, where a launcher knew
+  ``timeout`` (the world waited for its answer in vain), ``protocol`` (the world refused
+  it: its answer to step 0 stated another protocol version, or none; ``why`` names both,
+  docs/protocol.md), and, where a launcher knew
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
   ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
@@ -35,7 +37,9 @@ Outcome and faults (additive; issue 12):
   per stop ``u_applied`` (the velocity the world applied to the dive from it).
 * ``status``: ``arrived`` (flew its schedule to the end and ended within eps of its
   target), ``missed`` (flew it to the end, farther than eps), ``lost`` (ended
-  navigating alone), ``dead`` (its process went), ``incomplete`` (did not finish).
+  navigating alone; an agent alone only for the last leg, whose waypoint it knows, is
+  ``arrived`` or ``missed`` with that round in ``lost_rounds``), ``dead`` (its process
+  went, or it was refused), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
 * ``leadership`` (only with scenario ``[leadership]``): every change
@@ -44,6 +48,11 @@ k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."
 stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
 that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
 with ``radio.outages``.
+
+Security (additive, volatile; issue 13): ``security`` ``{"scheme", "credentials_s"}``,
+written by the launcher: ``none``, ``tls`` or ``usrpwd`` (auvfleet run --secure), and
+how long making the run's credentials took. A secure and a plain run of one scenario
+and seed have the same :func:`comparable` record.
 """
 
 from __future__ import annotations
@@ -60,7 +69,8 @@ __all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODE
            "apply_outcome", "exit_code"]
 
 #: fields that legitimately differ between two runs of the same scenario and seed
-VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at")
+VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at",
+                 "security")
 
 OUTCOMES = ("complete", "degraded", "aborted")
 #: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)

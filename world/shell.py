@@ -27,6 +27,7 @@ from protocol.codec import encode
 from protocol.limits import message_max_bytes
 from protocol.messages import Progress
 from protocol.scenario import Scenario
+from protocol.security import Security
 from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
@@ -102,6 +103,7 @@ def run_world(
     forced: Sequence[str] = (),
     answer_timeout: float | None = 30.0,
     exempt: Sequence[int] = (),
+    security: Security | None = None,
 ) -> int:
     """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
 
@@ -115,6 +117,8 @@ def run_world(
     declared on its key) is counted dead with a ``timeout`` fault, and the mission goes
     on without it (None: wait for it forever, up to ``stall_timeout`` for the whole
     fleet). Agents in ``exempt`` (started by hand, perhaps in a debugger) never time out.
+
+    ``security``: the world's profile (protocol.security; with ``listen``, the router's too).
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:
@@ -125,9 +129,9 @@ def run_world(
     expected = set(core.ids)
     alive: set[int] = set()
     if listen:
-        config = make_config(mode="router", listen=list(listen), connect=list(connect))
+        config = make_config(mode="router", listen=list(listen), connect=list(connect), security=security)
     else:
-        config = make_config(mode="client", connect=list(connect))
+        config = make_config(mode="client", connect=list(connect), security=security)
     with events, Bus(config) as bus:
         interrupted: dict[str, Any] = {"sig": None}
 
@@ -270,6 +274,11 @@ def run_world(
             if item is not None:
                 taken = core.acks_taken
                 handle(item)
+                if core.refused:  # an agent refused (its protocol version): it is told why
+                    for i, _ in core.refused:
+                        log.error("agent %d refused: %s", i, core.vehicles[i].fault["why"])
+                    publish(core.refused, new=False)
+                    core.refused.clear()
                 if core.acks_taken != taken:  # an agent answered (junk on its key is not an answer)
                     last_activity = time.monotonic()
             # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
