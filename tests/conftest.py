@@ -38,3 +38,29 @@ def pid_alive(pid: int) -> bool:
             return fh.read().split(")")[-1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """The container tests last (.ci/run prepares their images beside the rest of the suite);
+    those marked ``containers_more`` only when a ``-m`` expression selects them (CI's time)."""
+    if not config.option.markexpr:
+        more = [item for item in items if item.get_closest_marker("containers_more") is not None]
+        if more:
+            config.hook.pytest_deselected(items=more)
+            items[:] = [item for item in items if item.get_closest_marker("containers_more") is None]
+    items.sort(key=lambda item: item.get_closest_marker("containers") is not None)  # stable sort
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:  # noqa: ARG001
+    """The container tests' measurements (tests/podman_env.py TIMINGS), when they ran."""
+    from . import podman_env
+
+    if not podman_env.TIMINGS:
+        return
+    terminalreporter.write_sep("-", "real containers (podman)")
+    shown = {**podman_env.TIMINGS}
+    last = podman_env.last_build()
+    if last is not None and not any(k in shown for k in ("base_build_s", "wheels_s", "project_build_s")):
+        shown["last_build"] = {k: round(v, 1) if isinstance(v, float) else v for k, v in last.items()}
+    for key, value in shown.items():
+        terminalreporter.write_line(f"{key}: {value:.1f}" if isinstance(value, float) else f"{key}: {value}")
