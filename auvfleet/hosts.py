@@ -131,20 +131,9 @@ def run_agents(
     finally:
         signal.signal(signal.SIGINT, previous[signal.SIGINT])
         signal.signal(signal.SIGTERM, previous[signal.SIGTERM])
-        for name, p in procs.items():
-            if p.poll() is None:
-                stopped.add(name)
-                try:
-                    p.send_signal(signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        deadline = time.monotonic() + grace_s
-        for p in procs.values():
-            try:
-                p.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
+        from auvfleet.launcher import _terminate  # one way to stop a group of processes
+
+        stopped |= _terminate(procs, grace=grace_s)
         _note_exits(procs, exited_at)
         for log in logs:
             log.close()
