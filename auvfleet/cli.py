@@ -86,7 +86,7 @@ class Spawn(str, Enum):
 
 
 def _load(
-    path: Path, *, strategy: str | None = None, dissemination: str | None = None, only: int | None = None
+    path: Path, *, strategy: str | None = None, dissemination: str | None = None, only: int | tuple[int, ...] | None = None
 ) -> Scenario:
     """Load and fully validate a scenario (incl. the tree) before any process starts.
 
@@ -98,7 +98,13 @@ def _load(
         scn = load_scenario(path)
         from agents.config import AgentConfig
 
-        for i in scn.ids if only is None or only not in scn.ids else [only]:
+        if isinstance(only, int) and only in scn.ids:
+            chosen = [only]
+        elif isinstance(only, tuple):  # a pack's agents: built (and checked) by the pack itself
+            chosen = [i for i in only if i in scn.ids]
+        else:
+            chosen = scn.ids
+        for i in chosen:
             AgentConfig.from_scenario(scn, i, strategy=strategy, dissemination=dissemination)
         return scn
     except (ScenarioError, ValueError) as exc:
@@ -170,6 +176,10 @@ def run(
     ),
     view: bool = typer.Option(False, "--view", help="watch the fleet live in the browser (zenoh; prints the URL)"),
     view_port: int = typer.Option(0, help="the viewer's port (0: a free one)"),
+    agents_per_process: int = typer.Option(
+        1, "--agents-per-process", min=1, help="pack K agents into each process (zenoh), each with its own keys, "
+        "token and log, over one session: for fleets of hundreds; not with --secure",
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
 
@@ -211,6 +221,7 @@ def run(
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
             spawn=spawn.value, forced=forced, secure=_val(secure), view_port=view_port if view else None,
+            agents_per_process=agents_per_process,
         )
         viewers: list[Any] = []
         with Progress(
@@ -488,13 +499,18 @@ def world(
 @app.command()
 def agent(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
-    agent_id: int = typer.Option(..., "--id", help="agent id in the scenario"),
+    agent_id: Optional[int] = typer.Option(None, "--id", help="agent id in the scenario"),
+    ids: Optional[str] = typer.Option(
+        None, "--ids", help="instead of --id: several agents in this one process (a pack), e.g. 2-6 or 2,4,7; "
+        "each keeps its own keys, token and log (agent-N.log in --log-dir)",
+    ),
     connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
     fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
     strategy: Optional[Strategy] = typer.Option(None),
     dissemination: Optional[Dissemination] = typer.Option(None),
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
+    log_dir: Optional[Path] = typer.Option(None, help="with --ids: where each agent's agent-N.log goes"),
     world_timeout: float = typer.Option(60.0, help="seconds to wait for the world to appear"),
     rejoin: bool = typer.Option(False, "--rejoin", help="join a mission already running (this agent was restarted)"),
     rejoin_grace: float = typer.Option(
@@ -502,7 +518,15 @@ def agent(
     ),
     secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP),
 ) -> None:
-    """One AUV's onboard software as its own process."""
+    """One AUV's onboard software as its own process (or, with --ids, several AUVs' in one)."""
+    if (agent_id is None) == (ids is None):
+        console.print("[red]error:[/red] give --id N (one agent) or --ids LIST (a pack of agents), not both")
+        raise typer.Exit(2)
+    if ids is not None:
+        _agent_pack(scenario, ids, connect=connect, fleet=fleet, strategy=_val(strategy),
+                    dissemination=_val(dissemination), log_level=log_level, log_file=log_file, log_dir=log_dir,
+                    world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace, secure=secure)
+    assert agent_id is not None
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
     if agent_id not in scn.ids:
         console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
@@ -518,6 +542,42 @@ def agent(
         dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
         security=security,
     )
+    raise typer.Exit(rc)
+
+
+def _agent_pack(
+    scenario: Path, ids: str, *, connect: List[str], fleet: str, strategy: str | None, dissemination: str | None,
+    log_level: str, log_file: Optional[Path], log_dir: Optional[Path], world_timeout: float, rejoin: bool,
+    rejoin_grace: float, secure: Optional[Path],
+) -> None:
+    """``auvfleet agent --ids``: a pack of agents in this process (agents.pack); never returns."""
+    from auvfleet.hosts import GroupError, parse_ids
+
+    if secure is not None:
+        from agents.pack import SECURE_REFUSAL
+
+        console.print(f"[red]error:[/red] {SECURE_REFUSAL} (here: one --id per process)", highlight=False)
+        raise typer.Exit(EXIT_REFUSED)
+    if rejoin:
+        console.print("[red]error:[/red] --rejoin restarts one agent: give --id, not --ids")
+        raise typer.Exit(EXIT_REFUSED)
+    scn = _load(scenario, strategy=strategy, dissemination=dissemination, only=())
+    try:
+        chosen = parse_ids(ids, known=scn.ids)
+    except GroupError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    from agents.pack import run_pack
+    from agents.shell import setup_logging
+
+    setup_logging(name=f"pack-{chosen[0]}", level=log_level, log_file=log_file)
+    try:
+        rc = run_pack(scenario=scn, agent_ids=chosen, fleet=fleet, connect=connect, strategy=strategy,
+                      dissemination=dissemination, world_timeout=world_timeout, rejoin_grace=rejoin_grace,
+                      log_level=log_level, log_dir=log_dir)
+    except ValueError as exc:  # an agent's configuration (checked by whoever started the pack, usually)
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
     raise typer.Exit(rc)
 
 

@@ -74,6 +74,7 @@ class LaunchOptions:
     view_port: int | None = None  # start a viewer (auvfleet view) of the fleet on this port (0: a free one)
     view_host: str = "127.0.0.1"
     secure: str | None = None  # None: plain tcp; "tls" or "usrpwd": credentials made for the run (protocol.security)
+    agents_per_process: int = 1  # K > 1: K agent cores in each process, one session (agents.pack); not with secure
 
     @property
     def credentials_dir(self) -> Path:
@@ -149,6 +150,34 @@ def agent_args(
     if opts.secure:
         args += ["--secure", str(opts.credentials_dir)]
     return args
+
+
+def pack_args(
+    opts: LaunchOptions, name: str, agent_ids: Sequence[int], *, endpoint: str, fleet: str,
+    world_timeout: float | None = None,
+) -> list[str]:
+    """The ``auvfleet`` arguments of a pack process ``name`` running ``agent_ids`` (agents.pack).
+
+    Its own log is ``OUT/NAME.log``; each agent's is ``OUT/agent-N.log``, as without packing.
+    """
+    args = [
+        "agent", str(opts.scenario_path), "--ids", ",".join(str(i) for i in agent_ids), "--connect", endpoint,
+        "--fleet", fleet, "--log-file", str(opts.out_dir / f"{name}.log"), "--log-dir", str(opts.out_dir),
+        "--log-level", opts.log_level,
+    ] + _common(opts)
+    if world_timeout is not None:
+        args += ["--world-timeout", f"{world_timeout:g}"]
+    return args
+
+
+def pack_agents(ids: Sequence[int], per_process: int) -> dict[str, list[int]]:
+    """Process name -> its agents: ``agent-N`` each when ``per_process`` is 1, else ``pack-J`` of up to K in id order."""
+    if per_process < 1:
+        raise LaunchError(f"agents per process {per_process}: at least 1")
+    if per_process == 1:
+        return {f"agent-{i}": [i] for i in ids}
+    ids = list(ids)
+    return {f"pack-{j // per_process + 1}": ids[j:j + per_process] for j in range(0, len(ids), per_process)}
 
 
 def agent_command(
@@ -314,6 +343,12 @@ def launch(
     t_launch = time.time()
     if opts.spawn not in SPAWN_MODES:
         raise LaunchError(f"spawn {opts.spawn!r}: one of {', '.join(SPAWN_MODES)}")
+    if opts.agents_per_process < 1:
+        raise LaunchError(f"agents per process {opts.agents_per_process}: at least 1")
+    if opts.secure and opts.agents_per_process > 1:
+        from agents.pack import SECURE_REFUSAL
+
+        raise LaunchError(SECURE_REFUSAL)
     if opts.startup_timeout is None:
         opts = replace(opts, startup_timeout=default_startup_timeout(len(scenario.agents)))
     opts.out_dir.mkdir(parents=True, exist_ok=True)
@@ -341,6 +376,9 @@ def launch(
         credentials_s = time.perf_counter() - t_cred
     endpoint = loopback_endpoint(port, protocol="tls" if opts.secure == "tls" else "tcp")
     procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
+    # process name (agent-N, or pack-J with --agents-per-process) -> the agents it runs
+    members = pack_agents([i for i in scenario.ids if i not in opts.external], opts.agents_per_process)
+    owner = {i: name for name, ids in members.items() for i in ids}
     exited_at: dict[str, float] = {}  # process name -> wall time it was first seen gone
     stopped: set[str] = set()  # processes the launcher itself had to stop at the end
     spawned = {"mode": "exec"}
@@ -361,14 +399,14 @@ def launch(
 
     def start_agents() -> None:
         jobs: list[tuple[str, list[str]]] = []
-        for i in scenario.ids:
-            if i in opts.external:
-                say(f"start agent {i}: {shlex.join(agent_command(opts, i, endpoint=endpoint, fleet=fleet))}")
-                continue
-            # it waits for the world's router as long as the launcher does (both start together)
-            jobs.append((f"agent-{i}", agent_args(
-                opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
-            )))
+        for i in opts.external:
+            say(f"start agent {i}: {shlex.join(agent_command(opts, i, endpoint=endpoint, fleet=fleet))}")
+        # each waits for the world's router as long as the launcher does (both start together)
+        world_timeout = max(60.0, opts.startup_timeout)
+        for name, ids in members.items():
+            jobs.append((name, agent_args(opts, ids[0], endpoint=endpoint, fleet=fleet, world_timeout=world_timeout)
+                         if opts.agents_per_process == 1 else
+                         pack_args(opts, name, ids, endpoint=endpoint, fleet=fleet, world_timeout=world_timeout)))
         if resolve_spawn(opts.spawn, len(jobs)) == "fork":
             from auvfleet.zygote import fork_agents, set_child_subreaper
 
@@ -378,7 +416,7 @@ def launch(
                 timeout=opts.startup_timeout, started=procs, nice=AGENT_NICE, scenarios=[str(opts.scenario_path)],
                 dissemination=opts.dissemination,
             )
-            forked = sum(n.startswith("agent-") for n in procs)
+            forked = sum(n in members for n in procs)
             if jobs:
                 why = (f"the zygote stopped after {forked} (see {opts.out_dir / 'zygote.log'})"
                        if can_adopt else "this system cannot adopt forked processes")
@@ -401,6 +439,7 @@ def launch(
             "pids": {name: p.pid for name, p in procs.items()},
             "external": list(opts.external),
             "spawn": spawned["mode"],
+            **({"packs": members} if opts.agents_per_process > 1 else {}),
         }, indent=1), encoding="utf-8")
         tmp.replace(opts.out_dir / "run.json")  # whole or not at all, for whoever reads it meanwhile
 
@@ -479,7 +518,8 @@ def launch(
                         if not armed and opts.kill_after:
                             armed = True
                             t_mission = time.time()  # first progress: the mission is running
-                            kill_at = {f"agent-{i}": t_mission + s for i, s in opts.kill_after.items()}
+                            for i, s in sorted(opts.kill_after.items(), key=lambda kv: -kv[1]):  # (a pack: the earliest)
+                                kill_at[owner[i]] = t_mission + s
                         if on_progress is not None:
                             on_progress(progress)
                     _note_exits(procs, exited_at)
@@ -533,17 +573,16 @@ def launch(
             record["aborted"] = f"{reason}; world: {world_said}" if world_said else reason
     from auvfleet.faults import ProcessFacts, merge_process_faults
 
-    merge_process_faults(record, {
-        int(name.removeprefix("agent-")): ProcessFacts(
-            returncode=p.returncode, exited_at=exited_at.get(name), stopped_by_launcher=name in stopped,
-        )
-        for name, p in procs.items() if name.startswith("agent-")
+    merge_process_faults(record, {  # a pack's facts are each of its agents' (killed together, exited together)
+        i: ProcessFacts(returncode=p.returncode, exited_at=exited_at.get(name), stopped_by_launcher=name in stopped)
+        for name, p in procs.items() if name in members for i in members[name]
     })  # the outcome follows (world.record.apply_outcome)
     record["wall_s"] = time.time() - t_launch
     if record.get("started_at"):
         record["startup_s"] = record["started_at"] - t_launch
     record["processes"] = {
-        name: {"pid": p.pid, "returncode": p.returncode, **({"cpu_s": c} if (c := getattr(p, "cpu_s", None)) is not None else {})}
+        name: {"pid": p.pid, "returncode": p.returncode, **({"cpu_s": c} if (c := getattr(p, "cpu_s", None)) is not None else {}),
+               **({"agents": members[name]} if name in members and opts.agents_per_process > 1 else {})}
         for name, p in procs.items()
     }
     record["fleet"] = fleet
