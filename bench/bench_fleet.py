@@ -287,7 +287,8 @@ def _child(role: str, n: int, *, dissemination: str, extra: Sequence[str] = ()) 
 
 
 def measure_zenoh(
-    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world", spawn: str = "auto"
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str = "world", spawn: str = "auto",
+    per_process: int = 1,
 ) -> dict[str, Any]:
     """One run of the grid mission as processes over Zenoh, launched from a fresh interpreter.
 
@@ -297,7 +298,7 @@ def measure_zenoh(
     """
     fig = _child("zenoh", n, dissemination=dissemination,
                  extra=["--work-dir", str(work_dir), "--startup-timeout", f"{startup_timeout:g}",
-                        "--router", router, "--spawn", spawn])  # fmt: skip
+                        "--router", router, "--spawn", spawn, "--agents-per-process", str(per_process)])  # fmt: skip
     run_info = json.loads((Path(fig["run_dir"]) / "run.json").read_text(encoding="utf-8"))
     fig["leftover_pids"] = sorted(
         set(fig["leftover_pids"]) | set(leftover_processes(run_info["pids"].values(), marker=run_info["fleet"]))
@@ -306,13 +307,13 @@ def measure_zenoh(
 
 
 def _zenoh_child(
-    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str, spawn: str
+    n: int, *, dissemination: str, work_dir: Path, startup_timeout: float, router: str, spawn: str, per_process: int = 1,
 ) -> None:
     from auvfleet.launcher import LaunchOptions, launch
 
     toml_path = work_dir / f"grid{n}-{dissemination}.toml"
     scenario = write_scenario(grid_scenario_dict(n, dissemination=dissemination), toml_path)
-    run_dir = work_dir / f"zenoh-{n}-{dissemination}"
+    run_dir = work_dir / f"zenoh-{n}-{dissemination}" if per_process == 1 else work_dir / f"zenoh-{n}-{dissemination}-k{per_process}"
     sampler = RssSampler(run_dir / "run.json", host=os.getpid())
     sampler.start()
     t0 = time.perf_counter()
@@ -320,19 +321,23 @@ def _zenoh_child(
         record = launch(
             scenario,
             LaunchOptions(scenario_path=toml_path, out_dir=run_dir, startup_timeout=startup_timeout, router=router,
-                          spawn=spawn),
+                          spawn=spawn, agents_per_process=per_process),
             say=lambda _text: None,
         )
     finally:
         sampler.stop.set()
         sampler.join()
     wall = time.perf_counter() - t0
+    # the CPU of the whole run: this launcher and every process it reaped (the world, the forked agents)
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_all = me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
     run_info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
     left = leftover_processes(run_info["pids"].values(), marker=run_info["fleet"])
     rounds = _rounds(record)
     complete = bool(record.get("complete"))
     fig: dict[str, Any] = {
         "n": n, "dissemination": dissemination, "router": router, "spawn": run_info.get("spawn", spawn),
+        "per_process": per_process, "cpu_s": cpu_all, "load_after": load_average(),
         "complete": complete, "aborted": record.get("aborted"),
         "run_dir": str(run_dir), "wall_s": wall, "startup_s": record.get("startup_s"),
         "mission_s": record.get("mission_s"), "rounds": rounds, "world_cpu_s": record.get("world_cpu_s"),
@@ -348,6 +353,7 @@ def _zenoh_child(
         "agents_cpu_s": sum(p["cpu_s"] for name, p in record.get("processes", {}).items()
                             if name != "world" and "cpu_s" in p) or None,
         "agent_cpu": agent_cpu_split(run_dir),  # the agents' own split, from their logs
+        "digest": record_digest(record),
     }
     if not complete:
         fig["world_log_tail"] = _tail(run_dir / "world.log")
@@ -396,12 +402,22 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
         "n": n, "dissemination": dissemination, "complete": bool(record["complete"]),
         "wall_s": record["wall_s"], "rounds": rounds, "stop_ms": record.get("mission_s", record["wall_s"]) * 1e3 / rounds,
         "leader_stops": len(record["agents"]["1"]["stops"]),
+        "digest": record_digest(record),
         **_work(record, rounds),
         "rss_peak_mb": _vmhwm_kb() / 1024,
         # ru_maxrss also counts the parent's high-water mark, which Linux carries over
         # fork/exec (the launcher above grows large): shown for reference only.
         "ru_maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,  # Linux: kB
     }))
+
+
+def record_digest(record: Mapping[str, Any]) -> str:
+    """A hash of the record's comparable part (world.record.comparable): equal digests, equal records."""
+    import hashlib
+
+    from world.record import comparable
+
+    return hashlib.sha256(json.dumps(comparable(dict(record)), sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _vmhwm_kb() -> int:
@@ -606,7 +622,8 @@ def agent_cpu_split(run_dir: Path) -> dict[str, Any] | None:
     """
     start = mission = core = 0.0
     steps = agents = 0
-    for log in sorted(run_dir.glob("agent-*.log")):
+    # (a pack's process CPU is in its own pack-J.log; its agents' logs say only their cores')
+    for log in sorted([*run_dir.glob("agent-*.log"), *run_dir.glob("pack-*.log")]):
         hits = _CPU_LINE.findall(log.read_text(encoding="utf-8", errors="replace"))
         if hits:
             a, b, n, c = hits[-1]
@@ -661,12 +678,98 @@ def _print_floor_split(zenoh: dict[tuple[int, str], dict[str, Any]], *, sizes: S
         print("\n".join(rows))
 
 
+# ---------------------------------------------------------------- packed agents (--agents-per-process)
+def measure_packs(
+    sizes: Sequence[int], per_process: Sequence[int], *, dissemination: str, work_dir: Path, startup_timeout: float,
+    router: str, spawn: str, inproc: bool, max_processes: int,
+) -> tuple[list[dict[str, Any]], dict[int, dict[str, Any]]]:
+    """Every size with every K (agents per process) over Zenoh, and each size in process (its record's digest).
+
+    A configuration of more than ``max_processes`` agent processes is not run (a row says so);
+    one that fails is a row with its error, and the next is run.
+    """
+    rows: list[dict[str, Any]] = []
+    ref: dict[int, dict[str, Any]] = {}
+    for n in sizes:
+        if inproc:
+            print(f"[{time.strftime('%H:%M:%S')}] in-process: {n} agents, {dissemination}", file=sys.stderr, flush=True)
+            ref[n] = measure_inproc(n, dissemination=dissemination)
+        for k in per_process:
+            procs = -(-n // k)
+            if procs > max_processes:
+                rows.append({"n": n, "per_process": k, "skipped": f"{procs} agent processes > --max-processes {max_processes}"})
+                continue
+            print(f"[{time.strftime('%H:%M:%S')}] zenoh: {n} agents, {k} a process ({procs} processes), {dissemination} "
+                  f"(load {load_average()})", file=sys.stderr, flush=True)  # fmt: skip
+            try:
+                rows.append(measure_zenoh(n, dissemination=dissemination, work_dir=work_dir, startup_timeout=startup_timeout,
+                                          router=router, spawn=spawn, per_process=k))
+            except BenchFleetError as exc:
+                rows.append({"n": n, "per_process": k, "failed": str(exc)[-400:]})
+    return rows, ref
+
+
+def _print_packs(rows: Sequence[Mapping[str, Any]], ref: Mapping[int, Mapping[str, Any]], *, load: str) -> bool:
+    print(f"grid formations, spacing {SPACING_M:g} m, radio range {RADIO_RANGE_M:g} m, 20 waypoints = 21 rounds; "
+          f"{os.cpu_count()} CPUs, load average {load} before (each row: the 1-min load after its run)")
+    print("\nover Zenoh, K agents per process (agents.pack; K = 1: a process each); CPU: every process of the run")
+    print(f"  {'agents':>6s} {'K':>4s} {'procs':>5s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
+          f"{'ms/stop':>8s} {'inproc ms/stop':>14s} {'PSS MB':>7s} {'RSS MB':>7s} {'wall s':>7s} {'CPU s':>7s} "
+          f"{'world CPU s':>11s} {'= inproc':>8s} {'left':>4s} {'load after':>10s}")  # fmt: skip
+    ok = True
+    for r in rows:
+        n, k = r["n"], r["per_process"]
+        if "skipped" in r or "failed" in r:
+            print(f"  {n:6d} {k:4d} {'':5s} {'-':>8s}  {'skipped: ' + r['skipped'] if 'skipped' in r else 'FAILED: ' + r['failed']}")
+            ok &= "skipped" in r
+            continue
+        ip = ref.get(n) or {}
+        same = None if not ip else r.get("digest") == ip.get("digest")
+        ok &= bool(r["complete"]) and same is not False and not r["leftover_pids"]
+        print(
+            f"  {n:6d} {k:4d} {r['processes'] - 1:5d} {str(r['complete']):>8s} {_f(r['startup_s'], '.2f', 10)} "
+            f"{_f(r['mission_s'], '.2f', 9)} {_f(r['stop_ms'], '.1f', 8)} {_f(ip.get('stop_ms'), '.1f', 14)} "
+            f"{_f(r.get('pss_peak_mb'), '.0f', 7)} {r['rss_peak_mb']:7.0f} {r['wall_s']:7.1f} {_f(r.get('cpu_s'), '.1f', 7)} "
+            f"{_f(r.get('world_cpu_s'), '.1f', 11)} {'-' if same is None else ('yes' if same else 'NO'):>8s} "
+            f"{len(r['leftover_pids']):4d} {r.get('load_after', ''):>10s}"
+        )
+    big = max(r["n"] for r in rows)
+    done = [r for r in rows if r["n"] == big and r.get("complete")]
+    if done:
+        best = min(done, key=lambda r: r.get("pss_peak_mb") or math.inf)
+        pss_ok, up_ok = best["pss_peak_mb"] <= 8192, (best["startup_s"] or math.inf) <= 30
+        print(f"\ntargets at {big} agents (K = {best['per_process']}): PSS <= 8 GB: {'holds' if pss_ok else 'MISSED'} "
+              f"({best['pss_peak_mb']:.0f} MB); start-up <= 30 s: {'holds' if up_ok else 'MISSED'} "
+              f"({best['startup_s']:.1f} s)")
+        ok &= pss_ok and up_ok
+    else:
+        print(f"\ntargets at {big} agents: MISSED (no run completed)")
+        ok = False
+    return ok
+
+
 def main(
     *, sizes: Sequence[int], transport: str, zenoh_diss: Sequence[str], startup_timeout: float,
     keep: bool, as_json: bool, strict: bool, router: str = "world", floor: bool = True, repeat: int = 1,
-    spawn: str = "auto",
+    spawn: str = "auto", per_process: Sequence[int] = (1,), max_processes: int = 10_000,
 ) -> int:
     load = load_average()
+    if tuple(per_process) != (1,):
+        work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
+        rows, ref = measure_packs(sizes, per_process, dissemination=zenoh_diss[0], work_dir=work_dir,
+                                  startup_timeout=startup_timeout, router=router, spawn=spawn,
+                                  inproc=transport == "both", max_processes=max_processes)
+        if as_json:
+            print(json.dumps({"sizes": list(sizes), "load": load, "cpus": os.cpu_count(), "packs": rows,
+                              "inproc": list(ref.values())}))
+            ok = True
+        else:
+            ok = _print_packs(rows, ref, load=load)
+        if keep or not ok:
+            print(f"\nrun directories kept in {work_dir}", file=sys.stderr)
+        else:
+            shutil.rmtree(work_dir, ignore_errors=True)
+        return 1 if strict and not ok else 0
     work_dir = Path(tempfile.mkdtemp(prefix="bench_fleet_"))
     runs: dict[tuple[int, str], list[dict[str, Any]]] = {}
     inruns: dict[tuple[int, str], list[dict[str, Any]]] = {}
@@ -724,6 +827,13 @@ if __name__ == "__main__":
                     help="who hosts the Zenoh router over Zenoh (auvfleet run --router)")
     ap.add_argument("--spawn", choices=["auto", "fork", "exec"], default="auto",
                     help="how agent processes start over Zenoh (auvfleet run --spawn)")
+    ap.add_argument("--agents-per-process", default="1",
+                    help="K agents per process over Zenoh (auvfleet run --agents-per-process), comma-separated: "
+                         "with more than K = 1, every size with every K, one table (the first --zenoh-dissemination)")
+    ap.add_argument("--max-processes", type=int, default=10_000,
+                    help="with --agents-per-process: skip a configuration of more agent processes than this")
+    ap.add_argument("--write-scenario", type=Path, metavar="PATH",
+                    help="only write the grid scenario of the first --sizes to PATH (for auvfleet run) and exit")
     ap.add_argument("--no-floor", dest="floor", action="store_false",
                     help="skip the transport floor (bench_echo) at each size over Zenoh")
     ap.add_argument("--repeat", type=int, default=1,
@@ -736,15 +846,21 @@ if __name__ == "__main__":
     ap.add_argument("--dissemination", choices=DISSEMINATIONS, default="broadcast", help=argparse.SUPPRESS)
     args = ap.parse_args()
     sizes = _csv(int, args.sizes)
+    per_process = _csv(int, args.agents_per_process)
+    if args.write_scenario is not None:
+        write_scenario(grid_scenario_dict(sizes[0], dissemination=args.dissemination), args.write_scenario)
+        print(args.write_scenario)
+        sys.exit(0)
     if args.role == "inproc":
         _inproc_child(sizes[0], dissemination=args.dissemination)
         sys.exit(0)
     if args.role == "zenoh":
         _zenoh_child(sizes[0], dissemination=args.dissemination, work_dir=args.work_dir,
-                     startup_timeout=args.startup_timeout, router=args.router, spawn=args.spawn)  # fmt: skip
+                     startup_timeout=args.startup_timeout, router=args.router, spawn=args.spawn,
+                     per_process=per_process[0])  # fmt: skip
         sys.exit(0)
     diss = _csv(str, args.zenoh_dissemination)
-    bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes if n < 1]
+    bad = [d for d in diss if d not in DISSEMINATIONS] + [str(n) for n in sizes + per_process if n < 1]
     if args.repeat < 1:
         ap.error(f"--repeat must be at least 1, got {args.repeat}")
     if bad:
@@ -752,6 +868,7 @@ if __name__ == "__main__":
     try:
         sys.exit(main(sizes=sizes, transport=args.transport, zenoh_diss=diss, startup_timeout=args.startup_timeout,
                       keep=args.keep, as_json=args.json, strict=args.strict, router=args.router,
-                      floor=args.floor, repeat=args.repeat, spawn=args.spawn))
+                      floor=args.floor, repeat=args.repeat, spawn=args.spawn, per_process=per_process,
+                      max_processes=args.max_processes))
     except BenchFleetError as exc:
         sys.exit(f"bench_fleet: {exc}")
