@@ -593,6 +593,9 @@ def agents(
     log_level: str = typer.Option("info"),
     spawn: Spawn = typer.Option(Spawn.auto, help="forked from a zygote or an interpreter each (as auvfleet run)"),
     world_timeout: float = typer.Option(60.0, help="seconds each agent waits for its router and the world"),
+    agents_per_process: int = typer.Option(
+        1, "--agents-per-process", min=1, help="pack K agents into each process (as auvfleet run); not with --secure",
+    ),
 ) -> None:
     """A group of agents on this host (one process each, supervised): for fleets over several machines.
 
@@ -619,7 +622,8 @@ def agents(
         raise typer.Exit(EXIT_REFUSED) from None
     rc = run_agents(scn, scenario_path=scenario, ids=chosen, connect=connect, fleet=fleet, out_dir=out_dir,
                     strategy=_val(strategy), dissemination=_val(dissemination), log_level=log_level,
-                    spawn=spawn.value, world_timeout=world_timeout, say=lambda text: print(text, flush=True))
+                    spawn=spawn.value, world_timeout=world_timeout, say=lambda text: print(text, flush=True),
+                    per_process=agents_per_process)
     raise typer.Exit(rc)
 
 

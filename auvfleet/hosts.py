@@ -74,14 +74,18 @@ def run_agents(
     world_timeout: float = 60.0,
     grace_s: float = 3.0,
     say: Callable[[str], None] = print,
+    per_process: int = 1,
 ) -> int:
     """Start agents ``ids`` as clients of the router at ``connect``; wait for all; return an exit code.
 
     0: every agent exited 0 (shut down by the world at the mission's end); 3: some did
     not; 130: interrupted (SIGINT/SIGTERM: every agent is stopped, SIGKILL after
-    ``grace_s``). ``OUT/agents.json`` is written in every case.
+    ``grace_s``). ``OUT/agents.json`` is written in every case. ``per_process`` K > 1
+    packs K agents into each process (agents.pack): each agent's facts are its pack's.
     """
-    from auvfleet.launcher import AGENT_NICE, LaunchOptions, agent_args, agent_preload, resolve_spawn, yield_to_world
+    from auvfleet.launcher import (
+        AGENT_NICE, LaunchOptions, agent_args, agent_preload, pack_agents, pack_args, resolve_spawn, yield_to_world,
+    )
 
     if not ids:
         raise GroupError("an agent group needs at least one agent id")
@@ -100,8 +104,11 @@ def run_agents(
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     logs = []
     try:
-        jobs = [(f"agent-{i}", agent_args(opts, i, endpoint=connect[0], fleet=fleet, world_timeout=world_timeout))
-                for i in ids]
+        members = pack_agents(ids, per_process)
+        jobs = [(name, agent_args(opts, group[0], endpoint=connect[0], fleet=fleet, world_timeout=world_timeout)
+                 if per_process == 1 else
+                 pack_args(opts, name, group, endpoint=connect[0], fleet=fleet, world_timeout=world_timeout))
+                for name, group in members.items()]
         for name, args in jobs:  # every endpoint given, not only the first
             j = args.index("--connect")
             args[j:j + 2] = [a for ep in connect for a in ("--connect", ep)]
@@ -137,7 +144,7 @@ def run_agents(
         _note_exits(procs, exited_at)
         for log in logs:
             log.close()
-        _write_facts(out_dir, fleet, procs, exited_at, stopped)
+        _write_facts(out_dir, fleet, procs, exited_at, stopped, members=members if per_process > 1 else None)
     if stop["sig"] is not None:
         say(f"signal {stop['sig']}: agents stopped")
         return 130
@@ -152,13 +159,15 @@ def _note_exits(procs: Mapping[str, Any], exited_at: dict[str, float]) -> None:
 
 
 def _write_facts(out_dir: Path, fleet: str, procs: Mapping[str, Any], exited_at: Mapping[str, float],
-                 stopped: set[str]) -> None:
+                 stopped: set[str], *, members: Mapping[str, Sequence[int]] | None = None) -> None:
+    """``agents.json``: each agent's process facts (a pack's agents: the pack's, and its name as ``process``)."""
     facts = {
         "fleet": fleet,
         "agents": {
-            name.removeprefix("agent-"): {"pid": p.pid, "returncode": p.returncode, "exited_at": exited_at.get(name),
-                                          "stopped_by_supervisor": name in stopped}
+            str(i): {"pid": p.pid, "returncode": p.returncode, "exited_at": exited_at.get(name),
+                     "stopped_by_supervisor": name in stopped, **({"process": name} if members else {})}
             for name, p in procs.items()
+            for i in (members[name] if members else [int(name.removeprefix("agent-"))])
         },
     }
     tmp = out_dir / (AGENTS_FACTS + ".tmp")

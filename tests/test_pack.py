@@ -138,3 +138,31 @@ def test_secure_refuses_packs(tmp_path):
          "--fleet", "f", "--secure", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=60,
     )
     assert proc.returncode == 2 and "--agents-per-process must be 1 with --secure" in proc.stderr, proc.stderr
+
+
+def test_host_group_packs_its_agents_and_writes_each_agents_facts(tmp_path):
+    """auvfleet agents --agents-per-process 2: no router anywhere, so the packs wait; SIGTERM stops both."""
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "agents", str(EXAMPLES / "example3.toml"),
+                             "--ids", "2-5", "--agents-per-process", "2", "--connect", "tcp/127.0.0.1:9", "--fleet", "f",
+                             "--out", str(tmp_path), "--spawn", "exec"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        while not all((tmp_path / f"agent-{i}.log").exists() for i in (2, 3, 4, 5)):
+            assert time.monotonic() < deadline, "agents did not start"
+            assert proc.poll() is None, proc.stdout.read().decode()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    facts = json.loads((tmp_path / "agents.json").read_text())["agents"]
+    assert sorted(facts) == ["2", "3", "4", "5"]
+    assert [facts[a]["process"] for a in ("2", "3", "4", "5")] == ["pack-1", "pack-1", "pack-2", "pack-2"]
+    assert facts["2"]["pid"] == facts["3"]["pid"] != facts["4"]["pid"] == facts["5"]["pid"]
+    for a in facts.values():
+        assert a["stopped_by_supervisor"] and not pid_alive(a["pid"])
