@@ -85,6 +85,11 @@ GID_EPS_DISC = "eps-disc"
 GID_FINAL_DISC = "final-approach-disc"
 GID_TARGET = "target"
 GID_CONTROL = "control-norm"
+#: more agents than this share one panel of the control figure (a panel each took
+#: minutes to lay out at 1000 agents, 6 s at 50)
+CONTROL_PANELS_MAX = 12
+#: more agents than this share one legend entry in the formation figure
+LEGEND_AGENTS_MAX = 30
 GID_U_MAX = "u-max"
 GID_CLIPPED = "clipped"
 GID_LINKS = "links"
@@ -316,6 +321,8 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
     agents = _agents(record)
     _, _, u_max = _mission(record)
     n = len(agents)
+    if n > CONTROL_PANELS_MAX:
+        return _control_figure_shared(record, agents, u_max)
     fig = _new_figure(width=9.0, height=min(2.0 + 1.7 * n, 12.0) if n > 1 else 4.5, hspace=0.4)
     axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, sharey=True, squeeze=False)[:, 0])
     for row, ((key, agent), ax) in enumerate(zip(agents.items(), axes)):
@@ -347,6 +354,42 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
         if row == 0 or clipped or lost:
             ax.legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("stop time t_k (s)")
+    fig.suptitle(_title(record, "Control signal norms"))
+    return fig
+
+
+def _control_figure_shared(record: Mapping[str, Any], agents: Mapping[str, Mapping[str, Any]],
+                           u_max: float | None) -> Figure:
+    """The control figure of a large fleet: every agent's ``||u||`` in one panel (more than CONTROL_PANELS_MAX)."""
+    fig = _new_figure(width=9.0, height=5.0)
+    ax = fig.subplots()
+    top, clipped, lost = 0.0, [], []
+    for row, (key, agent) in enumerate(agents.items()):
+        dives = [s for s in _stops(agent, key) if s["k"] >= 1 and s.get("u") is not None]
+        t = np.array([s["t"] for s in dives], dtype=float)
+        norm = np.array([math.hypot(*s["u"]) for s in dives], dtype=float)
+        ax.plot(t, norm, "-", color=_color(row), lw=0.6, alpha=0.5, gid=GID_CONTROL,
+                label=f"||u|| of the dive ending at stop k ({len(agents)} agents)" if row == 0 else None)
+        top = max(top, *norm, 0.0)
+        clipped += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("clipped")]
+        lost += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("lost")]
+    if u_max is not None:
+        ax.axhline(u_max, ls="--", color="k", lw=1.0, gid=GID_U_MAX, label=f"u_max = {u_max:g} m/s")
+    if clipped:
+        c = np.asarray(clipped)
+        ax.plot(c[:, 0], c[:, 1], "x", color=_C_CLIPPED, ms=7, mew=1.5, ls="none", gid=GID_CLIPPED,
+                label="clipped to u_max")
+    if lost:
+        c = np.asarray(lost)
+        ax.plot(c[:, 0], c[:, 1], "o", mfc="none", mec=_C_LOST, ms=6, mew=1.2, ls="none", gid=GID_LOST,
+                label="lost stop")
+    ax.set_ylim(0.0, 1.08 * max(u_max or 0.0, top, 1e-9))
+    ax.set_xlabel("stop time t_k (s)")
+    ax.set_ylabel("||u|| (m/s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title(f"all {len(agents)} agents in one panel (a panel each up to {CONTROL_PANELS_MAX})", fontsize=9,
+                 loc="left")
     fig.suptitle(_title(record, "Control signal norms"))
     return fig
 
@@ -393,10 +436,13 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
         x = _xy(stops)
         color = _color(row)
         if len(x):
+            many = len(agents) > LEGEND_AGENTS_MAX  # (a legend of 1000 entries took seconds and said nothing)
             ax.plot(x[:, 0], x[:, 1], "-o", color=color, ms=2.5, lw=1.3, gid=f"{GID_TRUE}-{key}",
-                    label=f"{_label(key, agent)}, {agent.get('status', '?')}")
-            ax.annotate(f"a{key}", x[0], xytext=(-4, 4), textcoords="offset points", ha="right",
-                        fontsize=9, color=color, fontweight="bold")
+                    label=(f"{_label(key, agent)}, {agent.get('status', '?')}" if not many
+                           else f"true paths of {len(agents)} agents" if row == 0 else None))
+            if not many or row == 0:
+                ax.annotate(f"a{key}", x[0], xytext=(-4, 4), textcoords="offset points", ha="right",
+                            fontsize=9, color=color, fontweight="bold")
         lost_pts += [s["x"] for s in stops if s.get("lost")]
         if agent.get("status") == "dead" and len(x):
             dead_pts.append(x[-1])

@@ -407,3 +407,19 @@ def test_plot_run_dir_invalid_summary(tmp_path: Path, content: str, match: str) 
     with pytest.raises(ValueError, match=match):
         plot.plot_run_dir(tmp_path)
     assert not list(tmp_path.glob("*.png"))
+
+
+def test_a_large_fleet_shares_one_control_panel_and_one_legend_entry():
+    """More than CONTROL_PANELS_MAX agents: one panel for every ||u|| (a panel each took minutes at 1000)."""
+    from auvfleet.engine import run_inproc
+    from bench.bench_fleet import grid_scenario
+
+    rec = run_inproc(grid_scenario(36, dissemination="broadcast"))
+    fig = plot.control_figure(rec)
+    assert len(fig.axes) == 1
+    assert len(by_gid(fig, plot.GID_CONTROL)) == 36
+    form = plot.formation_figure(rec)
+    labels = [t.get_text() for t in form.axes[0].get_legend().get_texts()]
+    assert "true paths of 36 agents" in labels and len(labels) <= 5, labels
+    small = plot.control_figure(run_inproc(grid_scenario(4, dissemination="broadcast")))
+    assert len(small.axes) == 4  # a panel each, as before
