@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from enum import Enum
@@ -477,12 +478,30 @@ def world(
     from world.shell import run_world
 
     setup_logging(name="world", level=log_level, log_file=log_file)
-    rc = run_world(
+    rc = _profiled("world", run_world)(
         scenario=scn, fleet=fleet, connect=connect, out_dir=out_dir, seed=seed, strategy=_val(strategy),
         dissemination=_val(dissemination), speed=speed, startup_timeout=startup_timeout, listen=listen,
         forced=forced, answer_timeout=answer_timeout, exempt=exempt, security=security,
     )
     raise typer.Exit(rc)
+
+
+def _profiled(name, fn):
+    """``fn`` under cProfile when AUVFLEET_PROFILE names a directory: its stats go to DIR/NAME.prof."""
+    out = os.environ.get("AUVFLEET_PROFILE")
+    if not out:
+        return fn
+
+    def run(**kw):
+        import cProfile
+
+        prof = cProfile.Profile()
+        try:
+            return prof.runcall(fn, **kw)
+        finally:
+            Path(out).mkdir(parents=True, exist_ok=True)
+            prof.dump_stats(str(Path(out) / f"{name}.prof"))
+    return run
 
 
 @app.command()
@@ -513,7 +532,7 @@ def agent(
     from agents.shell import run_agent, setup_logging
 
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
-    rc = run_agent(
+    rc = _profiled(f"agent-{agent_id}", run_agent)(
         scenario=scn, agent_id=agent_id, fleet=fleet, connect=connect, strategy=_val(strategy),
         dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
         security=security,

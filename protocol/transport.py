@@ -59,6 +59,7 @@ ROUTER_RUNTIME = "()"
 
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
+from . import trace  # noqa: E402
 from .limits import INBOX_MAX_ITEMS, TRANSPORT_MAX_MESSAGE  # noqa: E402
 from .security import Security, link_protocol  # noqa: E402
 
@@ -411,10 +412,21 @@ class Inbox:
 
         Returns None if nothing arrived in time.
         """
+        if trace.TRACE is not None:
+            return self._traced_get(timeout)
         try:
             return self._queue.get(timeout=timeout)
         except queue.Empty:
             return None
+
+    def _traced_get(self, timeout: float | None) -> InboxItem | None:
+        t0 = trace.now()
+        try:
+            item: InboxItem | None = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            item = None
+        trace.note("get", "" if item is None else item.key, t0, trace.now())
+        return item
 
     def drain(self) -> list[InboxItem]:
         """Return every item already queued, oldest first, without waiting."""
@@ -433,6 +445,8 @@ class Inbox:
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
+            if trace.TRACE is not None:
+                trace.note("cb", str(sample.key_expr), trace.now())
             payload = sample.payload
             size = len(payload)
             if max_bytes is not None and size > max_bytes:
@@ -575,6 +589,11 @@ class Bus:
                 reliability=zenoh.Reliability.RELIABLE,
             )
             self._publishers[key if block else "\0" + key] = publisher
+        if trace.TRACE is not None:
+            t0 = trace.now()
+            publisher.put(bytes(payload))
+            trace.note("put", key, t0, trace.now())
+            return
         publisher.put(bytes(payload))
 
     def declare_feed(self, key: str) -> "Feed":
@@ -610,6 +629,7 @@ class Bus:
         Samples already queued for a callback may still reach the inbox
         afterwards; they are harmless.
         """
+        trace.dump()
         session, self._session = self._session, None
         declared = [*self._publishers.values(), *reversed(self._declared)]
         self._publishers.clear()
