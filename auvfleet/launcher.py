@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from auvfleet.signals import Interrupted, interrupted_by_signals
 from protocol import keys
 from protocol.scenario import Scenario
 
@@ -230,6 +231,15 @@ def _connect_to_world(
                 raise _NoHub(reason) from None
 
 
+def launch(scenario: Scenario, opts: LaunchOptions, *args: Any, **kwargs: Any) -> dict[str, Any]:
+    """Run a fleet as processes and return its record (see :func:`_launch` for the arguments).
+
+    SIGTERM and SIGHUP to this process stop the run as Ctrl-C does (:class:`Interrupted`).
+    """
+    with interrupted_by_signals():
+        return _launch(scenario, opts, *args, **kwargs)
+
+
 def _terminate(procs: dict[str, Any], *, grace: float = 3.0) -> set[str]:
     """SIGTERM every process still running, SIGKILL those still there after ``grace``; returns their names."""
     stopped: set[str] = set()
@@ -291,7 +301,7 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
     return record
 
 
-def launch(
+def _launch(
     scenario: Scenario,
     opts: LaunchOptions,
     *,
@@ -488,8 +498,8 @@ def launch(
                         if now >= when and procs[name].poll() is None:
                             procs[name].send_signal(signal.SIGKILL)
                             del kill_at[name]
-            except KeyboardInterrupt:
-                reason = "interrupted (Ctrl-C)"
+            except KeyboardInterrupt as exc:
+                reason = f"interrupted ({exc.signal_name})" if isinstance(exc, Interrupted) else "interrupted (Ctrl-C)"
                 say("interrupted: stopping the world (it writes a partial record)")
                 w = procs.get("world")
                 if w is not None and w.poll() is None:
@@ -526,7 +536,9 @@ def launch(
     if summary.exists():
         record = json.loads(summary.read_text(encoding="utf-8"))
     else:
-        record = _partial_record(scenario, opts, reason or f"world exited with code {world_rc} without a record", say)
+        ended = (f"was killed by {signal.Signals(-world_rc).name}" if world_rc is not None and world_rc < 0
+                 and -world_rc in signal.valid_signals() else f"exited with code {world_rc}")
+        record = _partial_record(scenario, opts, reason or f"world {ended} without a record", say)
     if reason:
         world_said = record.get("aborted")
         if not world_said or not world_said.startswith(reason):  # (a partial record already says it)

@@ -167,8 +167,9 @@ def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
     _all_gone(rec)
 
 
-def _ctrl_c_run(args: list[str], *, ready, what: str, timeout: float, settle: float) -> subprocess.Popen:
-    """``auvfleet run ARGS`` as a subprocess, Ctrl-C'd ``settle`` s after ``ready()`` holds; it is waited for."""
+def _ctrl_c_run(args: list[str], *, ready, what: str, timeout: float, settle: float,
+                sig: int = signal.SIGINT) -> subprocess.Popen:
+    """``auvfleet run ARGS`` as a subprocess, Ctrl-C'd (or sent ``sig``) ``settle`` s after ``ready()`` holds; waited for."""
     proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "run", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
     try:
@@ -177,7 +178,7 @@ def _ctrl_c_run(args: list[str], *, ready, what: str, timeout: float, settle: fl
             assert time.monotonic() < deadline, what
             time.sleep(0.05)
         time.sleep(settle)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
@@ -204,6 +205,28 @@ def test_ctrl_c_leaves_no_process_and_a_partial_record(tmp_path):
     for name, pid in info["pids"].items():
         assert not pid_alive(pid), f"{name} still running"
     assert proc.returncode != 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_or_sighup_to_the_launcher_stops_the_fleet_as_ctrl_c_does(tmp_path, sig):
+    """``kill PID``, a closed terminal, a service manager's stop: left to their default action these
+    ended the launcher alone, with the world and five agents still running and no record from it."""
+    out = tmp_path / "run"
+    log = out / "world.log"
+    proc = _ctrl_c_run(
+        [str(EXAMPLES / "example3.toml"), "--out", str(out), "--speed", "5", "--no-plots"],
+        ready=lambda: log.exists() and "mission starts" in log.read_text(), what="mission did not start",
+        timeout=30, settle=1.5, sig=sig,
+    )
+    info = json.loads((out / "run.json").read_text())
+    left = {name: pid for name, pid in info["pids"].items() if pid_alive(pid)}
+    for pid in left.values():  # (the run's own processes, started by our child: not left behind on failure)
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"still running after the launcher stopped: {sorted(left)}"
+    rec = json.loads((out / "summary.json").read_text())
+    assert rec["outcome"] == "aborted" and proc.returncode == 4, (proc.returncode, proc.stdout.read()[-2000:])
+    assert rec["aborted"].startswith(f"interrupted ({signal.Signals(sig).name})"), rec["aborted"]
+    assert any(len(a["stops"]) > 1 for a in rec["agents"].values())
 
 
 def test_ctrl_c_during_the_start_up_handshake_stops_every_agent_cleanly(tmp_path):
@@ -441,7 +464,7 @@ def test_sigkill_of_the_world_at_half_time_leaves_every_instant_before_it(tmp_pa
     assert facts == ref_facts[:len(facts)]
     # the partial record: what the world knew, marked aborted
     assert rec["complete"] is False and rec["outcome"] == "aborted"
-    assert "world exited with code -9" in rec["aborted"] and "events.jsonl" in rec["aborted"]
+    assert "world was killed by SIGKILL" in rec["aborted"] and "events.jsonl" in rec["aborted"]
     t_end = rec["mission"]["t_end"]
     assert 20.0 < t_end < 80.0, t_end  # about half of the 100 s mission
     assert rec["schedule"] == ref["schedule"]

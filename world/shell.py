@@ -142,7 +142,7 @@ def run_world(
             interrupted["sig"] = signum
             bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
 
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # (a hang-up too: a record, not a rebuild)
             signal.signal(sig, on_signal)
         # everything under the fleet's keys but the world's own publications: acks, and
         # whatever else anyone puts there, refused and counted by key and reason
@@ -174,8 +174,9 @@ def run_world(
                                       key=key[len(prefix):] if key.startswith(prefix) else key,
                                       reason="inbox full", count=n)
             if item.tag == "signal":
-                log.warning("signal %s: aborting the run", interrupted["sig"])
-                core.abort(f"interrupted by signal {interrupted['sig']}")
+                name = signal.Signals(interrupted["sig"]).name
+                log.warning("%s: aborting the run", name)
+                core.abort(f"interrupted by signal {interrupted['sig']} ({name})")
                 return
             if item.refused is not None:
                 refuse(item, "too large", item.refused)
