@@ -70,7 +70,7 @@ __all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODE
 
 #: fields that legitimately differ between two runs of the same scenario and seed
 VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at",
-                 "security")
+                 "security", "world_freezes")
 
 OUTCOMES = ("complete", "degraded", "aborted")
 #: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)

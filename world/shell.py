@@ -33,6 +33,7 @@ from protocol.transport import Bus, InboxItem, make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record
+from .freeze import FreezeWatch
 from .observe import Observers
 from .record import exit_code
 
@@ -153,6 +154,8 @@ def run_world(
         journal = Observers(bus, fleet, events)  # events.jsonl, and the view while anyone watches
         progress_key = keys.progress_key(fleet)
         unanswered = _Unanswered(answer_timeout, exempt=exempt)
+        freeze = FreezeWatch()
+        held_deaths: dict[int, float] = {}  # agent -> wall clock its token went, just after a freeze of ours
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
         def publish(out: list[tuple[int, bytes]], *, new: bool = True) -> None:
@@ -199,7 +202,9 @@ def run_world(
                     return
                 if item.kind == "put":
                     alive.add(agent_id)
-                    if core.started and core.vehicles[agent_id].status == "dead":
+                    if held_deaths.pop(agent_id, None) is not None:
+                        log.warning("agent %d is back after our freeze: it goes on", agent_id)
+                    elif core.started and core.vehicles[agent_id].status == "dead":
                         if core.on_agent_back(agent_id):
                             log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
                         else:
@@ -207,7 +212,13 @@ def run_world(
                                         agent_id, core.t)
                 else:
                     alive.discard(agent_id)
-                    if core.started:
+                    if core.started and freeze.recent():
+                        # our own freeze cut its link (its lease expired while we were stopped):
+                        # it is waiting for our token to come back; give it the time to reconnect
+                        log.warning("agent %d's token went just after a freeze of this world: holding it "
+                                    "for %.0f s", agent_id, freeze.hold_s)
+                        held_deaths.setdefault(agent_id, time.time())
+                    elif core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id, noticed_at=time.time())
                 return
@@ -288,6 +299,11 @@ def run_world(
                     last_activity = time.monotonic()
             # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
             now = time.monotonic()
+            if held_deaths and not freeze.recent(now):  # not back within the hold: dead after all
+                for i, went in sorted(held_deaths.items()):
+                    log.warning("agent %d did not come back after our freeze: counted dead at t=%.3f", i, core.t)
+                    core.on_agent_dead(i, noticed_at=went)
+                held_deaths.clear()
             if not core.ready and not core.done and now >= next_check:
                 next_check = now + RESEND_AFTER_S / 4
                 if now - last_activity > stall_timeout:
@@ -314,6 +330,7 @@ def run_world(
                     log.warning("... %d more rejected inputs", core.rejected_world - logged["n"] - 20)
                 logged["n"] = core.rejected_world
         mission_s = time.perf_counter() - t_mission
+        freeze.close()
         mission_cpu_s = time.process_time() - cpu_mission
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
@@ -323,6 +340,8 @@ def run_world(
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
+        # the world's own freezes over the run (SIGSTOP, a debugger, a paused machine): wall clock, seconds
+        record["world_freezes"] = [{"at": at, "for_s": round(gap, 3)} for at, gap in freeze.freezes]
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
         log.info("view: %d chunks published (%.1f ms putting them)", journal.published, journal.put_s * 1e3)

@@ -1,0 +1,61 @@
+"""The world's own freezes: SIGSTOP, a debugger's breakpoint, a paused machine.
+
+While the world process is stopped, nobody answers its agents: their sessions' leases
+(1 s, protocol.transport) expire, they close their links, and when the world runs
+again it sees every agent's liveliness token vanish at once. Those agents are not dead:
+each waits (``auvfleet agent --rejoin-grace``, 10 s) for the world's token, and Zenoh
+reconnects it a moment later. :class:`FreezeWatch` notices the world's freeze by a
+heartbeat thread (a gap in its beats), so that the shell holds the token losses that
+follow for :data:`HOLD_S` instead of counting the agents dead: an agent whose token
+comes back in time goes on as if nothing had happened (its outstanding step is re-sent
+and answered); one that does not is counted dead then, noticed when its token went.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+__all__ = ["BEAT_S", "GAP_S", "HOLD_S", "FreezeWatch"]
+
+#: the heartbeat's period
+BEAT_S = 0.05
+#: a gap between two beats longer than this is a freeze (the agents' lease is 1 s)
+GAP_S = 0.5
+#: how long after a freeze a lost token may come back before its agent is counted dead
+HOLD_S = 5.0
+
+
+class FreezeWatch:
+    """A daemon thread that beats every :data:`BEAT_S` and notes each gap longer than :data:`GAP_S`."""
+
+    def __init__(self, *, hold_s: float = HOLD_S, start: bool = True) -> None:
+        self.hold_s = hold_s
+        #: (wall clock when the world ran again, seconds it was frozen), in order
+        self.freezes: list[tuple[float, float]] = []
+        self._last = time.monotonic()
+        self._until = float("-inf")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="freeze-watch", daemon=True)
+        if start:  # (tests beat it by hand)
+            self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(BEAT_S):
+            self._beat(time.monotonic())
+
+    def _beat(self, now: float) -> None:
+        gap, self._last = now - self._last, now
+        if gap > GAP_S:
+            self.freezes.append((time.time(), gap))
+            self._until = now + self.hold_s
+
+    def recent(self, now: float | None = None) -> bool:
+        """Is the world just out of a freeze (within the hold), or in one its heartbeat has not seen yet?"""
+        now = time.monotonic() if now is None else now
+        return now < self._until or now - self._last > GAP_S
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
