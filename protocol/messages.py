@@ -15,9 +15,10 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, Strict, WithJsonSchema, model_validator
+from pydantic import ConfigDict, Field, PlainSerializer, PlainValidator, Strict, WithJsonSchema, model_validator
 
-from .reports import MAX_ENTRIES, Reports, ReportsError
+from .fields import AgentId, Blob, Count, Finite, Flag, Message, Vec2
+from .reports import MAX_ENTRIES, ReportEntry, Reports, ReportsError  # (ReportEntry: a message of this catalogue)
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -49,16 +50,6 @@ __all__ = [
     "Frame",
 ]
 
-# Strict scalars: a wrong type is refused, never coerced ("5" is not a step number).
-# A strict float still takes an int (msgpack may carry 0 for 0.0).
-Finite = Annotated[float, Strict(), Field(allow_inf_nan=False)]
-Vec2 = tuple[Finite, Finite]
-AgentId = Annotated[int, Strict(), Field(ge=1, le=1_000_000)]
-Count = Annotated[int, Strict(), Field(ge=0, le=2**53)]
-Flag = Annotated[bool, Strict()]
-Text = Annotated[str, Strict()]
-Blob = Annotated[bytes, Strict(), Field(max_length=1_048_576)]
-
 
 #: the version of this contract (docs/protocol.md). The world states it in the Start
 #: event of step 0 (``Start.protocol``), and every agent states its own in its answer to
@@ -78,12 +69,8 @@ def version_mismatch(*, agent_id: int, agent: int | None, world: int = PROTOCOL_
     return f"protocol version mismatch: agent {agent_id} {said}, the world speaks protocol version {world}"
 
 
-class _Msg(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
 # ---------------------------------------------------------------- world -> agent
-class Start(_Msg):
+class Start(Message):
     """The mission starts: the vehicle is surfaced at t0 with its first GPS fix (stop 0)."""
 
     type: Literal["start"] = "start"
@@ -93,7 +80,7 @@ class Start(_Msg):
     protocol: Count | None = None
 
 
-class Fix(_Msg):
+class Fix(Message):
     """The vehicle surfaced: a GPS fix x and the clock reading t (resynchronised or not)."""
 
     type: Literal["fix"] = "fix"
@@ -101,7 +88,7 @@ class Fix(_Msg):
     x: Vec2
 
 
-class Rx(_Msg):
+class Rx(Message):
     """A radio frame from agent ``src`` reached this vehicle at local time ``t``."""
 
     type: Literal["rx"] = "rx"
@@ -110,7 +97,7 @@ class Rx(_Msg):
     data: Blob
 
 
-class Timer(_Msg):
+class Timer(Message):
     """A timer the agent set (``SetTimer``) fired at local time ``t``."""
 
     type: Literal["timer"] = "timer"
@@ -118,14 +105,14 @@ class Timer(_Msg):
     tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
-class Shutdown(_Msg):
+class Shutdown(Message):
     """The run is over (or aborted); the agent should finish and exit."""
 
     type: Literal["shutdown"] = "shutdown"
     reason: Annotated[str, Strict(), Field(max_length=200)]
 
 
-class Resync(_Msg):
+class Resync(Message):
     """This agent is (re-)admitted to a running mission: its vehicle is surfaced at ``x``.
 
     Sent by the world to an agent whose process came back after it was counted dead
@@ -146,7 +133,7 @@ class Resync(_Msg):
 Event = Annotated[Union[Start, Fix, Rx, Timer, Shutdown, Resync], Field(discriminator="type")]
 
 
-class Step(_Msg):
+class Step(Message):
     """One batch of events for one agent; answered by exactly one :class:`Ack`."""
 
     step: Count
@@ -155,7 +142,7 @@ class Step(_Msg):
 
 
 # ---------------------------------------------------------------- agent -> world
-class Tx(_Msg):
+class Tx(Message):
     """Transmit a radio frame now, to ``dst`` or (``None``) to everyone in range."""
 
     type: Literal["tx"] = "tx"
@@ -163,7 +150,7 @@ class Tx(_Msg):
     data: Blob
 
 
-class Dive(_Msg):
+class Dive(Message):
     """Dive now with Cartesian velocity ``u`` until the local clock reads ``until``."""
 
     type: Literal["dive"] = "dive"
@@ -171,7 +158,7 @@ class Dive(_Msg):
     until: Finite
 
 
-class SetTimer(_Msg):
+class SetTimer(Message):
     """Wake me at local time ``at`` while I stay surfaced (cancelled by a dive).
 
     Timers due at the same instant fire in increasing ``patience``, each group once
@@ -187,14 +174,14 @@ class SetTimer(_Msg):
     patience: Annotated[int, Strict(), Field(ge=0, le=2**16)] = 0
 
 
-class CancelTimer(_Msg):
+class CancelTimer(Message):
     """Cancel every timer with this ``tag`` that I set before this action and that has not fired."""
 
     type: Literal["cancel_timer"] = "cancel_timer"
     tag: Annotated[str, Strict(), Field(max_length=32)]
 
 
-class Listen(_Msg):
+class Listen(Message):
     """Which radio frames wake me from now on (the modem's receive filter).
 
     Frames of a kind I do not listen to, or reports from a source not in
@@ -218,7 +205,7 @@ class Listen(_Msg):
     gather: list[AgentId] | None = Field(default=None, max_length=1_000_000)
 
 
-class StopRecord(_Msg):
+class StopRecord(Message):
     """What the agent knows of stop k: fix, waypoint aimed for, drift, the dive's control.
 
     ``drift`` is delta_k = x_k - W_k (eq. 2.25); ``u`` is the (possibly clipped)
@@ -241,7 +228,7 @@ class StopRecord(_Msg):
     alone: Flag = False
 
 
-class EstimateRecord(_Msg):
+class EstimateRecord(Message):
     """The disturbance estimate (eqs. 4.6, 4.7) held by the agent during stop k."""
 
     type: Literal["estimate"] = "estimate"
@@ -253,7 +240,7 @@ class EstimateRecord(_Msg):
     replanned: Flag = False
 
 
-class Lead(_Msg):
+class Lead(Message):
     """This agent's leadership changed at stop k: it took over (``leader`` is itself) or stepped down.
 
     ``leader`` is whom it follows from now on; ``reason`` says why (issue 12: the
@@ -266,7 +253,7 @@ class Lead(_Msg):
     reason: Annotated[str, Strict(), Field(max_length=200)]
 
 
-class Finish(_Msg):
+class Finish(Message):
     """The agent has finished its mission with this status."""
 
     type: Literal["finish"] = "finish"
@@ -278,7 +265,7 @@ Action = Annotated[
 ]
 
 
-class Ack(_Msg):
+class Ack(Message):
     """The agent's one answer to step ``step``: everything the events caused."""
 
     step: Count
@@ -294,7 +281,7 @@ class Ack(_Msg):
         "otherwise, or if it differs from the world's); not checked afterwards"))
 
 
-class Progress(_Msg):
+class Progress(Message):
     """World progress, published for the launcher's progress bar."""
 
     t: Finite
@@ -308,7 +295,7 @@ class Progress(_Msg):
 
 
 # ---------------------------------------------------------------- radio frames
-class WaypointFrame(_Msg):
+class WaypointFrame(Message):
     """Waypoint of round ``round``: where (``w``, the waypoint of agent ``basis``) and when.
 
     The receiver j computes its own waypoint as W^j = w + c_Lj - c_L,basis: with
@@ -340,15 +327,6 @@ class WaypointFrame(_Msg):
     est_sigma: tuple[Vec2, Vec2] | None = None
 
 
-class ReportEntry(_Msg):
-    """Agent ``origin``'s mean disturbance over dive ``round`` (eq. 4.3)."""
-
-    origin: AgentId
-    round: Annotated[int, Strict(), Field(ge=1, le=2**53)]
-    w_bar: Vec2
-    dt: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
-
-
 def _reports_in(value: object) -> Reports:
     """Packed rows from the wire (bytes), a Reports table, or ReportEntry models (in code)."""
     try:
@@ -376,7 +354,7 @@ PackedReports = Annotated[
 ]
 
 
-class ReportFrame(_Msg):
+class ReportFrame(Message):
     """Disturbance reports travelling towards the leader (section 4.3).
 
     ``entries`` are the reports themselves, packed 32 bytes a row

@@ -7,7 +7,7 @@ little-endian record (origin u32, round u32, w_bar 2 x f64, dt f64: 32 bytes,
 :data:`ENTRY_DTYPE`), and a whole frame's rows are validated, de-duplicated and
 merged with a few array operations. In memory a table is an (n, 4) uint64 array (the
 same bytes): plain integer arrays concatenate and index far faster than structured
-ones. :class:`~protocol.messages.ReportEntry` stays the one-row model for building
+ones. :class:`ReportEntry` stays the one-row model for building
 frames by hand and for reading them (iteration yields it).
 """
 
@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Any, Iterable, Iterator
+from typing import Annotated, Any, Iterable, Iterator
 
 import numpy as np
+from pydantic import Field, Strict
+
+from .fields import AgentId, Message, Vec2
 
 __all__ = [
-    "ENTRY_DTYPE", "MAX_ENTRIES", "NO_RECEIPT", "Receipt", "Reports", "ReportsError", "fleet_index", "read_receipt",
+    "ENTRY_DTYPE", "MAX_ENTRIES", "NO_RECEIPT", "Receipt", "ReportEntry", "Reports", "ReportsError", "fleet_index", "read_receipt",
     "receipt_bits", "receipt_keys", "report_key",
 ]
 
@@ -34,6 +37,15 @@ _LOW32 = np.uint64(0xFFFFFFFF)
 _ONE_ROW = struct.Struct("<IIddd")  # the layout of ENTRY_DTYPE
 _ROUND_1 = np.uint64(1 << 32)  # the smallest key with round >= 1
 _EMPTY: frozenset[int] = frozenset()
+
+
+class ReportEntry(Message):
+    """Agent ``origin``'s mean disturbance over dive ``round`` (eq. 4.3)."""
+
+    origin: AgentId
+    round: Annotated[int, Strict(), Field(ge=1, le=2**53)]
+    w_bar: Vec2
+    dt: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
 
 
 class ReportsError(ValueError):
@@ -170,8 +182,6 @@ class Reports:
         return len(self.words) > 0
 
     def __iter__(self) -> Iterator[Any]:
-        from .messages import ReportEntry
-
         for o, r, w, dt in zip(self.origin.tolist(), self.round.tolist(), self.w_bar.tolist(), self.dt.tolist()):
             yield ReportEntry(origin=o, round=r, w_bar=(w[0], w[1]), dt=dt)
 
