@@ -14,6 +14,7 @@ from agents.config import AgentConfig
 from agents.core import AgentCore
 from protocol.scenario import Scenario
 from world.core import WorldCore
+from world.record import build_record
 
 __all__ = ["run_inproc", "EngineError", "build_agents"]
 
@@ -98,7 +99,7 @@ def run_inproc(
     for i, data in world.shutdown_steps():
         agents[i].on_step_bytes(data)
     mission_s = time.perf_counter() - t_mission
-    record = world.record()
+    record = build_record(world)
     entries = world.drain_journal()
     if journal is not None:
         journal.extend(entries)

@@ -268,7 +268,9 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
     """
     from world.core import WorldCore
     from world.events import EVENTS_FILE, read_events
-    from world.journal import JournalError, rebuild_record
+    from world.journal import JournalError
+    from world.record import build_record
+    from world.replay import rebuild_record
 
     events = opts.out_dir / EVENTS_FILE
     record = None
@@ -281,10 +283,10 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
             say(f"warning: {events}: the record cannot be rebuilt from it: {exc}")
             reason = f"{reason}; {EVENTS_FILE} unreadable: {exc}"
     if record is None:
-        record = WorldCore(
+        record = build_record(WorldCore(
             scenario, seed=opts.seed, strategy=opts.strategy, dissemination=opts.dissemination, transport="zenoh",
             forced=opts.forced,
-        ).record()
+        ))
     record["aborted"] = reason
     record["complete"] = False
     record["outcome"] = "aborted"

@@ -17,8 +17,9 @@ from auvfleet.engine import build_agents, run_inproc
 from protocol.scenario import load_scenario
 from world.core import WorldCore
 from world.events import EventsWriter, read_events
-from world.journal import JournalError, header, parse_lines, rebuild_record, replay, scenario_sha256
-from world.record import comparable
+from world.journal import JournalError, header, parse_lines, scenario_sha256
+from world.record import build_record, comparable
+from world.replay import rebuild_record, replay
 
 from .conftest import EXAMPLES
 
@@ -113,7 +114,10 @@ def test_drained_batch_by_batch_to_events_jsonl_it_rebuilds_the_same_record(tmp_
     sizes = []
     with EventsWriter(tmp_path) as events:
         events.write(w.drain_journal())
-        assert read_events(events.path) == ([_on_disk(header(w))], None)  # flushed: there at once
+        assert read_events(events.path) == ([_on_disk(header(
+            scenario=w.scn, seed=w.seed, strategy=w.strategy, dissemination=w.dissemination, transport=w.transport,
+            forced=w.forced, schedule=w.schedule.to_dict(),
+        ))], None)  # flushed: there at once
         assert w.drain_journal() == []  # nothing new: nothing to write
         out = w.start()
         while not w.done:
@@ -126,9 +130,9 @@ def test_drained_batch_by_batch_to_events_jsonl_it_rebuilds_the_same_record(tmp_
     entries, cut = read_events(tmp_path / "events.jsonl")
     assert cut is None and entries[-1]["kind"] == "end"
     assert max(sizes) < len(entries) / 10  # written as it went, not at the end
-    assert comparable(rebuild_record(entries)) == comparable(_on_disk(w.record()))
+    assert comparable(rebuild_record(entries)) == comparable(_on_disk(build_record(w)))
     ref = run_inproc(scn, dissemination="tree-mst")
-    assert comparable(_on_disk(w.record())) == comparable(_on_disk(ref))
+    assert comparable(_on_disk(build_record(w))) == comparable(_on_disk(ref))
 
 
 def test_a_cut_off_last_line_is_left_out_and_said(tmp_path):

@@ -18,7 +18,7 @@ import pytest
 from auvfleet.engine import run_inproc
 from auvfleet.faults import LEASE_SLACK_S, ProcessFacts, classify, merge_process_faults
 from protocol.scenario import load_scenario
-from world.record import EXIT_CODES, EXIT_REFUSED, outcome_of
+from world.record import EXIT_CODES, EXIT_REFUSED, build_record, outcome_of
 
 from .conftest import EXAMPLES, ROOT
 
@@ -184,7 +184,7 @@ def test_an_agent_that_never_answers_has_a_timeout_fault_and_the_run_is_aborted(
             w.on_ack(i, encode(Ack(step=decode_step(data).step, agent=i)))
     assert w.waiting == {3}
     w.stalled(60.0)  # what the world shell does after stall_timeout s without an answer
-    rec = w.record()
+    rec = build_record(w)
     assert rec["outcome"] == "aborted" and rec["aborted"] == "no answer from agents [3] for 60 s"
     assert rec["agents"]["3"]["fault"]["kind"] == "timeout" and "no answer to step 0" in rec["agents"]["3"]["fault"]["why"]
     assert all(rec["agents"][i]["fault"] is None for i in "1245")

@@ -10,6 +10,7 @@ from protocol.codec import decode_ack, decode_step, encode
 from protocol.messages import PROTOCOL_VERSION, Ack, version_mismatch
 from protocol.scenario import load_scenario
 from world.core import WorldCore
+from world.record import build_record
 
 from .conftest import EXAMPLES
 
@@ -53,7 +54,7 @@ def test_an_agent_that_states_no_version_is_refused():
     _answer_all_but(w, out, 1, msgpack.packb({"step": 0, "agent": 1, "actions": []}))
     assert "agent 1 did not state its protocol version" in w.vehicles[1].fault["why"]
     assert "the world speaks protocol version 1" in w.vehicles[1].fault["why"]
-    assert w.done and w.record()["outcome"] == "degraded"
+    assert w.done and build_record(w)["outcome"] == "degraded"
 
 
 def test_the_version_is_checked_on_the_first_answer_only():
@@ -122,7 +123,7 @@ def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
 
 
 def test_a_refusal_is_journaled_and_rebuilt():
-    from world.journal import rebuild_record
+    from world.replay import rebuild_record
     from world.record import comparable
 
     w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
@@ -133,4 +134,4 @@ def test_a_refusal_is_journaled_and_rebuilt():
     journal += w.drain_journal()
     rebuilt = rebuild_record(journal)
     assert rebuilt["agents"]["3"]["fault"]["kind"] == "protocol"
-    assert comparable(rebuilt) == comparable(w.record())
+    assert comparable(rebuilt) == comparable(build_record(w))

@@ -175,6 +175,7 @@ def test_a_readmitted_process_is_version_checked_too():
     from protocol.codec import decode_ack
 
     from world.core import WorldCore
+    from world.record import build_record
     from auvfleet.engine import build_agents
 
     scn = load_scenario(EX3)
@@ -201,7 +202,7 @@ def test_a_readmitted_process_is_version_checked_too():
             back = True
         if world.ready:
             out = world.advance()
-    rec = world.record()
+    rec = build_record(world)
     a3 = rec["agents"]["3"]
     assert a3["status"] == "dead" and a3["restarts"] == 1
     assert a3["fault"]["kind"] == "vanished"  # its first fault is kept

@@ -23,6 +23,7 @@ CORE_MODULES = [
     "world.relay",
     "world.record",
     "world.journal",
+    "world.replay",
     "world.events",  # (file I/O, for the CLI and launcher: no zenoh either)
     "protocol.codec",
     "protocol.scenario",

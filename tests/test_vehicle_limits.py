@@ -19,6 +19,7 @@ from protocol.codec import decode_step, encode
 from protocol.messages import Ack, Dive
 from protocol.scenario import load_scenario
 from world.core import WorldCore
+from world.record import build_record
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -59,7 +60,7 @@ def test_a_forged_dive_at_four_times_u_max_is_saturated_by_the_world() -> None:
     # at most u_max for the dive's length, plus what the current carried it
     assert moved <= u_max * duration + float(np.hypot(*w_true)) * duration + 1e-9, moved
     np.testing.assert_allclose(v.x, x0 + (np.array([u_max, 0.0]) + w_true) * duration, rtol=0, atol=1e-9)
-    a = w.record()["agents"]["2"]
+    a = build_record(w)["agents"]["2"]
     assert a["world_saturated"] == 1
     assert a["world_saturations"] == [{"t": 0.0, "u_requested": [4 * u_max, 0.0], "u_applied": [u_max, 0.0]}]
     assert v.max_u == pytest.approx(u_max)  # the world's own account of the speed it applied
@@ -87,7 +88,7 @@ def test_a_dive_into_the_past_or_beyond_the_mission_is_refused_and_counted(when:
     assert v.surfaced and not v.departing
     np.testing.assert_array_equal(v.x, x0)
     assert w.rejected_world == 1 and why in w.rejections[0]["why"] and "agent 4" in w.rejections[0]["why"]
-    assert w.record()["agents"]["4"]["refused_dives"] == 1
+    assert build_record(w)["agents"]["4"]["refused_dives"] == 1
 
 
 def test_a_dive_that_ends_within_the_run_is_flown() -> None:

@@ -43,6 +43,7 @@ from protocol.scenario import Scenario
 
 from .clock import VehicleClock
 from .currents import current_velocity
+from .journal import header
 from .relay import Geometry, Relay
 from .rng import keyed_rng
 from .unicycle import UnicycleParams, UnicycleState, integrate_dive
@@ -224,9 +225,10 @@ class WorldCore:
         self.acks_taken = 0  # acks accepted (each answers one step)
         #: Shutdown steps for agents refused (_refuse_agent), for the shell to send and clear
         self.refused: list[Outgoing] = []
-        from .journal import header  # pure; the journal's entries and their replay
-
-        self.journal.append(header(self))
+        self.journal.append(header(
+            scenario=scenario, seed=self.seed, strategy=self.strategy, dissemination=self.dissemination,
+            transport=transport, forced=self.forced, schedule=self.schedule.to_dict(),
+        ))
 
     # ---------------------------------------------------------------- queries
     @property
@@ -913,10 +915,3 @@ class WorldCore:
         }
         self.connectivity.append(snapshot)
         self._journal("connectivity", snapshot=snapshot)
-
-    # ---------------------------------------------------------------- record
-    def record(self) -> dict[str, Any]:
-        """The run record (DESIGN.md summary.json), without wall-clock fields."""
-        from .record import build_record
-
-        return build_record(self)

@@ -13,7 +13,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .journal import parse_lines, rebuild_record
+from .journal import parse_lines
+from .replay import rebuild_record
 
 __all__ = ["EVENTS_FILE", "SUMMARY_FILE", "EventsWriter", "read_events", "json_default", "write_record",
            "rebuild_run", "PROCESS_KEYS"]

@@ -34,7 +34,7 @@ from protocol.transport import Bus, InboxItem, make_config
 from .core import WorldCore
 from .events import EventsWriter, write_record
 from .observe import Observers
-from .record import exit_code
+from .record import build_record, exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
 
@@ -317,7 +317,7 @@ def run_world(
         publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
         bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
         journal.write(core.drain_journal(), final=True)  # the last facts and the end
-        record = core.record()
+        record = build_record(core)
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
