@@ -107,7 +107,7 @@ def run_agents(
             args[j:j + 2] = [a for ep in connect for a in ("--connect", ep)]
         mode = resolve_spawn(spawn, len(jobs))
         if mode == "fork":
-            from auvfleet.zygote import fork_agents
+            from auvfleet.forking import fork_agents
 
             jobs = fork_agents(jobs, fleet=fleet, preload=agent_preload(scenario, opts), out_dir=out_dir, env=env,
                                timeout=max(30.0, world_timeout), started=procs, nice=AGENT_NICE,

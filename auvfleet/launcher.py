@@ -196,7 +196,7 @@ def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
 
 def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
     """The modules the zygote imports for this fleet's agents (scipy only where a tree needs it)."""
-    from auvfleet.zygote import PRELOAD, TREE_PRELOAD
+    from auvfleet.forking import PRELOAD, TREE_PRELOAD
 
     trees = (opts.dissemination or scenario.dissemination) != "broadcast" or scenario.comms.report_routing == "tree"
     return [*PRELOAD, *(TREE_PRELOAD if trees else ())]
@@ -342,7 +342,7 @@ def launch(
             hub_as = Security.load(opts.credentials_dir, ROUTER, hub=True)
         credentials_s = time.perf_counter() - t_cred
     endpoint = loopback_endpoint(port, protocol="tls" if opts.secure == "tls" else "tcp")
-    procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
+    procs: dict[str, Any] = {}  # subprocess.Popen, or forking.Adopted for a forked agent
     exited_at: dict[str, float] = {}  # process name -> wall time it was first seen gone
     stopped: set[str] = set()  # processes the launcher itself had to stop at the end
     spawned = {"mode": "exec"}
@@ -372,7 +372,7 @@ def launch(
                 opts, i, endpoint=endpoint, fleet=fleet, world_timeout=max(60.0, opts.startup_timeout)
             )))
         if resolve_spawn(opts.spawn, len(jobs)) == "fork":
-            from auvfleet.zygote import fork_agents, set_child_subreaper
+            from auvfleet.forking import fork_agents, set_child_subreaper
 
             can_adopt = set_child_subreaper(False)  # (asks whether this process may be a subreaper)
             jobs = fork_agents(

@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from auvfleet.engine import run_inproc
-from auvfleet.zygote import cmdline, pid_alive
+from auvfleet.forking import cmdline, pid_alive
 from bench import bench_transport
 from protocol.scenario import load_scenario
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, launch
-from auvfleet.zygote import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
+from auvfleet.forking import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
 from bench.bench_run import leftover_processes
 from protocol.scenario import load_scenario
 from protocol.transport import free_loopback_port
@@ -129,7 +129,7 @@ def test_the_zygote_never_forks_with_zenoh_loaded(tmp_path):
     started, left = _fork(jobs, tmp_path, preload=["protocol.transport"])
     assert started == {} and [name for name, _ in left] == ["agent-1"]
     assert "loaded zenoh" in (tmp_path / "zygote.log").read_text()
-    code = "import sys, importlib; from auvfleet.zygote import PRELOAD, TREE_PRELOAD\n" \
+    code = "import sys, importlib; from auvfleet.forking import PRELOAD, TREE_PRELOAD\n" \
            "[importlib.import_module(m) for m in PRELOAD + TREE_PRELOAD]\nsys.exit('zenoh' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=_ENV, timeout=120).returncode == 0
 
