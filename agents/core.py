@@ -50,6 +50,7 @@ from typing import Callable
 
 import numpy as np
 
+from mission.estimation import RecursiveEstimate
 from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
 from protocol.messages import (
     PROTOCOL_VERSION,
@@ -77,7 +78,6 @@ from protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
 from .config import AgentConfig
 from .control import ControlError, saturate, velocity_to
 from .dissemination import dissemination_for
-from .estimation import RecursiveEstimate
 from .fleet_estimate import FleetEstimate
 from .leading import Leading
 from .planner import MIN_DIVE, Plan, Planner

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mission.estimation import RecursiveEstimate
 from protocol.reports import Reports, receipt_bits, receipt_keys
-
-from .estimation import RecursiveEstimate
 
 __all__ = ["FleetEstimate"]
 

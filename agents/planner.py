@@ -13,11 +13,11 @@ from typing import Callable
 
 import numpy as np
 
+from mission.estimation import RecursiveEstimate
 from protocol.messages import Tx
 
 from .config import AgentConfig
 from .control import final_approach_waypoint, h1_waypoint, h2_waypoint
-from .estimation import RecursiveEstimate
 
 __all__ = ["MIN_DIVE", "Plan", "Planner"]
 
@@ -96,7 +96,7 @@ class Planner:
         if not cfg.adaptive or estimate.n < cfg.min_reports or k >= self.sched.n_waypoints + self.k_base:
             return False
         from .disturbance_set import gamma_k
-        from .schedule import ScheduleError, waypoint_schedule
+        from mission.schedule import ScheduleError, waypoint_schedule
 
         g = float(gamma_k(mu=estimate.mu, sigma=estimate.sigma, k=cfg.confidence_k))
         if not (g > 0 and np.isfinite(g)):

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from agents.reachability import reachability
-from agents.schedule import waypoint_schedule
+from mission.schedule import waypoint_schedule
 from protocol.scenario import Scenario
 
 __all__ = ["plan_scenario", "refusals"]

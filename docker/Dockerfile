@@ -16,6 +16,7 @@ ENV PYTHONUNBUFFERED=1 \
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY protocol/ protocol/
+COPY mission/ mission/
 COPY agents/ agents/
 COPY world/ world/
 COPY auvfleet/ auvfleet/

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.schedule import waypoint_schedule
+from mission.schedule import waypoint_schedule
 from auvfleet.engine import run_inproc
 from protocol.scenario import Clock, parse_scenario
 from world.clock import VehicleClock

@@ -7,7 +7,7 @@ import pytest
 
 from agents.config import AgentConfig
 from agents.core import AgentCore
-from agents.estimation import batch_covariance, batch_mean
+from mission.estimation import batch_covariance, batch_mean
 from auvfleet.engine import run_inproc
 from protocol.codec import encode
 from protocol.messages import ReportEntry, ReportFrame, Rx, Start, Step

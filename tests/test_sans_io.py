@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parent.parent
 CORE_MODULES = [
     "agents.core",
     "agents.control",
-    "agents.estimation",
+    "mission.estimation",
+    "mission.schedule",
     "agents.formation",
     "world.core",
     "world.relay",

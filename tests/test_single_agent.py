@@ -19,7 +19,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from agents.reachability import harmonic, reachability
-from agents.schedule import waypoint_schedule
+from mission.schedule import waypoint_schedule
 from auvfleet.engine import run_inproc
 from protocol.scenario import load_scenario, parse_scenario
 

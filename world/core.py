@@ -37,6 +37,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from mission.schedule import waypoint_schedule
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
 from protocol.messages import PROTOCOL_VERSION, Ack, Fix, Resync, Rx, Shutdown, Start, Step, Timer, version_mismatch
 from protocol.scenario import Scenario
@@ -160,8 +161,6 @@ class WorldCore:
         self.transport = transport
         m = scenario.mission
         self.t = m.t0
-        from agents.schedule import waypoint_schedule  # pure; shared with the agents
-
         self.schedule = waypoint_schedule(t0=m.t0, t_target=m.t_target, epsilon=m.epsilon, gamma=m.gamma)
         # the latest instant a run may reach: the mission, a margin, and the worst clock error
         stops = self.schedule.last_stop + 1

@@ -62,6 +62,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mission.estimation import estimate_errors
+
 if TYPE_CHECKING:  # pragma: no cover
     from .core import WorldCore
 
@@ -107,8 +109,6 @@ def _dist(a: list[float] | np.ndarray, b: tuple[float, float]) -> float:
 
 
 def _estimate_errors(mu, sigma, mu_k, sigma_k) -> tuple[float, float]:
-    from agents.estimation import estimate_errors
-
     return estimate_errors(mu=np.asarray(mu), sigma=np.asarray(sigma), mu_k=np.asarray(mu_k), sigma_k=np.asarray(sigma_k))
 
 

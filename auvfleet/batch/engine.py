@@ -40,7 +40,7 @@ import numpy as np
 
 from agents.config import AgentConfig
 from agents.planner import MIN_DIVE
-from agents.schedule import ScheduleError, waypoint_schedule
+from mission.schedule import ScheduleError, waypoint_schedule
 from protocol.scenario import Scenario
 from world.currents import normal_block, velocities
 
@@ -149,7 +149,7 @@ def _saturate(u: np.ndarray, u_max: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Schedules:
-    """The leader's schedule in force per seed (agents.schedule.Schedule as arrays)."""
+    """The leader's schedule in force per seed (mission.schedule.Schedule as arrays)."""
 
     def __init__(self, s: int, sched) -> None:
         self.t0 = np.full(s, sched.t0)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from protocol.scenario import Scenario
 
-from agents.schedule import waypoint_schedule
+from mission.schedule import waypoint_schedule
 
 __all__ = ["unsupported", "MIN_WINDOW"]
 
