@@ -783,18 +783,20 @@ def sweep(
                                           "(tcp://host:8786), or 'local' for a LocalCluster of --workers processes"),
 ) -> None:
     """Monte Carlo over a parameter grid with the in-process engines: CSV + loss-share figure."""
-    from auvfleet import sweep as sw
-    from auvfleet.cluster import ClusterError
+    from auvfleet.sweep.cluster import ClusterError
+    from auvfleet.sweep.grid import SweepSpec
+    from auvfleet.sweep.overrides import parse_set
+    from auvfleet.sweep.run import run_sweep
 
     try:
-        params = [sw.parse_set(s) for s in set_]
-        spec = sw.SweepSpec(
+        params = [parse_set(s) for s in set_]
+        spec = SweepSpec(
             scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
             strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
             engine=engine, cluster=cluster,
         )
         out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-        result = sw.run_sweep(spec, out_dir=out_dir)
+        result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None

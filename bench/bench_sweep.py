@@ -4,7 +4,7 @@ Both sweeps run thesis example 3 (h1, broadcast) at its own epsilon with 2 worke
 (a spawn process pool, start-up included): the event engine for ``--event`` seeds,
 the batch engine for ``--batch`` seeds (the first ``--event`` of them the same
 missions). The rate is missions over the time spent running them
-(:attr:`auvfleet.sweep.SweepResult.missions_per_s`); writing the CSV, summary and
+(:attr:`auvfleet.sweep.run.SweepResult.missions_per_s`); writing the CSV, summary and
 plot is not counted. The rows both ran are checked to be identical (wall_s and the
 engine column aside). ``--big N`` also times example 4 with N seeds on the batch
 engine (issue 15's target: 100,000 in under a minute).
@@ -24,7 +24,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from auvfleet.sweep import SweepResult, SweepSpec, run_sweep
+from auvfleet.sweep.grid import SweepSpec
+from auvfleet.sweep.run import SweepResult, run_sweep
 
 __all__ = ["main"]
 

@@ -22,7 +22,9 @@ distributed = pytest.importorskip(
     "distributed", reason="dask.distributed is not installed: pip install -e '.[cluster]' (the test extra has it)"
 )
 
-from auvfleet.sweep import SweepSpec, parse_set, run_sweep  # noqa: E402
+from auvfleet.sweep.grid import SweepSpec  # noqa: E402
+from auvfleet.sweep.overrides import parse_set  # noqa: E402
+from auvfleet.sweep.run import run_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -132,8 +134,8 @@ def test_a_worker_lost_mid_sweep_costs_only_its_chunks(dask_cluster, tmp_path):
 
 
 def test_an_unreachable_scheduler_is_named(tmp_path, monkeypatch):
-    from auvfleet import cluster
-    from auvfleet.cluster import ClusterError
+    from auvfleet.sweep import cluster
+    from auvfleet.sweep.cluster import ClusterError
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 2)
     port = _free_port()  # nothing listens there

@@ -9,7 +9,8 @@ waypoint the leader would have sent, W^j = x_target + c_Lj) and end within eps.
 from __future__ import annotations
 
 from auvfleet import engine
-from auvfleet.sweep import SweepPoint, mission_row
+from auvfleet.sweep.grid import SweepPoint
+from auvfleet.sweep.rows import mission_row
 from protocol.scenario import load_scenario
 from world.record import comparable
 

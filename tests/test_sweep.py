@@ -1,4 +1,4 @@
-"""Tests for auvfleet.sweep: --set parsing, the Wilson interval, and real sweeps of example 5.
+"""Tests for auvfleet.sweep (auvfleet/sweep/): --set parsing, the Wilson interval, and real sweeps of example 5.
 
 Example 5 (thesis section 5.2) sets eps = 20, beyond the range bound of eq. 3.19
 (eps <= 9.65 for the chevron of figure 5.5 at r = 90 m), so agents get lost; at
@@ -19,18 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import binomtest, norm
 
-from auvfleet import sweep as sw
 from auvfleet.engine import run_inproc
-from auvfleet.sweep import (
-    CSV_METRICS,
-    SweepError,
-    SweepSpec,
-    mission_row,
-    parse_set,
-    run_sweep,
-    percent,
-    wilson_interval,
-)
+from auvfleet.sweep import chunks, pool
+from auvfleet.sweep.grid import SweepError, SweepPoint, SweepSpec
+from auvfleet.sweep.overrides import parse_set
+from auvfleet.sweep.rows import CSV_METRICS, mission_row
+from auvfleet.sweep.run import run_sweep
+from auvfleet.sweep.summary import percent, wilson_interval
 from protocol.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,7 +228,7 @@ def test_sweep_row_matches_a_direct_run(two_workers):
     assert row["lost_ids"] == ";".join(map(str, lost))
     assert row["max_final_error"] == max(a["final_error"] for a in rec["agents"].values())
     assert row["max_error_at_tN"] == max(a["error_at_tN"] for a in rec["agents"].values())
-    point = sw.SweepPoint(index=0, values={"mission.epsilon": 20.0}, overrides={}, strategy="h1", dissemination="broadcast")
+    point = SweepPoint(index=0, values={"mission.epsilon": 20.0}, overrides={}, strategy="h1", dissemination="broadcast")
     # example 5 runs on the batch engine; its row must equal the one reduced from the event engine's record
     assert row["engine"] == "batch"
     assert {k: v for k, v in mission_row(rec, point=point, seed=3).items() if k not in ("wall_s", "engine")} == {
@@ -287,8 +282,8 @@ def test_invalid_override_is_refused_before_any_run(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("a mission ran before the grid was validated")
 
-    monkeypatch.setattr(sw, "run_inproc", boom)
-    monkeypatch.setattr(sw, "ProcessPoolExecutor", boom)
+    monkeypatch.setattr(chunks, "run_inproc", boom)
+    monkeypatch.setattr(pool, "ProcessPoolExecutor", boom)
     out = tmp_path / "out"
     # the bad point is the second one: a sweep that validated lazily would run the first
     spec = SweepSpec(EXAMPLE5, params=[parse_set("epsilon=10,-1")], seeds=3, workers=2)
@@ -316,7 +311,7 @@ def test_invalid_override_is_refused_before_any_run(tmp_path, monkeypatch):
     ],
 )
 def test_bad_specs_are_refused(spec, why, tmp_path, monkeypatch):
-    monkeypatch.setattr(sw, "run_inproc", lambda *a, **k: pytest.fail("ran a mission"))
+    monkeypatch.setattr(chunks, "run_inproc", lambda *a, **k: pytest.fail("ran a mission"))
     with pytest.raises(SweepError, match=None) as info:
         run_sweep(spec, out_dir=tmp_path / "out", progress=False)
     assert why in str(info.value)
@@ -332,7 +327,7 @@ def _interrupt_on_wait(monkeypatch, *, again: bool = False):
     With ``again``, a second SIGINT comes two wait() calls later: the first call of the
     drain collects what is done, the second is interrupted while missions still run.
     """
-    real_wait = sw.wait
+    real_wait = pool.wait
     state = {"calls": 0, "first": None, "harvested": False}
 
     def wait(fs, *args, **kwargs):
@@ -346,7 +341,7 @@ def _interrupt_on_wait(monkeypatch, *, again: bool = False):
         state["harvested"] = state["harvested"] or bool(done)
         return done, not_done
 
-    monkeypatch.setattr(sw, "wait", wait)
+    monkeypatch.setattr(pool, "wait", wait)
     return state
 
 
@@ -383,7 +378,7 @@ def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_work
 
 
 def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
-    real = sw._run_one
+    real = pool._run_one
     calls = {"n": 0}
 
     def run_one(*args):
@@ -392,7 +387,7 @@ def test_ctrl_c_serial(tmp_path, monkeypatch, one_worker):
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(sw, "_run_one", run_one)
+    monkeypatch.setattr(pool, "_run_one", run_one)
     result = run_sweep(_spec(1, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
     assert result.finished == 5 and result.abandoned == 1  # the mission running at Ctrl-C is dropped
     _check_partial(result, one_worker)

@@ -1,4 +1,4 @@
-"""A batch run reduced to sweep.csv's per-mission metrics, as auvfleet.sweep.mission_row reduces a record.
+"""A batch run reduced to sweep.csv's per-mission metrics, as auvfleet.sweep.rows.mission_row reduces a record.
 
 Same definitions, same float operations (``math.hypot`` for errors and speeds, the
 agents in id order for the mean), so a row is the same whichever engine ran it.

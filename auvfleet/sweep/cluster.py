@@ -52,7 +52,7 @@ def run_on_cluster(chunks: list, results: list, bar, task_id, *, address: str, w
     """
     from dask.distributed import as_completed
 
-    from auvfleet.sweep import _run_chunk, _size
+    from .chunks import _run_chunk, _size
 
     client, cluster = _client(address, workers=workers)
     token = uuid.uuid4().hex[:8]
