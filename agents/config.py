@@ -58,7 +58,7 @@ def hop_depths(scenario: Scenario, *, root: int | None = None, gone: frozenset[i
     Agents the leader cannot reach get depth M (farther than anyone reachable); so do
     the agents in ``gone`` (no path runs through them: leaders presumed lost, issue 12).
     """
-    from .formation import hop_levels, range_adjacency
+    from .formation.graph import hop_levels, range_adjacency
 
     ids = scenario.ids
     if len(ids) == 1:
@@ -82,7 +82,7 @@ def report_patience(tree: dict[int, int | None] | None, depth: dict[int, int]) -
     Depth is the agent's depth in the report tree, or its hop depth when reports are
     flooded; agents the leader cannot reach wait least.
     """
-    from .formation import tree_depth
+    from .formation.trees import tree_depth
 
     level = tree_depth(tree) if tree is not None else {i: d for i, d in depth.items() if d < len(depth)}
     deepest = max(level.values(), default=0)
@@ -106,7 +106,8 @@ def dissemination_tree(
     only those ``among`` (a successor's part of the formation, issue 12). Raises
     ScenarioError when they do not connect them.
     """
-    from .formation import FormationDisconnected, spanning_tree
+    from .formation.checks import FormationDisconnected
+    from .formation.trees import spanning_tree
 
     ids = scenario.ids
     positions = nominal_positions(scenario)
@@ -117,7 +118,7 @@ def dissemination_tree(
             f"{scenario.name}: comms.tree_links = \"sure\" leaves no link: r - 2 eps = {r:g} m"
         )
     if among is not None:
-        from .formation import hop_levels, range_adjacency
+        from .formation.graph import hop_levels, range_adjacency
 
         # the part of those agents the root reaches over the tree's links
         keep = [n for n, i in enumerate(ids) if i in set(among)]

@@ -65,7 +65,7 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
     }
     if len(scenario.agents) > 1:
         from agents.config import nominal_positions
-        from agents.formation import formation_report
+        from agents.formation.report import formation_report
 
         ids = scenario.ids
         positions = nominal_positions(scenario)

@@ -1,7 +1,7 @@
 """Grid formations of 5, 25 and 100 agents: cost per stop, memory, start-up and radio frames.
 
 Every size flies the same mission: a near-square grid
-(:func:`agents.formation.grid_formation`, spacing 40 m, leader at the origin) with
+(:func:`agents.formation.report.grid_formation`, spacing 40 m, leader at the origin) with
 radio range 60 m, so grid neighbours including diagonals (56.6 m) are linked; the
 leader goes from (0, 0) at t0 = 0 to (500, 0) at t_target = 80 with epsilon = 10,
 gamma = 2.5 (t_eps = 4 s, N = 20 waypoints: 21 rounds of stops, k = 0..20),
@@ -56,7 +56,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from agents.formation import grid_formation
+from agents.formation.report import grid_formation
 from bench.bench_run import leftover_processes, load_average
 from protocol.scenario import DISSEMINATIONS, Scenario, load_scenario, parse_scenario
 
@@ -543,7 +543,7 @@ def mean_degree(n: int) -> float:
     Flooding's work per agent follows it: every broadcast is heard by each neighbour.
     On a grid it grows towards 8 as the share of agents on the edge falls.
     """
-    from agents.formation import range_adjacency
+    from agents.formation.graph import range_adjacency
 
     if n < 2:
         return 0.0

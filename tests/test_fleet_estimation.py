@@ -162,7 +162,7 @@ def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, 
 
 def grid(n: int, dissemination: str, epsilon: float = 10.0, **comms):
     """The benchmark grid (bench/README.md): 40 m spacing, range 60 m, so diagonal links break now and then."""
-    from agents.formation import grid_formation
+    from agents.formation.report import grid_formation
     from protocol.scenario import parse_scenario
 
     pos = grid_formation(n, spacing=40.0)

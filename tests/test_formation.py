@@ -1,4 +1,4 @@
-"""Tests for agents.formation: closed forms, defining properties, thesis numbers."""
+"""Tests for agents.formation (agents/formation/): closed forms, defining properties, thesis numbers."""
 
 from __future__ import annotations
 
@@ -13,25 +13,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph, csr_matrix
 
-from agents.formation import (
-    FormationDisconnected,
-    collision_bound,
+from agents.formation.bounds import collision_bound, range_bound
+from agents.formation.checks import FormationDisconnected
+from agents.formation.graph import (
     components,
     connected_components,
     degree_matrix,
     distance_matrix,
     edges,
-    formation_report,
-    grid_formation,
     hop_levels,
     laplacian,
     range_adjacency,
-    range_bound,
-    spanning_tree,
-    tree_children,
-    tree_depth,
-    tree_path_to_root,
 )
+from agents.formation.report import formation_report, grid_formation
+from agents.formation.trees import spanning_tree, tree_children, tree_depth, tree_path_to_root
 
 from .conftest import EXAMPLES
 
@@ -523,9 +518,11 @@ def test_grid_formation_rejects_bad_arguments(n, spacing):
         grid_formation(n, spacing=spacing)
 
 
-def test_module_is_pure_math():
-    import agents.formation as module
+@pytest.mark.parametrize("name", ["checks", "graph", "bounds", "trees", "report"])
+def test_module_is_pure_math(name):
+    import importlib
 
+    module = importlib.import_module(f"agents.formation.{name}")
     source = open(module.__file__, encoding="utf-8").read()
     assert "zenoh" not in source
     assert "open(" not in source

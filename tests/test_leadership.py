@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
 from agents.core import AgentCore, Mode
 from agents.role import Role
-from agents.formation import components, range_adjacency
+from agents.formation.graph import components, range_adjacency
 from auvfleet.engine import run_inproc
 from protocol.codec import decode_ack, decode_frame, encode
 from protocol.messages import Fix, Rx, Start, Step, Timer, WaypointFrame
