@@ -279,15 +279,16 @@ def test_the_estimate_rides_along_only_within_the_frame_budget() -> None:
 
 
 def test_the_run_summary_says_who_took_over(tmp_path) -> None:
-    from auvfleet import cli
+    from auvfleet.cli.common import out
+    from auvfleet.cli.run import _print_summary
 
     rec = run_inproc(ex3(), seed=0, kill={1: 32.0})
-    with cli.out.capture() as cap:
-        cli._print_summary(rec, tmp_path)
+    with out.capture() as cap:
+        _print_summary(rec, tmp_path)
     line = next(s for s in cap.get().splitlines() if s.startswith("leadership:"))
     assert "a1 dead" in line and "a2 took over" in line
-    with cli.out.capture() as cap:
-        cli._print_summary(run_inproc(load_scenario(EX3), seed=0), tmp_path)
+    with out.capture() as cap:
+        _print_summary(run_inproc(load_scenario(EX3), seed=0), tmp_path)
     assert "leadership:" not in cap.get()
 
 

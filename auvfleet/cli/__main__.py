@@ -1,0 +1,5 @@
+"""``python -m auvfleet.cli``: the ``auvfleet`` command."""
+
+from . import main
+
+main()

@@ -1,0 +1,215 @@
+"""Operator tools over runs and scenarios: ``plot``, ``record``, ``view``, ``export``, ``sweep``, ``compose``, ``schema``."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from protocol.scenario import ScenarioError
+from world.record import EXIT_REFUSED
+
+from .common import _load, _val, app, console, Dissemination, out, SecureScheme, Strategy
+
+
+@app.command()
+def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.json")) -> None:
+    """(Re)draw the figures of a run from its record."""
+    from auvfleet.plot import plot_run_dir
+
+    try:
+        paths = plot_run_dir(run_dir)
+    except (FileNotFoundError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    for p in paths:
+        out.print(str(p))
+
+
+@app.command()
+def record(run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl")) -> None:
+    """Rebuild summary.json from events.jsonl (the world's journal), also of a run cut short."""
+    from world.events import rebuild_run, write_record
+    from world.journal import JournalError
+
+    try:
+        rec, notes = rebuild_run(run_dir)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl to rebuild the record from ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except JournalError as exc:
+        console.print(f"[red]error:[/red] {run_dir / 'events.jsonl'}: {exc}")
+        raise typer.Exit(2) from None
+    for note in notes:
+        console.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+    path = write_record(rec, run_dir)
+    stops = sum(len(a["stops"]) for a in rec["agents"].values())
+    state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
+    out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
+
+
+@app.command()
+def view(
+    source: str = typer.Argument(..., help="a run directory (replay) or a router's endpoint tcp/HOST:PORT (live)"),
+    fleet: Optional[str] = typer.Option(None, help="the fleet to watch (live; default: the one running there)"),
+    host: str = typer.Option("127.0.0.1", help="address the page is served on"),
+    port: int = typer.Option(0, help="port of the page (0: a free one)"),
+    secure: Optional[Path] = typer.Option(None, help="connect with the observer identity of this secure profile"),
+    run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
+) -> None:
+    """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
+    from auvfleet.view.server import serve
+    from auvfleet.view.source import JournalLines, ViewSourceError, load_run
+    from protocol.transport import InvalidEndpoint, validate_endpoint
+    from world.journal import JournalError
+
+    path = Path(source)
+    if path.is_dir():
+        try:
+            journal = load_run(path)
+        except (ViewSourceError, JournalError, OSError) as exc:
+            console.print(f"[red]error:[/red] {exc}")
+            raise typer.Exit(2) from None
+        live = None
+    else:
+        try:
+            validate_endpoint(source, role="connect")
+        except InvalidEndpoint as exc:
+            console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
+            raise typer.Exit(2) from None
+        if secure is not None:  # (the observer identity: refused now, not after the page is up)
+            from auvfleet.view.source import _secure_config
+            from protocol.transport import make_config
+
+            try:
+                _secure_config(make_config(mode="client", connect=[source]), secure)
+            except ViewSourceError as exc:
+                console.print(f"[red]error:[/red] {exc}")
+                raise typer.Exit(2) from None
+        journal = JournalLines(mode="live")
+        live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
+
+    def say(text: str) -> None:
+        print(text, flush=True)
+
+    try:
+        serve(journal, host=host, port=port, say=say, live=live)
+    except OSError as exc:
+        console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}")
+        raise typer.Exit(2) from None
+
+
+@app.command()
+def export(
+    run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
+    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),
+) -> None:
+    """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
+    from auvfleet.export import export_mcap
+    from world.journal import JournalError
+
+    try:
+        counts = export_mcap(run_dir, mcap)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl ({exc.strerror})")
+        raise typer.Exit(2) from None
+    except (JournalError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    out.print(f"wrote {mcap}: {sum(counts.values())} messages on {len(counts)} channels", highlight=False)
+
+
+@app.command()
+def sweep(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    set_: List[str] = typer.Option([], "--set", help="NAME=V1,V2,... (epsilon, gamma, range, ... or a dotted field)"),
+    seeds: int = typer.Option(100, help="number of seeds per grid point"),
+    seed_base: int = typer.Option(0, help="first seed"),
+    strategy: Optional[Strategy] = typer.Option(None),
+    dissemination: Optional[Dissemination] = typer.Option(None),
+    workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
+    out_dir: Optional[Path] = typer.Option(None, "--out"),
+    force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
+    engine: str = typer.Option("auto", "--engine", help="auto: the batch engine where it models the point, "
+                               "else the event engine; batch: refuse points it cannot run; event: never batch"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", help="a dask.distributed scheduler address "
+                                          "(tcp://host:8786), or 'local' for a LocalCluster of --workers processes"),
+) -> None:
+    """Monte Carlo over a parameter grid with the in-process engines: CSV + loss-share figure."""
+    from auvfleet.sweep.cluster import ClusterError
+    from auvfleet.sweep.grid import SweepSpec
+    from auvfleet.sweep.overrides import parse_set
+    from auvfleet.sweep.run import run_sweep
+
+    try:
+        params = [parse_set(s) for s in set_]
+        spec = SweepSpec(
+            scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
+            strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
+            engine=engine, cluster=cluster,
+        )
+        out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        result = run_sweep(spec, out_dir=out_dir)
+    except (ScenarioError, ValueError, ClusterError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED) from None
+    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", highlight=False)
+    if getattr(result, "interrupted", False):
+        raise typer.Exit(130)
+
+
+@app.command()
+def compose(
+    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="compose file to write (default stdout)"),
+    secure: Optional[SecureScheme] = typer.Option(
+        None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
+        "(credentials/), TLS endpoints, access control in the router; needs -o",
+    ),
+) -> None:
+    """Write a docker-compose file: router, world and one service per agent."""
+    scn = _load(scenario)
+    from auvfleet.compose import compose_yaml
+
+    if secure is not None:
+        from auvfleet.credentials import make_credentials
+        from protocol.security import SecurityError
+
+        if output is None:
+            console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
+            raise typer.Exit(EXIT_REFUSED)
+        try:
+            make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
+                             agent_ids=scn.ids)
+        except SecurityError as exc:
+            console.print(f"[red]error:[/red] {exc}", highlight=False)
+            raise typer.Exit(EXIT_REFUSED) from None
+        console.print(f"wrote {secure.value} credentials into {output.parent / 'credentials'}")
+    else:
+        console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
+                      "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
+                      highlight=False, soft_wrap=True)
+    text = compose_yaml(scn, scenario_path=scenario, secure=_val(secure),
+                        **({"file": output.as_posix()} if output is not None else {}))
+    if output:
+        output.write_text(text, encoding="utf-8")
+        console.print(f"wrote {output}")
+    else:
+        print(text, end="")
+
+
+@app.command()
+def schema(
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="directory to write <message>.json into (default: print)"),
+) -> None:
+    """JSON Schema of every protocol message, generated from the message models (docs/protocol.md)."""
+    from protocol.schema import schemas, write_schemas
+
+    if out_dir is None:
+        print(json.dumps(schemas(), indent=2, sort_keys=True))
+        return
+    for path in write_schemas(out_dir):
+        console.print(f"wrote {path}", highlight=False)
