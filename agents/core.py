@@ -41,11 +41,15 @@ rooted at the old leader are replaced (:meth:`AgentCore._set_role`)::
     any --rx waypoint of a higher-ranked origin--> follow it (a leader steps down)
     any --rx waypoint of a lower-ranked origin--> ignore it; answer the claimant once a
                                                   round with this round's waypoint
+
+The class's behaviour is in three files: this one (the wire API, the handlers of
+:data:`TRANSITIONS`, what happens at a stop), :mod:`agents.diving` (from a plan to a
+dive, the finish, the stop record) and :mod:`agents.succession` (the leadership rules);
+its modes are :class:`agents.modes.Mode`.
 """
 
 from __future__ import annotations
 
-import enum
 from typing import Callable
 
 import numpy as np
@@ -55,11 +59,8 @@ from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_
 from protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
-    Dive,
     EstimateRecord,
-    Finish,
     Fix,
-    Lead,
     Listen,
     ReportFrame,
     Resync,
@@ -68,39 +69,26 @@ from protocol.messages import (
     Shutdown,
     Start,
     Step,
-    StopRecord,
     Timer,
-    Tx,
     WaypointFrame,
 )
 from protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
 
 from .config import AgentConfig
-from .control import ControlError, saturate, velocity_to
 from .dissemination import dissemination_for
+from .diving import Diving, _vec
 from .fleet_estimate import FleetEstimate
 from .leading import Leading
+from .modes import Mode
 from .planner import MIN_DIVE, Plan, Planner
 from .report_relay import ReportRelay
 from .role import Role
+from .succession import Succession
 
-__all__ = ["Mode", "AgentCore", "TRANSITIONS"]
-
-
-class Mode(enum.Enum):
-    INIT = "init"
-    LISTENING = "listening"
-    HOLDING = "holding"
-    DIVING = "diving"
-    ARRIVED = "arrived"
-    STOPPED = "stopped"
+__all__ = ["AgentCore", "TRANSITIONS"]
 
 
-def _vec(v: np.ndarray | None) -> tuple[float, float] | None:
-    return None if v is None else (float(v[0]), float(v[1]))
-
-
-class AgentCore:
+class AgentCore(Succession, Diving):
     """The sans-IO onboard software of one AUV."""
 
     #: ask the world to gather the report children's frames into one step (Listen.gather).
@@ -484,192 +472,6 @@ class AgentCore:
 
     def _ignore(self, ev: object) -> list:
         return []
-
-    # ------------------------------------------------------------------ leadership (issue 12)
-    def _claimant(self) -> bool:
-        """A successor leading: the waypoints of a higher-ranked leader would make it step down."""
-        return self.role.is_leader and self.cfg.succession_on and self.cfg.rank(self.cfg.agent_id) > 0
-
-    def _succession_timeout(self) -> list | None:
-        """Another round without a waypoint: after takeover_rounds, follow the next in rank.
-
-        The leader this agent follows is taken to be gone (it knows only what its radio
-        told it); it follows the next agent of the succession order, and takes over
-        when that is itself. Returns the actions of a takeover, else None.
-        """
-        cfg = self.cfg
-        self.silent_rounds += 1
-        if self.silent_rounds < cfg.takeover_rounds:
-            return None
-        old = self.role.leader_id
-        nxt = cfg.rank(old) + 1
-        if nxt >= len(cfg.succession):
-            return None  # nobody left to follow after it: on alone
-        self.silent_rounds = 0
-        new = cfg.succession[nxt]
-        if new != cfg.agent_id:
-            self._set_role(new)
-            self.log.append(f"no waypoint from a{old} for {cfg.takeover_rounds} rounds at stop {self.k}: following a{new}")
-            return None
-        reason = f"takeover: no waypoint from a{old} for {cfg.takeover_rounds} rounds"
-        self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
-        frame = self._last_waypoint
-        carried = None
-        if frame is not None and frame.est_n is not None and frame.est_mu is not None and frame.est_sigma is not None:
-            carried = FleetEstimate.resume(
-                n=frame.est_n, mu=frame.est_mu, sigma=frame.est_sigma,
-                fleet=self._fleet, acked_to=frame.acked_to, acked=frame.acked,
-            )
-        self._set_role(cfg.agent_id, estimate=carried)
-        assert self.leading is not None
-        self.leading.ingest(self.my_reports)  # its own reports, which it kept
-        self.alone = False
-        actions: list = [Lead(k=self.k, leader=cfg.agent_id, reason=reason)]
-        plan = self._leader_plan()
-        if plan is None:
-            return actions + self._finish("stopped")
-        return actions + self._adopt(plan)
-
-    def _ranks_decide(self, frame: WaypointFrame) -> list | None:
-        """A waypoint from an origin other than the leader followed: the higher rank leads.
-
-        A leader that hears a higher-ranked one steps down (its dive of this round goes
-        on, its frames are not sent again, its own reports go to the new leader); a
-        follower follows the higher-ranked origin. A lower-ranked origin's waypoint is
-        ignored (returns []); None: go on with it.
-        """
-        cfg = self.cfg
-        if cfg.rank(frame.origin) > cfg.rank(self.role.leader_id):
-            # a lower-ranked claimant (it lost the leader, but this agent hears it): tell it
-            # once a round, with this round's waypoint, that a higher rank leads
-            answer = self._answer
-            if answer is None or self.role.is_leader or (frame.origin, answer.round) in self._answered:
-                return []
-            self._answered.add((frame.origin, answer.round))
-            self.log.append(f"a{frame.origin} claims the lead: told of a{self.role.leader_id}")
-            return [Tx(dst=frame.origin, data=encode(answer))]
-        was_leader = self.role.is_leader
-        self._set_role(frame.origin)
-        if not was_leader:
-            return None
-        reason = f"step down: a{frame.origin} ranks higher"
-        self.log.append(f"{reason} (stop {self.k}, t={self.t:.3f})")
-        if self.plan is not None:
-            self.plan.frames = ()
-        assert self.relay is not None
-        self.relay.send_now(self.my_reports)
-        return [Lead(k=self.k, leader=frame.origin, reason=reason)]
-
-    def _set_role(self, leader_id: int, *, estimate: FleetEstimate | None = None) -> None:
-        """Follow (or be) leader_id from now on: the parts rooted at the old leader are replaced."""
-        if leader_id == self.role.leader_id:
-            return
-        self.role = Role.rooted_at(self.cfg, leader_id)
-        self._build_parts(estimate=estimate)
-        self._role_changed = True
-
-    # ------------------------------------------------------------------ planning
-    def _leader_plan(self) -> Plan | None:
-        assert self.leading is not None and self.aimed is not None
-        replanned = self.planner.maybe_replan(estimate=self.estimate, k=self.k, aimed=self.aimed)
-        plan = self._law_plan()
-        if plan is None:
-            return None
-        if replanned:
-            plan.replanned = True
-        plan.frames = self.leading.frames(plan, k=self.k, scheme=self.scheme)
-        return plan
-
-    def _restamp_receipt(self, actions: list) -> list:
-        """The leader heard reports in this step: its waypoint frames leave with them acknowledged.
-
-        A frame is transmitted when the step's ack is applied, so its receipt is the
-        leader's holding at the end of the step (with gathering, the whole round).
-        """
-        plan = self.plan
-        if plan is None or not plan.frames or self.leading is None:
-            return actions
-        ids = {id(f) for f in plan.frames}
-        if self.mode is not Mode.HOLDING and not any(id(a) in ids for a in actions):
-            return actions  # its frames have left and will not be sent again: nothing to stamp
-        fresh = dict(zip(map(id, plan.frames), self.leading.frames(plan, k=self.k, scheme=self.scheme)))
-        plan.frames = tuple(fresh.values())
-        return [fresh.get(id(a), a) for a in actions]
-
-    def _alone_plan(self) -> Plan | None:
-        plan = self._law_plan()
-        if plan is not None:
-            plan.alone = True
-        return plan
-
-    def _law_plan(self) -> Plan | None:
-        assert self.x is not None
-        return self.planner.law_plan(k=self.k, t=self.t, x=self.x, drift=self.drift)
-
-    def _adopt(self, plan: Plan) -> list:
-        """Take plan as the next dive: send its frames, then hold (re-sending) or dive."""
-        self.plan = plan
-        actions: list = list(plan.frames)
-        if self.cfg.hold > 0 and plan.frames:
-            self.mode = Mode.HOLDING
-            self.hold_until = min(self.t + self.cfg.hold, plan.arrival - MIN_DIVE)
-            if self.hold_until > self.t:
-                actions.append(SetTimer(at=self.hold_until, tag="hold"))
-                if self.t + self.cfg.resend_interval < self.hold_until:
-                    actions.append(SetTimer(at=self.t + self.cfg.resend_interval, tag="resend"))
-                return actions
-        return actions + self._dive()
-
-    def _dive(self) -> list:
-        plan = self.plan
-        assert plan is not None and self.x is not None
-        if plan.arrival - self.t < MIN_DIVE:
-            # held past the arrival time: the plan cannot be flown (hold < t_eps is validated)
-            self.log.append(f"no time left for round {plan.round} (t={self.t:.3f}, arrival {plan.arrival:.3f})")
-            return self._finish("lost" if self.alone else "stopped")
-        try:
-            u_req = velocity_to(waypoint=plan.waypoint, x=self.x, t_now=self.t, t_arrival=plan.arrival)
-        except ControlError as exc:  # pragma: no cover - guarded above
-            self._reject(str(exc))
-            return []
-        u, clipped = saturate(u_req, u_max=self.cfg.u_max)
-        actions: list = [self._stop_record()]
-        self.aimed = np.asarray(plan.waypoint, dtype=float)
-        self.dive_from = self.x.copy()
-        self.plan_arrival_dt = plan.arrival - self.t
-        self.dive_final = plan.final
-        self.u_last, self.u_req_last, self.clipped_last = u, u_req, clipped
-        self.mode = Mode.DIVING
-        actions.append(Dive(u=_vec(u), until=plan.arrival))
-        return actions
-
-    def _finish(self, status: str) -> list:
-        # an agent shut down before its first fix (a run aborted at start-up) has no stop to record
-        actions: list = [] if self.x is None else [self._stop_record()]
-        self.mode = Mode.ARRIVED if status == "arrived" else Mode.STOPPED
-        lost = status == "arrived" and self.alone and not self.alone_last_leg
-        actions.append(Finish(status="lost" if lost else status))
-        return actions
-
-    def _stop_record(self) -> StopRecord:
-        assert self.x is not None
-        first = self.k == 0 or self._resynced  # no dive behind it
-        resync, self._resynced = self._resynced, False
-        return StopRecord(
-            k=self.k,
-            t=self.t_fix,
-            x=_vec(self.x),
-            waypoint=None if first else _vec(self.aimed),
-            drift=None if first else _vec(self.drift),
-            u=None if first else _vec(self.u_last),
-            u_requested=None if first else _vec(self.u_req_last),
-            clipped=False if first else self.clipped_last,
-            lost=self.lost_at_stop,
-            rejoined=self.rejoined_at_stop,
-            alone=self.alone,
-            resync=resync,
-        )
-
 
 
 Handler = Callable[[AgentCore, object], list]

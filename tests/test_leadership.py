@@ -18,7 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
-from agents.core import AgentCore, Mode
+from agents.core import AgentCore
+from agents.modes import Mode
 from agents.role import Role
 from agents.formation.graph import components, range_adjacency
 from auvfleet.engine import run_inproc

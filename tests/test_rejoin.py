@@ -67,7 +67,8 @@ def test_an_agent_gone_for_four_rounds_drifts_and_navigates_alone_to_the_end():
 
 def test_a_resync_restarts_the_step_sequence_and_an_unexpected_one_is_ignored_once_finished():
     from agents.config import AgentConfig
-    from agents.core import AgentCore, Mode
+    from agents.core import AgentCore
+    from agents.modes import Mode
 
     scn = load_scenario(EX3)
     core = AgentCore(AgentConfig.from_scenario(scn, 3, strategy="h1", dissemination="broadcast"))

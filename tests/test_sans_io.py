@@ -16,6 +16,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CORE_MODULES = [
     "agents.core",
+    "agents.diving",
+    "agents.succession",
+    "agents.modes",
     "agents.control",
     "mission.estimation",
     "mission.schedule",

@@ -264,7 +264,8 @@ def test_an_agent_shut_down_before_its_first_fix_finishes_stopped_without_a_stop
     """A run aborted during the readiness handshake (Ctrl-C at start-up) shuts agents down before
     any fix: each finishes "stopped" with no stop record (it used to fail an assertion, exit 1)."""
     from agents.config import AgentConfig
-    from agents.core import AgentCore, Mode
+    from agents.core import AgentCore
+    from agents.modes import Mode
     from protocol.codec import decode_ack, encode
     from protocol.messages import Finish, Shutdown, StopRecord, Step
 
