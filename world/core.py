@@ -26,121 +26,49 @@ steps, which is what a step costs (one process wake-up and round trip).
 Every fact the record is built from (a stop, an estimate, a connectivity snapshot, a
 vehicle's status, a rejection, the counters) is also appended to :attr:`WorldCore.journal`
 as it happens (world/journal.py), for the shell to drain and write after each batch.
+
+This file is the queue and the advance (acks in, steps out, a batch's actions applied);
+the class's other behaviour has files of its own: :mod:`world.dives` (surfacing with a
+fix, a dive with the current, u_max), :mod:`world.membership` (agents refused, dead,
+re-admitted, their faults) and :mod:`world.facts` (stops, estimates, leadership and
+connectivity as recorded); :mod:`world.vehicle` is a vehicle's true state and
+:mod:`world.queue` the order of events within an instant.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
 
 from mission.schedule import waypoint_schedule
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import PROTOCOL_VERSION, Ack, Fix, Resync, Rx, Shutdown, Start, Step, Timer, version_mismatch
+from protocol.messages import PROTOCOL_VERSION, Rx, Shutdown, Start, Step, Timer, version_mismatch
 from protocol.scenario import Scenario
 
 from .clock import VehicleClock
-from .currents import current_velocity
+from .dives import Dives
+from .facts import Facts
 from .journal import header
+from .membership import Membership
+from .queue import PRIO_RADIO as _PRIO_RADIO
+from .queue import PRIO_TIMER as _PRIO_TIMER
 from .relay import Geometry, Relay
-from .rng import keyed_rng
-from .unicycle import UnicycleParams, UnicycleState, integrate_dive
+from .unicycle import UnicycleParams
+from .vehicle import Vehicle as _Vehicle
 
 __all__ = ["WorldCore", "Outgoing", "WorldError"]
 
 Outgoing = tuple[int, bytes]
-
-_PRIO_RADIO = 0
-_PRIO_TIMER = 1
-_U_MAX_RTOL = 1e-9  # a command this close to u_max is the agent's own clipped one (rounding)
-_KEEP_SATURATIONS = 100  # saturated dives remembered per agent (all are counted)
 
 
 class WorldError(RuntimeError):
     """An inconsistency inside the world simulator (a bug, not bad input)."""
 
 
-@dataclass
-class _Vehicle:
-    id: int
-    role: str
-    x: np.ndarray  # true position (while surfaced) or at departure (while diving)
-    clock: VehicleClock
-    surfaced: bool = True
-    departing: bool = False
-    status: str = "running"  # running | arrived | lost | stopped | dead
-    pid: int | None = None
-    dives: int = 0
-    fixes: int = 0
-    timer_epoch: int = 0
-    t_surfaced: float = 0.0
-    x_surfaced: np.ndarray | None = None
-    dive_t0: float = 0.0
-    dive_x0: np.ndarray | None = None
-    dive_v: np.ndarray | None = None  # u + w (integrator) for interpolation
-    dive_end: float = 0.0
-    dive_x1: np.ndarray | None = None
-    pending_until: float = 0.0
-    theta: float = 0.0  # unicycle heading
-    step_seq: int = 0
-    outstanding: int | None = None
-    outstanding_bytes: bytes | None = None
-    acked: Ack | None = None
-    rejected_reported: int = 0
-    stops: list[dict[str, Any]] = field(default_factory=list)
-    saturations: int = 0
-    max_u: float = 0.0
-    # faults and physical limits, as the world sees them (see WorldCore.mark_fault, _saturate_dive,
-    # _refuse_dive): each a small piece of state of its own, so that it can be journaled
-    fault: dict[str, Any] | None = None  # why this agent's process stopped counting (None: it did not)
-    restarts: int = 0  # times its process came back and was re-admitted (on_agent_back)
-    rejoins: list[dict[str, Any]] = field(default_factory=list)  # each re-admission: t, k, x
-    was: str = "running"  # its status when it was counted dead
-    timers_void_before: int = 0  # timers queued before this seq belong to a process that is gone
-    resync_pending: bool = False  # re-admitted while diving: resynchronised when it surfaces
-    version_step: int = 0  # the step whose answer states the agent's protocol version (Start, Resync)
-    world_saturated: int = 0  # dives whose |u| the world cut to u_max
-    world_saturations: list[dict[str, Any]] = field(default_factory=list)  # the first few: t, requested, applied
-    refused_dives: int = 0  # dives the world refused (ending before now, or past the mission)
-    last_u_applied: np.ndarray | None = None  # velocity the world applied on the last dive
-    last_w: np.ndarray | None = None  # true current of the last dive (known to the world only)
-    last_dive_stats: dict[str, Any] | None = None  # unicycle integration of the last dive
-    cancelled: dict[str, int] = field(default_factory=dict)  # tag -> timers queued before this seq are off
-    # receive filter (Listen): waypoint frames, report frames, report sources (None: any)
-    hear_waypoints: bool = True
-    hear_reports: bool = True
-    report_srcs: frozenset[int] | None = None
-    # gathering (Listen.gather): whose report frames to wait for after surfacing
-    gather: frozenset[int] = frozenset()
-    held: list | None = None  # inputs held at this instant, the fix first (None: not holding)
-    gather_wait: set[int] = field(default_factory=set)
-
-    def hears(self, kind: str | None, src: int) -> bool:
-        """Does this frame wake the agent (its Listen filter)? Frames of unknown kind always do.
-
-        While its fix is held the agent has not seen it, so the filters that follow its
-        mode (waypoints, reports) say nothing yet: only the fixed source filter applies.
-        """
-        held = self.held is not None
-        if kind == "waypoint":
-            return self.hear_waypoints or held
-        if kind == "report":
-            return (self.hear_reports or held) and (self.report_srcs is None or src in self.report_srcs)
-        return True
-
-    def position(self, t: float) -> np.ndarray:
-        if self.surfaced or self.dive_v is None or self.dive_x0 is None:
-            return self.x
-        frac_t = min(max(t - self.dive_t0, 0.0), self.dive_end - self.dive_t0)
-        if self.dive_x1 is not None and self.dive_end > self.dive_t0:
-            return self.dive_x0 + (self.dive_x1 - self.dive_x0) * (frac_t / (self.dive_end - self.dive_t0))
-        return self.dive_x0 + self.dive_v * frac_t
-
-
-class WorldCore:
+class WorldCore(Membership, Dives, Facts):
     """Discrete-event world: events in (acks, deaths), steps out."""
 
     def __init__(
@@ -356,126 +284,6 @@ class WorldCore:
         if not self._waiting:
             self._apply_batch()
 
-    def _refuse_agent(self, v: _Vehicle, why: str) -> None:
-        """Refuse agent v for good (its protocol version is not the world's): counted out like a dead one.
-
-        Its fault (kind ``protocol``) and the refusal (reason ``protocol version``) say
-        why; a Shutdown step with the same reason waits in :attr:`refused` for the shell
-        to send, so the agent can exit with the message.
-        """
-        self.reject_input(why, source=v.id, key=f"agent/{v.id}/ack", reason="protocol version")
-        self.mark_fault(v.id, "protocol", why)
-        step = Step(step=v.step_seq, agent=v.id, events=[Shutdown(reason=why[:200])])
-        v.outstanding = v.step_seq  # (not waited for: its answer is taken as a duplicate, not refused)
-        v.step_seq += 1
-        self.refused.append((v.id, encode(step)))
-        self.on_agent_dead(v.id)
-
-    def on_agent_dead(self, agent_id: int, *, noticed_at: float | None = None) -> None:
-        """The agent's process is gone (liveliness token vanished): nobody waits for it.
-
-        Its fault is recorded as ``vanished`` at virtual time ``self.t``: the world knows
-        only that the token went, not why (a launcher that knows the process refines it).
-        ``noticed_at`` is the shell's wall clock at that moment (volatile; for that merge).
-        """
-        v = self.vehicles.get(agent_id)
-        if v is None or v.status == "dead":
-            return
-        prev = v.status
-        self._set_vehicle(v, status="dead")
-        v.was = prev
-        self.mark_fault(
-            agent_id, "vanished", f"its liveliness token vanished at t={self.t:.3f} s (was {prev})",
-            noticed_at=noticed_at,
-        )
-        self._moved()
-        if agent_id in self._leading:
-            self._leading.discard(agent_id)
-            k = v.stops[-1]["k"] if v.stops else 0
-            self._lead_change({"k": k, "t": float(self.t), "agent": agent_id, "leader": None, "reason": "dead"})
-        if v.held is not None:
-            v.held = None
-            self._held.discard(agent_id)
-        if agent_id in self._waiting:
-            self._waiting.discard(agent_id)
-            v.acked = None
-            if not self._waiting:
-                self._apply_batch()
-        elif self._started and not self._waiting and not self._finished:
-            self._check_finished()
-
-    def on_agent_back(self, agent_id: int) -> bool:
-        """The process of a dead agent is back (its liveliness token reappeared): re-admit it.
-
-        A process that froze past its lease and resumed, or one started again with
-        ``--rejoin``, joins the running mission (issue 12): while it was gone its vehicle
-        finished the dive it was on and stayed surfaced, drifting with the current of
-        that dive; now the world hands it a :class:`~protocol.messages.Resync` (a fix,
-        its clock, the fleet's round) at once, or when it surfaces if it is still diving.
-        Its ``fault`` stays (the run is ``degraded``); ``restarts`` and ``rejoins`` say
-        it came back. Returns False when there is nothing to rejoin (the agent was not
-        dead, had finished before it died, or the run is over).
-        """
-        v = self.vehicles.get(agent_id)
-        if v is None or v.status != "dead" or v.was != "running" or self._finished or not self._started:
-            return False
-        self._moved()
-        v.timers_void_before = self._seq  # whatever its old process set is void
-        v.hear_waypoints, v.hear_reports, v.report_srcs, v.gather = True, True, None, frozenset()
-        self._set_vehicle(v, status="running", restarts=v.restarts + 1)
-        if not v.surfaced and not v.departing and v.dive_end > self.t:
-            v.resync_pending = True  # its surface event, still queued, resynchronises it
-            return True
-        if not v.surfaced or v.departing:  # its dive ended while it was gone: it surfaced then
-            assert v.dive_x1 is not None
-            v.departing = False
-            v.x = v.dive_x1.copy()
-            v.surfaced = True
-            v.t_surfaced = v.dive_end
-        self._push(self.t, _PRIO_RADIO, "resync", agent_id, None)
-        return True
-
-    def _resync(self, v: _Vehicle) -> Resync:
-        """The vehicle's (re-)admission now: it drifted with the current while surfaced, its fix, the round."""
-        v.resync_pending = False
-        v.version_step = v.step_seq  # the step that carries this Resync: its answer states the version
-        drift_w = v.last_w if v.last_w is not None else np.zeros(2)
-        v.x = v.x + drift_w * max(0.0, self.t - v.t_surfaced)
-        v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
-        v.clock.surface(t_true=self.t, reads=v.clock.local(self.t), resync=self.scn.gps.resync_clock)
-        sch = self.schedule
-        k = max((i for i in range(sch.last_stop + 1) if sch.time(i) <= self.t + 1e-9), default=0)
-        x = self._gps_fix(v)
-        self._set_vehicle(v, rejoins=[*v.rejoins, {"t": float(self.t), "k": k, "x": [float(x[0]), float(x[1])]}])
-        return Resync(t=v.clock.local(self.t), x=x, k=k)
-
-    def mark_fault(
-        self, agent_id: int, kind: str, why: str, *, signal: str | None = None, returncode: int | None = None,
-        noticed_at: float | None = None,
-    ) -> None:
-        """Record why agent ``agent_id``'s process stopped counting (its first fault is kept).
-
-        ``kind``: what the world saw, ``vanished`` (token gone) or ``timeout`` (no answer);
-        a launcher refines it with the process's own facts (``killed``, ``exited``,
-        ``lease``; see auvfleet.faults). Any fault makes the run ``degraded`` at best
-        (world.record.outcome_of).
-        """
-        v = self.vehicles[agent_id]
-        if v.fault is not None:
-            return
-        fault = {"kind": kind, "t": float(self.t), "signal": signal, "returncode": returncode, "why": why}
-        if noticed_at is not None:
-            fault["noticed_at"] = float(noticed_at)
-        self._set_vehicle(v, fault=fault)
-
-    def stalled(self, seconds: float) -> None:
-        """No answer from the agents waited for in ``seconds`` of wall time: each has a
-        ``timeout`` fault and the run is aborted."""
-        waiting = sorted(self._waiting)
-        for i in waiting:
-            self.mark_fault(i, "timeout", f"no answer to step {self.vehicles[i].outstanding} for {seconds:.0f} s")
-        self.abort(f"no answer from agents {waiting} for {seconds:.0f} s")
-
     def abort(self, reason: str) -> None:
         """Stop the run now (Ctrl-C, timeout): the record is marked incomplete."""
         if not self._finished:
@@ -642,25 +450,6 @@ class WorldCore:
                                     **({"count": count} if count != 1 else {})})
             self._journal("rejection", rejection=self.rejections[-1])
 
-    def _gps_fix(self, v: _Vehicle) -> tuple[float, float]:
-        v.fixes += 1
-        x = v.x
-        std = self.scn.gps.noise_std
-        if std > 0:
-            x = x + std * keyed_rng(self.seed, "gps", v.id, v.fixes).standard_normal(2)
-        return (float(x[0]), float(x[1]))
-
-    def _surface(self, v: _Vehicle) -> Fix:
-        assert v.dive_x1 is not None
-        self._moved()
-        v.x = v.dive_x1.copy()
-        v.surfaced = True
-        v.t_surfaced, v.x_surfaced = self.t, v.x.copy()
-        v.clock.surface(t_true=self.t, reads=v.pending_until, resync=self.scn.gps.resync_clock)
-        self.stop_count += 1
-        fix = self._gps_fix(v)
-        return Fix(t=v.clock.local(self.t), x=fix)
-
     def _end_instant(self) -> None:
         """Dives commanded during the instant now take effect; the instant's counters are journaled."""
         self._journal("totals", **self._totals())
@@ -750,167 +539,4 @@ class WorldCore:
         if all(v.status != "running" for v in self.vehicles.values()) and self._queue[0][0] > self.t:
             self._finished = True
 
-    def _dive(self, v: _Vehicle, u: np.ndarray, until: float) -> None:
-        """Apply a dive command within the vehicle's limits (eq. 2.9: ||u|| <= u_max).
 
-        The world is the vehicle: a command beyond u_max is saturated (kept in direction,
-        recorded as requested and as applied), and a dive that would end before now or
-        after the last instant the run may reach (``t_end``) is refused and counted. An
-        agent's own dives are clipped to u_max by the agent (agents.control.saturate) and
-        end by the mission's end, so the world never changes them.
-        """
-        if not v.surfaced or v.departing:
-            self.reject_input(f"agent {v.id}: dive while not surfaced", source=v.id,
-                              key=f"agent/{v.id}/ack", reason="dive while not surfaced")
-            return
-        t = self.t
-        local_now = v.clock.local(t)
-        if not until > local_now:
-            self._refuse_dive(v, f"dive until local time {until:.6g} s, not after now ({local_now:.6g} s)")
-            return
-        duration = v.clock.dive_duration(t_true=t, until_local=until, dive=v.dives + 1)
-        if t + duration > self.t_end:
-            self._refuse_dive(
-                v, f"dive of {duration:.6g} s would end at t={t + duration:.6g} s, past the run's end {self.t_end:.6g} s"
-            )
-            return
-        v.dives += 1
-        u = self._saturate_dive(v, u)
-        w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
-        v.max_u = max(v.max_u, float(np.hypot(*u)))
-        if self._unicycle is not None:
-            state, stats = integrate_dive(
-                UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
-                u_c=u, w=w, duration=duration, params=self._unicycle,
-            )
-            v.theta = state.theta
-            x1 = np.asarray(state.p, dtype=float)
-            if stats.saturated_u1 + stats.saturated_u2:
-                self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
-            v.last_dive_stats = stats.to_dict()
-        else:
-            x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
-        v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), u + w, t + duration, x1
-        v.pending_until = until
-        v.departing = True
-        v.timer_epoch += 1
-        v.last_w = w
-        v.last_u_applied = u
-        self._push(t + duration, _PRIO_RADIO, "surface", v.id, None)
-        if v.stops and v.stops[-1].get("t_depart") is None:
-            v.stops[-1]["t_depart"] = t
-            self._journal("depart", agent=v.id, t=t)
-
-    def _saturate_dive(self, v: _Vehicle, u: np.ndarray) -> np.ndarray:
-        """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.
-
-        A relative tolerance of 1e-9 lets an agent's own clipped command (which may exceed
-        u_max by a rounding) through unchanged.
-        """
-        u_max = self.scn.mission.u_max
-        norm = float(math.hypot(u[0], u[1]))
-        if norm <= u_max * (1.0 + _U_MAX_RTOL):
-            return u
-        applied = u * (u_max / norm)
-        kept = v.world_saturations
-        if len(kept) < _KEEP_SATURATIONS:
-            kept = [*kept, {
-                "t": float(self.t), "u_requested": [float(u[0]), float(u[1])],
-                "u_applied": [float(applied[0]), float(applied[1])],
-            }]
-        self._set_vehicle(v, world_saturated=v.world_saturated + 1, world_saturations=kept)
-        return applied
-
-    def _refuse_dive(self, v: _Vehicle, why: str) -> None:
-        """A dive the vehicle cannot fly: not applied, counted per agent and as a rejected input."""
-        self._set_vehicle(v, refused_dives=v.refused_dives + 1)
-        self.reject_input(f"agent {v.id}: {why}: refused", source=v.id)
-
-    def _record_stop(self, v: _Vehicle, a: Any) -> None:
-        x_true = v.x_surfaced if v.x_surfaced is not None else v.x
-        rec: dict[str, Any] = {
-            "k": a.k,
-            "t": float(v.t_surfaced),
-            "x": [float(x_true[0]), float(x_true[1])],
-            "waypoint": list(a.waypoint) if a.waypoint is not None else None,
-            "drift": list(a.drift) if a.drift is not None else None,
-            "u": list(a.u) if a.u is not None else None,
-            "u_requested": list(a.u_requested) if a.u_requested is not None else None,
-            "clipped": a.clipped,
-            "lost": a.lost,
-            "rejoined": a.rejoined,
-            "alone": a.alone,
-            "x_fix": list(a.x),
-            "t_local": a.t,
-            "t_depart": None,
-            # the velocity the world applied on the dive that ended here (as "u" and "current")
-            "u_applied": [float(v.last_u_applied[0]), float(v.last_u_applied[1])]
-            if v.last_u_applied is not None and a.k > 0 else None,
-            "neighbors": self._neighbors(v.id),
-        }
-        if a.resync:  # no dive of its own ended here: it was (re-)admitted at this stop
-            rec["resync"] = True
-            rec["u_applied"] = None
-        elif v.last_w is not None and a.k > 0:
-            rec["current"] = [float(v.last_w[0]), float(v.last_w[1])]
-        if v.last_dive_stats is not None and a.k > 0 and not a.resync:
-            rec["unicycle"] = v.last_dive_stats
-        v.stops.append(rec)
-        self._journal("stop", agent=v.id, stop=dict(rec))  # a copy: t_depart comes as its own fact
-
-    def _record_estimate(self, v: _Vehicle, a: Any) -> None:
-        self.estimates[a.k] = estimate = {
-            "k": a.k,
-            "t": float(v.t_surfaced),
-            "n": a.n,
-            "mu": list(a.mu),
-            "sigma": [list(r) for r in a.sigma],
-            "gamma": a.gamma,
-            "replanned": a.replanned,
-            "agent": v.id,
-        }
-        self._journal("estimate", estimate=estimate)
-
-    def _record_lead(self, v: _Vehicle, a: Any) -> None:
-        """Agent v took over (a.leader is itself) or stepped down for a.leader (issue 12)."""
-        if a.leader == v.id:
-            self._leading.add(v.id)
-        else:
-            self._leading.discard(v.id)
-        self._lead_change({"k": a.k, "t": float(self.t), "agent": v.id, "leader": a.leader, "reason": a.reason})
-
-    def _lead_change(self, change: dict[str, Any]) -> None:
-        """A change of leader for the record's ``leadership`` (journaled)."""
-        self.leadership.append(change)
-        self._journal("leadership", change=change)
-
-    def _up_positions(self) -> tuple[list[int], np.ndarray]:
-        """Surfaced, live vehicles and their positions (for links in range), cached per change."""
-        if self._up_cache is None:
-            up = [i for i in self.ids if self.vehicles[i].surfaced and self.vehicles[i].status != "dead"]
-            self._up_cache = (up, np.asarray([self.vehicles[i].x for i in up], dtype=float).reshape(-1, 2))
-        return self._up_cache
-
-    def _neighbors(self, i: int) -> list[int]:
-        """Agents surfaced and in range of agent i now (vectorised: O(M) per stop record)."""
-        up, pos = self._up_positions()
-        xi = self.vehicles[i].x
-        d = np.hypot(pos[:, 0] - xi[0], pos[:, 1] - xi[1])
-        return [up[n] for n in np.flatnonzero(d <= self.scn.radio.range).tolist() if up[n] != i]
-
-    def _snapshot_connectivity(self) -> None:
-        if len(self.ids) < 2:
-            return
-        up, pos = self._up_positions()
-        diff = pos[:, None, :] - pos[None, :, :]
-        near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
-        a_idx, b_idx = np.nonzero(np.triu(near, k=1))
-        edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
-        snapshot = {
-            "t": float(self.t),
-            "surfaced": up,
-            "edges": edges,
-            "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
-        }
-        self.connectivity.append(snapshot)
-        self._journal("connectivity", snapshot=snapshot)
