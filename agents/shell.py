@@ -23,7 +23,8 @@ from protocol.codec import DecodeError, decode_step
 from protocol.limits import message_max_bytes
 from protocol.scenario import Scenario
 from protocol.security import Security
-from protocol.transport import Bus, InboxItem, make_config
+from protocol.transport import Bus, InboxItem
+from protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode

@@ -212,7 +212,8 @@ def _connect_to_world(
     launcher connects; its record says how it went). Gives up (``_NoHub``, the reason
     said) after the start-up timeout.
     """
-    from protocol.transport import BusOpenError, open_client
+    from protocol.router import open_client
+    from protocol.transport import BusOpenError
 
     assert opts.startup_timeout is not None  # resolved by launch()
     deadline = time.monotonic() + opts.startup_timeout
@@ -309,7 +310,9 @@ def launch(
     """
     from protocol.codec import DecodeError, decode_progress
     from protocol.limits import PROGRESS_MAX_BYTES
-    from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
+    from protocol.router import open_router
+    from protocol.transport import Inbox
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint
 
     from world.shell import default_startup_timeout
 

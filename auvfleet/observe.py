@@ -17,7 +17,8 @@ from protocol import keys
 from protocol.codec import DecodeError, decode_progress
 from protocol.limits import PROGRESS_MAX_BYTES
 from protocol.security import Security
-from protocol.transport import Bus, BusOpenError, make_config
+from protocol.transport import Bus, BusOpenError
+from protocol.zenoh_config import make_config
 
 __all__ = ["ObserveError", "observe"]
 

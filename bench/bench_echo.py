@@ -36,7 +36,8 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+from protocol.transport import Bus
+from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
 __all__ = ["echo_floor", "main"]
 

@@ -6,7 +6,7 @@ Two topologies, as ``auvfleet run --router`` has them:
   process's own session is the router, like the world's, and the pong process is
   its client: ping -> pong -> ping, one link each way;
 * ``--router separate``: a router hosted in this process with
-  :func:`protocol.transport.open_router` and two client processes, ping -> router
+  :func:`protocol.router.open_router` and two client processes, ping -> router
   -> pong -> router -> ping (the launcher-hosted router, or docker-compose).
 
 With ``--secure tls`` or ``--secure usrpwd`` every session has the profile of
@@ -41,7 +41,9 @@ from pathlib import Path
 
 from protocol import keys
 from protocol.security import ROUTER, WORLD, Security, agent_identity
-from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config, open_router
+from protocol.router import open_router
+from protocol.transport import Bus
+from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
 __all__ = ["main"]
 

@@ -111,14 +111,14 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
         if mode in ("subscriber", "connected"):  # a Zenoh session in this process: the world's side of the cost alone
             import zenoh
 
-            from protocol.transport import make_config
+            from protocol.zenoh_config import make_config
 
             session = zenoh.open(make_config(mode="client", connect=[run["endpoint"]]))
             sub = session.declare_subscriber(
                 keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
                 lambda sample: counted.append(len(sample.payload)))
         elif mode != "bare":
-            from protocol.transport import free_loopback_port
+            from protocol.zenoh_config import free_loopback_port
 
             port = free_loopback_port()
             viewer = subprocess.Popen(view_command(run["endpoint"], run["fleet"], port=port), stdout=subprocess.DEVNULL,
@@ -179,7 +179,7 @@ def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str,
     rec = run_inproc(grid_scenario(n, dissemination="broadcast"), journal=journal)
     run_dir = work / f"grid{n}"
     write_record(rec, run_dir, journal)
-    from protocol.transport import free_loopback_port
+    from protocol.zenoh_config import free_loopback_port
 
     port = free_loopback_port()
     viewer = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(run_dir), "--port", str(port)],

@@ -1,5 +1,6 @@
 """The contract between auvfleet processes: key expressions, messages, codec, scenario.
 
 Nothing here imports agents/ or world/, and nothing here (except the optional
-:mod:`protocol.transport`) imports zenoh.
+:mod:`protocol.transport`, :mod:`protocol.zenoh_config` and :mod:`protocol.router`)
+imports zenoh.
 """

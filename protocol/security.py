@@ -2,7 +2,7 @@
 
 A fleet runs plain (``tcp/`` links, anyone who reaches the router may put anything on
 any key) or with one of Zenoh's own two security schemes, both through one code path,
-a :class:`Security` profile handed to :func:`protocol.transport.make_config`:
+a :class:`Security` profile handed to :func:`protocol.zenoh_config.make_config`:
 
 ``tls``
     Every link is ``tls/HOST:PORT`` with mutual TLS: one private CA per run, one

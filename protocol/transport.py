@@ -2,22 +2,20 @@
 
 Every AUV runs as its own process, a Zenoh *client*; the world simulator is
 another client; one *router* joins them, all on loopback for local runs. This
-module is the only one besides the shells that imports zenoh. It offers:
+module (with :mod:`protocol.zenoh_config` and :mod:`protocol.router`, which import
+zenoh from it) is the only one besides the shells that imports zenoh. It offers:
 
-- :func:`make_config`: a session configuration with multicast and gossip
-  scouting off, explicit ``tcp/HOST:PORT`` (or ``tls/HOST:PORT``) endpoints, a
-  short link lease, for clients a connect timeout that waits for a router that is
-  still starting, and optionally a security profile
-  (:class:`protocol.security.Security`: mutual TLS or user/password, and a
-  router's access-control list).
-- :func:`exposure_warning`: what to tell a user who listens beyond loopback
-  without a security profile.
+- the runtimes Zenoh's sessions use (:data:`ZENOH_RUNTIME`, set before zenoh is
+  imported; :func:`use_router_runtime` for a router process);
 - :class:`Inbox`: one FIFO that several zenoh callbacks push into, so that a
   shell's main loop waits on all of its subscriptions with one ``get``.
 - :class:`Bus`: one session as a context manager that always undeclares and
   closes (a session left open at exit hangs the interpreter).
-- :func:`run_router` / :func:`open_router`: a router inside a Python process
-  (the pip package ships no ``zenohd``).
+
+Beside it, :mod:`protocol.zenoh_config` makes a session's configuration
+(:func:`~protocol.zenoh_config.make_config`: scouting off, explicit endpoints, leases,
+a security profile) and validates endpoints, and :mod:`protocol.router` opens a router
+inside a Python process (the pip package ships no ``zenohd``) or a client session.
 
 Nothing here is thesis mathematics; it is plumbing for the message exchange
 that the thesis's AUVs perform while surfaced.
@@ -25,18 +23,12 @@ that the thesis's AUVs perform while surfaced.
 
 from __future__ import annotations
 
-import ipaddress
-import json
 import os
 import queue
-import re
-import signal
-import socket
 import threading
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from types import FrameType, TracebackType
+from types import TracebackType
 from typing import Any, Literal
 
 # Zenoh's Rust runtimes, read once at its first session: every runtime (rx, tx, accept,
@@ -59,8 +51,7 @@ ROUTER_RUNTIME = "()"
 
 import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
 
-from .limits import INBOX_MAX_ITEMS, TRANSPORT_MAX_MESSAGE  # noqa: E402
-from .security import Security, link_protocol  # noqa: E402
+from .limits import INBOX_MAX_ITEMS  # noqa: E402
 
 __all__ = [
     "Bus",
@@ -69,49 +60,12 @@ __all__ = [
     "Feed",
     "Inbox",
     "InboxItem",
-    "InvalidEndpoint",
     "InvalidKeyExpr",
     "SampleKindName",
-    "free_loopback_port",
-    "exposure_warning",
-    "loopback_endpoint",
-    "make_config",
-    "open_client",
-    "open_router",
-    "run_router",
     "use_router_runtime",
-    "validate_endpoint",
 ]
 
-Mode = Literal["client", "router", "peer"]
 SampleKindName = Literal["put", "delete"]
-
-#: How long a client keeps retrying its connect endpoints at open before
-#: failing; long enough for a router that is still importing and starting.
-DEFAULT_CONNECT_TIMEOUT_MS = 10_000
-
-# Retry quickly at first so that a client started with (or just before) its router, such
-# as an agent of a world that is its fleet's router, is up within about 50-250 ms of it.
-_CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 250, "period_increase_factor": 1.5}
-
-# Every put or delete a session receives from a link is forwarded with congestion
-# control DROP, whatever its sender asked. A sender's BLOCK is otherwise honoured by the
-# router that forwards it: measured on example 3, one outside client putting 20,000
-# 1 KB messages with BLOCK on agent/2/step (faster than agent 2 reads them) blocked the
-# world's router in that forwarding for 5 s (wait_before_close); the agents' 1 s leases
-# expired and all five exited. With this overwrite the same flood is dropped at agent
-# 2's queue and the mission completes (tests/test_hostile_input.py). Nothing of
-# auvfleet's needs BLOCK to cross a router: every step is re-sent until acknowledged.
-_INGRESS_DROP = [{"messages": ["put", "delete"], "flows": ["ingress"], "overwrite": {"congestion_control": "drop"}}]
-
-_HOSTNAME = re.compile(
-    r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
-)
-_ENDPOINT = re.compile(r"(?P<proto>tcp|tls)/(?P<host>\[[^\]]*\]|[^:/\[\]]+):(?P<port>[0-9]{1,5})")
-
-
-class InvalidEndpoint(ValueError):
-    """An endpoint string is not of the form ``tcp/HOST:PORT`` or ``tls/HOST:PORT``."""
 
 
 class InvalidKeyExpr(ValueError):
@@ -124,206 +78,6 @@ class BusOpenError(ConnectionError):
 
 class BusClosed(RuntimeError):
     """A :class:`Bus` was used before ``__enter__`` or after ``__exit__``."""
-
-
-# --------------------------------------------------------------------------- #
-# Endpoints and configuration
-# --------------------------------------------------------------------------- #
-
-
-def validate_endpoint(endpoint: str, *, role: Literal["connect", "listen"]) -> str:
-    """Check that `endpoint` is ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` and return it unchanged.
-
-    Parameters
-    ----------
-    endpoint : str
-        For example ``"tcp/127.0.0.1:7447"``, ``"tcp/localhost:7447"``,
-        ``"tcp/[::1]:7447"`` or ``"tls/router:7447"``.
-    role : {"connect", "listen"}
-        Port 0 (an ephemeral port chosen by the OS) is allowed only to listen.
-
-    Returns
-    -------
-    str
-        `endpoint`, unchanged.
-
-    Raises
-    ------
-    InvalidEndpoint
-        If the protocol is not ``tcp`` or ``tls``, the host is not a hostname, IPv4 or
-        bracketed IPv6 address, or the port is missing or out of range.
-    """
-    if not isinstance(endpoint, str):
-        raise InvalidEndpoint(f"{role} endpoint {endpoint!r} is a {type(endpoint).__name__}, not a str")
-    match = _ENDPOINT.fullmatch(endpoint)
-    if match is None:
-        raise InvalidEndpoint(
-            f"{role} endpoint {endpoint!r} is not of the form tcp/HOST:PORT or tls/HOST:PORT (e.g. tcp/127.0.0.1:7447)"
-        )
-    host, port = match["host"], int(match["port"])
-    if host.startswith("["):
-        try:
-            ipaddress.IPv6Address(host[1:-1])
-        except ValueError:
-            raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host} is not an IPv6 address") from None
-    elif re.fullmatch(r"[0-9.]+", host):
-        try:
-            ipaddress.IPv4Address(host)
-        except ValueError:
-            raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host} is not an IPv4 address") from None
-    elif _HOSTNAME.fullmatch(host) is None:
-        raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: {host!r} is not a hostname or IPv4 address")
-    lowest = 0 if role == "listen" else 1
-    if not lowest <= port <= 65535:
-        raise InvalidEndpoint(f"{role} endpoint {endpoint!r}: port {port} is not in [{lowest}, 65535]")
-    return endpoint
-
-
-def make_config(
-    *,
-    mode: Mode,
-    connect: Sequence[str] = (),
-    listen: Sequence[str] = (),
-    lease_ms: int | None = 1000,
-    connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS,
-    security: Security | None = None,
-) -> zenoh.Config:
-    """Build a session configuration for local, explicit-endpoint operation.
-
-    Multicast and gossip scouting are always off: a session links only to the
-    endpoints it is given, so concurrent test runs and fleets on one machine
-    cannot find each other. ``listen/endpoints`` is always set (possibly to
-    ``[]``) so that zenoh's default of listening on all interfaces never applies.
-
-    Parameters
-    ----------
-    mode : {"client", "router", "peer"}
-        Agents and the world are clients; they talk only through a router.
-    connect : sequence of str
-        ``tcp/HOST:PORT`` endpoints to connect to; a client needs at least one.
-    listen : sequence of str
-        ``tcp/HOST:PORT`` endpoints to listen on; a client may not listen.
-    lease_ms : int or None
-        Link lease announced to the other side, in ms: a frozen process is
-        declared gone (its liveliness tokens deleted) after about this long.
-        None keeps zenoh's default (10 s). Every session should set it.
-    connect_timeout_ms : int
-        Client only: how long ``open`` keeps retrying the connect endpoints
-        before failing (zenoh's client default is to fail at once).
-    security : Security or None
-        None: plain ``tcp/`` links, no authentication. A profile: its entries
-        (:meth:`Security.config_entries`); every endpoint must then use its
-        protocol (``tls/`` for tls, ``tcp/`` for usrpwd), and a router enforces
-        its access-control list on every client.
-
-    Returns
-    -------
-    zenoh.Config
-
-    Raises
-    ------
-    ValueError
-        On an unknown mode, a client without connect endpoints or with listen
-        endpoints, a session with no endpoint at all, or a non-positive time.
-    InvalidEndpoint
-        If an endpoint is not ``tcp/HOST:PORT`` or ``tls/HOST:PORT``, or not of
-        the security profile's protocol (a ValueError).
-    """
-    if mode not in ("client", "router", "peer"):
-        raise ValueError(f"mode {mode!r} is not one of 'client', 'router', 'peer'")
-    if isinstance(connect, str) or isinstance(listen, str):
-        raise ValueError("connect and listen are sequences of endpoints, not a single str")
-    connect_list = [validate_endpoint(e, role="connect") for e in connect]
-    listen_list = [validate_endpoint(e, role="listen") for e in listen]
-    protocol = link_protocol(security)
-    for endpoint in (*connect_list, *listen_list):
-        if not endpoint.startswith(protocol + "/"):
-            raise InvalidEndpoint(
-                f"endpoint {endpoint!r}: a session "
-                + (f"with security {security.scheme!r}" if security is not None else "without security")
-                + f" uses {protocol}/HOST:PORT endpoints"
-            )
-    if mode == "client":
-        if not connect_list:
-            raise ValueError("a client needs at least one connect endpoint (its router)")
-        if listen_list:
-            raise ValueError(f"a client does not listen, but listen={listen_list!r} was given")
-    elif not connect_list and not listen_list:
-        raise ValueError(f"a {mode} needs at least one listen or connect endpoint")
-    if lease_ms is not None and (isinstance(lease_ms, bool) or not isinstance(lease_ms, int) or lease_ms <= 0):
-        raise ValueError(f"lease_ms must be a positive int or None, got {lease_ms!r}")
-    if isinstance(connect_timeout_ms, bool) or not isinstance(connect_timeout_ms, int) or connect_timeout_ms < 0:
-        raise ValueError(f"connect_timeout_ms must be a non-negative int, got {connect_timeout_ms!r}")
-
-    config = zenoh.Config()
-    entries: dict[str, Any] = {
-        "mode": mode,
-        "connect/endpoints": connect_list,
-        "listen/endpoints": listen_list,
-        "scouting/multicast/enabled": False,
-        "scouting/gossip/enabled": False,
-        "transport/link/rx/max_message_size": TRANSPORT_MAX_MESSAGE,
-        "qos/network": _INGRESS_DROP,
-    }
-    if mode == "client":
-        entries["connect/timeout_ms"] = connect_timeout_ms
-        entries["connect/exit_on_failure"] = True  # fail at open, loudly, if no router came up
-        entries["connect/retry"] = _CONNECT_RETRY
-    elif mode == "router":
-        # A router waits scouting/delay (500 ms) at open for scouted peers; with
-        # scouting off there are none, so open at once.
-        entries["scouting/delay"] = 0
-    if lease_ms is not None:
-        entries["transport/link/tx/lease"] = lease_ms
-    if security is not None:
-        entries.update(security.config_entries(mode=mode))
-    for key, value in entries.items():
-        config.insert_json5(key, json.dumps(value))
-    return config
-
-
-def exposure_warning(listen: Sequence[str], security: Security | None) -> str | None:
-    """A warning for a session that listens beyond loopback without a security profile, else None.
-
-    Anyone who reaches such an endpoint can read every fix, waypoint and dive in
-    clear text and steer the fleet: put a forged step to an agent or a forged ack
-    to the world (README "Security").
-    """
-    if security is not None:
-        return None
-    exposed = []
-    for endpoint in listen:
-        match = _ENDPOINT.fullmatch(endpoint)
-        host = match["host"].strip("[]") if match else endpoint
-        try:
-            loopback = ipaddress.ip_address(host).is_loopback
-        except ValueError:
-            loopback = host == "localhost"
-        if not loopback:
-            exposed.append(endpoint)
-    if not exposed:
-        return None
-    return (f"warning: listening on {', '.join(exposed)} without --secure: anyone who can reach it can read "
-            f"every fix, waypoint and dive in clear text and steer the fleet (forged steps to agents, "
-            f"forged acks to the world); use --secure (README \"Security\")")
-
-
-def free_loopback_port() -> int:
-    """Return a TCP port on 127.0.0.1 that was free a moment ago.
-
-    The OS picks it (bind to port 0); another process may take it before it
-    is used, which is acceptable for tests and local launches.
-    """
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def loopback_endpoint(port: int, host: str = "127.0.0.1", *, protocol: str = "tcp") -> str:
-    """Return the endpoint ``PROTOCOL/HOST:PORT`` (tcp or tls), validated (IPv6 hosts get brackets)."""
-    if ":" in host and not host.startswith("["):
-        host = f"[{host}]"
-    return validate_endpoint(f"{protocol}/{host}:{port}", role="listen")
 
 
 # --------------------------------------------------------------------------- #
@@ -479,7 +233,7 @@ class Bus:
     Parameters
     ----------
     config : zenoh.Config
-        Usually from :func:`make_config`.
+        Usually from :func:`protocol.zenoh_config.make_config`.
     inbox : Inbox, optional
         Where subscriptions deliver; a new one by default.
 
@@ -643,73 +397,6 @@ class Feed:
         self._publisher.put(payload)
 
 
-# --------------------------------------------------------------------------- #
-# Router
-# --------------------------------------------------------------------------- #
-
-
-@contextmanager
-def open_router(listen: Sequence[str], *, lease_ms: int | None = 1000,
-                security: Security | None = None, connect: Sequence[str] = ()) -> Iterator[zenoh.Session]:
-    """Open a router-mode session listening on `listen`, closed on exit.
-
-    For hosting the router inside another process (the launcher, a test).
-
-    Parameters
-    ----------
-    listen : sequence of str
-        ``tcp/HOST:PORT`` endpoints, at least one.
-    lease_ms : int or None
-        Link lease, see :func:`make_config`.
-    security : Security or None
-        A router's profile (loaded with ``hub=True``), see :func:`make_config`.
-    connect : sequence of str
-        Other routers to link to (see :func:`run_router`).
-
-    Yields
-    ------
-    zenoh.Session
-    """
-    if not listen:
-        raise ValueError("a router needs at least one listen endpoint")
-    with _session(make_config(mode="router", listen=listen, connect=connect, lease_ms=lease_ms, security=security),
-                  f"could not open a router listening on {list(listen)}") as session:
-        yield session
-
-
-@contextmanager
-def open_client(connect: Sequence[str], *, lease_ms: int | None = 1000,
-                connect_timeout_ms: int = DEFAULT_CONNECT_TIMEOUT_MS,
-                security: Security | None = None) -> Iterator[zenoh.Session]:
-    """Open a client session to the router at ``connect``, closed on exit.
-
-    ``open`` keeps retrying for ``connect_timeout_ms`` (a router that is still
-    starting, such as a world process that is its fleet's router).
-
-    Raises
-    ------
-    BusOpenError
-        If no router answered in time.
-    """
-    with _session(make_config(mode="client", connect=connect, lease_ms=lease_ms, connect_timeout_ms=connect_timeout_ms,
-                              security=security),
-                  f"could not connect to a router at {list(connect)}") as session:
-        yield session
-
-
-@contextmanager
-def _session(config: zenoh.Config, failed: str) -> Iterator[zenoh.Session]:
-    """A session opened from config and always closed; BusOpenError(failed: why) if it cannot open."""
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError as err:
-        raise BusOpenError(f"{failed}: {err}") from err
-    try:
-        yield session
-    finally:
-        session.close()
-
-
 def use_router_runtime() -> bool:
     """Give this process zenoh's own runtimes (:data:`ROUTER_RUNTIME`); call it before its first session.
 
@@ -723,55 +410,3 @@ def use_router_runtime() -> bool:
     return True
 
 
-def run_router(
-    *,
-    listen: Sequence[str],
-    stop: threading.Event | None = None,
-    lease_ms: int | None = 1000,
-    poll_s: float = 0.1,
-    security: Security | None = None,
-    connect: Sequence[str] = (),
-) -> None:
-    """Run a router listening on `listen` until `stop` is set or SIGINT/SIGTERM.
-
-    With `connect` it also links to other routers (one per host, meshed: Zenoh's own
-    router-to-router routing carries data and liveliness tokens between their clients;
-    a lost link is retried for as long as the router runs). A router process should
-    call :func:`use_router_runtime` first, as ``auvfleet router`` does.
-
-    Signal handlers are installed only when called from the main thread, and
-    the previous handlers are restored on return. From another thread, pass
-    `stop`.
-
-    Parameters
-    ----------
-    listen : sequence of str
-        ``tcp/HOST:PORT`` endpoints, at least one.
-    stop : threading.Event, optional
-        Set it to make the router close and return.
-    lease_ms : int or None
-        Link lease, see :func:`make_config`.
-    poll_s : float
-        How often `stop` is checked, in seconds.
-    security : Security or None
-        The router's profile (its access-control list), see :func:`open_router`.
-    connect : sequence of str
-        ``tcp/HOST:PORT`` endpoints of other routers to link to.
-    """
-    signalled = threading.Event()
-    previous: dict[int, Any] = {}
-    if threading.current_thread() is threading.main_thread():
-
-        def on_signal(signum: int, frame: FrameType | None) -> None:
-            signalled.set()
-
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, on_signal)
-    try:
-        with open_router(listen, lease_ms=lease_ms, security=security, connect=connect):
-            while not signalled.wait(poll_s):
-                if stop is not None and stop.is_set():
-                    break
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)

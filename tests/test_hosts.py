@@ -247,7 +247,8 @@ def _router_threads(env: dict, port: int) -> int:
 def test_router_process_runs_on_zenohs_own_runtimes():
     """auvfleet router: zenoh's thread pools (a shore router on one worker thread dropped every host when one
     was cut), even when its parent exported auvfleet's single-worker ZENOH_RUNTIME; a user's setting is kept."""
-    from protocol.transport import ZENOH_RUNTIME, free_loopback_port
+    from protocol.transport import ZENOH_RUNTIME
+    from protocol.zenoh_config import free_loopback_port
 
     inherited = _router_threads(dict(os.environ, ZENOH_RUNTIME=ZENOH_RUNTIME), free_loopback_port())
     users = _router_threads(dict(os.environ, ZENOH_RUNTIME=ZENOH_RUNTIME.replace("(rx:", "( rx:")),

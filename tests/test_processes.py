@@ -127,7 +127,8 @@ def _fuzz_payloads(rng: random.Random, n: int) -> list[bytes]:
 
 def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
     from protocol import keys
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
 
     path = EXAMPLES / "example1.toml"
     result: dict = {}

@@ -80,7 +80,8 @@ def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
 
     from protocol import keys
     from protocol.messages import Shutdown, Start, Step
-    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     from .conftest import ROOT, pid_alive
 

@@ -19,7 +19,7 @@ from protocol import keys
 from protocol.security import (
     OBSERVER, ROUTER, WORLD, Security, SecurityError, access_control, agent_identity, read_manifest,
 )
-from protocol.transport import InvalidEndpoint, exposure_warning, make_config, validate_endpoint
+from protocol.zenoh_config import InvalidEndpoint, exposure_warning, make_config, validate_endpoint
 
 FLEET = "f1"
 IDS = [1, 2, 3]

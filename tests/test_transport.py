@@ -23,21 +23,9 @@ from types import SimpleNamespace
 import pytest
 import zenoh
 
-from protocol.transport import (
-    Bus,
-    BusClosed,
-    BusOpenError,
-    Inbox,
-    InboxItem,
-    InvalidEndpoint,
-    InvalidKeyExpr,
-    free_loopback_port,
-    loopback_endpoint,
-    make_config,
-    open_router,
-    run_router,
-    validate_endpoint,
-)
+from protocol.router import open_router, run_router
+from protocol.transport import Bus, BusClosed, BusOpenError, Inbox, InboxItem, InvalidKeyExpr
+from protocol.zenoh_config import InvalidEndpoint, free_loopback_port, loopback_endpoint, make_config, validate_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -301,7 +289,8 @@ def test_bus_open_without_router_raises_connection_error() -> None:
 
 SINK = """
     import json, sys, time
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
     endpoint, n = sys.argv[1], int(sys.argv[2])
     got = []
     with Bus(make_config(mode="client", connect=[endpoint])) as bus:
@@ -317,7 +306,8 @@ SINK = """
 
 SOURCE = """
     import sys, time
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
     endpoint, n = sys.argv[1], int(sys.argv[2])
 
     def wait(bus, kind):
@@ -352,7 +342,8 @@ def test_hundred_messages_through_router_in_order(router_endpoint: str, spawn: S
 
 TOKEN_HOLDER = """
     import sys, time
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
     with Bus(make_config(mode="client", connect=[sys.argv[1]])) as bus:
         bus.declare_token("test/agent/7")
         print("token", flush=True)
@@ -396,7 +387,8 @@ def test_liveliness_history_reports_existing_token(router_endpoint: str, spawn: 
 
 EXITER = """
     import sys
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
     with Bus(make_config(mode="client", connect=[sys.argv[1]])) as bus:
         bus.subscribe("test/exit/**", "data")
         bus.watch_liveliness("test/exit/**", "live")
@@ -408,7 +400,7 @@ EXITER = """
 
 EXITER_WITHOUT_CLOSE = """
     import sys, zenoh
-    from protocol.transport import make_config
+    from protocol.zenoh_config import make_config
     session = zenoh.open(make_config(mode="client", connect=[sys.argv[1]]))
     session.declare_subscriber("test/exit/**", lambda sample: None)
 """
@@ -435,7 +427,8 @@ def test_control_process_without_close_hangs(router_endpoint: str, spawn: Spawne
 
 LATE_CLIENT = """
     import sys
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
     conf = make_config(mode="client", connect=[sys.argv[1]])
     print("trying", flush=True)
     with Bus(conf) as bus:
@@ -470,7 +463,7 @@ def test_run_router_stops_on_event() -> None:
 
 ROUTER_PROCESS = """
     import sys
-    from protocol.transport import run_router
+    from protocol.router import run_router
     run_router(listen=[sys.argv[1]])
     print("stopped", flush=True)
 """
@@ -489,7 +482,8 @@ def test_run_router_stops_on_sigterm(spawn: Spawner) -> None:
 
 _THREADS = textwrap.dedent("""
     import glob, json, os, sys
-    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
     with Bus(make_config(mode="router", listen=[loopback_endpoint(free_loopback_port())])) as bus:
         bus.subscribe("t/x", "x")
         names = sorted(open(t + "/comm").read().strip() for t in glob.glob(f"/proc/{os.getpid()}/task/*"))

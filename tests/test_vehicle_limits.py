@@ -119,7 +119,8 @@ def test_over_zenoh_a_forged_agent_cannot_outrun_u_max(tmp_path: Path) -> None:
     from auvfleet.launcher import LaunchOptions, launch
     from protocol import keys
     from protocol.messages import Finish, Shutdown, StopRecord
-    from protocol.transport import Bus, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import make_config
 
     from .conftest import pid_alive
 

@@ -115,7 +115,7 @@ def test_a_slow_viewer_is_dropped_not_waited_for(tmp_path):
     """A subscriber whose callback takes 0.5 s a chunk: the world never waits, the record is the same."""
     import zenoh
 
-    from protocol.transport import make_config
+    from protocol.zenoh_config import make_config
 
     path = EXAMPLES / "example3.toml"
     scn = load_scenario(path)
@@ -177,7 +177,8 @@ def test_a_frozen_observer_never_blocks_the_feed():
     """40 MB put on a feed whose only subscriber is frozen: dropped at once (with BLOCK: 5 s a put, measured)."""
     import zenoh
 
-    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     endpoint = loopback_endpoint(free_loopback_port())
     release = threading.Event()
@@ -215,7 +216,8 @@ def test_a_frozen_observer_never_blocks_the_feed():
 
 def test_the_feed_is_not_wanted_by_its_own_sessions_wildcard_subscriber():
     """The world subscribes to auv/<fleet>/** itself: that must not count as a viewer (a run nobody watches puts nothing)."""
-    from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
+    from protocol.transport import Bus
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     endpoint = loopback_endpoint(free_loopback_port())
     with Bus(make_config(mode="router", listen=[endpoint])) as world:

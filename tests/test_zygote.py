@@ -20,7 +20,7 @@ from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, launch
 from auvfleet.forking import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
 from bench.bench_run import leftover_processes
 from protocol.scenario import load_scenario
-from protocol.transport import free_loopback_port
+from protocol.zenoh_config import free_loopback_port
 from world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive

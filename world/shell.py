@@ -29,7 +29,8 @@ from protocol.limits import message_max_bytes
 from protocol.messages import Progress
 from protocol.scenario import Scenario
 from protocol.security import Security
-from protocol.transport import Bus, InboxItem, make_config
+from protocol.transport import Bus, InboxItem
+from protocol.zenoh_config import make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record

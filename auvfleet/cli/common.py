@@ -69,7 +69,7 @@ def _security(directory: Optional[Path], identity: str, *, hub: bool = False) ->
 
 
 def _warn_exposed(listen: List[str], security: Any) -> None:
-    from protocol.transport import exposure_warning
+    from protocol.zenoh_config import exposure_warning
 
     warning = exposure_warning(listen, security)
     if warning:

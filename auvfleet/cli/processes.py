@@ -133,7 +133,7 @@ def agents(
         console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     from protocol.keys import validate_fleet
-    from protocol.transport import InvalidEndpoint, validate_endpoint
+    from protocol.zenoh_config import InvalidEndpoint, validate_endpoint
 
     try:
         validate_fleet(fleet)
@@ -181,7 +181,9 @@ def router(
 ) -> None:
     """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
     from protocol.security import ROUTER
-    from protocol.transport import InvalidEndpoint, run_router, use_router_runtime
+    from protocol.router import run_router
+    from protocol.transport import use_router_runtime
+    from protocol.zenoh_config import InvalidEndpoint
 
     use_router_runtime()  # before the session: see protocol.transport.ROUTER_RUNTIME
     security = _security(secure, ROUTER, hub=True)

@@ -63,7 +63,7 @@ def view(
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
     from auvfleet.view.server import serve
     from auvfleet.view.source import JournalLines, ViewSourceError, load_run
-    from protocol.transport import InvalidEndpoint, validate_endpoint
+    from protocol.zenoh_config import InvalidEndpoint, validate_endpoint
     from world.journal import JournalError
 
     path = Path(source)
@@ -82,7 +82,7 @@ def view(
             raise typer.Exit(2) from None
         if secure is not None:  # (the observer identity: refused now, not after the page is up)
             from auvfleet.view.source import _secure_config
-            from protocol.transport import make_config
+            from protocol.zenoh_config import make_config
 
             try:
                 _secure_config(make_config(mode="client", connect=[source]), secure)

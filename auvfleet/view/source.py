@@ -160,7 +160,8 @@ def run_live(
     is gone (a short run can be over before the viewer is up), what is missing is read
     from its events.jsonl.
     """
-    from protocol.transport import Bus, BusOpenError, make_config
+    from protocol.transport import Bus, BusOpenError
+    from protocol.zenoh_config import make_config
     from world.observe import parse_chunk
 
     config = make_config(mode="client", connect=[endpoint])
