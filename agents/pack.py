@@ -34,7 +34,8 @@ from typing import Sequence
 from protocol import keys
 from protocol.limits import INBOX_MAX_ITEMS, message_max_bytes
 from protocol.scenario import Scenario
-from protocol.transport import Bus, Inbox, InboxItem, make_config
+from protocol.transport import Bus, Inbox, InboxItem
+from protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode

@@ -226,7 +226,7 @@ def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
 
 def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
     """The modules the zygote imports for this fleet's agents (scipy only where a tree needs it)."""
-    from auvfleet.zygote import PRELOAD, TREE_PRELOAD
+    from auvfleet.forking import PRELOAD, TREE_PRELOAD
 
     trees = (opts.dissemination or scenario.dissemination) != "broadcast" or scenario.comms.report_routing == "tree"
     return [*PRELOAD, *(TREE_PRELOAD if trees else ())]
@@ -242,7 +242,8 @@ def _connect_to_world(
     launcher connects; its record says how it went). Gives up (``_NoHub``, the reason
     said) after the start-up timeout.
     """
-    from protocol.transport import BusOpenError, open_client
+    from protocol.router import open_client
+    from protocol.transport import BusOpenError
 
     assert opts.startup_timeout is not None  # resolved by launch()
     deadline = time.monotonic() + opts.startup_timeout
@@ -307,7 +308,9 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
     """
     from world.core import WorldCore
     from world.events import EVENTS_FILE, read_events
-    from world.journal import JournalError, rebuild_record
+    from world.journal import JournalError
+    from world.record import build_record
+    from world.replay import rebuild_record
 
     events = opts.out_dir / EVENTS_FILE
     record = None
@@ -320,10 +323,10 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
             say(f"warning: {events}: the record cannot be rebuilt from it: {exc}")
             reason = f"{reason}; {EVENTS_FILE} unreadable: {exc}"
     if record is None:
-        record = WorldCore(
+        record = build_record(WorldCore(
             scenario, seed=opts.seed, strategy=opts.strategy, dissemination=opts.dissemination, transport="zenoh",
             forced=opts.forced,
-        ).record()
+        ))
     record["aborted"] = reason
     record["complete"] = False
     record["outcome"] = "aborted"
@@ -346,7 +349,9 @@ def _launch(
     """
     from protocol.codec import DecodeError, decode_progress
     from protocol.limits import PROGRESS_MAX_BYTES
-    from protocol.transport import Inbox, free_loopback_port, loopback_endpoint, open_router
+    from protocol.router import open_router
+    from protocol.transport import Inbox
+    from protocol.zenoh_config import free_loopback_port, loopback_endpoint
 
     from world.shell import default_startup_timeout
 
@@ -385,7 +390,7 @@ def _launch(
             hub_as = Security.load(opts.credentials_dir, ROUTER, hub=True)
         credentials_s = time.perf_counter() - t_cred
     endpoint = loopback_endpoint(port, protocol="tls" if opts.secure == "tls" else "tcp")
-    procs: dict[str, Any] = {}  # subprocess.Popen, or zygote.Adopted for a forked agent
+    procs: dict[str, Any] = {}  # subprocess.Popen, or forking.Adopted for a forked agent
     # process name (agent-N, or pack-J with --agents-per-process) -> the agents it runs
     members = pack_agents([i for i in scenario.ids if i not in opts.external], opts.agents_per_process)
     owner = {i: name for name, ids in members.items() for i in ids}
@@ -418,7 +423,7 @@ def _launch(
                          if opts.agents_per_process == 1 else
                          pack_args(opts, name, ids, endpoint=endpoint, fleet=fleet, world_timeout=world_timeout)))
         if resolve_spawn(opts.spawn, len(jobs)) == "fork":
-            from auvfleet.zygote import fork_agents, set_child_subreaper
+            from auvfleet.forking import fork_agents, set_child_subreaper
 
             can_adopt = set_child_subreaper(False)  # (asks whether this process may be a subreaper)
             jobs = fork_agents(

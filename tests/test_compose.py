@@ -30,7 +30,7 @@ from typer.testing import CliRunner
 from auvfleet.cli import app
 from auvfleet.compose import RUNS_VOLUME, ComposeError, compose_spec, compose_yaml, dump_yaml
 from protocol.scenario import load_scenario, parse_scenario
-from protocol.transport import free_loopback_port
+from protocol.zenoh_config import free_loopback_port
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker" / "compose.yaml"
@@ -300,7 +300,7 @@ def test_dockerignore_keeps_the_context_small_but_complete() -> None:
         if line.strip() and not line.startswith("#")
     }
     assert {".venv", "runs", ".git", ".pytest_cache", ".hypothesis", "**/__pycache__"} <= patterns
-    needed = {"pyproject.toml", "README.md", "protocol", "agents", "world", "auvfleet", "examples", "docker/Dockerfile"}
+    needed = {"pyproject.toml", "README.md", "protocol", "mission", "agents", "world", "auvfleet", "examples", "docker/Dockerfile"}
     assert not needed & {p.rstrip("/") for p in patterns}
 
 

@@ -67,7 +67,8 @@ def test_an_agent_gone_for_four_rounds_drifts_and_navigates_alone_to_the_end():
 
 def test_a_resync_restarts_the_step_sequence_and_an_unexpected_one_is_ignored_once_finished():
     from agents.config import AgentConfig
-    from agents.core import AgentCore, Mode
+    from agents.core import AgentCore
+    from agents.modes import Mode
 
     scn = load_scenario(EX3)
     core = AgentCore(AgentConfig.from_scenario(scn, 3, strategy="h1", dissemination="broadcast"))
@@ -175,6 +176,7 @@ def test_a_readmitted_process_is_version_checked_too():
     from protocol.codec import decode_ack
 
     from world.core import WorldCore
+    from world.record import build_record
     from auvfleet.engine import build_agents
 
     scn = load_scenario(EX3)
@@ -201,7 +203,7 @@ def test_a_readmitted_process_is_version_checked_too():
             back = True
         if world.ready:
             out = world.advance()
-    rec = world.record()
+    rec = build_record(world)
     a3 = rec["agents"]["3"]
     assert a3["status"] == "dead" and a3["restarts"] == 1
     assert a3["fault"]["kind"] == "vanished"  # its first fault is kept
