@@ -321,8 +321,8 @@ def test_bad_specs_are_refused(spec, why, tmp_path, monkeypatch):
 # -- Ctrl-C ---------------------------------------------------------------------------
 
 
-def _interrupt_on_wait(monkeypatch, *, again: bool = False):
-    """Deliver SIGINT to this (main) thread in the pool loop's wait() once a chunk was collected.
+def _interrupt_on_wait(monkeypatch, *, again: bool = False, sig: int = signal.SIGINT):
+    """Deliver SIGINT (or ``sig``) to this (main) thread in the pool loop's wait() once a chunk was collected.
 
     With ``again``, a second SIGINT comes two wait() calls later: the first call of the
     drain collects what is done, the second is interrupted while missions still run.
@@ -334,9 +334,9 @@ def _interrupt_on_wait(monkeypatch, *, again: bool = False):
         state["calls"] += 1
         if state["first"] is None and state["harvested"]:
             state["first"] = state["calls"]
-            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(sig)
         elif again and state["first"] is not None and state["calls"] == state["first"] + 2:
-            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(sig)
         done, not_done = real_wait(fs, *args, **kwargs)
         state["harvested"] = state["harvested"] or bool(done)
         return done, not_done
@@ -369,9 +369,35 @@ def test_ctrl_c_in_the_pool_drains_and_writes(tmp_path, monkeypatch, two_workers
     assert result.finished % 4 == 0 and result.finished >= 8
 
 
-def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_workers):
-    _interrupt_on_wait(monkeypatch, again=True)
-    result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_or_sighup_drains_and_writes_as_ctrl_c_does(tmp_path, monkeypatch, two_workers, sig):
+    """Left to their default action they ended the sweep alone: its workers ran on, nothing written."""
+
+    def not_handled(signum, frame):  # (instead of the default, which would end pytest too)
+        pytest.fail(f"the sweep left {signal.Signals(signum).name} to whatever handled it before")
+
+    previous = signal.signal(sig, not_handled)
+    try:
+        state = _interrupt_on_wait(monkeypatch, sig=sig)
+        result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
+        assert signal.getsignal(sig) is not_handled  # (put back as it was)
+    finally:
+        signal.signal(sig, previous)
+    assert state["first"] is not None
+    _check_partial(result, two_workers)
+    assert result.abandoned == 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_second_ctrl_c_abandons_running_missions(tmp_path, monkeypatch, two_workers, sig):
+    if sig != signal.SIGINT:  # (not left to the default, which would end pytest too)
+        previous = signal.signal(sig, lambda signum, frame: pytest.fail("the sweep did not handle it"))
+    try:
+        _interrupt_on_wait(monkeypatch, again=True, sig=sig)
+        result = run_sweep(_spec(2, seeds=200, engine="event"), out_dir=tmp_path, progress=False)
+    finally:
+        if sig != signal.SIGINT:
+            signal.signal(sig, previous)
     _check_partial(result, two_workers)
     assert result.abandoned > 0
     assert json.loads(result.summary_path.read_text())["abandoned_runs"] == result.abandoned

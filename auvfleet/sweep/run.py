@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from auvfleet.signals import interrupted_by_signals
+
 from .chunks import _chunks
 from .grid import SPECIAL_NAMES, SweepSpec, _fmt, _short, validate_grid
 from .plot import _plot
@@ -131,7 +133,10 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     failure: BaseException | None = None
 
     t_run = time.perf_counter()
-    with bar:
+    # SIGTERM or SIGHUP as Ctrl-C: queued missions cancelled, running ones finished (a second
+    # abandons them), the files written; left to their default these ended this process
+    # alone, the pool's workers went on running and nothing was written
+    with interrupted_by_signals(once=False), bar:
         task_id = bar.add_task(f"sweep {scenario_name}", total=total)
         try:
             if spec.cluster is not None:
