@@ -101,7 +101,7 @@ def run_agents(
     def on_signal(signum: int, frame: Any) -> None:  # noqa: ARG001 - signal API
         stop["sig"] = signum
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     logs = []
     try:
         members = pack_agents(ids, per_process)
@@ -136,8 +136,8 @@ def run_agents(
             time.sleep(0.05)
         _note_exits(procs, exited_at)
     finally:
-        signal.signal(signal.SIGINT, previous[signal.SIGINT])
-        signal.signal(signal.SIGTERM, previous[signal.SIGTERM])
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         from auvfleet.launcher import _terminate  # one way to stop a group of processes
 
         stopped |= _terminate(procs, grace=grace_s)
