@@ -264,6 +264,11 @@ def make_config(
         "scouting/gossip/enabled": False,
         "transport/link/rx/max_message_size": TRANSPORT_MAX_MESSAGE,
         "qos/network": _INGRESS_DROP,
+        # zenoh 1.x copies every put above 3 KB to a local peer into a 16 MiB shared-memory
+        # pool: measured, the first such put (a view chunk: world/observe.py) cost the world
+        # 8-9 ms of CPU on a thread of its own and each one after it 0.7-2 ms, against
+        # 0.3 ms a 30 KB put over the socket (docs/performance.md). Nothing here needs it.
+        "transport/shared_memory/enabled": False,
     }
     if mode == "client":
         entries["connect/timeout_ms"] = connect_timeout_ms

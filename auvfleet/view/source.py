@@ -227,10 +227,15 @@ def run_live(
 
 def _catch_up(bus: Any, fleet: str, journal: JournalLines, parse_chunk: Any) -> bool:
     """Ask the world's journal queryable for the lines from ``len(journal)``; True while some are missing."""
-    for _ in range(64):  # (each reply is at most world.observe.REPLY_MAX_BYTES)
+    import zenoh
+
+    for _ in range(64):  # (each answer is at most world.view_feed.REPLY_MAX_BYTES)
         start = len(journal)
         got = False
-        for reply in bus.session.get(f"{keys.journal_key(fleet)}?from={start}", timeout=5.0):
+        # every piece of the answer (world/view_feed.py), each dropped rather than waited for if we read slowly
+        for reply in bus.session.get(f"{keys.journal_key(fleet)}?from={start}", timeout=5.0,
+                                     consolidation=zenoh.ConsolidationMode.NONE,
+                                     congestion_control=zenoh.CongestionControl.DROP):
             if reply.ok is None:
                 continue
             try:
