@@ -701,7 +701,7 @@ def view(
     fleet: Optional[str] = typer.Option(None, help="the fleet to watch (live; default: the one running there)"),
     host: str = typer.Option("127.0.0.1", help="address the page is served on"),
     port: int = typer.Option(0, help="port of the page (0: a free one)"),
-    secure: Optional[Path] = typer.Option(None, help="connect with the observer identity of this secure profile"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
@@ -724,14 +724,14 @@ def view(
         except InvalidEndpoint as exc:
             console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
             raise typer.Exit(2) from None
-        if secure is not None:  # (the observer identity: refused now, not after the page is up)
-            from auvfleet.view.source import _secure_config
+        if secure is not None:  # (the observer identity: checked now, not after the page is up)
+            from auvfleet.view.source import observer_profile
             from protocol.transport import make_config
 
             try:
-                _secure_config(make_config(mode="client", connect=[source]), secure)
-            except ViewSourceError as exc:
-                console.print(f"[red]error:[/red] {exc}")
+                make_config(mode="client", connect=[source], security=observer_profile(secure))
+            except (ViewSourceError, InvalidEndpoint) as exc:
+                console.print(f"[red]error:[/red] {exc}", highlight=False)
                 raise typer.Exit(2) from None
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}

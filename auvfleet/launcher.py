@@ -164,10 +164,12 @@ AGENT_NICE = 5
 VIEW_NICE = 10
 
 
-def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None) -> list[str]:
-    """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F``)."""
+def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None,
+                 secure: Path | None = None) -> list[str]:
+    """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F``; ``secure``: as the observer)."""
     return _cli() + ["view", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
-        ["--run-dir", str(run_dir)] if run_dir is not None else [])
+        ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
+        ["--secure", str(secure)] if secure is not None else [])
 
 
 def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
@@ -411,7 +413,8 @@ def launch(
         vlog = open(opts.out_dir / "view.log", "ab")
         logs.append(vlog)
         views.append(subprocess.Popen(
-            view_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir), stdout=vlog, stderr=subprocess.STDOUT,
+            view_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
+                         secure=opts.credentials_dir if opts.secure else None), stdout=vlog, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, env=env, start_new_session=True,
         ))
         yield_to_world(views[-1].pid, VIEW_NICE)

@@ -120,7 +120,10 @@ def access_control(*, scheme: Scheme, fleet: str, agent_ids: Sequence[int]) -> d
     - ``agent-N``: subscribe to ``agent/N/step`` (and receive it), put on
       ``agent/N/ack``, hold ``alive/agent/N``, watch ``alive/world``; nothing else.
     - ``observer``: subscribe to and receive everything of the fleet (puts,
-      tokens), publish nothing, hold no token.
+      tokens), query the world's journal (``world/journal``, ``auvfleet view``) and
+      receive its replies; publish nothing, hold no token, answer no query.
+    - the world also publishes its view (``world/view``) and answers the journal
+      queryable (``auvfleet view`` is fed by both; world/view_feed.py).
 
     The world and the agents also learn of the fleet's subscriptions (egress
     ``declare_subscriber``, no data): a client that does not know of a matching
@@ -136,22 +139,27 @@ def access_control(*, scheme: Scheme, fleet: str, agent_ids: Sequence[int]) -> d
     steps = [keys.step_key(fleet, i) for i in agent_ids]
     acks = [keys.ack_key(fleet, i) for i in agent_ids]
     progress = keys.progress_key(fleet)
+    view, journal = keys.view_key(fleet), keys.journal_key(fleet)
     watch = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
     receive = ["put", "delete", "liveliness_token", "reply"]
     rules = [
-        _rule("world-in", ["put"], "ingress", [*steps, progress]),
+        _rule("world-in", ["put"], "ingress", [*steps, progress, view]),
         _rule("world-watch", watch, "ingress", [everything]),
         _rule("world-token", ["liveliness_token"], "ingress", [keys.world_token(fleet)]),
+        _rule("world-serve", ["declare_queryable", "reply"], "ingress", [journal]),
         _rule("world-out", ["put"], "egress", acks),
         _rule("world-tokens", ["liveliness_token", "reply"], "egress", [keys.agent_token_wildcard(fleet)]),
+        _rule("world-asked", ["query"], "egress", [journal]),
         _rule("subscriptions", ["declare_subscriber"], "egress", [everything]),
         _rule("observer-watch", watch, "ingress", [everything]),
+        _rule("observer-ask", ["query"], "ingress", [journal]),
         _rule("observer-out", receive, "egress", [everything]),
     ]
     subjects = [_subject(scheme, WORLD), _subject(scheme, OBSERVER)]
-    policies = [{"id": WORLD, "rules": ["world-in", "world-watch", "world-token", "world-out", "world-tokens", "subscriptions"],
+    policies = [{"id": WORLD, "rules": ["world-in", "world-watch", "world-token", "world-serve", "world-out",
+                                        "world-tokens", "world-asked", "subscriptions"],
                  "subjects": [WORLD]},
-                {"id": OBSERVER, "rules": ["observer-watch", "observer-out"], "subjects": [OBSERVER]}]
+                {"id": OBSERVER, "rules": ["observer-watch", "observer-ask", "observer-out"], "subjects": [OBSERVER]}]
     for i in agent_ids:
         name = agent_identity(i)
         rules += [

@@ -123,10 +123,11 @@ def test_each_identity_reaches_exactly_what_the_acl_allows(tmp_path: Path, schem
                         "--declare", p + "alive/agent/3", "--declare", p + "alive/agent/2"],
             # the world steers agent 3 and publishes progress (controls for the listeners)
             "world": ["--as", "world", *put(("agent/3/step", "world-step3-allowed"),
-                                            ("world/progress", "world-progress-allowed"))],
-            # the observer publishes nothing
+                                            ("world/progress", "world-progress-allowed"),
+                                            ("world/view", "world-view-allowed"))],
+            # the observer publishes nothing (not even a forged view: it may only subscribe and query the journal)
             "observer": ["--as", "observer", *put(("world/progress", "obs-progress"), ("agent/1/step", "obs-step1"),
-                                                  ("agent/2/ack", "obs-ack2")),
+                                                  ("agent/2/ack", "obs-ack2"), ("world/view", "obs-view")),
                          "--declare", p + "alive/agent/1", "--declare", p + "alive/world"],
             # no credentials
             "none": ["--as", "none", *put(("agent/3/step", "none-step3"), ("agent/2/ack", "none-ack2"))],
@@ -165,9 +166,10 @@ def test_each_identity_reaches_exactly_what_the_acl_allows(tmp_path: Path, schem
     assert _sha("a2-ack2-allowed") in payloads["world"] and _sha("a2-ack2-allowed") in payloads["observer"]
     assert _sha("world-step3-allowed") in payloads["agent-3"] and _sha("world-step3-allowed") in payloads["observer"]
     assert _sha("world-progress-allowed") in payloads["observer"]
+    assert _sha("world-view-allowed") in payloads["observer"]  # the viewer's feed, through the ACL
     assert p + "alive/agent/2" in tokens["world"] and p + "alive/agent/2" in tokens["observer"]
     # everything else vanished at the router: no listener, of any identity, received it
-    allowed = {_sha(t) for t in ("a2-ack2-allowed", "world-step3-allowed", "world-progress-allowed")}
+    allowed = {_sha(t) for t in ("a2-ack2-allowed", "world-step3-allowed", "world-progress-allowed", "world-view-allowed")}
     for name, got in payloads.items():
         assert got <= allowed, f"{name} received a denied publication: {got - allowed}"
     for name, got in tokens.items():

@@ -62,13 +62,20 @@ def test_acl_an_agent_speaks_only_for_itself() -> None:
 
 def test_acl_the_world_steers_and_the_observer_only_reads() -> None:
     acl = access_control(scheme="tls", fleet=FLEET, agent_ids=IDS)
-    assert _allowed(acl, WORLD, "ingress", "put") == {*(keys.step_key(FLEET, i) for i in IDS), keys.progress_key(FLEET)}
+    assert _allowed(acl, WORLD, "ingress", "put") == {*(keys.step_key(FLEET, i) for i in IDS), keys.progress_key(FLEET),
+                                                      keys.view_key(FLEET)}
     assert _allowed(acl, WORLD, "egress", "put") == {keys.ack_key(FLEET, i) for i in IDS}
     assert _allowed(acl, WORLD, "ingress", "liveliness_token") == {keys.world_token(FLEET)}
+    # the world answers the journal (auvfleet view), and only that
+    journal = {keys.journal_key(FLEET)}
+    assert _allowed(acl, WORLD, "ingress", "declare_queryable") == _allowed(acl, WORLD, "ingress", "reply") == journal
+    assert _allowed(acl, WORLD, "egress", "query") == journal
     for message in ("put", "delete", "liveliness_token", "declare_queryable", "reply"):
         assert _allowed(acl, OBSERVER, "ingress", message) == set(), message
     assert _allowed(acl, OBSERVER, "ingress", "declare_subscriber") == {keys.fleet_prefix(FLEET) + "**"}
+    assert _allowed(acl, OBSERVER, "ingress", "query") == journal  # the only thing it may ask, and it says nothing
     assert _allowed(acl, OBSERVER, "egress", "put") == {keys.fleet_prefix(FLEET) + "**"}
+    assert _allowed(acl, OBSERVER, "egress", "query") == set()  # it is asked nothing
 
 
 def test_acl_refuses_unknown_scheme_and_bad_fleet() -> None:

@@ -239,5 +239,3 @@ def test_view_refuses_what_it_cannot_watch(tmp_path):
     assert done.returncode == 2 and "not a run directory" in done.stderr
     done = view(str(tmp_path))  # a directory without events.jsonl
     assert done.returncode == 2 and "no events.jsonl" in done.stderr
-    done = view("tcp/127.0.0.1:7447", "--secure", str(tmp_path))
-    assert done.returncode == 2 and "cannot join a secure fleet yet" in " ".join(done.stderr.split())

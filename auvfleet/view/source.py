@@ -18,7 +18,7 @@ from typing import Any
 
 from protocol import keys
 
-__all__ = ["JournalLines", "ViewSourceError", "find_fleets", "load_run", "run_live"]
+__all__ = ["JournalLines", "ViewSourceError", "find_fleets", "load_run", "observer_profile", "run_live"]
 
 log = logging.getLogger("auvfleet.view")
 
@@ -124,17 +124,20 @@ def find_fleets(session: Any, *, timeout: float = 2.0) -> list[str]:
     return sorted(set(fleets))
 
 
-def _secure_config(config: Any, secure_dir: Path) -> Any:
-    """Hook for ``--secure DIR``: connect with the fleet's observer identity (protocol.security).
+def observer_profile(secure_dir: Path) -> Any:
+    """The fleet's observer identity from credentials directory ``secure_dir`` (protocol.security).
 
-    Not wired yet: the router's access control (protocol.security.access_control) lets
-    the observer subscribe, but not query the world's journal (``world/journal``), nor
-    lets the world publish on the view key; both rules come first.
+    Under the fleet's access control the observer may subscribe to everything of the
+    fleet, query the world's journal (``world/journal``) and receive its answers, and
+    nothing else: it puts nothing, holds no token and answers no query. ViewSourceError
+    if the material is missing or unreadable.
     """
-    raise ViewSourceError(
-        f"--secure {secure_dir}: the viewer cannot join a secure fleet yet (the observer identity may not "
-        "query the world's journal under the fleet's access control); `auvfleet observe --secure DIR` shows its progress"
-    )
+    from protocol.security import OBSERVER, Security, SecurityError
+
+    try:
+        return Security.load(secure_dir, OBSERVER)
+    except SecurityError as exc:
+        raise ViewSourceError(f"--secure {secure_dir}: {exc}") from None
 
 
 def _from_file(journal: JournalLines, run_dir: Path | None) -> bool:
@@ -163,9 +166,12 @@ def run_live(
     from protocol.transport import Bus, BusOpenError, make_config
     from world.observe import parse_chunk
 
-    config = make_config(mode="client", connect=[endpoint])
-    if secure is not None:
-        config = _secure_config(config, secure)
+    security = observer_profile(secure) if secure is not None else None
+    if fleet is None and secure is not None:
+        from protocol.security import read_manifest
+
+        fleet = read_manifest(secure).get("fleet")  # (the credentials are one fleet's)
+    config = make_config(mode="client", connect=[endpoint], security=security)
     try:
         bus = Bus(config).__enter__()
     except BusOpenError:
