@@ -695,13 +695,36 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
+def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
+    """``--secure SCHEME --credentials DIR``: DIR, if its material is of that scheme (exit 2 if not)."""
+    from protocol.security import SCHEMES, SecurityError, read_manifest
+
+    if secure is not None and str(secure) not in SCHEMES:
+        console.print(f"[red]error:[/red] --credentials {credentials}: give --secure {' or '.join(SCHEMES)} with it, "
+                      "or --secure DIR alone", highlight=False)
+        raise typer.Exit(2)
+    try:
+        scheme = read_manifest(credentials)["scheme"]
+    except SecurityError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    if secure is not None and str(secure) != scheme:
+        console.print(f"[red]error:[/red] --secure {secure}: the credentials in {credentials} are {scheme}'s",
+                      highlight=False)
+        raise typer.Exit(2)
+    return credentials
+
+
 @app.command()
 def view(
     source: str = typer.Argument(..., help="a run directory (replay) or a router's endpoint tcp/HOST:PORT (live)"),
     fleet: Optional[str] = typer.Option(None, help="the fleet to watch (live; default: the one running there)"),
     host: str = typer.Option("127.0.0.1", help="address the page is served on"),
     port: int = typer.Option(0, help="port of the page (0: a free one)"),
-    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer (or tls|usrpwd "
+                                          "with --credentials DIR)"),
+    credentials: Optional[Path] = typer.Option(None, help="with --secure tls|usrpwd: the credentials directory "
+                                               "(auvfleet run --secure writes it in OUT/credentials)"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
@@ -724,6 +747,8 @@ def view(
         except InvalidEndpoint as exc:
             console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
             raise typer.Exit(2) from None
+        if credentials is not None:
+            secure = _credentials_for(secure, credentials)
         if secure is not None:  # (the observer identity: checked now, not after the page is up)
             from auvfleet.view.source import observer_profile
             from protocol.transport import make_config

@@ -115,3 +115,55 @@ def test_view_with_the_credentials_of_no_fleet_is_refused_at_once(tmp_path):
     done = subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", "tls/127.0.0.1:7447", "--secure", str(tmp_path)],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert done.returncode == 2 and "security.json" in done.stderr and "credentials directory" in " ".join(done.stderr.split())
+
+
+def test_auvfleet_view_endpoint_secure_scheme_credentials_follows_a_secure_run(tmp_path):
+    """``auvfleet view ENDPOINT --secure tls --credentials OUT/credentials``, started by hand beside a secure run."""
+    import urllib.request
+
+    from protocol.transport import free_loopback_port
+
+    path = EXAMPLES / "example3.toml"
+    scn = load_scenario(path)
+    opts = LaunchOptions(scenario_path=path, out_dir=tmp_path, speed=10.0, secure="tls")
+    result: dict = {}
+    th = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=lambda s: None)))
+    th.start()
+    viewer = None
+    counts: list[int] = []
+    try:
+        deadline = time.monotonic() + 60
+        run: dict = {}
+        while "world" not in run.get("pids", {}) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            try:
+                run = json.loads((tmp_path / "run.json").read_text())
+            except (OSError, ValueError):
+                pass
+        port = free_loopback_port()
+        viewer = subprocess.Popen(
+            [sys.executable, "-m", "auvfleet.cli", "view", run["endpoint"], "--secure", "tls",
+             "--credentials", str(tmp_path / "credentials"), "--port", str(port)],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, start_new_session=True)
+        while th.is_alive() and time.monotonic() < deadline + 60:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/journal?from=0", timeout=2) as r:  # noqa: S310
+                    got = json.loads(r.read())
+                if got["status"].startswith("live: fleet"):
+                    counts.append(got["count"])
+            except OSError:
+                pass  # (still starting)
+            time.sleep(0.3)
+        th.join(timeout=60)
+        assert result["rec"]["outcome"] == "complete"
+    finally:
+        th.join(timeout=60)
+        if viewer is not None:
+            viewer.terminate()
+            out, _ = viewer.communicate(timeout=10)
+    assert len(set(c for c in counts if c > 0)) >= 3, (counts, out[-2000:])  # it followed the mission as it ran
+    # the wrong scheme for the credentials is refused at once
+    done = subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", run["endpoint"], "--secure", "usrpwd",
+                           "--credentials", str(tmp_path / "credentials")], capture_output=True, text=True, timeout=60,
+                          cwd=ROOT)
+    assert done.returncode == 2 and "are tls's" in done.stderr, done.stderr
