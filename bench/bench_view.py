@@ -142,9 +142,14 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
         fig = {"mode": mode, "mission_s": rec["mission_s"], "world_cpu_s": rec["world_cpu_s"]}
         import re
 
-        said_put = re.search(r"view: (\d+) chunks published \(([\d.]+) ms", (out / "world.log").read_text())
+        said_put = re.search(r"view: (\d+) chunks published \(([\d.]+) ms putting them; (\d+) journal queries "
+                             r"answered; the feed's thread ([\d.]+) ms of CPU", (out / "world.log").read_text())
         if said_put:
             fig["view_puts"], fig["view_put_ms"] = int(said_put[1]), float(said_put[2])
+            fig["view_queries"], fig["feed_cpu_ms"] = int(said_put[3]), float(said_put[4])
+            # the feed thread's share of the world's CPU, measured within this one run (its worker's part of
+            # sending the chunks is not in it; the thread's CPU includes the catch-up before the mission)
+            fig["feed_cpu_share"] = fig["feed_cpu_ms"] / 1e3 / rec["world_cpu_s"]
         if viewer is not None:
             fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
         if session is not None:
@@ -218,6 +223,31 @@ def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str,
             viewer.wait(timeout=5)
 
 
+def summarize(figs: list[dict[str, Any]], modes: list[str], *, load_before: Any = None,
+              load_after: Any = None) -> dict[str, Any]:
+    """Medians by mode and what each mode costs against ``bare``, in the world's CPU over the mission.
+
+    The world's CPU time (the record's ``world_cpu_s``: process time of all its threads
+    from the mission's start to its end) is the figure: the wall time of a 0.2 s mission
+    on a shared machine moves by 2-5x from run to run. Two ratios: of the medians, and
+    the median of each round's ratio (a round runs every mode back to back, so a load
+    that drifts during the bench cancels out of it).
+    """
+    med = {m: {k: statistics.median(f[k] for f in figs if f["mode"] == m) for k in ("mission_s", "world_cpu_s")}
+           for m in modes}
+    others = [m for m in modes if m != "bare"]
+    cost = {m: med[m]["mission_s"] / med["bare"]["mission_s"] - 1 for m in others}
+    cpu_cost = {m: med[m]["world_cpu_s"] / med["bare"]["world_cpu_s"] - 1 for m in others}
+    bare = {f["round"]: f["world_cpu_s"] for f in figs if f["mode"] == "bare"}
+    paired = {m: statistics.median(f["world_cpu_s"] / bare[f["round"]] - 1 for f in figs
+                                   if f["mode"] == m and f["round"] in bare) for m in others}
+    share = {m: statistics.median(f["feed_cpu_share"] for f in figs if f["mode"] == m and "feed_cpu_share" in f)
+             for m in others if any(f["mode"] == m and f.get("view_puts") for f in figs)}
+    return {"feed_cpu_share": share, "load_before": load_before, "load_after": load_after, "runs": figs, "median": med, "cost": cost,
+            "world_cpu_cost": cpu_cost, "paired_cpu_cost": paired,
+            "target_met": all(c < 0.10 for c in cpu_cost.values()) and all(c < 0.10 for c in paired.values())}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -233,33 +263,39 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--modes: bare is what the others are compared with")
     figs: list[dict[str, Any]] = []
     rate = None
+    load0 = load_average()
     with tempfile.TemporaryDirectory(prefix="bench-view-") as tmp:
         work = Path(tmp)
         ctx = sp() if sp is not None else None
         pw = ctx.__enter__() if ctx is not None else None
         try:
-            for _ in range(args.repeat):
+            for r in range(args.repeat):
                 for mode in modes:
-                    figs.append(one_run(mode, work, pw))
+                    figs.append({**one_run(mode, work, pw), "round": r})
             if pw is not None:
                 rate = page_rate(args.agents, work, pw)
         finally:
             if ctx is not None:
                 ctx.__exit__(None, None, None)
-    med = {m: {k: statistics.median(f[k] for f in figs if f["mode"] == m) for k in ("mission_s", "world_cpu_s")}
-           for m in modes}
-    cost = {m: med[m]["mission_s"] / med["bare"]["mission_s"] - 1 for m in modes if m != "bare"}
-    cpu_cost = {m: med[m]["world_cpu_s"] / med["bare"]["world_cpu_s"] - 1 for m in modes if m != "bare"}
-    report = {"load": load_average(), "runs": figs, "median": med, "cost": cost, "world_cpu_cost": cpu_cost,
-              "page": rate, "target_met": all(c < 0.10 for c in cost.values())}
+    report = summarize(figs, modes, load_before=load0, load_after=load_average())
+    report["page"] = rate
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(f"example 3, mission phase, {args.repeat} runs each (load {report['load']})")
+    print(f"example 3, mission phase, {args.repeat} rounds of {', '.join(modes)} "
+          f"(load {report['load_before']} before, {report['load_after']} after)")
     for m in modes:
-        c = f"{cost[m] * 100:+.1f} % (world cpu {cpu_cost[m] * 100:+.1f} %)" if m in cost else ""
-        print(f"  {m:12s} mission {med[m]['mission_s'] * 1000:7.1f} ms  world cpu {med[m]['world_cpu_s'] * 1000:7.1f} ms  {c}")
-    print(f"  target: a viewer adds < 10 % -> {'met' if report['target_met'] else 'MISSED'}")
+        cpu = [f["world_cpu_s"] * 1000 for f in figs if f["mode"] == m]
+        line = (f"  {m:12s} world cpu {report['median'][m]['world_cpu_s'] * 1000:6.1f} ms "
+                f"({min(cpu):.1f}-{max(cpu):.1f})  mission {report['median'][m]['mission_s'] * 1000:6.1f} ms")
+        if m in report["world_cpu_cost"]:
+            line += (f"  world cpu {report['world_cpu_cost'][m] * 100:+.1f} % (medians), "
+                     f"{report['paired_cpu_cost'][m] * 100:+.1f} % (median of rounds); wall {report['cost'][m] * 100:+.1f} %")
+        if m in report["feed_cpu_share"]:
+            line += f"; the feed's thread {report['feed_cpu_share'][m] * 100:.1f} % of the world's CPU (within each run)"
+        print(line)
+    print(f"  target: a viewer adds < 10 % to the world's CPU over the mission -> "
+          f"{'met' if report['target_met'] else 'MISSED'}")
     if rate:
         print(f"page, {rate['agents']} agents ({rate['entries']} entries, {rate['journal_bytes'] / 1e6:.1f} MB): "
               f"loaded in {rate['load_s']:.2f} s, {rate['renders_per_s']:.0f} renders/s at 20x, "

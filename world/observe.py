@@ -42,6 +42,12 @@ class Observers:
         """Wall time the feed's thread spent putting them."""
         return self.view.put_s
 
+    def summary(self) -> str:
+        """For the world's log: what the view cost (after the final write)."""
+        v = self.view
+        return (f"{v.published} chunks published ({v.put_s * 1e3:.1f} ms putting them; {v.answered} journal queries "
+                f"answered; the feed's thread {v.cpu_s * 1e3:.1f} ms of CPU)")
+
     def write(self, entries: list[dict[str, Any]], *, final: bool = False) -> None:
         """Append ``entries`` to events.jsonl and, while anyone watches, offer them to the view.
 

@@ -324,7 +324,7 @@ def run_world(
         record["started_at"] = started_at
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
-        log.info("view: %d chunks published (%.1f ms putting them)", journal.published, journal.put_s * 1e3)
+        log.info("view: %s", journal.summary())
         for aid, a in record["agents"].items():
             if a["fault"] is not None:
                 log.warning("agent %s: %s: %s", aid, a["fault"]["kind"], a["fault"]["why"])

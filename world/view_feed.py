@@ -101,6 +101,7 @@ class ViewFeed:
         self.put_s = 0.0  # wall time in those puts (on this thread)
         self.dropped = 0  # lines dropped before a put (more than HELD_MAX_BYTES held)
         self.answered = 0  # journal queries answered
+        self.cpu_s = 0.0  # CPU time of the feed's thread (set when it stops)
         self._lock = threading.Lock()
         self._held: list[str] = []
         self._held_first = 0  # index of the first line held
@@ -182,6 +183,8 @@ class ViewFeed:
                         next_put = time.monotonic() + VIEW_EVERY_S
         except Exception:  # noqa: BLE001 - said, not swallowed: the mission goes on without a view
             log.exception("view: the feed's thread stopped")
+        finally:
+            self.cpu_s = time.thread_time()
 
     def _put_held(self) -> bool:
         with self._lock:
