@@ -90,9 +90,9 @@ def test_the_journal_is_answered_in_pieces_from_any_index(tmp_path):
 def test_a_querier_that_does_not_read_never_freezes_the_router(tmp_path):
     """A viewer stuck in its reply callback while asking for 4 MB: the world's router still forwards to others.
 
-    Measured before world/view_feed.py: the reply, sent from the queryable's callback on Zenoh's
-    only worker with the replies' default congestion control (BLOCK), waited for the queue that
-    worker drains; the router forwarded nothing for about 5 s (and example 3's agents' leases expired).
+    A guard of what world/view_feed.py is for (Zenoh's worker never waits on a viewer). The freeze
+    seen in bench_view before it (4.5 s in a view put, the agents' leases expired) did not show with
+    these processes alone, with the old answer on the worker either: this test does not reproduce it.
     """
     import zenoh
 
@@ -125,3 +125,43 @@ def test_a_querier_that_does_not_read_never_freezes_the_router(tmp_path):
             feed.close()
             for s in (stuck, other, pinger):
                 s.close()
+
+
+def test_offered_lines_are_put_coalesced_at_most_every_tenth_of_a_second_in_order(tmp_path):
+    import zenoh
+
+    from protocol.transport import make_config
+    from world.view_feed import VIEW_EVERY_S
+
+    endpoint, path, _, world = _feed_world(tmp_path, 1)
+    lines = _lines(4000, 200)  # ~1 MB, offered a few lines at a time as the mission loop does
+    got: list[bytes] = []
+    with world as bus:
+        feed = ViewFeed(bus, view_key="auv/t/world/view", journal_key="auv/t/world/journal", events_path=path)
+        try:
+            feed.offer(0, lines[0] + "\n")  # nobody watches: nothing is put
+            time.sleep(0.3)
+            assert feed.published == 0
+            with zenoh.open(make_config(mode="client", connect=[endpoint])) as viewer:
+                sub = viewer.declare_subscriber("auv/t/world/view", lambda s: got.append(s.payload.to_bytes()))
+                deadline = time.monotonic() + 5
+                while not feed.wanted and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                t0 = time.monotonic()
+                for i in range(0, len(lines), 5):
+                    feed.offer(i, "".join(x + "\n" for x in lines[i:i + 5]))
+                    time.sleep(0.0005)
+                offered_s = time.monotonic() - t0
+                feed.close()  # what is held goes out first
+                deadline = time.monotonic() + 5
+                while sum(p.count(b"\n") - 1 for p in got) < len(lines) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                sub.undeclare()
+        finally:
+            feed.close()
+    assert _rejoin(got) == (0, lines)
+    assert all(len(p) <= PIECE_BYTES for p in got)
+    # 800 offers made at most offered_s / 0.1 + 2 rounds of puts (each round: what was held, in pieces)
+    rounds = offered_s / VIEW_EVERY_S + 2
+    assert len(got) <= rounds + len(b"".join(got)) / (PIECE_BYTES - 200), (len(got), rounds)
+    assert len(got) < 800 / 4

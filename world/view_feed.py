@@ -16,12 +16,14 @@ path nor on Zenoh's one worker thread (protocol/transport.py ``ZENOH_RUNTIME``):
   for what it misses). Zenoh's callback only queues the query; it is answered here, so
   a querier that does not read can hold up this thread, never Zenoh's worker.
 
-Why (measured, docs/performance.md): a reply of ~100 KB sent with the query's
-congestion control (BLOCK by default) from the queryable's callback, that is on the
-only worker, to a viewer at nice 10 that was slow to read, waited for the queue that
-same worker drains: the world's router froze for about 4 s and every agent's 1 s lease
-expired (the mission was degraded). And a put of the main loop waits up to 1 ms before
-DROP drops it.
+Why (bench/README.md "bench_view"): with the view put from the mission loop and the
+journal answered in the queryable's callback (on Zenoh's only worker, with the query's
+congestion control, BLOCK by default), 2 of 6 runs of example 3 with a viewer at nice
+10 froze: the world's main thread spent 4.5 s in a view put, and every agent's 1 s
+lease expired. Not reproduced with two processes alone (the exact mechanism is not
+pinned down); none of 22 runs with a viewer froze since the view left the mission
+loop and Zenoh's worker for this thread. And a put of the mission loop waits up to
+1 ms before DROP drops it.
 
 Every payload is ``"<index of its first line>\\n"`` followed by whole JSON lines
 (:func:`parse_chunk`).
@@ -106,7 +108,7 @@ class ViewFeed:
         self._held: list[str] = []
         self._held_first = 0  # index of the first line held
         self._held_bytes = 0
-        self._inbox: queue.Queue[Any] = queue.Queue(maxsize=QUERIES_MAX + 2)
+        self._inbox: queue.Queue[Any] = queue.Queue()  # queries (at most QUERIES_MAX), wake-ups, the stop
         self._queryable = bus.session.declare_queryable(zenoh.KeyExpr(journal_key), self._on_query)
         self._thread = threading.Thread(target=self._run, name="view-feed", daemon=True)
         self._thread.start()
@@ -131,12 +133,12 @@ class ViewFeed:
             self._held.append(text)
             self._held_bytes += len(text)
         if woke:
-            self._signal(_WAKE)
+            self._inbox.put(_WAKE)
 
     def close(self, timeout: float = 2.0) -> None:
         """Put what is held, stop the thread, undeclare the queryable. Idempotent."""
         if self._thread.is_alive():
-            self._signal(_STOP, block=True)
+            self._inbox.put(_STOP)
             self._thread.join(timeout)
             if self._thread.is_alive():
                 log.warning("view: the feed's thread did not stop within %.0f s", timeout)
@@ -148,16 +150,10 @@ class ViewFeed:
     # ---- on Zenoh's thread: queue the query, nothing else (never block the worker)
 
     def _on_query(self, query: zenoh.Query) -> None:
-        try:
-            self._inbox.put_nowait(query)
-        except queue.Full:
+        if self._inbox.qsize() >= QUERIES_MAX:  # (dropped unanswered: the querier's get ends empty)
             log.warning("journal query dropped: %d already waiting", QUERIES_MAX)
-
-    def _signal(self, what: object, *, block: bool = False) -> None:
-        try:
-            self._inbox.put(what, block=block, timeout=1.0 if block else None)
-        except queue.Full:
-            pass  # the thread has work queued: it wakes anyway
+            return
+        self._inbox.put(query)
 
     # ---- the feed's thread
 
