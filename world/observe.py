@@ -46,7 +46,8 @@ class Observers:
         """For the world's log: what the view cost (after the final write)."""
         v = self.view
         return (f"{v.published} chunks published ({v.put_s * 1e3:.1f} ms putting them; {v.answered} journal queries "
-                f"answered; the feed's thread {v.cpu_s * 1e3:.1f} ms of CPU)")
+                f"answered; the feed's thread {v.cpu_s * 1e3:.1f} ms of CPU"
+                + (f"; {v.dropped} lines dropped, never put: the thread fell behind)" if v.dropped else ")"))
 
     def write(self, entries: list[dict[str, Any]], *, final: bool = False) -> None:
         """Append ``entries`` to events.jsonl and, while anyone watches, offer them to the view.

@@ -169,7 +169,10 @@ class ViewFeed:
                 except queue.Empty:
                     item = None
                 if isinstance(item, zenoh.Query):
-                    self._answer(item)
+                    try:
+                        self._answer(item)
+                    except zenoh.ZError as exc:  # (the querier gone meanwhile: the next query is answered)
+                        log.warning("journal query: %s", exc)
                     continue
                 if item is _STOP:
                     self._put_held()
