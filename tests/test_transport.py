@@ -487,12 +487,19 @@ def test_run_router_stops_on_sigterm(spawn: Spawner) -> None:
     assert out.split() == ["stopped"]
 
 
+# (a thread takes its name once it first runs: under load a second worker can still be
+# unnamed right after the open, so with two asked for the names are read until both show or 5 s pass)
 _THREADS = textwrap.dedent("""
-    import glob, json, os, sys
+    import glob, json, os, sys, time
     from protocol.transport import Bus, free_loopback_port, loopback_endpoint, make_config
     with Bus(make_config(mode="router", listen=[loopback_endpoint(free_loopback_port())])) as bus:
         bus.subscribe("t/x", "x")
-        names = sorted(open(t + "/comm").read().strip() for t in glob.glob(f"/proc/{os.getpid()}/task/*"))
+        deadline = time.monotonic() + 5
+        while True:
+            names = sorted(open(t + "/comm").read().strip() for t in glob.glob(f"/proc/{os.getpid()}/task/*"))
+            if "app-1" in names or not os.environ.get("WAIT_FOR_APP_1") or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
     print(json.dumps({"env": os.environ.get("ZENOH_RUNTIME"), "threads": names}))
 """)
 
@@ -503,6 +510,7 @@ def test_zenoh_runs_on_one_worker_thread_unless_the_user_says_otherwise(user_set
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     if user_setting is not None:
         env["ZENOH_RUNTIME"] = user_setting
+        env["WAIT_FOR_APP_1"] = "1"
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
     out = subprocess.run([sys.executable, "-c", _THREADS], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
