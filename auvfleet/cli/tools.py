@@ -12,7 +12,7 @@ import typer
 from protocol.scenario import ScenarioError
 from world.record import EXIT_REFUSED
 
-from .common import _load, _val, app, console, Dissemination, out, SecureScheme, Strategy
+from .common import _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
 
 
 @app.command()
@@ -51,13 +51,36 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
+def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
+    """``--secure SCHEME --credentials DIR``: DIR, if its material is of that scheme (exit 2 if not)."""
+    from protocol.security import SCHEMES, SecurityError, read_manifest
+
+    if secure is not None and str(secure) not in SCHEMES:
+        console.print(f"[red]error:[/red] --credentials {credentials}: give --secure {' or '.join(SCHEMES)} with it, "
+                      "or --secure DIR alone", highlight=False)
+        raise typer.Exit(2)
+    try:
+        scheme = read_manifest(credentials)["scheme"]
+    except SecurityError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    if secure is not None and str(secure) != scheme:
+        console.print(f"[red]error:[/red] --secure {secure}: the credentials in {credentials} are {scheme}'s",
+                      highlight=False)
+        raise typer.Exit(2)
+    return credentials
+
+
 @app.command()
 def view(
     source: str = typer.Argument(..., help="a run directory (replay) or a router's endpoint tcp/HOST:PORT (live)"),
     fleet: Optional[str] = typer.Option(None, help="the fleet to watch (live; default: the one running there)"),
     host: str = typer.Option("127.0.0.1", help="address the page is served on"),
     port: int = typer.Option(0, help="port of the page (0: a free one)"),
-    secure: Optional[Path] = typer.Option(None, help="connect with the observer identity of this secure profile"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer (or tls|usrpwd "
+                                          "with --credentials DIR)"),
+    credentials: Optional[Path] = typer.Option(None, help="with --secure tls|usrpwd: the credentials directory "
+                                               "(auvfleet run --secure writes it in OUT/credentials)"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
@@ -80,14 +103,16 @@ def view(
         except InvalidEndpoint as exc:
             console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
             raise typer.Exit(2) from None
-        if secure is not None:  # (the observer identity: refused now, not after the page is up)
-            from auvfleet.view.source import _secure_config
+        if credentials is not None:
+            secure = _credentials_for(secure, credentials)
+        if secure is not None:  # (the observer identity: checked now, not after the page is up)
+            from auvfleet.view.source import observer_profile
             from protocol.zenoh_config import make_config
 
             try:
-                _secure_config(make_config(mode="client", connect=[source]), secure)
-            except ViewSourceError as exc:
-                console.print(f"[red]error:[/red] {exc}")
+                make_config(mode="client", connect=[source], security=observer_profile(secure))
+            except (ViewSourceError, InvalidEndpoint) as exc:
+                console.print(f"[red]error:[/red] {exc}", highlight=False)
                 raise typer.Exit(2) from None
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
