@@ -18,6 +18,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
 from protocol.scenario import load_scenario
@@ -65,9 +67,11 @@ def _launch_example3(tmp_path, **kw) -> tuple[threading.Thread, dict, dict]:
     return runner, result, json.loads((tmp_path / "run.json").read_text())
 
 
-def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path):
+@pytest.mark.parametrize("per_process", [1, 2], ids=["one-agent-a-process", "packed"])
+def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path, per_process):
+    """Packed too (--agents-per-process 2): a flood on one agent's key shares its pack's session and inbox."""
     scn = load_scenario(EXAMPLES / "example3.toml")
-    runner, result, info = _launch_example3(tmp_path, speed=4.0)  # 100 s of mission in 25 s
+    runner, result, info = _launch_example3(tmp_path, speed=4.0, agents_per_process=per_process)  # 100 s in 25 s
     peak: dict[str, float] = {}
     sampling = threading.Event()
 
