@@ -18,7 +18,9 @@ import time
 from auvfleet.engine import run_inproc
 from protocol.scenario import load_scenario
 from world.freeze import GAP_S, FreezeWatch
+from world.events import read_events
 from world.record import comparable
+from world.replay import rebuild_record
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 
@@ -94,7 +96,12 @@ def test_a_frozen_world_resumes_with_every_agent_and_the_same_record(tmp_path):
     assert rec["outcome"] == "complete", {a: v["fault"] for a, v in rec["agents"].items()}
     assert comparable(rec) == comparable(run_inproc(load_scenario(EXAMPLES / "example3.toml")))
     assert [f["for_s"] >= 2.5 for f in rec["world_freezes"]] == [True]
+    assert 0 < rec["world_freezes"][0]["t"] < 100
     assert "freeze of this world" in (tmp_path / "run" / "world.log").read_text()
+    # journaled: the record rebuilt from events.jsonl has it too
+    journal, _ = read_events(tmp_path / "run" / "events.jsonl")
+    assert [e["freeze"] for e in journal if e["kind"] == "freeze"] == rec["world_freezes"]
+    assert rebuild_record(journal)["world_freezes"] == rec["world_freezes"]
 
 
 def test_an_agent_killed_while_the_world_was_frozen_is_dead_after_the_hold(tmp_path):

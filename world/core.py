@@ -132,6 +132,8 @@ class WorldCore(Membership, Dives, Facts):
         self.aborted: str | None = None
         self.rejected_world = 0
         self.rejections: list[dict[str, Any]] = []
+        #: the world process's own freezes the shell noticed (world/freeze.py): the record's world_freezes
+        self.freezes: list[dict[str, Any]] = []
         self.rejected_by: dict[str, dict[str, int]] = {}  # key -> reason -> count
         #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
         self.journal: list[dict[str, Any]] = []
@@ -202,6 +204,16 @@ class WorldCore(Membership, Dives, Facts):
     def _journal(self, kind: str, **fields: Any) -> None:
         """Record one fact of the run (world/journal.py lists the kinds and replays them)."""
         self.journal.append({"kind": kind, **fields})
+
+    def note_freeze(self, *, at: float, for_s: float) -> None:
+        """The world's own process was stopped for ``for_s`` s, running again at wall clock ``at``.
+
+        Noticed by the shell (world/freeze.py), not by the mission: a fact of the run all
+        the same, journaled so that a rebuilt record has it (``world_freezes``; volatile).
+        """
+        entry = {"t": float(self.t), "at": float(at), "for_s": round(float(for_s), 3)}
+        self.freezes.append(entry)
+        self._journal("freeze", freeze=entry)
 
     def _set_vehicle(self, v: _Vehicle, **changes: Any) -> None:
         """Change attributes of a vehicle that the record shows, and journal the change."""

@@ -42,6 +42,9 @@ Outcome and faults (additive; issue 12):
   went, or it was refused), ``incomplete`` (did not finish).
 * ``forced``: the refusals (auvfleet.plan.refusals, e.g. an unreachable target) the
   user overrode with ``--force``; empty normally.
+* ``world_freezes``: each time the world's own process was stopped for over 0.5 s
+  (world/freeze.py: SIGSTOP, a debugger, a paused machine), ``{t, at, for_s}``; empty
+  normally, always in process (volatile: ``comparable`` strips it).
 * ``leadership`` (only with scenario ``[leadership]``): every change
 of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader at
 k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
@@ -207,6 +210,8 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "by_agent": {str(i): v.rejected_reported for i, v in w.vehicles.items() if v.rejected_reported},
             "first": w.rejections[:100],
         },
+        # the world process's own freezes (Zenoh runs; world/freeze.py): t, at (wall clock), for_s
+        "world_freezes": list(w.freezes),
     }
     if scn.leadership is not None:
         record["leadership"] = list(w.leadership)

@@ -91,6 +91,11 @@ def _rejection(w: "WorldCore", e: Entry) -> None:
     w.rejections.append(e["rejection"])
 
 
+@_replays("freeze")
+def _freeze(w: "WorldCore", e: Entry) -> None:
+    w.freezes.append(e["freeze"])
+
+
 @_replays("totals")
 @_replays("end")  # (the run's last totals, and how it ended)
 def _totals(w: "WorldCore", e: Entry) -> None:

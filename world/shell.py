@@ -300,6 +300,10 @@ def run_world(
                     last_activity = time.monotonic()
             # on the clock, not on a quiet inbox: a flood of junk must not starve the re-sends
             now = time.monotonic()
+            while len(core.freezes) < len(freeze.freezes):  # (noticed by the heartbeat's thread)
+                at, gap = freeze.freezes[len(core.freezes)]
+                log.warning("this world was frozen for %.1f s (SIGSTOP, a debugger, a paused machine?)", gap)
+                core.note_freeze(at=at, for_s=gap)
             if held_deaths and not freeze.recent(now):  # not back within the hold: dead after all
                 for i, went in sorted(held_deaths.items()):
                     log.warning("agent %d did not come back after our freeze: counted dead at t=%.3f", i, core.t)
@@ -341,8 +345,6 @@ def run_world(
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
-        # the world's own freezes over the run (SIGSTOP, a debugger, a paused machine): wall clock, seconds
-        record["world_freezes"] = [{"at": at, "for_s": round(gap, 3)} for at, gap in freeze.freezes]
         write_record(record, out_dir)
         log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
         log.info("view: %s", journal.summary())
