@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,12 +33,12 @@ from typing import Sequence
 from protocol import keys
 from protocol.limits import INBOX_MAX_ITEMS, message_max_bytes
 from protocol.scenario import Scenario
-from protocol.transport import Bus, Inbox, InboxItem
+from protocol.transport import Bus, Inbox
 from protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode
-from .shell import EXIT_REFUSED, _CpuSplit, _linked
+from .shell import EXIT_REFUSED, _CpuSplit, _linked, stop_on_signals
 
 __all__ = ["run_pack", "SECURE_REFUSAL", "EXIT_NO_WORLD", "EXIT_SIGNAL", "EXIT_LOST_WORLD"]
 
@@ -115,14 +114,7 @@ def run_pack(
              ",".join(connect))
     config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000))
     with Bus(config, inbox=Inbox(max_items=INBOX_MAX_ITEMS)) as bus:
-        stop_signal = {"sig": None}
-
-        def on_signal(signum, frame):  # noqa: ARG001 - signal API
-            stop_signal["sig"] = signum
-            bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, on_signal)
+        stop_signal = stop_on_signals(bus)
         limit = message_max_bytes(len(scenario.agents))
         for step_key in members:  # every subscription before any token: no first step is lost on the way
             bus.subscribe(step_key, "step", max_bytes=limit)

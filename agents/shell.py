@@ -128,14 +128,7 @@ def run_agent(
     config = make_config(mode="client", connect=list(connect), connect_timeout_ms=int(world_timeout * 1000),
                          security=security)
     with Bus(config) as bus:
-        stop_signal = {"sig": None}
-
-        def on_signal(signum, frame):  # noqa: ARG001 - signal API
-            stop_signal["sig"] = signum
-            bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, on_signal)
+        stop_signal = stop_on_signals(bus)
         # a step larger than any the world sends in this fleet is refused unread
         bus.subscribe(step_key, "step", max_bytes=message_max_bytes(len(scenario.agents)))
         bus.watch_liveliness(keys.world_token(fleet), "world")
@@ -149,6 +142,22 @@ def run_agent(
                          stop_signal=stop_signal, rejoin_grace=rejoin_grace)  # fmt: skip
         finally:
             log.info("%s", cpu.summary())
+
+
+def stop_on_signals(bus: Bus) -> dict:
+    """SIGINT and SIGTERM put a ``signal`` item in the bus's inbox (the main loop then exits 130).
+
+    Returns ``{"sig": None}``, where the handler writes the signal's number.
+    """
+    stop_signal: dict = {"sig": None}
+
+    def on_signal(signum, frame):  # noqa: ARG001 - signal API
+        stop_signal["sig"] = signum
+        bus.inbox.put_nowait(InboxItem(tag="signal", key="", payload=b""))
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
+    return stop_signal
 
 
 def _linked(bus: Bus) -> bool:

@@ -26,15 +26,7 @@ from world.events import read_events
 from world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
-
-
-def _wait_url(said: list[str], deadline: float) -> str:
-    while time.monotonic() < deadline:
-        for line in said:
-            if line.startswith("view: "):
-                return line.removeprefix("view: ")
-        time.sleep(0.05)
-    raise AssertionError(f"the launcher never said the viewer's URL: {said}")
+from .test_view import _wait_url
 
 
 def _follow(url: str, got: list[tuple[float, dict]], stop: threading.Event) -> None:
