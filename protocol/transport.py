@@ -59,6 +59,9 @@ __all__ = [
     "BusClosed",
     "BusOpenError",
     "Feed",
+    "Query",
+    "QueryGone",
+    "Queryable",
     "Inbox",
     "InboxItem",
     "InvalidKeyExpr",
@@ -367,15 +370,16 @@ class Bus:
         self._declared.append(publisher.declare_matching_listener(feed._on_matching))  # (undeclared first)
         return feed
 
-    def declare_queryable(self, key: str, answer: Callable[[str], bytes | None]) -> None:
-        """Answer ``get`` on `key` with ``answer(parameters)`` (None: no reply), from zenoh's thread."""
+    def declare_queryable(self, key: str, on_query: Callable[["Query"], None]) -> "Queryable":
+        """Hand every ``get`` on `key` to ``on_query`` as a :class:`Query`, on zenoh's thread.
 
-        def on_query(query: zenoh.Query) -> None:
-            payload = answer(str(query.parameters))
-            if payload is not None:
-                query.reply(query.key_expr, payload)
-
-        self._declared.append(self.session.declare_queryable(_key_expr(key, what="queryable"), on_query))
+        ``on_query`` must not block (zenoh has one worker thread): it queues the query for a
+        thread of the caller's, which replies and then finishes it (``with query:``).
+        """
+        queryable = self.session.declare_queryable(_key_expr(key, what="queryable"),
+                                                   lambda q: on_query(Query(q)))
+        self._declared.append(queryable)
+        return Queryable(queryable)
 
     def close(self) -> None:
         """Undeclare everything, then close the session. Idempotent.
@@ -399,6 +403,57 @@ class Bus:
                         pass  # already undeclared; closing the session covers it anyway
         finally:
             session.close()
+
+
+class QueryGone(ConnectionError):
+    """A reply could not be sent: the querier (or this session) is gone."""
+
+
+class Query:
+    """One ``get`` to answer (:meth:`Bus.declare_queryable`): its parameters, replies, and its end.
+
+    The querier's ``get`` ends when the query is finished: ``with query:`` around the replies.
+    """
+
+    __slots__ = ("_query",)
+
+    def __init__(self, query: zenoh.Query) -> None:
+        self._query = query
+
+    @property
+    def parameters(self) -> str:
+        """The selector's parameters, e.g. ``from=120``."""
+        return str(self._query.parameters)
+
+    def reply(self, key: str, payload: bytes) -> None:
+        """Send one reply on `key`; :class:`QueryGone` if it cannot leave."""
+        try:
+            self._query.reply(key, payload)
+        except zenoh.ZError as exc:
+            raise QueryGone(f"reply on {key}: {exc}") from None
+
+    def __enter__(self) -> "Query":
+        self._query.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._query.__exit__(*exc)
+
+
+class Queryable:
+    """A declared queryable, to undeclare before its Bus closes (the Bus does it otherwise)."""
+
+    __slots__ = ("_queryable",)
+
+    def __init__(self, queryable: Any) -> None:
+        self._queryable = queryable
+
+    def undeclare(self) -> None:
+        """Idempotent: one already undeclared (or its session closed) is left as it is."""
+        try:
+            self._queryable.undeclare()
+        except zenoh.ZError:
+            pass
 
 
 class Feed:

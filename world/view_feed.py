@@ -38,9 +38,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
-import zenoh
-
-from protocol.transport import Bus, Feed
+from protocol.transport import Bus, Feed, Query, QueryGone
 
 __all__ = ["HELD_MAX_BYTES", "PIECE_BYTES", "REPLY_MAX_BYTES", "VIEW_EVERY_S", "ViewFeed", "parse_chunk", "pieces"]
 
@@ -109,7 +107,7 @@ class ViewFeed:
         self._held_first = 0  # index of the first line held
         self._held_bytes = 0
         self._inbox: queue.Queue[Any] = queue.Queue()  # queries (at most QUERIES_MAX), wake-ups, the stop
-        self._queryable = bus.session.declare_queryable(zenoh.KeyExpr(journal_key), self._on_query)
+        self._queryable = bus.declare_queryable(journal_key, self._on_query)
         self._thread = threading.Thread(target=self._run, name="view-feed", daemon=True)
         self._thread.start()
 
@@ -142,14 +140,11 @@ class ViewFeed:
             self._thread.join(timeout)
             if self._thread.is_alive():
                 log.warning("view: the feed's thread did not stop within %.0f s", timeout)
-        try:
-            self._queryable.undeclare()
-        except zenoh.ZError:
-            pass  # already undeclared (the session closed first)
+        self._queryable.undeclare()  # (a no-op if the session closed first)
 
     # ---- on Zenoh's thread: queue the query, nothing else (never block the worker)
 
-    def _on_query(self, query: zenoh.Query) -> None:
+    def _on_query(self, query: Query) -> None:
         if self._inbox.qsize() >= QUERIES_MAX:  # (dropped unanswered: the querier's get ends empty)
             log.warning("journal query dropped: %d already waiting", QUERIES_MAX)
             return
@@ -168,10 +163,10 @@ class ViewFeed:
                     item = self._inbox.get(timeout=wait)
                 except queue.Empty:
                     item = None
-                if isinstance(item, zenoh.Query):
+                if isinstance(item, Query):
                     try:
                         self._answer(item)
-                    except zenoh.ZError as exc:  # (the querier gone meanwhile: the next query is answered)
+                    except QueryGone as exc:  # (the querier gone meanwhile: the next query is answered)
                         log.warning("journal query: %s", exc)
                     continue
                 if item is _STOP:
@@ -200,11 +195,11 @@ class ViewFeed:
         self.put_s += time.monotonic() - t0
         return True
 
-    def _answer(self, query: zenoh.Query) -> None:
+    def _answer(self, query: Query) -> None:
         """The lines of events.jsonl from index ``from`` (a query parameter, default 0)."""
         with query:  # (the final answer leaves when the query is dropped)
             start = 0
-            for part in str(query.parameters).split(";"):
+            for part in query.parameters.split(";"):
                 name, _, value = part.partition("=")
                 if name == "from" and value.isdigit():
                     start = int(value)
