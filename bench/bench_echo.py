@@ -34,12 +34,13 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from contextlib import contextmanager
+from typing import Any, Iterator, Sequence
 
 from protocol.transport import Bus
 from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
-__all__ = ["echo_floor", "main"]
+__all__ = ["echo_floor", "echo_replay", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 _STEP, _ACK, _ALIVE = "echo/step/{}", "echo/ack/*", "echo/alive/{}"
@@ -84,6 +85,13 @@ def echo_floor(
     active = n if active is None else active
     if not 1 <= active <= n:
         raise ValueError(f"active must be between 1 and n = {n} (the processes stepped are some of those started; got {active})")
+    with _echo_fleet(n, startup_timeout=startup_timeout) as (bus, procs):
+        return [_timed(bus, procs, n, batch=b, payload=p, steps=steps, active=active) for b, p in configs]
+
+
+@contextmanager
+def _echo_fleet(n: int, *, startup_timeout: float = 300.0) -> Iterator[tuple[Bus, list[subprocess.Popen]]]:
+    """Start ``n`` echo processes, clients of a router in this process; stop them all on leaving."""
     endpoint = loopback_endpoint(free_loopback_port())
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     procs: list[subprocess.Popen] = []
@@ -105,7 +113,7 @@ def echo_floor(
                 if item.tag == "alive" and item.kind == "put":
                     up.add(item.key)
             time.sleep(0.5)  # subscriptions settled
-            out = [_timed(bus, procs, n, batch=b, payload=p, steps=steps, active=active) for b, p in configs]
+            yield bus, procs
         finally:
             for i in range(len(procs)):
                 bus.publish(_STEP.format(i), _BYE)
@@ -115,7 +123,40 @@ def echo_floor(
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait(timeout=5)
-    return out
+
+
+def echo_replay(
+    n: int, batches: Sequence[Sequence[tuple[int, int]]], *, repeats: int = 5, startup_timeout: float = 300.0
+) -> list[float]:
+    """Replay a mission's batches on ``n`` echo processes: the transport floor of that very mission.
+
+    ``batches`` is the mission's sequence of batches as the world sent them, each a list
+    of (process index, step size in bytes): every batch's steps are published and all
+    their acks awaited before the next, as the world's mission loop does, with nothing
+    computed on either side. Returns the wall time in seconds of each of ``repeats``
+    replays of the whole sequence (on the same processes, one after the other).
+    """
+    if n < 1 or repeats < 1 or not batches:
+        raise ValueError(f"n and repeats must be >= 1 and batches not empty (got {n}, {repeats}, {len(batches)})")
+    bad = sorted({i for batch in batches for i, _ in batch if not 0 <= i < n})
+    if bad or any(size < 1 for batch in batches for _, size in batch):
+        raise ValueError(f"process indexes must be in 0..{n - 1} and sizes >= 1 (an empty step means leave); bad {bad}")
+    payloads = [[(_STEP.format(i), bytes(size)) for i, size in batch] for batch in batches]
+    walls: list[float] = []
+    with _echo_fleet(n, startup_timeout=startup_timeout) as (bus, _procs):
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for batch in payloads:
+                for key, data in batch:
+                    bus.publish(key, data)
+                got = 0
+                while got < len(batch):
+                    item = bus.inbox.get(timeout=30.0)
+                    if item is None:
+                        raise RuntimeError("an echo process stopped answering")
+                    got += item.tag == "ack"
+            walls.append(time.perf_counter() - t0)
+    return walls
 
 
 def _timed(

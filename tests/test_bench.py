@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -10,6 +11,8 @@ import pytest
 from bench.bench_echo import _timed, echo_floor
 from bench.bench_echo import main as bench_echo_main
 from bench.bench_fleet import above_floor_ms
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_echo_floor_times_every_config_on_one_set_of_processes_and_stops_them():
@@ -136,3 +139,52 @@ def test_the_agents_cpu_split_is_summed_from_their_last_words(tmp_path):
     assert split["core_us_per_step"] == pytest.approx(0.024 / 50 * 1e6)
     assert split["outside_us_per_step"] == pytest.approx((0.040 - 0.024) / 50 * 1e6)
     assert split["start_cpu_s"] == pytest.approx(0.12)
+
+
+def test_a_missions_batches_are_every_step_the_world_sent_in_the_order_it_sent_them():
+    from auvfleet.engine import run_inproc
+    from bench.bench_bound import mission_batches
+    from protocol.scenario import load_scenario
+
+    scn = load_scenario(ROOT / "examples" / "example3.toml")
+    batches = mission_batches(scn)
+    rec = run_inproc(scn)
+    assert len(batches) == rec["mission"]["batches"] and sum(map(len, batches)) == rec["mission"]["steps"]
+    assert batches[0] == [(n, batches[0][n][1]) for n in range(len(scn.agents))]  # the start: every agent
+    for batch in batches:
+        indexes = [i for i, _ in batch]
+        assert indexes == sorted(set(indexes)) and all(0 <= i < len(scn.agents) for i in indexes)
+        assert all(size > 0 for _, size in batch)
+
+
+def test_the_work_of_a_mission_in_process_is_its_world_and_slowest_agents_and_the_idle_is_left_out():
+    from bench.bench_bound import timed_inproc
+    from protocol.scenario import load_scenario
+
+    scn = load_scenario(ROOT / "examples" / "example1.toml")
+    hot = timed_inproc(scn)
+    idled = timed_inproc(scn, gap_s=0.002)
+    assert hot["batches"] == idled["batches"] > 0 and hot["stops"] == idled["stops"] > 0
+    for fig in (hot, idled):
+        assert 0 < fig["critical_s"] <= fig["loop_s"] * 1.05  # (the loop's own bookkeeping is not work)
+    # the gaps themselves (2 ms a batch) are not counted: what is left is far less than them
+    assert idled["loop_s"] < 0.002 * idled["batches"]
+
+
+def test_a_replay_steps_the_given_processes_batch_after_batch_and_stops_them():
+    from bench.bench_echo import echo_replay
+
+    walls = echo_replay(2, [[(0, 100), (1, 50)], [(1, 10)]] * 20, repeats=3, startup_timeout=120.0)
+    assert len(walls) == 3 and all(0 < w < 30 for w in walls)  # 60 real round trips: neither free nor stuck
+
+
+@pytest.mark.parametrize("n, batches", [(0, [[(0, 1)]]), (2, []), (2, [[(2, 10)]]), (2, [[(0, 0)]])])
+def test_a_replay_refuses_what_it_cannot_replay_before_starting_anything(n, batches, monkeypatch):
+    from bench.bench_echo import echo_replay
+
+    def popen(*args, **kwargs):
+        raise AssertionError("an echo process was started before the batches were checked")
+
+    monkeypatch.setattr("bench.bench_echo.subprocess.Popen", popen)
+    with pytest.raises(ValueError):
+        echo_replay(n, batches, repeats=1)
