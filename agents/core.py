@@ -136,6 +136,7 @@ class AgentCore(Succession, Diving):
         self._answer: WaypointFrame | None = None  # this round's waypoint as relayed, for lower-ranked claimants
         self._answered: set[tuple[int, int]] = set()  # (claimant, round) told of it
         self._resynced = False  # the stop in hand is a resync's (no dive ended there)
+        self.catching_up = False  # re-admitted follower, no waypoint heard since: lost rounds fly the line (eq. 2.37)
         # the parts: the planner, and those rooted at the leader (_set_role replaces them)
         self.planner = Planner(config, self.log.append)
         self.role = Role.initial(config)
@@ -367,6 +368,7 @@ class AgentCore(Succession, Diving):
             self.alone = False
             self.rejoined_at_stop = True
             self.rejoined_rounds.append(self.k)
+        self.catching_up = False
         return self._adopt(Plan(round=frame.round, waypoint=w_j, arrival=frame.arrival, final=frame.final, frames=frames))
 
     def _on_report(self, frame: ReportFrame, raw: bytes = b"") -> list:
@@ -429,7 +431,7 @@ class AgentCore(Succession, Diving):
         if self.cfg.on_lost == "stop":
             return self._finish("lost")
         was_alone, self.alone = self.alone, True
-        plan = self._alone_plan()
+        plan = self._catch_up_plan() if self.catching_up else self._alone_plan()
         if plan is None:
             return self._finish("lost")
         # lost for the last leg only: it knows that waypoint (its own target, theorem 3), so
@@ -444,7 +446,10 @@ class AgentCore(Succession, Diving):
         its lease, or a fresh process started with ``--rejoin``), its vehicle is now
         surfaced at the fix ``x``: stop ``k`` is taken as its own, with no dive behind it
         (no drift, no report), and it rejoins as at the start: the leader plans from
-        here, a follower listens for the next waypoint (lost and alone if none comes).
+        here, a follower listens for the next waypoint. Having missed rounds, a follower
+        may be behind and out of range: until it hears a waypoint, its lost rounds fly to
+        its slot of the formation's line (:meth:`Planner.line_plan`, eq. 2.37) rather than
+        on from its own position.
         """
         self.k = int(ev.k)
         self.x = np.asarray(ev.x, dtype=float)
@@ -457,6 +462,9 @@ class AgentCore(Succession, Diving):
         self.silent_rounds = 0
         self._answer = None
         self._resynced = True  # its stop record says so, with nothing of a dive
+        # a follower may have missed rounds: until it hears a waypoint, it flies to its slot
+        # of the formation's line rather than on from where its vehicle drifted (_on_window_closed)
+        self.catching_up = not self.role.is_leader
         self._listening = None  # every receive filter anew (the world forgot them)
         self.log.append(f"resynchronised at stop {self.k} (t={self.t:.3f}), at {ev.x}")
         self._build_parts(estimate=self.leading.estimate if self.leading is not None else None)

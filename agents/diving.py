@@ -57,6 +57,14 @@ class Diving:
             plan.alone = True
         return plan
 
+    def _catch_up_plan(self) -> Plan | None:
+        """A re-admitted follower, lost: to its slot of the formation's line at the next stop (eq. 2.37)."""
+        plan = self.planner.line_plan(k=self.k, t=self.t)
+        if plan is not None:
+            plan.alone = True
+            self.log.append(f"catching up after a resync: to its slot of the formation's line for stop {plan.round}")
+        return plan
+
     def _law_plan(self) -> Plan | None:
         assert self.x is not None
         return self.planner.law_plan(k=self.k, t=self.t, x=self.x, drift=self.drift)

@@ -59,19 +59,12 @@ class Planner:
         From stop k (fix x, local clock t, drift delta_k) towards this agent's target.
         Returns None when the schedule in force has no stop after k.
         """
+        nxt = self._next_stop(k=k, t=t)
+        if nxt is None:
+            return None
+        i, arrival, final = nxt
         sch = self.sched
         x_target = self.cfg.x_target
-        i = k + 1 - self.k_base  # index of the next stop in the schedule in force
-        # a vehicle that surfaced after the next stop's time (clock lag) skips the stops
-        # it can no longer make, keeping the schedule's times
-        while i <= sch.last_stop and sch.time(i) - t < MIN_DIVE:
-            self._log(f"stop {i} of the schedule (t={sch.time(i):.3f}) already passed at t={t:.3f}: skipped")
-            i += 1
-            self.k_base -= 1
-        if i > sch.last_stop:
-            return None
-        arrival = sch.time(i)
-        final = i == sch.last_stop
         if i > sch.n_waypoints:
             w = final_approach_waypoint(x_target=x_target)
         elif self.cfg.strategy == "h1":
@@ -82,6 +75,45 @@ class Planner:
                 t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps,
             )
         return Plan(round=k + 1, waypoint=w, arrival=arrival, final=final)
+
+    def line_plan(self, *, k: int, t: float) -> Plan | None:
+        """W_{k+1} on this agent's ideal line, eq. 2.37: x_0 + (i/N)(x_target - x_0) at t_i.
+
+        Where the formation's plan puts this agent's slot at the next stop, whatever the
+        vehicle's own position: a follower re-admitted after missing rounds (a resync)
+        flies there while it hears no waypoint, to come back within radio range of the
+        others (the control law from its own, lagging, position keeps it behind: h1
+        spreads the lag over the rounds left, and a lost round's listening window is time
+        it does not move). The final approach aims at the target itself (eq. 2.44).
+        Returns None when the schedule in force has no stop after k.
+        """
+        nxt = self._next_stop(k=k, t=t)
+        if nxt is None:
+            return None
+        i, arrival, final = nxt
+        sch = self.sched
+        x_target = np.asarray(self.cfg.x_target, dtype=float)
+        if i > sch.n_waypoints:
+            w = final_approach_waypoint(x_target=x_target)
+        else:
+            w = self.x_ref + (i / sch.n_waypoints) * (x_target - self.x_ref)
+        return Plan(round=k + 1, waypoint=w, arrival=arrival, final=final)
+
+    def _next_stop(self, *, k: int, t: float) -> tuple[int, float, bool] | None:
+        """The schedule in force's next stop after k: (index i, t_i, whether it is the last), or None.
+
+        A vehicle that surfaced after that stop's time (clock lag) skips the stops it can
+        no longer make, keeping the schedule's times.
+        """
+        sch = self.sched
+        i = k + 1 - self.k_base  # index of the next stop in the schedule in force
+        while i <= sch.last_stop and sch.time(i) - t < MIN_DIVE:
+            self._log(f"stop {i} of the schedule (t={sch.time(i):.3f}) already passed at t={t:.3f}: skipped")
+            i += 1
+            self.k_base -= 1
+        if i > sch.last_stop:
+            return None
+        return i, sch.time(i), i == sch.last_stop
 
     def maybe_replan(self, *, estimate: RecursiveEstimate, k: int, aimed: np.ndarray) -> bool:
         """Adaptive gamma (beyond the thesis; its conclusion names the over-approximation as open).

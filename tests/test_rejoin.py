@@ -16,6 +16,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from auvfleet.engine import run_inproc
@@ -62,7 +63,56 @@ def test_an_agent_gone_for_four_rounds_drifts_and_navigates_alone_to_the_end():
     assert back["x"] == pytest.approx(expected, abs=1e-9)  # (no GPS noise in example 3)
     ks = [s["k"] for s in a3["stops"]]
     assert ks[ks.index(11) - 1] == 7 and ks[-1] == 25  # stops 8-10 never happened for it
-    assert a3["status"] in ("lost", "missed", "arrived")  # the science: out of range of the others
+    # three rounds behind and out of range: lost at first, it flies to its slot of the
+    # formation's line (eq. 2.37) each round, until it hears waypoints again, and arrives
+    lost, rejoined = a3["lost_rounds"], a3["rejoined_rounds"]
+    assert lost and lost[0] == 11 and lost == list(range(11, lost[-1] + 1))
+    assert rejoined == [lost[-1] + 1] and lost[-1] + 1 < 25
+    assert a3["status"] == "arrived" and a3["final_error"] < 2 * scn.mission.epsilon
+    slots = [s for s in a3["stops"] if lost[0] < s["k"] <= lost[-1] + 1]
+    line = _line(scn, 3)
+    for s in slots:  # each dive of its lost rounds aimed at the line's stop
+        assert s["waypoint"] == pytest.approx(line(s["k"]), abs=1e-9)
+
+
+def _line(scn, agent: int):
+    """Agent ``agent``'s slot of the formation's ideal line at stop i (eq. 2.37)."""
+    from agents.config import AgentConfig
+
+    cfg = AgentConfig.from_scenario(scn, agent)
+    x0, xt, n = np.asarray(cfg.x_0, float), np.asarray(cfg.x_target, float), cfg.schedule.n_waypoints
+    return lambda i: list(x0 + (i / n) * (xt - x0))
+
+
+@pytest.mark.parametrize("agent", [2, 4, 5])
+def test_a_follower_back_after_rounds_away_comes_back_within_range_and_arrives(agent):
+    """Gone from t = 16 s to 23 s (rounds 4 and 5 missed), each follower of example 3, the
+    leaves behind a relay included, is back in the formation and arrives."""
+    scn = load_scenario(EX3)
+    rec = run_inproc(scn, kill={agent: 16.0}, revive={agent: (23.0, "resume")})
+    a = rec["agents"][str(agent)]
+    assert [r["k"] for r in a["rejoins"]] == [5]
+    assert a["status"] == "arrived" and len(a["lost_rounds"]) <= 2
+    assert a["final_error"] < 2 * scn.mission.epsilon
+    assert {i: x["status"] for i, x in rec["agents"].items()} == dict.fromkeys("12345", "arrived")
+
+
+def test_the_line_plan_puts_the_next_waypoint_on_the_ideal_line_and_the_last_on_the_target():
+    from agents.config import AgentConfig
+    from agents.planner import Planner
+
+    scn = load_scenario(EX3)
+    cfg = AgentConfig.from_scenario(scn, 4)
+    planner = Planner(cfg, lambda line: None)
+    sch, line = cfg.schedule, _line(scn, 4)
+    for k in (0, 7, sch.n_waypoints - 1):
+        plan = planner.line_plan(k=k, t=sch.time(k) + 2.0)
+        assert plan.round == k + 1 and plan.arrival == sch.time(k + 1)
+        assert list(plan.waypoint) == pytest.approx(line(k + 1), abs=1e-12)
+        assert plan.final == (k + 1 == sch.last_stop)
+    # surfaced after stop 8's time: stop 8 is skipped, the plan is for stop 9's time and place
+    plan = planner.line_plan(k=7, t=sch.time(8) + 0.5)
+    assert plan.arrival == sch.time(9) and list(plan.waypoint) == pytest.approx(line(9), abs=1e-12)
 
 
 def test_a_resync_restarts_the_step_sequence_and_an_unexpected_one_is_ignored_once_finished():
