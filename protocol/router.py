@@ -95,8 +95,7 @@ def run_router(
 
     With `connect` it also links to other routers (one per host, meshed: Zenoh's own
     router-to-router routing carries data and liveliness tokens between their clients;
-    a lost link is retried for as long as the router runs). A router process should
-    call :func:`use_router_runtime` first, as ``auvfleet router`` does.
+    a lost link is retried for as long as the router runs).
 
     Signal handlers are installed only when called from the main thread, and
     the previous handlers are restored on return. From another thread, pass

@@ -5,8 +5,7 @@ another client; one *router* joins them, all on loopback for local runs. This
 module (with :mod:`protocol.zenoh_config` and :mod:`protocol.router`, which import
 zenoh from it) is the only one besides the shells that imports zenoh. It offers:
 
-- the runtimes Zenoh's sessions use (:data:`ZENOH_RUNTIME`, set before zenoh is
-  imported; :func:`use_router_runtime` for a router process);
+- why every process keeps Zenoh's own runtimes (the note at :data:`SINGLE_WORKER_RUNTIME`);
 - :class:`Inbox`: one FIFO that several zenoh callbacks push into, so that a
   shell's main loop waits on all of its subscriptions with one ``get``.
 - :class:`Bus`: one session as a context manager that always undeclares and
@@ -23,7 +22,6 @@ that the thesis's AUVs perform while surfaced.
 
 from __future__ import annotations
 
-import os
 import queue
 import threading
 from collections.abc import Callable
@@ -31,28 +29,25 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Literal
 
-# Zenoh's Rust runtimes, read once at its first session: every runtime (rx, tx, accept,
-# net) handed over to one application worker thread. With 100 agent processes on 2 cores
-# the default (a pool of threads per runtime) only adds thread switches: measured, the
-# round trip floor falls from about 229 to 183-204 us and a fleet step costs 4-6 % less
-# (bench/README.md). A ZENOH_RUNTIME already set by the user is kept.
-ZENOH_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
-# (one set by a parent auvfleet process is this one, inherited: not the user's)
-_RUNTIME_GIVEN = os.environ.get("ZENOH_RUNTIME", ZENOH_RUNTIME) != ZENOH_RUNTIME
-os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
+import zenoh
 
-#: zenoh's own runtimes (pools of threads), for a router process (:func:`use_router_runtime`).
-#: Measured in network namespaces (tests/netns.py, three host routers linked to a
-#: shore router, example 3): with :data:`ZENOH_RUNTIME` in the routers, cutting one
-#: host's link made the shore router drop its links to the other hosts as well (every
-#: agent lost the world's token and the mission ended); with this, only the cut
-#: host's agents were lost and the rest arrived.
-ROUTER_RUNTIME = "()"
+from . import trace
+from .limits import INBOX_MAX_ITEMS
 
-import zenoh  # noqa: E402  (after ZENOH_RUNTIME)
-
-from . import trace  # noqa: E402
-from .limits import INBOX_MAX_ITEMS  # noqa: E402
+#: Zenoh's Rust runtimes are read from ``ZENOH_RUNTIME`` at a process's first session; auvfleet
+#: no longer sets it, so every process runs on Zenoh's own thread pools unless the user says
+#: otherwise. This setting, every runtime handed over to one application worker thread, was
+#: the default until 2026-12-15: it took the round-trip floor from about 229 to 183-204 us
+#: and a 100-agent fleet's step 4-6 % lower (bench/README.md), but one half-dead link (a
+#: cut that sends no reset: a partition, a NAT or firewall dropping a connection) stalls
+#: that one thread. Measured on example 3 (a `DROP` rule on agent 2's connection for 8 s):
+#: the world, the fleet's router, stopped serving every other link too, their 1 s leases
+#: expired and all five agents were lost; and an agent on it could not reconnect until the
+#: stale socket gave up (its 10 s grace ran out first). On Zenoh's own runtimes the other
+#: four flew on untouched and agent 2 reconnected at once and rejoined
+#: (tests/test_cut_link.py); example 3's mission took the same time within the noise. A
+#: user who wants the lower latency on a network that cannot break can still set it.
+SINGLE_WORKER_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
 
 __all__ = [
     "Bus",
@@ -66,7 +61,7 @@ __all__ = [
     "InboxItem",
     "InvalidKeyExpr",
     "SampleKindName",
-    "use_router_runtime",
+    "SINGLE_WORKER_RUNTIME",
 ]
 
 SampleKindName = Literal["put", "delete"]
@@ -470,18 +465,5 @@ class Feed:
     def put(self, payload: bytes) -> None:
         """Put `payload` (dropped, never waited for, when the link is congested)."""
         self._publisher.put(payload)
-
-
-def use_router_runtime() -> bool:
-    """Give this process zenoh's own runtimes (:data:`ROUTER_RUNTIME`); call it before its first session.
-
-    Unless the user set ``ZENOH_RUNTIME``. Returns whether it did. Zenoh reads the
-    variable at its first session, so this has no effect in a process that has
-    already opened one.
-    """
-    if _RUNTIME_GIVEN:
-        return False
-    os.environ["ZENOH_RUNTIME"] = ROUTER_RUNTIME
-    return True
 
 

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from .limits import TRANSPORT_MAX_MESSAGE
 from .security import Security, link_protocol
-from .transport import zenoh  # (as protocol.transport imports it: after its ZENOH_RUNTIME)
+from .transport import zenoh  # (zenoh is imported by protocol.transport alone)
 
 __all__ = [
     "DEFAULT_CONNECT_TIMEOUT_MS", "InvalidEndpoint", "exposure_warning", "free_loopback_port", "loopback_endpoint",

@@ -221,41 +221,6 @@ def test_agents_command_stops_its_agents_on_sigterm(tmp_path):
         assert a["stopped_by_supervisor"] and not pid_alive(a["pid"])
 
 
-def _router_threads(env: dict, port: int) -> int:
-    """Threads of an ``auvfleet router`` process once it listens (loopback)."""
-    import socket
-
-    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
-                            cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None, "the router did not come up"
-                time.sleep(0.1)
-        time.sleep(0.3)
-        return len(os.listdir(f"/proc/{proc.pid}/task"))
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="counts threads in /proc")
-def test_router_process_runs_on_zenohs_own_runtimes():
-    """auvfleet router: zenoh's thread pools (a shore router on one worker thread dropped every host when one
-    was cut), even when its parent exported auvfleet's single-worker ZENOH_RUNTIME; a user's setting is kept."""
-    from protocol.transport import ZENOH_RUNTIME
-    from protocol.zenoh_config import free_loopback_port
-
-    inherited = _router_threads(dict(os.environ, ZENOH_RUNTIME=ZENOH_RUNTIME), free_loopback_port())
-    users = _router_threads(dict(os.environ, ZENOH_RUNTIME=ZENOH_RUNTIME.replace("(rx:", "( rx:")),
-                            free_loopback_port())
-    assert inherited > users, (inherited, users)
-
-
 # ---------------------------------------------------------------------- over namespaces
 @needs_netns
 @pytest.mark.parametrize("name", ["example3", "grid25"])

@@ -499,19 +499,25 @@ _THREADS = textwrap.dedent("""
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs /proc thread names")
-@pytest.mark.parametrize("user_setting", [None, "(app: (worker_threads: 2))"])
-def test_zenoh_runs_on_one_worker_thread_unless_the_user_says_otherwise(user_setting):
+@pytest.mark.parametrize("user_setting", [None, "single", "(app: (worker_threads: 2))"])
+def test_zenoh_runs_on_its_own_runtimes_unless_the_user_says_otherwise(user_setting):
+    """No ZENOH_RUNTIME of auvfleet's (one cut link stalls a single worker: tests/test_cut_link.py)."""
+    from protocol.transport import SINGLE_WORKER_RUNTIME
+
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
-    if user_setting is not None:
-        env["ZENOH_RUNTIME"] = user_setting
-        env["WAIT_FOR_APP_1"] = "1"
+    setting = SINGLE_WORKER_RUNTIME if user_setting == "single" else user_setting
+    if setting is not None:
+        env["ZENOH_RUNTIME"] = setting
+        env["WAIT_FOR_APP_1"] = "1" if "worker_threads: 2" in setting else ""
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
     out = subprocess.run([sys.executable, "-c", _THREADS], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["env"] == setting  # auvfleet set nothing, and kept the user's
     zenoh_threads = [n for n in got["threads"] if n.split("-")[0] in ("app", "rx", "tx", "net", "acc")]
-    if user_setting is None:
+    if setting is None:
+        assert {"app-0", "acc-0", "net-0"} <= set(zenoh_threads)  # zenoh's own: a pool per runtime
+    elif user_setting == "single":
         assert zenoh_threads == ["app-0"]  # rx, tx, accept and net handed over to it
     else:
-        assert got["env"] == user_setting
-        assert {"app-0", "app-1"} <= set(zenoh_threads)  # the user's runtime, not ours
+        assert {"app-0", "app-1"} <= set(zenoh_threads)  # the user's runtime

@@ -1,7 +1,7 @@
 """The world's publishing for observers, from a thread of its own (world/observe.py hands it the lines).
 
 Two things the world does for a viewer (``auvfleet view``), neither on the mission's
-path nor on Zenoh's one worker thread (protocol/transport.py ``ZENOH_RUNTIME``):
+path nor on a Zenoh callback's thread:
 
 - **the live view**: journal lines offered by the main loop (:meth:`ViewFeed.offer`, a
   list append under a lock) are put on ``auv/<fleet>/world/view`` at most every

@@ -254,10 +254,8 @@ def router(
     """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
     from protocol.security import ROUTER
     from protocol.router import run_router
-    from protocol.transport import use_router_runtime
     from protocol.zenoh_config import InvalidEndpoint
 
-    use_router_runtime()  # before the session: see protocol.transport.ROUTER_RUNTIME
     security = _security(secure, ROUTER, hub=True)
     _warn_exposed(listen, security)
     console.print(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else "")
