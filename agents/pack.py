@@ -38,7 +38,7 @@ from protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode
-from .shell import EXIT_REFUSED, _CpuSplit, _linked, stop_on_signals
+from .shell import EXIT_REFUSED, _CpuSplit, stop_on_signals
 
 __all__ = ["run_pack", "SECURE_REFUSAL", "EXIT_NO_WORLD", "EXIT_SIGNAL", "EXIT_LOST_WORLD"]
 
@@ -156,7 +156,7 @@ def _loop(
                 if m.done is None:
                     m.done = 0 if m.core.mode in (Mode.ARRIVED, Mode.STOPPED) else EXIT_LOST_WORLD
                     m.log.warning("world token gone for %.1f s (%s): exiting (mode %s, stop %d)", gone,
-                                  "our link holds" if _linked(bus) else "no link to the fleet", m.core.mode.value,
+                                  "our link holds" if bus.linked() else "no link to the fleet", m.core.mode.value,
                                   m.core.k)
             return _worst([m.done for m in members.values() if m.done is not None])
         if item is None:

@@ -160,14 +160,6 @@ def stop_on_signals(bus: Bus) -> dict:
     return stop_signal
 
 
-def _linked(bus: Bus) -> bool:
-    """Is this session connected to a router right now?"""
-    try:
-        return any(True for _ in bus.session.info.routers_zid())
-    except Exception:  # noqa: BLE001 - a closed session is not linked
-        return False
-
-
 def _loop(
     bus: Bus, core: AgentCore, cpu: "_CpuSplit", *, ack_key: str, fleet: str, world_timeout: float, t_open: float,
     stop_signal: dict, rejoin_grace: float = 10.0,
@@ -183,7 +175,7 @@ def _loop(
             # router, issue 14): only the grace tells a world gone from a partition
             if gone > rejoin_grace:
                 log.warning("world token gone for %.1f s (%s): exiting (mode %s, stop %d)", gone,
-                            "our link holds" if _linked(bus) else "no link to the fleet", core.mode.value, core.k)
+                            "our link holds" if bus.linked() else "no link to the fleet", core.mode.value, core.k)
                 return 0 if core.mode in (Mode.ARRIVED, Mode.STOPPED) else 4  # auvfleet.faults.LOST_WORLD_RC
         if item is None:
             if not seen_world and time.monotonic() - t_open > world_timeout:
@@ -210,7 +202,7 @@ def _loop(
                 # and the world re-admits us with a resync (issue 12)
                 cut_off_since = time.monotonic()
                 log.warning("world token vanished (mode %s, stop %d; %s): waiting up to %.0f s for it",
-                            core.mode.value, core.k, "our link holds" if _linked(bus) else "our link is down",
+                            core.mode.value, core.k, "our link holds" if bus.linked() else "our link is down",
                             rejoin_grace)
             continue
         if item.tag != "step":

@@ -290,6 +290,17 @@ class Bus:
             raise BusClosed("the Bus is not open: use it inside `with Bus(config) as bus:`")
         return self._session
 
+    def linked(self) -> bool:
+        """Is this session connected to a router right now? (False once closed.)
+
+        For a client: whether its link to its router holds. A router's own session lists
+        only the other routers it is linked to.
+        """
+        try:
+            return any(True for _ in self.session.info.routers_zid())
+        except Exception:  # noqa: BLE001 - a closed session is not linked
+            return False
+
     def subscribe(self, key_expr: str, tag: str, *, max_bytes: int | None = None, remote_only: bool = False) -> None:
         """Deliver every sample on `key_expr` to the inbox as ``InboxItem(tag, ...)``.
 

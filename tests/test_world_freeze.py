@@ -15,6 +15,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from auvfleet.engine import run_inproc
 from protocol.scenario import load_scenario
 from world.freeze import GAP_S, FreezeWatch
@@ -112,3 +114,18 @@ def test_an_agent_killed_while_the_world_was_frozen_is_dead_after_the_hold(tmp_p
     assert agents["3"]["status"] == "dead" and agents["3"]["fault"]["kind"] == "killed", agents["3"]["fault"]
     assert all(agents[a]["fault"] is None for a in ("1", "2", "4", "5")), {a: v["fault"] for a, v in agents.items()}
     assert len(rec["world_freezes"]) == 1
+
+
+def test_a_link_hold_holds_while_the_link_is_down_and_briefly_after_it_is_back():
+    from world.freeze import LinkHold
+
+    hold = LinkHold(hold_s=10.0, back_s=2.0)
+    assert not hold.holding(0.0) and hold.poll(0.0, linked=True) is None  # nothing lost: nothing held
+    assert hold.went(100.0) and not hold.went(100.1)  # one outage, however many tokens go with it
+    assert hold.holding(105.0) and hold.poll(105.0, linked=False) is None  # still down
+    assert hold.poll(106.0, linked=True) == pytest.approx(6.0)  # back: the outage, once
+    assert hold.poll(106.5, linked=True) is None
+    assert hold.holding(107.9) and not hold.holding(108.1)  # tokens had 2 s to come back
+    hold.clear()
+    assert hold.down_since is None and hold.went(200.0)  # a new outage
+    assert hold.holding(209.9) and not hold.holding(210.0)  # never past hold_s, link back or not

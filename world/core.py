@@ -134,6 +134,7 @@ class WorldCore(Membership, Dives, Facts):
         self.rejections: list[dict[str, Any]] = []
         #: the world process's own freezes the shell noticed (world/freeze.py): the record's world_freezes
         self.freezes: list[dict[str, Any]] = []
+        self.link_outages: list[dict[str, Any]] = []  # the world's own link down (world_link_outages)
         self.rejected_by: dict[str, dict[str, int]] = {}  # key -> reason -> count
         #: facts not yet drained (world/journal.py): the shell appends them to events.jsonl
         self.journal: list[dict[str, Any]] = []
@@ -214,6 +215,16 @@ class WorldCore(Membership, Dives, Facts):
         entry = {"t": float(self.t), "at": float(at), "for_s": round(float(for_s), 3)}
         self.freezes.append(entry)
         self._journal("freeze", freeze=entry)
+
+    def note_link_outage(self, *, at: float, for_s: float) -> None:
+        """The world's own link to its router was down for ``for_s`` s, back at wall clock ``at``.
+
+        Noticed by the shell (a client world whose agents' tokens all went with its link):
+        journaled so that a rebuilt record has it (``world_link_outages``; volatile).
+        """
+        entry = {"t": float(self.t), "at": float(at), "for_s": round(float(for_s), 3)}
+        self.link_outages.append(entry)
+        self._journal("link", outage=entry)
 
     def _set_vehicle(self, v: _Vehicle, **changes: Any) -> None:
         """Change attributes of a vehicle that the record shows, and journal the change."""

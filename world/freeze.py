@@ -1,4 +1,4 @@
-"""The world's own freezes: SIGSTOP, a debugger's breakpoint, a paused machine.
+"""The world's own outages: freezes (SIGSTOP, a debugger's breakpoint, a paused machine), and its link.
 
 While the world process is stopped, nobody answers its agents: their sessions' leases
 (1 s, protocol.transport) expire, they close their links, and when the world runs
@@ -16,7 +16,7 @@ from __future__ import annotations
 import threading
 import time
 
-__all__ = ["BEAT_S", "GAP_S", "HOLD_S", "FreezeWatch"]
+__all__ = ["BEAT_S", "GAP_S", "HOLD_S", "FreezeWatch", "LINK_HOLD_S", "LINK_BACK_S", "LinkHold"]
 
 #: the heartbeat's period
 BEAT_S = 0.05
@@ -59,3 +59,54 @@ class FreezeWatch:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
+
+
+#: how long a world whose own link to its router is down holds its agents' lost tokens
+#: (as long as an agent waits for the world's: ``auvfleet agent --rejoin-grace``)
+LINK_HOLD_S = 10.0
+#: once the link is back, how long a held token may take to come back with it
+LINK_BACK_S = 2.0
+
+
+class LinkHold:
+    """A client world's own link to its router: down, so its agents' lost tokens are held.
+
+    A world that is a client of its fleet's router (``--router launcher``, several hosts,
+    docker-compose) sees every agent's token vanish when its own link to that router goes
+    (a cut, a router restarting): the agents are not dead, they wait for the world's
+    token. The shell tells :meth:`went` when a token goes while its session has no
+    router; the losses are then held, as after a freeze, until the link is back
+    (:meth:`poll`, which returns the outage to record) and :data:`LINK_BACK_S` after, for
+    at most :data:`LINK_HOLD_S` from the link's loss.
+    """
+
+    def __init__(self, *, hold_s: float = LINK_HOLD_S, back_s: float = LINK_BACK_S) -> None:
+        self.hold_s, self.back_s = hold_s, back_s
+        self.down_since: float | None = None  # monotonic clock: the first token lost with the link
+        self._back_at: float | None = None
+
+    def went(self, now: float) -> bool:
+        """A token went while the link is down: hold it. True the first time for this outage."""
+        first = self.down_since is None
+        if first:
+            self.down_since, self._back_at = now, None
+        return first
+
+    def poll(self, now: float, *, linked: bool) -> float | None:
+        """The link's state now; returns the outage's length (s) the first time it is seen back."""
+        if self.down_since is None or not linked or self._back_at is not None:
+            return None
+        self._back_at = now
+        return now - self.down_since
+
+    def holding(self, now: float) -> bool:
+        """Are lost tokens still held (the link down, or just back, within the hold)?"""
+        if self.down_since is None:
+            return False
+        if now - self.down_since >= self.hold_s:
+            return False
+        return self._back_at is None or now - self._back_at < self.back_s
+
+    def clear(self) -> None:
+        """The held losses are settled: the next loss is a new outage."""
+        self.down_since = self._back_at = None

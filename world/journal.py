@@ -21,6 +21,7 @@ Entries (``"kind"`` and the fields it carries; ``t`` is true time):
   ``pid``, ``saturations``, ``rejected_reported``, ...): set as they are on replay.
 - ``rejection``: ``rejection`` (one entry of ``rejections``).
 - ``freeze``: ``freeze`` (one entry of ``world_freezes``: the world's own process stopped).
+- ``link``: ``outage`` (one entry of ``world_link_outages``: the world's own link to its router down).
 - ``leadership``: ``change`` (one entry of ``leadership``, after the scenario's own).
 - ``totals``: ``t``, ``steps``, ``batches``, ``rejected_world``, ``radio`` (the radio
   counters that are not zero): the world's counters at the end of each instant.

@@ -45,6 +45,9 @@ Outcome and faults (additive; issue 12):
 * ``world_freezes``: each time the world's own process was stopped for over 0.5 s
   (world/freeze.py: SIGSTOP, a debugger, a paused machine), ``{t, at, for_s}``; empty
   normally, always in process (volatile: ``comparable`` strips it).
+* ``world_link_outages``: each time a world that is a client of its fleet's router lost
+  its own link to it while the mission ran, ``{t, at, for_s}`` (world/shell.py: the
+  agents' tokens that went with it were held, not counted dead); empty normally (volatile).
 * ``leadership`` (only with scenario ``[leadership]``): every change
 of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader at
 k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
@@ -75,7 +78,7 @@ __all__ = ["build_record", "VOLATILE_KEYS", "comparable", "OUTCOMES", "EXIT_CODE
 
 #: fields that legitimately differ between two runs of the same scenario and seed
 VOLATILE_KEYS = ("wall_s", "startup_s", "mission_s", "world_cpu_s", "transport", "pid", "out_dir", "started_at", "agent_logs", "processes", "fleet", "rejections", "noticed_at",
-                 "security", "world_freezes")
+                 "security", "world_freezes", "world_link_outages")
 
 OUTCOMES = ("complete", "degraded", "aborted")
 #: exit code of ``auvfleet run`` and ``auvfleet world`` for each outcome (README table)
@@ -212,6 +215,8 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         },
         # the world process's own freezes (Zenoh runs; world/freeze.py): t, at (wall clock), for_s
         "world_freezes": list(w.freezes),
+        # the world's own link to its router down (a client world; world/shell.py): t, at, for_s
+        "world_link_outages": list(w.link_outages),
     }
     if scn.leadership is not None:
         record["leadership"] = list(w.leadership)

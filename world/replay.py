@@ -96,6 +96,11 @@ def _freeze(w: "WorldCore", e: Entry) -> None:
     w.freezes.append(e["freeze"])
 
 
+@_replays("link")
+def _link(w: "WorldCore", e: Entry) -> None:
+    w.link_outages.append(e["outage"])
+
+
 @_replays("totals")
 @_replays("end")  # (the run's last totals, and how it ended)
 def _totals(w: "WorldCore", e: Entry) -> None:

@@ -34,7 +34,7 @@ from protocol.zenoh_config import make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record
-from .freeze import FreezeWatch
+from .freeze import FreezeWatch, LinkHold
 from .observe import Observers
 from .record import build_record, exit_code
 
@@ -157,6 +157,7 @@ def run_world(
         unanswered = _Unanswered(answer_timeout, exempt=exempt)
         freeze = FreezeWatch()
         held_deaths: dict[int, float] = {}  # agent -> wall clock its token went, just after a freeze of ours
+        link = LinkHold()  # a client world's own link to its router (world/freeze.py)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
         def publish(out: list[tuple[int, bytes]], *, new: bool = True) -> None:
@@ -204,7 +205,8 @@ def run_world(
                 if item.kind == "put":
                     alive.add(agent_id)
                     if held_deaths.pop(agent_id, None) is not None:
-                        log.warning("agent %d is back after our freeze: it goes on", agent_id)
+                        log.warning("agent %d is back after our %s: it goes on", agent_id,
+                                    "link's outage" if link.down_since is not None else "freeze")
                     elif core.started and core.vehicles[agent_id].status == "dead":
                         if core.on_agent_back(agent_id):
                             log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
@@ -218,6 +220,13 @@ def run_world(
                         # it is waiting for our token to come back; give it the time to reconnect
                         log.warning("agent %d's token went just after a freeze of this world: holding it "
                                     "for %.0f s", agent_id, freeze.hold_s)
+                        held_deaths.setdefault(agent_id, time.time())
+                    elif core.started and not listen and not bus.linked():
+                        # our own link to the router went, and every agent's token with it: they
+                        # wait for ours (their --rejoin-grace); Zenoh reconnects us
+                        if link.went(time.monotonic()):
+                            log.warning("this world's link to its router is down at t=%.3f: agents' lost tokens "
+                                        "held for up to %.0f s", core.t, link.hold_s)
                         held_deaths.setdefault(agent_id, time.time())
                     elif core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
@@ -304,11 +313,18 @@ def run_world(
                 at, gap = freeze.freezes[len(core.freezes)]
                 log.warning("this world was frozen for %.1f s (SIGSTOP, a debugger, a paused machine?)", gap)
                 core.note_freeze(at=at, for_s=gap)
-            if held_deaths and not freeze.recent(now):  # not back within the hold: dead after all
+            outage = link.poll(now, linked=link.down_since is not None and bus.linked())
+            if outage is not None:
+                log.warning("this world's link to its router is back after %.1f s", outage)
+                core.note_link_outage(at=time.time(), for_s=outage)
+            if held_deaths and not freeze.recent(now) and not link.holding(now):  # not back in time: dead after all
                 for i, went in sorted(held_deaths.items()):
-                    log.warning("agent %d did not come back after our freeze: counted dead at t=%.3f", i, core.t)
+                    log.warning("agent %d did not come back after our %s: counted dead at t=%.3f", i,
+                                "link's outage" if link.down_since is not None else "freeze", core.t)
                     core.on_agent_dead(i, noticed_at=went)
                 held_deaths.clear()
+            if not held_deaths and link.down_since is not None and not link.holding(now):
+                link.clear()
             if not core.ready and not core.done and now >= next_check:
                 next_check = now + RESEND_AFTER_S / 4
                 if now - last_activity > stall_timeout:
