@@ -84,64 +84,94 @@ class Relay:
         self.counters = RadioCounters()
         self._last_tx: dict[int, float] = {}
         self._tx_index: dict[int, int] = {}
+        self._reach_geometry: Geometry | None = None  # the geometry _reach_cache is of
+        self._reach_cache: dict[tuple[int, int | None], tuple] = {}
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
 
-        Vectorised over the candidate receivers: one frame costs O(M) array work.
+        Vectorised over the candidate receivers: one frame costs O(M) array work, done
+        once per (geometry, sender, destination) (:meth:`_reach`): every other frame of
+        that instant from that sender costs a few counter updates.
         """
         c = self.counters
-        g = geometry
         n = len(data)
         c.frames_tx += 1
         c.bytes_tx += n
         idx = self._tx_index.get(src, 0)
         self._tx_index[src] = idx + 1
-        s = g.index[src]
-        if dst is None:
-            cand = np.ones(len(g.ids), dtype=bool)
-            cand[s] = False
-        else:
-            cand = np.zeros(len(g.ids), dtype=bool)
-            cand[g.index[dst]] = True
-        c.attempts += int(cand.sum())
+        radio = self.radio
+        attempts, dead, live, src_up, submerged, rest, near, dropped_range, receivers = self._reach(geometry, src, dst)
+        c.attempts += attempts
         last = self._last_tx.get(src)
-        too_soon = self.radio.min_interval > 0 and last is not None and t - last < self.radio.min_interval
+        too_soon = radio.min_interval > 0 and last is not None and t - last < radio.min_interval
         if not too_soon:
             self._last_tx[src] = t
-        dead = cand & ~g.live
-        c.dropped_dead += int(dead.sum())
-        rest = cand & g.live
-        if self.radio.max_frame_bytes and n > self.radio.max_frame_bytes:
-            c.dropped_length += int(rest.sum())
+        c.dropped_dead += dead
+        if radio.max_frame_bytes and n > radio.max_frame_bytes:
+            c.dropped_length += live
             return []
         if too_soon:
-            c.dropped_rate += int(rest.sum())
+            c.dropped_rate += live
             return []
-        if not g.surfaced[s]:
-            c.dropped_submerged += int(rest.sum())
+        if not src_up:
+            c.dropped_submerged += live
             return []
-        submerged = rest & ~g.surfaced
-        c.dropped_submerged += int(submerged.sum())
-        rest &= g.surfaced
-        if self.radio.outages:
+        c.dropped_submerged += submerged
+        if radio.outages:
+            g = geometry
             out_now = self._out(t, g)
-            cut = rest & out_now if not out_now[s] else rest
+            cut = rest & out_now if not out_now[g.index[src]] else rest
             c.dropped_outage += int(cut.sum())
-            rest &= ~cut
-        d = g.positions - g.positions[s]
-        near = np.hypot(d[:, 0], d[:, 1]) <= self.radio.range
-        c.dropped_range += int((rest & ~near).sum())
-        rest &= near
-        latency = self.radio.latency + (8.0 * n / self.radio.bitrate if self.radio.bitrate > 0 else 0.0)
+            rest = rest & ~cut
+            dropped_range = int((rest & ~near).sum())
+            receivers = g.ids[rest & near].tolist()
+        c.dropped_range += dropped_range
+        latency = radio.latency + (8.0 * n / radio.bitrate if radio.bitrate > 0 else 0.0)
         out: list[tuple[int, float]] = []
-        for j in g.ids[rest].tolist():
-            if self.radio.loss > 0 and keyed_rng(self.seed, "loss", src, idx, j).random() < self.radio.loss:
+        for j in receivers:
+            if radio.loss > 0 and keyed_rng(self.seed, "loss", src, idx, j).random() < radio.loss:
                 c.dropped_loss += 1
                 continue
             c.in_flight += 1
             out.append((j, t + latency))
         return out
+
+    def _reach(self, g: Geometry, src: int, dst: int | None) -> tuple:
+        """Who a frame from src (to dst, or None: everyone) can reach in geometry g, before time-dependent cuts.
+
+        (attempts, dead, live, src surfaced, submerged, rest, near, dropped by range,
+        receivers): the candidate receivers, those dead, those live, whether the sender
+        is surfaced, live candidates submerged, the mask of those left (live and
+        surfaced), the mask of agents within range of src (|x_j - x_src| <= range),
+        those of the rest out of range and the ids of those within it. A geometry is
+        never changed once built (the world builds a new one when someone moves), so
+        this is kept until the next geometry.
+        """
+        if g is not self._reach_geometry:
+            self._reach_geometry = g
+            self._reach_cache = {}
+        key = (src, dst)
+        hit = self._reach_cache.get(key)
+        if hit is None:
+            s = g.index[src]
+            if dst is None:
+                cand = np.ones(len(g.ids), dtype=bool)
+                cand[s] = False
+            else:
+                cand = np.zeros(len(g.ids), dtype=bool)
+                cand[g.index[dst]] = True
+            rest = cand & g.live
+            live = int(rest.sum())
+            dead = int(cand.sum()) - live
+            submerged = int((rest & ~g.surfaced).sum())
+            rest &= g.surfaced
+            d = g.positions - g.positions[s]
+            near = np.hypot(d[:, 0], d[:, 1]) <= self.radio.range
+            hit = (int(cand.sum()), dead, live, bool(g.surfaced[s]), submerged, rest, near,
+                   int((rest & ~near).sum()), g.ids[rest & near].tolist())
+            self._reach_cache[key] = hit
+        return hit
 
     def _out(self, t: float, g: Geometry) -> np.ndarray:
         """(M,) bool: whose radio is out at true time t (radio.outages)."""
