@@ -14,7 +14,11 @@ from typing import Any, TypeVar
 import msgpack
 from pydantic import BaseModel, TypeAdapter, ValidationError
 
-from .messages import Ack, Frame, Progress, Step, WaypointFrame
+from .messages import (
+    Ack, CancelTimer, Dive, EstimateRecord, Finish, Fix, Frame, Lead, Listen, Progress, ReportFrame, Resync, Rx,
+    SetTimer, Shutdown, Start, Step, StopRecord, Timer, Tx, WaypointFrame,
+)
+from .reports import Reports
 
 __all__ = ["DecodeError", "encode", "decode_step", "decode_ack", "decode_frame", "decode_progress", "peek_frame_kind"]
 
@@ -33,10 +37,73 @@ def encode(message: BaseModel) -> bytes:
 
     A waypoint frame leaves out its optional fields left None (the estimate it carries
     only with leadership succession), so a frame without them keeps its size.
+
+    The messages of the hot path (steps, acks, radio frames) are laid out from their
+    fields directly (:func:`_plain`): the same dict ``model_dump`` gives, so the same
+    bytes, for a fraction of the cost; anything else goes through ``model_dump``.
     """
-    return msgpack.packb(
-        message.model_dump(mode="python", exclude_none=isinstance(message, WaypointFrame)), use_bin_type=True
-    )
+    plain = _plain(message)
+    if plain is None:
+        plain = message.model_dump(mode="python", exclude_none=isinstance(message, WaypointFrame))
+    return msgpack.packb(plain, use_bin_type=True)
+
+
+#: messages whose fields are all plain values (numbers, str, bytes, tuples and lists of them):
+#: their field dict is what model_dump gives, key for key in field order; the number of fields
+_FLAT: dict[type, int] = {
+    cls: len(cls.model_fields)
+    for cls in (Start, Fix, Rx, Timer, Shutdown, Resync, Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord,
+                EstimateRecord, Lead, Finish, Progress)
+}
+_N_STEP, _N_ACK = len(Step.model_fields), len(Ack.model_fields)
+_N_WAYPOINT, _N_REPORT = len(WaypointFrame.model_fields), len(ReportFrame.model_fields)
+
+
+def _flat_list(items: Any) -> list[dict[str, Any]] | None:
+    """The field dicts of a list of flat messages (None if one is not: model_dump decides)."""
+    if type(items) is not list:
+        return None
+    out = []
+    for m in items:
+        fields = m.__dict__ if _FLAT.get(type(m)) is not None else None
+        if fields is None or len(fields) != _FLAT[type(m)]:
+            return None
+        out.append(fields)
+    return out
+
+
+def _plain(message: BaseModel) -> dict[str, Any] | None:
+    """``message.model_dump(mode="python", exclude_none=<a waypoint frame>)`` for the messages of the hot path.
+
+    Read from the model's own field dict (validated values, in field order; a frozen
+    model's are never changed). None for any other message, or one that is not whole
+    (it goes through ``model_dump``).
+    """
+    cls = type(message)
+    fields = message.__dict__
+    if cls is Step:
+        events = _flat_list(fields.get("events"))
+        if events is None or len(fields) != _N_STEP:
+            return None
+        return {**fields, "events": events}
+    if cls is Ack:
+        actions = _flat_list(fields.get("actions"))
+        if actions is None or len(fields) != _N_ACK:
+            return None
+        return {**fields, "actions": actions}
+    if cls is WaypointFrame:
+        if len(fields) != _N_WAYPOINT:
+            return None
+        return {k: v for k, v in fields.items() if v is not None}
+    if cls is ReportFrame:
+        entries = fields.get("entries")
+        if type(entries) is not Reports or len(fields) != _N_REPORT:
+            return None
+        return {**fields, "entries": entries.to_bytes()}
+    n = _FLAT.get(cls)
+    if n is not None and len(fields) == n:
+        return fields
+    return None
 
 
 def _unpack(data: bytes) -> Any:

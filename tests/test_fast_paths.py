@@ -1,0 +1,83 @@
+"""The cheaper paths of the hot loop give the very same bytes and numbers as the plain ones.
+
+Each fast path (the codec's field-dict layout, the relay's per-geometry reach, ...) is
+checked against the plain computation it replaces, on the known-good table, on random
+inputs and on every message of whole missions: not one byte or bit may differ.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import BaseModel
+
+from auvfleet.engine import run_inproc
+from protocol import codec
+from protocol import messages as M
+from protocol.codec import encode
+from protocol.scenario import load_scenario
+from tests.test_codec import GOOD, acks, frames, progresses, steps
+
+PROPERTY = settings(max_examples=200, deadline=None, derandomize=True)
+
+
+def plain_encode(message: BaseModel) -> bytes:
+    """The codec's reference layout: model_dump, None left out of waypoint frames."""
+    dumped = message.model_dump(mode="python", exclude_none=isinstance(message, M.WaypointFrame))
+    return msgpack.packb(dumped, use_bin_type=True)
+
+
+# ------------------------------------------------------------------ codec.encode
+@pytest.mark.parametrize("message", [m for _, m in GOOD], ids=lambda m: type(m).__name__)
+def test_encode_lays_out_the_known_good_table_as_model_dump_does(message: BaseModel) -> None:
+    assert codec._plain(message) is not None  # the fast layout is the one used
+    assert encode(message) == plain_encode(message)
+
+
+def test_encode_of_a_copied_frame_is_model_dumps() -> None:
+    wp = next(m for _, m in GOOD if isinstance(m, M.WaypointFrame) and m.est_n is not None)
+    for update in ({"src": 9}, {"src": 9, "basis": 9, "w": (1.5, -2.25)}, {"est_n": None, "est_mu": None, "est_sigma": None}):
+        copy = wp.model_copy(update=update)
+        assert encode(copy) == plain_encode(copy)
+
+
+@PROPERTY
+@given(message=st.one_of(steps, acks, frames, progresses))
+def test_encode_of_random_messages_is_model_dumps(message: BaseModel) -> None:
+    assert encode(message) == plain_encode(message)
+
+
+def test_encode_falls_back_for_a_message_not_whole() -> None:
+    # a model with a field missing from its dict is not laid out by hand: model_dump decides
+    fix = M.Fix(t=1.0, x=(2.0, 3.0))
+    odd = M.Fix.model_construct(t=1.0)  # no x
+    assert codec._plain(odd) is None
+    step = M.Step(step=1, agent=1, events=[fix])
+    assert codec._plain(M.Step.model_construct(step=1, agent=1, events=[odd])) is None
+    assert codec._plain(M.Step.model_construct(step=1, agent=1, events=[{"type": "fix"}])) is None
+    assert encode(step) == plain_encode(step)
+
+
+@pytest.mark.parametrize("dissemination", ["broadcast", "tree-bfs"])
+def test_every_message_of_a_mission_is_encoded_as_model_dump_does(
+    monkeypatch: pytest.MonkeyPatch, dissemination: str
+) -> None:
+    seen: dict[type, int] = {}
+
+    def checked(message: BaseModel) -> bytes:
+        data = real(message)
+        assert data == plain_encode(message), message
+        seen[type(message)] = seen.get(type(message), 0) + 1
+        return data
+
+    real = codec.encode
+    for module in ("protocol.codec", "agents.core", "agents.dissemination", "agents.leading",
+                   "agents.report_relay", "agents.succession", "world.core"):
+        monkeypatch.setattr(f"{module}.encode", checked)
+    sc = load_scenario("examples/example3.toml")
+    run_inproc(sc, seed=2, dissemination=dissemination, strategy="h2")
+    assert {M.Step, M.Ack, M.WaypointFrame, M.ReportFrame} <= set(seen)
