@@ -74,8 +74,10 @@ class Reports:
         """Parse and validate packed rows (what travels in a frame)."""
         if len(data) % _ROW:
             raise ReportsError(f"{len(data)} bytes is not a whole number of {_ROW}-byte reports")
-        words = np.frombuffer(bytes(data), dtype="<u8").reshape(-1, 4)
-        _check(words)
+        data = bytes(data)
+        words = np.frombuffer(data, dtype="<u8").reshape(-1, 4)
+        if not (len(data) <= _FEW_ROWS * _ROW and _rows_valid(data)):
+            _check(words)  # (a few rows all valid are checked row by row: no array reductions)
         return cls(words)
 
     @classmethod
@@ -196,6 +198,22 @@ class Reports:
     def __repr__(self) -> str:
         pairs = list(zip(self.origin[:8].tolist(), self.round[:8].tolist()))
         return f"Reports({len(self)} rows: {pairs}{' ...' if len(self) > 8 else ''})"
+
+
+#: up to this many rows, a table is checked row by row (:func:`_rows_valid`), cheaper than reductions
+_FEW_ROWS = 16
+
+
+def _rows_valid(data: bytes) -> bool:
+    """Every packed row valid, as :func:`_check` has it (origin 1.._MAX_AGENT, round >= 1, finite, dt > 0)?
+
+    False says only that some row is not: :func:`_check` then names it.
+    """
+    isfinite = math.isfinite
+    for origin, rnd, wx, wy, dt in _ONE_ROW.iter_unpack(data):
+        if not (1 <= origin <= _MAX_AGENT and rnd >= 1 and dt > 0 and isfinite(wx) and isfinite(wy) and isfinite(dt)):
+            return False
+    return True
 
 
 def _check(words: np.ndarray) -> None:

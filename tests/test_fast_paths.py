@@ -81,3 +81,41 @@ def test_every_message_of_a_mission_is_encoded_as_model_dump_does(
     sc = load_scenario("examples/example3.toml")
     run_inproc(sc, seed=2, dissemination=dissemination, strategy="h2")
     assert {M.Step, M.Ack, M.WaypointFrame, M.ReportFrame} <= set(seen)
+
+
+# ------------------------------------------------------------------ reports: few rows checked row by row
+def _check_says(data: bytes) -> bool:
+    import numpy as np
+
+    from protocol.reports import ReportsError, _check
+
+    try:
+        _check(np.frombuffer(data, dtype="<u8").reshape(-1, 4))
+    except ReportsError:
+        return False
+    return True
+
+
+_row = st.tuples(
+    st.sampled_from([0, 1, 2, 999_999, 1_000_000, 1_000_001, 2**32 - 1]) | st.integers(0, 2**32 - 1),
+    st.sampled_from([0, 1, 2, 2**32 - 1]) | st.integers(0, 2**32 - 1),
+    st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0.0, -0.0, 5e-324, -1.0, 1.0]) | st.floats(allow_nan=True, allow_infinity=True),
+)
+
+
+@PROPERTY
+@given(rows=st.lists(_row, max_size=20))
+def test_rows_checked_one_by_one_agree_with_the_array_check(rows: list[tuple]) -> None:
+    import struct
+
+    from protocol.reports import Reports, ReportsError, _rows_valid
+
+    data = b"".join(struct.pack("<IIddd", *r) for r in rows)
+    assert _rows_valid(data) == _check_says(data)
+    try:
+        table = Reports.from_bytes(data)
+    except ReportsError:
+        assert not _check_says(data)
+    else:
+        assert _check_says(data) and table.to_bytes() == data
