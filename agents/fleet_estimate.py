@@ -48,7 +48,7 @@ class FleetEstimate:
         if not new:
             return
         self.ingested.update(new.key_list())
-        self.estimate.update_many(new.w_bar)
+        self.estimate.fold_valid(new.w_bar.tolist())  # (a report table's rows are checked finite)
         self.changed = True
 
     def receipt(self, fleet: tuple[int, ...], rounds: range) -> list[bytes]:

@@ -222,8 +222,36 @@ class RecursiveEstimate:
             any is folded, so on error the estimate is left unchanged.
         """
         arr = _samples(samples, name="samples", allow_empty=True)
-        for w in arr:
-            self._fold(w)
+        self.fold_valid(arr.tolist())
+
+    def fold_valid(self, rows: list[list[float]]) -> None:
+        """Fold rows ``[w_x, w_y]`` known to be finite (checked where they came from), in order.
+
+        Eqs. 4.6 and 4.7 as :meth:`_fold` computes them, element by element in float
+        arithmetic: each element goes through the very same IEEE operations (a
+        subtraction, products, a division by i, a sum, a product by 1 - 1/i) as in the
+        array form, so the bits are the same, without an array operation per row.
+        """
+        if not rows:
+            return
+        n = self.n
+        m0, m1 = self.mu.tolist()
+        (s00, s01), (s10, s11) = self.sigma.tolist()
+        for w0, w1 in rows:
+            i = n + 1
+            d0 = w0 - m0
+            d1 = w1 - m1
+            c = 1.0 - 1.0 / i
+            s00 = c * (s00 + d0 * d0 / i)
+            s01 = c * (s01 + d0 * d1 / i)
+            s10 = c * (s10 + d1 * d0 / i)
+            s11 = c * (s11 + d1 * d1 / i)
+            m0 = c * m0 + w0 / i
+            m1 = c * m1 + w1 / i
+            n = i
+        self.n = n
+        self.mu = np.array([m0, m1])
+        self.sigma = np.array([[s00, s01], [s10, s11]])
 
     def copy(self) -> RecursiveEstimate:
         """Return an independent copy (arrays are not shared)."""

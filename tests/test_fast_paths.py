@@ -119,3 +119,27 @@ def test_rows_checked_one_by_one_agree_with_the_array_check(rows: list[tuple]) -
         assert not _check_says(data)
     else:
         assert _check_says(data) and table.to_bytes() == data
+
+
+# ------------------------------------------------------------------ estimation: eqs. 4.6, 4.7 in floats
+_w = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e150, max_value=1e150) | st.sampled_from(
+    [0.0, -0.0, 5e-324, 1e-300, 0.1, -1.0, 1.0 / 3.0])
+
+
+@PROPERTY
+@given(first=st.lists(st.tuples(_w, _w), max_size=6), rows=st.lists(st.tuples(_w, _w), max_size=30))
+def test_folding_rows_in_floats_gives_the_bits_of_the_array_form(first: list, rows: list) -> None:
+    import numpy as np
+
+    from mission.estimation import RecursiveEstimate
+
+    fast, slow = RecursiveEstimate(), RecursiveEstimate()
+    for est in (fast, slow):  # from a state reached the old way, so mu and sigma are arbitrary arrays
+        for w in first:
+            est._fold(np.asarray(w, dtype=float))
+    fast.fold_valid([list(r) for r in rows])
+    for w in rows:
+        slow._fold(np.asarray(w, dtype=float))
+    assert fast.n == slow.n
+    assert fast.mu.tobytes() == slow.mu.tobytes() and fast.mu.shape == (2,) and fast.mu.dtype == np.float64
+    assert fast.sigma.tobytes() == slow.sigma.tobytes() and fast.sigma.shape == (2, 2)
