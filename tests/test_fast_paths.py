@@ -143,3 +143,100 @@ def test_folding_rows_in_floats_gives_the_bits_of_the_array_form(first: list, ro
     assert fast.n == slow.n
     assert fast.mu.tobytes() == slow.mu.tobytes() and fast.mu.shape == (2,) and fast.mu.dtype == np.float64
     assert fast.sigma.tobytes() == slow.sigma.tobytes() and fast.sigma.shape == (2, 2)
+
+
+# ------------------------------------------------------------------ relay: reach worked out once per geometry
+def reference_transmit(relay: Any, *, t: float, src: int, dst: int | None, data: bytes, geometry: Any) -> list:
+    """Relay.transmit as it was, every frame's reach worked out anew with arrays (the reference)."""
+    import numpy as np
+
+    from world.rng import keyed_rng
+
+    c, g, n = relay.counters, geometry, len(data)
+    c.frames_tx += 1
+    c.bytes_tx += n
+    idx = relay._tx_index.get(src, 0)
+    relay._tx_index[src] = idx + 1
+    s = g.index[src]
+    if dst is None:
+        cand = np.ones(len(g.ids), dtype=bool)
+        cand[s] = False
+    else:
+        cand = np.zeros(len(g.ids), dtype=bool)
+        cand[g.index[dst]] = True
+    c.attempts += int(cand.sum())
+    last = relay._last_tx.get(src)
+    too_soon = relay.radio.min_interval > 0 and last is not None and t - last < relay.radio.min_interval
+    if not too_soon:
+        relay._last_tx[src] = t
+    dead = cand & ~g.live
+    c.dropped_dead += int(dead.sum())
+    rest = cand & g.live
+    if relay.radio.max_frame_bytes and n > relay.radio.max_frame_bytes:
+        c.dropped_length += int(rest.sum())
+        return []
+    if too_soon:
+        c.dropped_rate += int(rest.sum())
+        return []
+    if not g.surfaced[s]:
+        c.dropped_submerged += int(rest.sum())
+        return []
+    submerged = rest & ~g.surfaced
+    c.dropped_submerged += int(submerged.sum())
+    rest &= g.surfaced
+    if relay.radio.outages:
+        out_now = relay._out(t, g)
+        cut = rest & out_now if not out_now[s] else rest
+        c.dropped_outage += int(cut.sum())
+        rest &= ~cut
+    d = g.positions - g.positions[s]
+    near = np.hypot(d[:, 0], d[:, 1]) <= relay.radio.range
+    c.dropped_range += int((rest & ~near).sum())
+    rest &= near
+    latency = relay.radio.latency + (8.0 * n / relay.radio.bitrate if relay.radio.bitrate > 0 else 0.0)
+    out = []
+    for j in g.ids[rest].tolist():
+        if relay.radio.loss > 0 and keyed_rng(relay.seed, "loss", src, idx, j).random() < relay.radio.loss:
+            c.dropped_loss += 1
+            continue
+        c.in_flight += 1
+        out.append((j, t + latency))
+    return out
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    m=st.integers(1, 9), seed=st.integers(0, 5), data=st.data(),
+    radio=st.fixed_dictionaries({
+        "range": st.sampled_from([5.0, 10.0, 1e9]), "loss": st.sampled_from([0.0, 0.3]),
+        "latency": st.sampled_from([0.0, 0.01]), "bitrate": st.sampled_from([0.0, 9600.0]),
+        "max_frame_bytes": st.sampled_from([0, 20]), "min_interval": st.sampled_from([0.0, 0.5]),
+    }),
+)
+def test_relay_reach_per_geometry_agrees_with_the_array_reference(m: int, seed: int, data: Any, radio: dict) -> None:
+    from protocol.scenario import Outage, Radio
+    from world.relay import Geometry, Relay
+
+    ids = list(range(1, m + 1))
+    outage = st.tuples(st.sampled_from(ids), st.sampled_from([0.0, 1.0]), st.sampled_from([1.0, 3.0])).map(
+        lambda o: Outage.model_validate({"agent": o[0], "from": o[1], "to": o[2]}))
+    outages = data.draw(st.lists(outage, max_size=2))
+    spec = Radio(**radio, outages=outages)
+    fast, slow = Relay(spec, seed=seed), Relay(spec, seed=seed)
+    coord = st.floats(-12.0, 12.0, allow_nan=False) | st.sampled_from([0.0, 6.0, 8.0, 10.0])
+    t = 0.0
+    for _ in range(data.draw(st.integers(1, 4))):  # a few geometries, several frames each
+        positions = {i: data.draw(st.tuples(coord, coord)) for i in ids}
+        surfaced = set(data.draw(st.lists(st.sampled_from(ids), max_size=m)))
+        live = set(data.draw(st.lists(st.sampled_from(ids), max_size=m)))
+        import numpy as np
+
+        g = Geometry.build(ids, {i: np.asarray(p) for i, p in positions.items()}, surfaced, live)
+        for _ in range(data.draw(st.integers(1, 6))):
+            t += data.draw(st.sampled_from([0.0, 0.25, 1.0]))
+            src = data.draw(st.sampled_from(ids))
+            dst = data.draw(st.none() | st.sampled_from(ids))
+            payload = b"x" * data.draw(st.sampled_from([1, 30]))
+            got = fast.transmit(t=t, src=src, dst=dst, data=payload, geometry=g)
+            assert got == reference_transmit(slow, t=t, src=src, dst=dst, data=payload, geometry=g)
+            assert vars(fast.counters) == vars(slow.counters)

@@ -86,6 +86,7 @@ class Relay:
         self._tx_index: dict[int, int] = {}
         self._reach_geometry: Geometry | None = None  # the geometry _reach_cache is of
         self._reach_cache: dict[tuple[int, int | None], tuple] = {}
+        self._reach_base: tuple = ()  # of that geometry: live, surfaced (lists), their counts, live & surfaced
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
@@ -151,25 +152,33 @@ class Relay:
         if g is not self._reach_geometry:
             self._reach_geometry = g
             self._reach_cache = {}
+            up = g.live & g.surfaced
+            self._reach_base = (g.live.tolist(), g.surfaced.tolist(), int(g.live.sum()),
+                                int((g.live & ~g.surfaced).sum()), int(up.sum()), up)
         key = (src, dst)
         hit = self._reach_cache.get(key)
         if hit is None:
+            live_l, surf_l, n_live, n_live_sub, n_up, up = self._reach_base
             s = g.index[src]
-            if dst is None:
-                cand = np.ones(len(g.ids), dtype=bool)
-                cand[s] = False
+            if dst is None:  # everyone but the sender
+                attempts = len(live_l) - 1
+                live = n_live - live_l[s]
+                submerged = n_live_sub - (live_l[s] and not surf_l[s])
+                rest = up.copy()
+                rest[s] = False
+                n_rest = n_up - up[s]
             else:
-                cand = np.zeros(len(g.ids), dtype=bool)
-                cand[g.index[dst]] = True
-            rest = cand & g.live
-            live = int(rest.sum())
-            dead = int(cand.sum()) - live
-            submerged = int((rest & ~g.surfaced).sum())
-            rest &= g.surfaced
+                j = g.index[dst]
+                attempts = 1
+                live = int(live_l[j])
+                submerged = int(live_l[j] and not surf_l[j])
+                rest = np.zeros(len(live_l), dtype=bool)
+                rest[j] = n_rest = live_l[j] and surf_l[j]
             d = g.positions - g.positions[s]
             near = np.hypot(d[:, 0], d[:, 1]) <= self.radio.range
-            hit = (int(cand.sum()), dead, live, bool(g.surfaced[s]), submerged, rest, near,
-                   int((rest & ~near).sum()), g.ids[rest & near].tolist())
+            receivers = g.ids[rest & near].tolist()
+            hit = (attempts, attempts - live, live, surf_l[s], submerged, rest, near,
+                   int(n_rest) - len(receivers), receivers)
             self._reach_cache[key] = hit
         return hit
 
