@@ -26,9 +26,14 @@ class ControlError(ValueError):
     """A control law asked for something impossible (no time left, non-finite input)."""
 
 
+_FLOAT64 = np.dtype(float)
+
+
 def _vec(x: ArrayLike, name: str) -> np.ndarray:
-    v = np.asarray(x, dtype=float).reshape(2)
-    if not np.isfinite(v).all():
+    """x as a finite float 2-vector (an array that is one already is taken as it is: nothing is copied)."""
+    v = x if type(x) is np.ndarray and x.shape == (2,) and x.dtype == _FLOAT64 else np.asarray(x, dtype=float).reshape(2)
+    x0, x1 = v.tolist()
+    if not (math.isfinite(x0) and math.isfinite(x1)):
         raise ControlError(f"{name} must be finite, got {v.tolist()}")
     return v
 

@@ -240,3 +240,55 @@ def test_relay_reach_per_geometry_agrees_with_the_array_reference(m: int, seed: 
             got = fast.transmit(t=t, src=src, dst=dst, data=payload, geometry=g)
             assert got == reference_transmit(slow, t=t, src=src, dst=dst, data=payload, geometry=g)
             assert vars(fast.counters) == vars(slow.counters)
+
+
+# ------------------------------------------------------------------ currents: omega = mean + L z per dive
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(
+    mean=st.tuples(st.floats(-5, 5), st.floats(-5, 5)), a=st.floats(0, 4), d=st.floats(0, 4), rho=st.floats(-1, 1),
+    seed=st.integers(0, 3), agent=st.integers(1, 4), dive=st.integers(1, 70),
+)
+def test_current_velocity_is_the_array_form_and_the_batch_engines(
+    mean: tuple, a: float, d: float, rho: float, seed: int, agent: int, dive: int
+) -> None:
+    import numpy as np
+
+    from protocol.scenario import Current
+    from world.currents import _z, cholesky_2x2, current_velocity, velocities
+
+    b = rho * (a * d) ** 0.5
+    model = Current(model="normal-per-dive", mean=mean, cov=((a, b), (b, d)))
+    z = _z(seed, agent, dive)
+    l11, l21, l22 = cholesky_2x2(model.cov)
+    array_form = np.asarray(model.mean, dtype=float) + np.array([l11 * z[0], l21 * z[0] + l22 * z[1]])
+    got = current_velocity(model, seed=seed, agent_id=agent, dive=dive)
+    assert got.tobytes() == array_form.tobytes() and got.dtype == np.float64
+    assert got.tobytes() == velocities(model, z.reshape(1, 2))[0].tobytes()
+
+
+# ------------------------------------------------------------------ control: a float 2-vector taken as it is
+@pytest.mark.parametrize("bad", [(float("nan"), 0.0), [0.0, float("inf")], "array-inf", "array-nan"])
+def test_control_laws_still_refuse_a_non_finite_vector(bad: Any) -> None:
+    import numpy as np
+
+    from agents.control import ControlError, saturate, velocity_to
+
+    if bad == "array-inf":
+        bad = np.array([1.0, -np.inf])
+    elif bad == "array-nan":
+        bad = np.array([np.nan, 1.0])
+    with pytest.raises(ControlError, match="must be finite"):
+        velocity_to(waypoint=bad, x=(0.0, 0.0), t_now=0.0, t_arrival=1.0)
+    with pytest.raises(ControlError, match="must be finite"):
+        saturate(bad, u_max=1.0)
+
+
+def test_control_laws_take_any_2_vector_alike() -> None:
+    import numpy as np
+
+    from agents.control import velocity_to
+
+    want = np.array([1.5, -2.0])
+    for x in ((3.0, -4.0), [3, -4], np.array([[3.0, -4.0]]), np.array([3, -4]), np.array([3.0, -4.0])):
+        got = velocity_to(waypoint=x, x=np.zeros(2), t_now=0.0, t_arrival=2.0)
+        assert got.tobytes() == want.tobytes() and got.shape == (2,)

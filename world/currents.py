@@ -25,6 +25,8 @@ __all__ = ["current_velocity", "normal_block", "cholesky_2x2", "velocities"]
 _BLOCK = 64  # dives drawn at once per (seed, agent); doubled when a mission needs more
 _CACHE: "OrderedDict[tuple[int, int], np.ndarray]" = OrderedDict()
 _CACHE_MAX = 4096
+#: cov -> its Cholesky factors (cholesky_2x2), worked out once per current model
+_FACTORS: dict[tuple, tuple[float, float, float]] = {}
 
 
 def normal_block(seed: int, agent_id: int, n: int) -> np.ndarray:
@@ -77,9 +79,15 @@ def current_velocity(model: Current, *, seed: int, agent_id: int, dive: int) -> 
     """omega for dive ``dive`` (1-based) of agent ``agent_id``."""
     if model.model == "none":
         return np.zeros(2)
-    mean = np.asarray(model.mean, dtype=float)
     if model.model == "constant":
-        return mean
-    z = _z(seed, agent_id, dive)
-    l11, l21, l22 = cholesky_2x2(model.cov)
-    return mean + np.array([l11 * z[0], l21 * z[0] + l22 * z[1]])
+        return np.asarray(model.mean, dtype=float)
+    m0, m1 = float(model.mean[0]), float(model.mean[1])
+    z0, z1 = _z(seed, agent_id, dive).tolist()
+    factors = _FACTORS.get(model.cov)
+    if factors is None:
+        if len(_FACTORS) >= _CACHE_MAX:
+            _FACTORS.clear()
+        factors = _FACTORS[model.cov] = cholesky_2x2(model.cov)
+    l11, l21, l22 = factors
+    # mean + L z element by element: the same float operations as the array form (and velocities)
+    return np.array([m0 + l11 * z0, m1 + (l21 * z0 + l22 * z1)])
