@@ -255,9 +255,14 @@ def report_key(origin: int, round: int) -> int:
 def receipt_bits(ids: tuple[int, ...], have: set[int], rounds: range) -> list[bytes]:
     """One bitmap per round over the sorted ``ids``: bit n set when (ids[n], round) is in ``have``."""
     out = []
+    size = (len(ids) + 7) // 8  # the bytes np.packbits(bitorder="little") gives for len(ids) bits
     for r in rounds:
-        bits = np.fromiter((report_key(i, r) in have for i in ids), dtype=bool, count=len(ids))
-        out.append(np.packbits(bits, bitorder="little").tobytes())
+        base = int(r) << 32  # report_key(i, r) = base | i
+        mask = 0
+        for n, i in enumerate(ids):
+            if base | int(i) in have:
+                mask |= 1 << n
+        out.append(mask.to_bytes(size, "little"))
     return out
 
 

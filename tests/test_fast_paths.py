@@ -292,3 +292,20 @@ def test_control_laws_take_any_2_vector_alike() -> None:
     for x in ((3.0, -4.0), [3, -4], np.array([[3.0, -4.0]]), np.array([3, -4]), np.array([3.0, -4.0])):
         got = velocity_to(waypoint=x, x=np.zeros(2), t_now=0.0, t_arrival=2.0)
         assert got.tobytes() == want.tobytes() and got.shape == (2,)
+
+
+# ------------------------------------------------------------------ reports: the leader's receipt bitmaps
+@PROPERTY
+@given(ids=st.lists(st.integers(1, 1_000_000), unique=True, max_size=40).map(sorted),
+       rounds=st.tuples(st.integers(1, 50), st.integers(0, 6)), data=st.data())
+def test_receipt_bits_are_the_packed_bitmaps(ids: list[int], rounds: tuple[int, int], data: Any) -> None:
+    import numpy as np
+
+    from protocol.reports import receipt_bits, report_key
+
+    span = range(rounds[0], rounds[0] + rounds[1])
+    pairs = [(i, r) for i in ids for r in range(rounds[0] - 1, span.stop + 1)]
+    have = {report_key(i, r) for i, r in data.draw(st.lists(st.sampled_from(pairs), max_size=60))} if pairs else set()
+    want = [np.packbits(np.fromiter((report_key(i, r) in have for i in ids), dtype=bool, count=len(ids)),
+                        bitorder="little").tobytes() for r in span]
+    assert receipt_bits(tuple(ids), have, span) == want
