@@ -71,6 +71,7 @@ from protocol.messages import (
     Step,
     Timer,
     WaypointFrame,
+    ack_of,
 )
 from protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
 
@@ -213,7 +214,8 @@ class AgentCore(Succession, Diving):
         listen = self._listen_update()
         if listen is not None:
             actions.append(listen)
-        return Ack(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
+        # (its actions are models this core built: not validated again, ack_of)
+        return ack_of(step=step.step, agent=self.cfg.agent_id, actions=actions, pid=self.pid, rejected=self.rejected)
 
     def _listen_update(self) -> Listen | None:
         """Tell the radio to drop what this agent would ignore now (no step for it).

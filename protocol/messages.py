@@ -43,6 +43,8 @@ __all__ = [
     "Finish",
     "Action",
     "Ack",
+    "ack_of",
+    "step_of",
     "Progress",
     "WaypointFrame",
     "ReportEntry",
@@ -139,6 +141,47 @@ class Step(Message):
     step: Count
     agent: AgentId
     events: list[Event] = Field(min_length=1, max_length=10_000)
+
+
+_EVENT_TYPES: frozenset[type] = frozenset()  # (filled in below Ack: every event model)
+_ACTION_TYPES: frozenset[type] = frozenset()
+
+
+def _trusted(cls: type, fields: dict, fields_set: set[str]) -> Message:
+    """An instance of message ``cls`` with these field values, not validated again.
+
+    ``fields`` holds every field, in the model's order, with the values validation
+    would have left (the caller has checked them); the instance is the one validation
+    gives (its field dict, set fields, no extra or private state).
+    """
+    m = object.__new__(cls)
+    object.__setattr__(m, "__dict__", fields)
+    object.__setattr__(m, "__pydantic_fields_set__", fields_set)
+    object.__setattr__(m, "__pydantic_extra__", None)
+    object.__setattr__(m, "__pydantic_private__", None)
+    return m
+
+
+def _count(v: object) -> bool:
+    return type(v) is int and 0 <= v <= 2**53
+
+
+def _agent_id(v: object) -> bool:
+    return type(v) is int and 1 <= v <= 1_000_000
+
+
+def step_of(*, step: int, agent: int, events: list) -> Step:
+    """``Step(step=..., agent=..., events=...)`` for events the world built itself (models, already validated).
+
+    Laid out as validation would without validating them again (a Step costs its
+    events' instance checks). Anything that is not plainly valid goes through
+    validation, which raises as it always has.
+    """
+    if _count(step) and _agent_id(agent) and 1 <= len(events) <= 10_000 and all(
+        type(e) in _EVENT_TYPES for e in events
+    ):
+        return _trusted(Step, {"step": step, "agent": agent, "events": list(events)}, {"step", "agent", "events"})
+    return Step(step=step, agent=agent, events=events)
 
 
 # ---------------------------------------------------------------- agent -> world
@@ -279,6 +322,26 @@ class Ack(Message):
     protocol: Count = Field(default=PROTOCOL_VERSION, description=(
         "the agent's protocol version: must be present in the answer to step 0 (the world refuses the agent "
         "otherwise, or if it differs from the world's); not checked afterwards"))
+
+
+_EVENT_TYPES = frozenset((Start, Fix, Rx, Timer, Shutdown, Resync))
+_ACTION_TYPES = frozenset((Tx, Dive, SetTimer, CancelTimer, Listen, StopRecord, EstimateRecord, Lead, Finish))
+_ACK_SET = frozenset(("step", "agent", "actions", "pid", "rejected"))
+
+
+def ack_of(*, step: int, agent: int, actions: list, pid: int | None, rejected: int) -> Ack:
+    """``Ack(step=..., agent=..., actions=..., pid=..., rejected=...)`` for actions the agent built itself (models).
+
+    Laid out as validation would (the protocol version its default) without validating
+    the actions again. Anything that is not plainly valid goes through validation,
+    which raises as it always has.
+    """
+    if _count(step) and _agent_id(agent) and len(actions) <= 10_000 and _count(rejected) and (
+        pid is None or (type(pid) is int and pid >= 0)
+    ) and all(type(a) in _ACTION_TYPES for a in actions):
+        return _trusted(Ack, {"step": step, "agent": agent, "actions": list(actions), "pid": pid, "rejected": rejected,
+                              "protocol": PROTOCOL_VERSION}, set(_ACK_SET))
+    return Ack(step=step, agent=agent, actions=actions, pid=pid, rejected=rejected)
 
 
 class Progress(Message):

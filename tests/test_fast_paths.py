@@ -309,3 +309,49 @@ def test_receipt_bits_are_the_packed_bitmaps(ids: list[int], rounds: tuple[int, 
     want = [np.packbits(np.fromiter((report_key(i, r) in have for i in ids), dtype=bool, count=len(ids)),
                         bitorder="little").tobytes() for r in span]
     assert receipt_bits(tuple(ids), have, span) == want
+
+
+# ------------------------------------------------------------------ messages built from models: not validated again
+def _same_instance(a: BaseModel, b: BaseModel) -> None:
+    assert type(a) is type(b) and a == b
+    assert list(a.__dict__) == list(b.__dict__)  # the field order (what encode lays out)
+    assert a.model_fields_set == b.model_fields_set
+    assert (a.__pydantic_extra__, a.__pydantic_private__) == (b.__pydantic_extra__, b.__pydantic_private__)
+    assert encode(a) == encode(b) == plain_encode(b)
+
+
+@PROPERTY
+@given(step=steps, ack=acks)
+def test_step_of_and_ack_of_give_the_validated_instance(step: M.Step, ack: M.Ack) -> None:
+    _same_instance(M.step_of(step=step.step, agent=step.agent, events=list(step.events)), step)
+    built = M.ack_of(step=ack.step, agent=ack.agent, actions=list(ack.actions), pid=ack.pid, rejected=ack.rejected)
+    _same_instance(built, ack)
+
+
+@pytest.mark.parametrize("over", [{"events": []}, {"agent": 0}, {"step": -1}, {"step": 2**53 + 1}, {"agent": True},
+                                  {"events": [M.Dive(u=(0.0, 0.0), until=1.0)]}])
+def test_step_of_validates_what_is_not_plainly_valid(over: dict) -> None:
+    from pydantic import ValidationError
+
+    args = {"step": 1, "agent": 1, "events": [M.Fix(t=0.0, x=(0.0, 0.0))], **over}
+    with pytest.raises(ValidationError):
+        M.Step(**args)
+    with pytest.raises(ValidationError):
+        M.step_of(**args)
+
+
+@pytest.mark.parametrize("over", [{"pid": -1}, {"rejected": -1}, {"agent": 1_000_001}, {"step": 1.0},
+                                  {"actions": [M.Fix(t=0.0, x=(0.0, 0.0))]}, {"actions": [M.Finish(status="lost")] * 10_001}])
+def test_ack_of_validates_what_is_not_plainly_valid(over: dict) -> None:
+    from pydantic import ValidationError
+
+    args = {"step": 1, "agent": 1, "actions": [], "pid": None, "rejected": 0, **over}
+    with pytest.raises(ValidationError):
+        M.Ack(**args)
+    with pytest.raises(ValidationError):
+        M.ack_of(**args)
+
+
+def test_ack_of_takes_action_dicts_through_validation() -> None:
+    ack = M.ack_of(step=1, agent=2, actions=[{"type": "finish", "status": "arrived"}], pid=7, rejected=0)
+    assert ack.actions == [M.Finish(status="arrived")]

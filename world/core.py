@@ -45,7 +45,7 @@ import numpy as np
 
 from mission.schedule import waypoint_schedule
 from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import PROTOCOL_VERSION, Rx, Shutdown, Start, Step, Timer, version_mismatch
+from protocol.messages import PROTOCOL_VERSION, Rx, Shutdown, Start, Step, Timer, step_of, version_mismatch
 from protocol.scenario import Scenario
 
 from .clock import VehicleClock
@@ -429,7 +429,7 @@ class WorldCore(Membership, Dives, Facts):
 
     # ---------------------------------------------------------------- internals
     def _send(self, v: _Vehicle, events: list) -> Outgoing:
-        step = Step(step=v.step_seq, agent=v.id, events=events)
+        step = step_of(step=v.step_seq, agent=v.id, events=events)  # (events built here: not validated again)
         data = encode(step)
         v.outstanding = v.step_seq
         v.outstanding_bytes = data
