@@ -119,7 +119,7 @@ def _unpack(data: bytes) -> Any:
 
 def _validate(adapter: TypeAdapter[T], obj: Any, what: str) -> T:
     try:
-        return adapter.validate_python(obj)
+        return adapter.validator.validate_python(obj)  # (what adapter.validate_python calls, with its defaults)
     except ValidationError as exc:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first.get("loc", ())) or "<root>"
