@@ -276,14 +276,18 @@ class AgentCore(Succession, Diving):
     def _on_fix(self, ev: Fix) -> list:
         assert self.dive_from is not None and self.u_last is not None and self.aimed is not None
         self.k += 1
-        self.x = np.asarray(ev.x, dtype=float)
+        # (2-vectors element by element: the same float operations as the array forms, without array calls)
+        x0, x1 = ev.x
+        a0, a1 = self.aimed.tolist()
+        self.x = np.array([x0, x1])
         self.t_fix = ev.t
-        self.drift = self.x - self.aimed  # delta_k = x_k - W_k (eq. 2.25)
+        self.drift = np.array([x0 - a0, x1 - a1])  # delta_k = x_k - W_k (eq. 2.25)
         dt = self.plan_arrival_dt
         # w_bar_k = (x_k - where the applied control alone would have taken us) / dt
         # (eq. 4.3); with no clipping that is delta_k / dt.
-        expected = self.dive_from + self.u_last * dt
-        w_bar = (self.x - expected) / dt
+        f0, f1 = self.dive_from.tolist()
+        u0, u1 = self.u_last.tolist()
+        w_bar = ((x0 - (f0 + u0 * dt)) / dt, (x1 - (f1 + u1 * dt)) / dt)
         entry = Reports.one(origin=self.cfg.agent_id, round=self.k, w_bar=w_bar, dt=dt)
         self.my_reports = (self.my_reports + entry).tail(self.cfg.report_history)
         self.lost_at_stop = False
@@ -355,9 +359,8 @@ class AgentCore(Succession, Diving):
         if frame.round <= self.k or frame.arrival - self.t < MIN_DIVE:
             self.log.append(f"stale waypoint round {frame.round} (at stop {self.k}, t={self.t:.3f})")
             return []
-        c_j = np.asarray(cfg.offsets[cfg.agent_id])
-        c_b = np.asarray(cfg.offsets[frame.basis])
-        w_j = np.asarray(frame.w) + c_j - c_b  # eqs. 3.14 / 3.15
+        (cj0, cj1), (cb0, cb1), (w0, w1) = cfg.offsets[cfg.agent_id], cfg.offsets[frame.basis], frame.w
+        w_j = np.array([w0 + cj0 - cb0, w1 + cj1 - cb1], dtype=float)  # eqs. 3.14 / 3.15 (w + c_Lj - c_L,basis)
         assert self.relay is not None
         self.relay.acked = read_receipt(self._fleet_index, frame.acked_to, frame.acked)
         self.silent_rounds = 0
