@@ -83,9 +83,15 @@ class Dives:
             if stats.saturated_u1 + stats.saturated_u2:
                 self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
             v.last_dive_stats = stats.to_dict()
+            dive_v = u + w
         else:
-            x1 = v.x + (u + w) * duration  # eq. 2.5 with constant u and w over the dive
-        v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), u + w, t + duration, x1
+            # eq. 2.5 with constant u and w over the dive, x1 = x + (u + w) duration, element by
+            # element (the same float operations as the array form)
+            (u0, u1), (w0, w1), (p0, p1) = u.tolist(), w.tolist(), v.x.tolist()
+            s0, s1 = u0 + w0, u1 + w1
+            x1 = np.array([p0 + s0 * duration, p1 + s1 * duration])
+            dive_v = np.array([s0, s1])
+        v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), dive_v, t + duration, x1
         v.pending_until = until
         v.departing = True
         v.timer_epoch += 1
