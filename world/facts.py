@@ -95,13 +95,14 @@ class Facts:
         up, pos = self._up_positions()
         diff = pos[:, None, :] - pos[None, :, :]
         near = np.hypot(diff[..., 0], diff[..., 1]) <= self.scn.radio.range
-        a_idx, b_idx = np.nonzero(np.triu(near, k=1))
-        edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist())]
+        a_idx, b_idx = np.nonzero(near)  # row by row, as np.triu(near, k=1) would give them: keep a < b
+        edges = [[up[a], up[b]] for a, b in zip(a_idx.tolist(), b_idx.tolist()) if a < b]
+        t = self.t
         snapshot = {
-            "t": float(self.t),
+            "t": float(t),
             "surfaced": up,
             "edges": edges,
-            "positions": {str(i): [float(p) for p in self.vehicles[i].position(self.t)] for i in self.ids},
+            "positions": {str(i): self.vehicles[i].position(t).tolist() for i in self.ids},
         }
         self.connectivity.append(snapshot)
         self._journal("connectivity", snapshot=snapshot)
