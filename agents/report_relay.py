@@ -82,7 +82,9 @@ class ReportRelay:
         """
         actions: list = []
         if (self._outbox or self._carried) and (self._flushed or not self.awaiting):
-            actions.extend(self._send(me, self._outbox.not_in(set(), receipt=self.acked), self._carried))
+            # (the outbox holds each key once: only the leader's receipt can leave rows out)
+            outbox = self._outbox.not_in(set(), receipt=self.acked) if self.acked else self._outbox
+            actions.extend(self._send(me, outbox, self._carried))
             self._outbox = Reports.empty()
             self._outbox_keys = set()
             self._carried = []

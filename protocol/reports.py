@@ -64,6 +64,16 @@ class Reports:
         self.words = words
         self._keys: list[int] | None = None
 
+    @classmethod
+    def _of(cls, words: np.ndarray) -> "Reports":
+        """A table of words this module built from valid tables ((n, 4) uint64: a row take, a tail, a concatenation)."""
+        if words.flags.writeable:
+            words.flags.writeable = False
+        table = object.__new__(cls)
+        table.words = words
+        table._keys = None
+        return table
+
     # ------------------------------------------------------------ building
     @classmethod
     def empty(cls) -> "Reports":
@@ -99,7 +109,7 @@ class Reports:
             and math.isfinite(wx) and math.isfinite(wy) and math.isfinite(dt) and dt > 0
         ):
             raise _row_error(0, origin, round, [wx, wy], dt)
-        return cls(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
+        return cls._of(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
 
     def to_bytes(self) -> bytes:
         return self.words.tobytes()
@@ -164,17 +174,17 @@ class Reports:
             keep.append(n)
         if len(keep) == len(keys):
             return self
-        return Reports(self.words.take(keep, axis=0))  # take: a third of the cost of words[keep] on small tables
+        return Reports._of(self.words.take(keep, axis=0))  # take: a third of the cost of words[keep] on small tables
 
     def tail(self, n: int) -> "Reports":
-        return self if len(self) <= n else Reports(self.words[len(self) - n :])
+        return self if len(self) <= n else Reports._of(self.words[len(self) - n :])
 
     def __add__(self, other: "Reports") -> "Reports":
         if not len(other):
             return self
         if not len(self):
             return other
-        return Reports(np.concatenate((self.words, other.words)))
+        return Reports._of(np.concatenate((self.words, other.words)))
 
     # ------------------------------------------------------------ container
     def __len__(self) -> int:

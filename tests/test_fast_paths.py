@@ -355,3 +355,17 @@ def test_ack_of_validates_what_is_not_plainly_valid(over: dict) -> None:
 def test_ack_of_takes_action_dicts_through_validation() -> None:
     ack = M.ack_of(step=1, agent=2, actions=[{"type": "finish", "status": "arrived"}], pid=7, rejected=0)
     assert ack.actions == [M.Finish(status="arrived")]
+
+
+def test_tables_built_from_tables_stay_read_only() -> None:
+    import numpy as np
+
+    from protocol.reports import Reports
+
+    a = Reports.one(origin=1, round=1, w_bar=np.array([0.5, -0.5]), dt=2.0)
+    b = Reports.one(origin=2, round=1, w_bar=np.array([1.5, 0.0]), dt=2.0)
+    for table in (a, a + b, (a + b + a).not_in(set()), (a + b).tail(1), (a + b).not_in({a.key_list()[0]})):
+        assert table.words.dtype == np.uint64 and table.words.shape[1] == 4
+        with pytest.raises(ValueError):
+            table.words[0, 0] = 0
+    assert (a + b).tail(1) == b and (a + b + a).not_in(set()) == a + b
