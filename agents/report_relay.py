@@ -63,8 +63,8 @@ class ReportRelay:
         if fresh:
             self.relayed.update(fresh.key_list())
             self._enqueue(fresh)
-        if self.awaiting:
-            self.awaiting.difference_update(entries.origin[entries.round == k].tolist())
+        if self.awaiting:  # the origins of this round's rows (a key is round << 32 | origin)
+            self.awaiting.difference_update([key & 0xFFFFFFFF for key in entries.key_list() if key >> 32 == k])
         return True
 
     def on_flush_timer(self) -> None:
