@@ -369,3 +369,89 @@ def test_tables_built_from_tables_stay_read_only() -> None:
         with pytest.raises(ValueError):
             table.words[0, 0] = 0
     assert (a + b).tail(1) == b and (a + b + a).not_in(set()) == a + b
+
+
+# ------------------------------------------------------------------ the agent's 2-vectors in floats
+@pytest.mark.parametrize(("scenario", "dissemination"), [("examples/example3.toml", "broadcast"),
+                                                         ("examples/example4.toml", "tree-mst")])
+def test_the_agents_fix_and_waypoint_arithmetic_is_the_array_forms(
+    monkeypatch: pytest.MonkeyPatch, scenario: str, dissemination: str
+) -> None:
+    """Every fix's drift and report (eqs. 2.25, 4.3) and every follower's W^j (eqs. 3.14, 3.15), bit for bit."""
+    import numpy as np
+
+    from agents import core as agent_core
+    from agents.modes import Mode
+
+    on_fix, on_rx = agent_core.AgentCore._on_fix, agent_core.AgentCore._on_rx
+    seen = {"fix": 0, "waypoint": 0}
+
+    def checked_fix(self: Any, ev: Any) -> list:
+        aimed, start, u, dt = self.aimed.copy(), self.dive_from.copy(), self.u_last.copy(), self.plan_arrival_dt
+        out = on_fix(self, ev)
+        x = np.asarray(ev.x, dtype=float)
+        assert self.x.tobytes() == x.tobytes() and self.drift.tobytes() == (x - aimed).tobytes()
+        w_bar = (x - (start + u * dt)) / dt
+        assert self.my_reports.words[-1, 1:3].view(np.float64).tobytes() == w_bar.tobytes()
+        seen["fix"] += 1
+        return out
+
+    def checked_rx(self: Any, ev: Any) -> list:
+        listening = self.mode is Mode.LISTENING and not self.role.is_leader
+        k = self.k
+        out = on_rx(self, ev)
+        if listening and self.k == k and self.plan is not None and self._last_waypoint is not None:
+            frame = self._last_waypoint
+            cfg = self.cfg
+            want = np.asarray(frame.w) + np.asarray(cfg.offsets[cfg.agent_id]) - np.asarray(cfg.offsets[frame.basis])
+            assert np.asarray(self.plan.waypoint).tobytes() == want.tobytes()
+            seen["waypoint"] += 1
+        return out
+
+    for key, handler in list(agent_core.TRANSITIONS.items()):
+        if handler is on_fix:
+            monkeypatch.setitem(agent_core.TRANSITIONS, key, checked_fix)
+        elif handler is on_rx:
+            monkeypatch.setitem(agent_core.TRANSITIONS, key, checked_rx)
+    base = load_scenario(scenario)
+    # offsets off the binary grid (0.1, 1/3 of a metre), so that a change of rounding shows
+    agents = [a.model_copy(update={"offset": (a.offset[0] + 0.1 * a.id, a.offset[1] - a.id / 3)})
+              if a.offset is not None else a for a in base.agents]
+    for scn in (base, base.model_copy(update={"agents": agents})):
+        for seed in (1, 2):
+            run_inproc(scn, seed=seed, dissemination=dissemination, strategy="h2")
+    assert seen["fix"] > 50 and seen["waypoint"] > 20
+
+
+def test_the_worlds_dive_end_is_the_array_form(monkeypatch: pytest.MonkeyPatch) -> None:
+    """x1 = x + (u + w) duration (eq. 2.5) for every dive of missions with currents and clock lags, bit for bit."""
+    import numpy as np
+
+    from world import dives
+    from world.clock import VehicleClock
+
+    durations: list[float] = []
+    real_duration, real_dive = VehicleClock.dive_duration, dives.Dives._dive
+    checked = []
+
+    def duration(self: Any, **kw: Any) -> float:
+        durations.append(real_duration(self, **kw))
+        return durations[-1]
+
+    def dive(self: Any, v: Any, u: Any, until: float) -> None:
+        durations.clear()
+        before = v.dives
+        real_dive(self, v, u, until)
+        if v.dives > before:
+            want_v = v.last_u_applied + v.last_w
+            assert v.dive_v.tobytes() == want_v.tobytes()
+            assert v.dive_x1.tobytes() == (v.dive_x0 + want_v * durations[-1]).tobytes()
+            checked.append(v.id)
+
+    monkeypatch.setattr(VehicleClock, "dive_duration", duration)
+    monkeypatch.setattr(dives.Dives, "_dive", dive)
+    base = load_scenario("examples/example3.toml")
+    agents = [a.model_copy(update={"clock": a.clock.model_copy(update={"tau": 0.013 * a.id, "tau_std": 0.01})})
+              for a in base.agents]
+    run_inproc(base.model_copy(update={"agents": agents}), seed=3)
+    assert len(checked) > 50
