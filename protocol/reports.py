@@ -64,6 +64,16 @@ class Reports:
         self.words = words
         self._keys: list[int] | None = None
 
+    @classmethod
+    def _of(cls, words: np.ndarray) -> "Reports":
+        """A table of words this module built from valid tables ((n, 4) uint64: a row take, a tail, a concatenation)."""
+        if words.flags.writeable:
+            words.flags.writeable = False
+        table = object.__new__(cls)
+        table.words = words
+        table._keys = None
+        return table
+
     # ------------------------------------------------------------ building
     @classmethod
     def empty(cls) -> "Reports":
@@ -74,8 +84,10 @@ class Reports:
         """Parse and validate packed rows (what travels in a frame)."""
         if len(data) % _ROW:
             raise ReportsError(f"{len(data)} bytes is not a whole number of {_ROW}-byte reports")
-        words = np.frombuffer(bytes(data), dtype="<u8").reshape(-1, 4)
-        _check(words)
+        data = bytes(data)
+        words = np.frombuffer(data, dtype="<u8").reshape(-1, 4)
+        if not (len(data) <= _FEW_ROWS * _ROW and _rows_valid(data)):
+            _check(words)  # (a few rows all valid are checked row by row: no array reductions)
         return cls(words)
 
     @classmethod
@@ -97,7 +109,7 @@ class Reports:
             and math.isfinite(wx) and math.isfinite(wy) and math.isfinite(dt) and dt > 0
         ):
             raise _row_error(0, origin, round, [wx, wy], dt)
-        return cls(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
+        return cls._of(np.frombuffer(_ONE_ROW.pack(origin, round, wx, wy, dt), dtype="<u8").reshape(1, 4))
 
     def to_bytes(self) -> bytes:
         return self.words.tobytes()
@@ -162,17 +174,17 @@ class Reports:
             keep.append(n)
         if len(keep) == len(keys):
             return self
-        return Reports(self.words.take(keep, axis=0))  # take: a third of the cost of words[keep] on small tables
+        return Reports._of(self.words.take(keep, axis=0))  # take: a third of the cost of words[keep] on small tables
 
     def tail(self, n: int) -> "Reports":
-        return self if len(self) <= n else Reports(self.words[len(self) - n :])
+        return self if len(self) <= n else Reports._of(self.words[len(self) - n :])
 
     def __add__(self, other: "Reports") -> "Reports":
         if not len(other):
             return self
         if not len(self):
             return other
-        return Reports(np.concatenate((self.words, other.words)))
+        return Reports._of(np.concatenate((self.words, other.words)))
 
     # ------------------------------------------------------------ container
     def __len__(self) -> int:
@@ -196,6 +208,22 @@ class Reports:
     def __repr__(self) -> str:
         pairs = list(zip(self.origin[:8].tolist(), self.round[:8].tolist()))
         return f"Reports({len(self)} rows: {pairs}{' ...' if len(self) > 8 else ''})"
+
+
+#: up to this many rows, a table is checked row by row (:func:`_rows_valid`), cheaper than reductions
+_FEW_ROWS = 16
+
+
+def _rows_valid(data: bytes) -> bool:
+    """Every packed row valid, as :func:`_check` has it (origin 1.._MAX_AGENT, round >= 1, finite, dt > 0)?
+
+    False says only that some row is not: :func:`_check` then names it.
+    """
+    isfinite = math.isfinite
+    for origin, rnd, wx, wy, dt in _ONE_ROW.iter_unpack(data):
+        if not (1 <= origin <= _MAX_AGENT and rnd >= 1 and dt > 0 and isfinite(wx) and isfinite(wy) and isfinite(dt)):
+            return False
+    return True
 
 
 def _check(words: np.ndarray) -> None:
@@ -237,9 +265,14 @@ def report_key(origin: int, round: int) -> int:
 def receipt_bits(ids: tuple[int, ...], have: set[int], rounds: range) -> list[bytes]:
     """One bitmap per round over the sorted ``ids``: bit n set when (ids[n], round) is in ``have``."""
     out = []
+    size = (len(ids) + 7) // 8  # the bytes np.packbits(bitorder="little") gives for len(ids) bits
     for r in rounds:
-        bits = np.fromiter((report_key(i, r) in have for i in ids), dtype=bool, count=len(ids))
-        out.append(np.packbits(bits, bitorder="little").tobytes())
+        base = int(r) << 32  # report_key(i, r) = base | i
+        mask = 0
+        for n, i in enumerate(ids):
+            if base | int(i) in have:
+                mask |= 1 << n
+        out.append(mask.to_bytes(size, "little"))
     return out
 
 
