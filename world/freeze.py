@@ -16,7 +16,7 @@ from __future__ import annotations
 import threading
 import time
 
-__all__ = ["BEAT_S", "GAP_S", "HOLD_S", "FreezeWatch", "LINK_HOLD_S", "LINK_BACK_S", "LinkHold"]
+__all__ = ["BEAT_S", "GAP_S", "HOLD_S", "FreezeWatch", "LINK_HOLD_S", "LINK_BACK_S", "LINK_SETTLE_S", "LinkHold"]
 
 #: the heartbeat's period
 BEAT_S = 0.05
@@ -66,6 +66,9 @@ class FreezeWatch:
 LINK_HOLD_S = 10.0
 #: once the link is back, how long a held token may take to come back with it
 LINK_BACK_S = 2.0
+#: how long a client world waits before a lost token counts: the first tokens to go with
+#: its own link can go before the session's list of routers is empty (seen: one in five runs)
+LINK_SETTLE_S = 0.25
 
 
 class LinkHold:
@@ -74,14 +77,16 @@ class LinkHold:
     A world that is a client of its fleet's router (``--router launcher``, several hosts,
     docker-compose) sees every agent's token vanish when its own link to that router goes
     (a cut, a router restarting): the agents are not dead, they wait for the world's
-    token. The shell tells :meth:`went` when a token goes while its session has no
-    router; the losses are then held, as after a freeze, until the link is back
+    token. Every token lost waits :attr:`settle_s` before it counts; the shell tells
+    :meth:`went` once its session has no router; the losses are then held, as after a
+    freeze, until the link is back
     (:meth:`poll`, which returns the outage to record) and :data:`LINK_BACK_S` after, for
     at most :data:`LINK_HOLD_S` from the link's loss.
     """
 
-    def __init__(self, *, hold_s: float = LINK_HOLD_S, back_s: float = LINK_BACK_S) -> None:
-        self.hold_s, self.back_s = hold_s, back_s
+    def __init__(self, *, hold_s: float = LINK_HOLD_S, back_s: float = LINK_BACK_S,
+                 settle_s: float = LINK_SETTLE_S) -> None:
+        self.hold_s, self.back_s, self.settle_s = hold_s, back_s, settle_s
         self.down_since: float | None = None  # monotonic clock: the first token lost with the link
         self._back_at: float | None = None
 

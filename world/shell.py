@@ -156,8 +156,17 @@ def run_world(
         progress_key = keys.progress_key(fleet)
         unanswered = _Unanswered(answer_timeout, exempt=exempt)
         freeze = FreezeWatch()
-        held_deaths: dict[int, float] = {}  # agent -> wall clock its token went, just after a freeze of ours
+        held_deaths: dict[int, float] = {}  # agent -> wall clock its token went, held (a freeze of ours, our link)
         link = LinkHold()  # a client world's own link to its router (world/freeze.py)
+        settling: dict[int, float] = {}  # agent -> monotonic time its loss waits for: did our link go with it?
+
+        def why_held() -> str:
+            return "freeze" if freeze.recent() else "link's outage" if link.down_since is not None else ""
+
+        def link_down(now: float) -> None:
+            if link.went(now):
+                log.warning("this world's link to its router is down at t=%.3f: agents' lost tokens "
+                            "held for up to %.0f s", core.t, link.hold_s)
         log.info("world for %s (fleet %s): waiting for agents %s", scenario.name, fleet, sorted(expected))
 
         def publish(out: list[tuple[int, bytes]], *, new: bool = True) -> None:
@@ -204,10 +213,14 @@ def run_world(
                     return
                 if item.kind == "put":
                     alive.add(agent_id)
-                    if held_deaths.pop(agent_id, None) is not None:
-                        log.warning("agent %d is back after our %s: it goes on", agent_id,
-                                    "link's outage" if link.down_since is not None else "freeze")
-                    elif core.started and core.vehicles[agent_id].status == "dead":
+                    went = held_deaths.pop(agent_id, None)
+                    settling.pop(agent_id, None)
+                    if went is not None and why_held():
+                        log.warning("agent %d is back after our %s: it goes on", agent_id, why_held())
+                    elif went is not None:  # its own link went and came back: dead then, re-admitted now
+                        log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
+                        core.on_agent_dead(agent_id, noticed_at=went)
+                    if core.started and core.vehicles[agent_id].status == "dead" and not (went and why_held()):
                         if core.on_agent_back(agent_id):
                             log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
                         else:
@@ -221,13 +234,16 @@ def run_world(
                         log.warning("agent %d's token went just after a freeze of this world: holding it "
                                     "for %.0f s", agent_id, freeze.hold_s)
                         held_deaths.setdefault(agent_id, time.time())
-                    elif core.started and not listen and not bus.linked():
-                        # our own link to the router went, and every agent's token with it: they
-                        # wait for ours (their --rejoin-grace); Zenoh reconnects us
-                        if link.went(time.monotonic()):
-                            log.warning("this world's link to its router is down at t=%.3f: agents' lost tokens "
-                                        "held for up to %.0f s", core.t, link.hold_s)
+                    elif core.started and not listen:
+                        # a client of the fleet's router: our own link may have gone, and every
+                        # agent's token with it (they wait for ours, their --rejoin-grace, and Zenoh
+                        # reconnects us); the first tokens can go before the link is seen gone, so
+                        # each loss waits LinkHold.settle_s before it counts
+                        now = time.monotonic()
+                        if not bus.linked():
+                            link_down(now)
                         held_deaths.setdefault(agent_id, time.time())
+                        settling[agent_id] = now + link.settle_s
                     elif core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id, noticed_at=time.time())
@@ -313,16 +329,21 @@ def run_world(
                 at, gap = freeze.freezes[len(core.freezes)]
                 log.warning("this world was frozen for %.1f s (SIGSTOP, a debugger, a paused machine?)", gap)
                 core.note_freeze(at=at, for_s=gap)
+            if settling and link.down_since is None and not bus.linked():
+                link_down(now)
             outage = link.poll(now, linked=link.down_since is not None and bus.linked())
             if outage is not None:
                 log.warning("this world's link to its router is back after %.1f s", outage)
                 core.note_link_outage(at=time.time(), for_s=outage)
             if held_deaths and not freeze.recent(now) and not link.holding(now):  # not back in time: dead after all
-                for i, went in sorted(held_deaths.items()):
-                    log.warning("agent %d did not come back after our %s: counted dead at t=%.3f", i,
-                                "link's outage" if link.down_since is not None else "freeze", core.t)
-                    core.on_agent_dead(i, noticed_at=went)
-                held_deaths.clear()
+                why = why_held()
+                for i in sorted(i for i in held_deaths if now >= settling.get(i, 0.0)):
+                    if why:
+                        log.warning("agent %d did not come back after our %s: counted dead at t=%.3f", i, why, core.t)
+                    else:
+                        log.warning("agent %d died (liveliness token gone) at t=%.3f", i, core.t)
+                    core.on_agent_dead(i, noticed_at=held_deaths.pop(i))
+                    settling.pop(i, None)
             if not held_deaths and link.down_since is not None and not link.holding(now):
                 link.clear()
             if not core.ready and not core.done and now >= next_check:
