@@ -59,22 +59,12 @@ class Planner:
         From stop k (fix x, local clock t, drift delta_k) towards this agent's target.
         Returns None when the schedule in force has no stop after k.
         """
-        nxt = self._next_stop(k=k, t=t)
-        if nxt is None:
-            return None
-        i, arrival, final = nxt
-        sch = self.sched
-        x_target = self.cfg.x_target
-        if i > sch.n_waypoints:
-            w = final_approach_waypoint(x_target=x_target)
-        elif self.cfg.strategy == "h1":
-            w = h1_waypoint(x_k=x, t_k=t, t_next=arrival, x_target=x_target, t_n=sch.t_n)
-        else:
-            w = h2_waypoint(
-                x_k=x, drift_k=drift, x_0=self.x_ref, x_target=x_target,
-                t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps,
-            )
-        return Plan(round=k + 1, waypoint=w, arrival=arrival, final=final)
+        sch, x_target = self.sched, self.cfg.x_target
+        if self.cfg.strategy == "h1":
+            return self._plan(k=k, t=t, main=lambda i, arrival: h1_waypoint(
+                x_k=x, t_k=t, t_next=arrival, x_target=x_target, t_n=sch.t_n))
+        return self._plan(k=k, t=t, main=lambda i, arrival: h2_waypoint(
+            x_k=x, drift_k=drift, x_0=self.x_ref, x_target=x_target, t_0=sch.t0, t_n=sch.t_n, t_eps=sch.t_eps))
 
     def line_plan(self, *, k: int, t: float) -> Plan | None:
         """W_{k+1} on this agent's ideal line, eq. 2.37: x_0 + (i/N)(x_target - x_0) at t_i.
@@ -87,16 +77,19 @@ class Planner:
         it does not move). The final approach aims at the target itself (eq. 2.44).
         Returns None when the schedule in force has no stop after k.
         """
+        sch, x_target = self.sched, np.asarray(self.cfg.x_target, dtype=float)
+        return self._plan(k=k, t=t, main=lambda i, arrival: self.x_ref + (i / sch.n_waypoints) * (x_target - self.x_ref))
+
+    def _plan(self, *, k: int, t: float, main: Callable[[int, float], np.ndarray]) -> Plan | None:
+        """The plan for the stop after k: ``main(i, t_i)`` on the main approach, the target on the final one."""
         nxt = self._next_stop(k=k, t=t)
         if nxt is None:
             return None
         i, arrival, final = nxt
-        sch = self.sched
-        x_target = np.asarray(self.cfg.x_target, dtype=float)
-        if i > sch.n_waypoints:
-            w = final_approach_waypoint(x_target=x_target)
+        if i > self.sched.n_waypoints:
+            w = final_approach_waypoint(x_target=self.cfg.x_target)
         else:
-            w = self.x_ref + (i / sch.n_waypoints) * (x_target - self.x_ref)
+            w = main(i, arrival)
         return Plan(round=k + 1, waypoint=w, arrival=arrival, final=final)
 
     def _next_stop(self, *, k: int, t: float) -> tuple[int, float, bool] | None:
