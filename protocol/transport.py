@@ -45,8 +45,9 @@ from .limits import INBOX_MAX_ITEMS
 #: expired and all five agents were lost; and an agent on it could not reconnect until the
 #: stale socket gave up (its 10 s grace ran out first). On Zenoh's own runtimes the other
 #: four flew on untouched and agent 2 reconnected at once and rejoined
-#: (tests/test_cut_link.py); example 3's mission took the same time within the noise. A
-#: user who wants the lower latency on a network that cannot break can still set it.
+#: (tests/test_cut_link.py). It costs about a fifth of the transport's floor, and example 3's
+#: mission within its noise (docs/performance.md). A user who wants the lower latency on a
+#: network that cannot break can still set it.
 SINGLE_WORKER_RUNTIME = "(rx: (handover: app), acc: (handover: app), tx: (handover: app), net: (handover: app), app: (worker_threads: 1))"
 
 __all__ = [
@@ -379,7 +380,7 @@ class Bus:
     def declare_queryable(self, key: str, on_query: Callable[["Query"], None]) -> "Queryable":
         """Hand every ``get`` on `key` to ``on_query`` as a :class:`Query`, on zenoh's thread.
 
-        ``on_query`` must not block (zenoh has one worker thread): it queues the query for a
+        ``on_query`` must not block (it runs on a worker of zenoh's): it queues the query for a
         thread of the caller's, which replies and then finishes it (``with query:``).
         """
         queryable = self.session.declare_queryable(_key_expr(key, what="queryable"),
