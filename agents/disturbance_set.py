@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import integrate, optimize, special
 
+from mission.arrays import finite_array
+
 __all__ = [
     "InvalidCovariance",
     "confidence_level",
@@ -63,15 +65,7 @@ class InvalidCovariance(ValueError):
 
 
 def _mean(value: ArrayLike, *, name: str = "mu") -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidCovariance(f"{name} must be a 2-vector of numbers, got {value!r}") from exc
-    if arr.shape != (_DIM,):
-        raise InvalidCovariance(f"{name} must have shape (2,), got shape {arr.shape}: {value!r}")
-    if not np.isfinite(arr).all():
-        raise InvalidCovariance(f"{name} must be finite, got {arr.tolist()!r}")
-    return arr
+    return finite_array(value, shape=(_DIM,), name=name, error=InvalidCovariance)
 
 
 def _scalar(value: float, *, name: str) -> float:
@@ -90,14 +84,7 @@ def _eig(sigma: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     Eigenvalues within rounding of zero are set to exactly zero so that the
     singular cases take their exact branches.
     """
-    try:
-        s = np.asarray(sigma, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidCovariance(f"sigma must be a 2x2 matrix of numbers, got {sigma!r}") from exc
-    if s.shape != (_DIM, _DIM):
-        raise InvalidCovariance(f"sigma must have shape (2, 2), got shape {s.shape}: {sigma!r}")
-    if not np.isfinite(s).all():
-        raise InvalidCovariance(f"sigma must be finite, got {s.tolist()!r}")
+    s = finite_array(sigma, shape=(_DIM, _DIM), name="sigma", error=InvalidCovariance)
     scale = float(np.max(np.abs(s)))
     if abs(s[0, 1] - s[1, 0]) > _SYM_RTOL * scale:
         raise InvalidCovariance(f"sigma must be symmetric, got {s.tolist()!r}")

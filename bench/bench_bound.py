@@ -49,7 +49,7 @@ from typing import Any
 
 from auvfleet.engine import build_agents
 from bench.bench_echo import echo_replay
-from bench.bench_run import BenchRunError, _cli_run, count_stops, load_average
+from bench.bench_run import BenchRunError, _cli_run, count_stops, load_average, print_rows
 from protocol.scenario import Scenario, load_scenario
 from world.core import WorldCore
 from world.record import build_record
@@ -195,11 +195,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.repeat} repeats, idle gap {args.gap_us:g} us, {os.cpu_count()} CPUs, "
           f"load average {load_before} (after: {load_average()})")
     print(f"  {'':34s} {'median':>8s} {'min':>8s} {'max':>8s}")
-    for key, label, unit, note in ROWS:
-        values = [f[key] for f in repeats]
-        fmt = "{:8.2f}" if unit == "x" else "{:8.1f}"
-        print(f"  {label:30s} {unit:>3s} {fmt.format(med[key])} {fmt.format(min(values))} {fmt.format(max(values))}"
-              f"   {note}")
+    print_rows(repeats, med, ROWS, width=30, fmt=lambda v, unit: f"{v:8.2f}" if unit == "x" else f"{v:8.1f}")
     return 0
 
 

@@ -41,14 +41,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from auvfleet.engine import run_inproc
 from auvfleet.forking import cmdline, pid_alive
 from bench import bench_transport
 from protocol.scenario import load_scenario
 
-__all__ = ["main", "measure_repeat", "count_stops", "leftover_processes", "console_script", "load_average"]
+__all__ = ["main", "measure_repeat", "count_stops", "leftover_processes", "console_script", "load_average", "print_rows"]
 
 ROOT = Path(__file__).resolve().parents[1]
 FLOOR_TARGET = 5.0  # mission per stop within 5x of the round trip
@@ -174,6 +174,15 @@ def _fmt(value: float, unit: str) -> str:
     return f"{value:8.0f}"
 
 
+def print_rows(repeats: list[dict[str, float]], med: dict[str, float], rows: Iterable[tuple[str, str, str, str]],
+               *, width: int = 24, fmt: Callable[[float, str], str] = _fmt) -> None:
+    """One line per (key, label, unit, note) of ``rows``: the median, min and max over ``repeats``, and the note."""
+    for key, label, unit, note in rows:
+        values = [f[key] for f in repeats]
+        print(f"  {label:{width}s} {unit:>3s} {fmt(med[key], unit)} {fmt(min(values), unit)} "
+              f"{fmt(max(values), unit)}   {note}")
+
+
 def main(*, scenario: Path, repeat: int, round_trips: int, as_json: bool, strict: bool, router: str = "world") -> int:
     if repeat < 1:
         raise ValueError(f"--repeat must be at least 1, got {repeat}")
@@ -200,12 +209,7 @@ def main(*, scenario: Path, repeat: int, round_trips: int, as_json: bool, strict
             f"{os.cpu_count()} CPUs, load average {load_before} (after: {load_average()})"
         )
         print(f"  {'':28s} {'median':>8s} {'min':>8s} {'max':>8s}")
-        for key, label, unit, note in ROWS:
-            values = [f[key] for f in repeats]
-            print(
-                f"  {label:24s} {unit:>3s} {_fmt(med[key], unit)} {_fmt(min(values), unit)} "
-                f"{_fmt(max(values), unit)}   {note}"
-            )
+        print_rows(repeats, med, ROWS)
         print("targets (medians):")
         print(
             f"  mission phase within {FLOOR_TARGET:g}x of the round-trip floor: "

@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .arrays import finite_array
+
 __all__ = [
     "InvalidMeasurement",
     "RecursiveEstimate",
@@ -40,28 +42,12 @@ class InvalidMeasurement(ValueError):
 
 def _vector(value: ArrayLike, *, name: str) -> np.ndarray:
     """Return ``value`` as a finite float vector of shape ``(2,)``."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidMeasurement(f"{name} must be a 2-vector of numbers, got {value!r}") from exc
-    if arr.shape != (_DIM,):
-        raise InvalidMeasurement(f"{name} must have shape (2,), got shape {arr.shape}: {value!r}")
-    if not np.isfinite(arr).all():
-        raise InvalidMeasurement(f"{name} must be finite, got {arr.tolist()!r}")
-    return arr
+    return finite_array(value, shape=(_DIM,), name=name, error=InvalidMeasurement)
 
 
 def _matrix(value: ArrayLike, *, name: str) -> np.ndarray:
     """Return ``value`` as a finite float matrix of shape ``(2, 2)``."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidMeasurement(f"{name} must be a 2x2 matrix of numbers, got {value!r}") from exc
-    if arr.shape != (_DIM, _DIM):
-        raise InvalidMeasurement(f"{name} must have shape (2, 2), got shape {arr.shape}: {value!r}")
-    if not np.isfinite(arr).all():
-        raise InvalidMeasurement(f"{name} must be finite, got {arr.tolist()!r}")
-    return arr
+    return finite_array(value, shape=(_DIM, _DIM), name=name, error=InvalidMeasurement)
 
 
 def _samples(value: ArrayLike, *, name: str, allow_empty: bool) -> np.ndarray:

@@ -215,12 +215,14 @@ def run_world(
                     alive.add(agent_id)
                     went = held_deaths.pop(agent_id, None)
                     settling.pop(agent_id, None)
-                    if went is not None and why_held():
-                        log.warning("agent %d is back after our %s: it goes on", agent_id, why_held())
-                    elif went is not None:  # its own link went and came back: dead then, re-admitted now
+                    why = why_held()
+                    if went is not None and why:
+                        log.warning("agent %d is back after our %s: it goes on", agent_id, why)
+                        return
+                    if went is not None:  # its own link went and came back: dead then, re-admitted now
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id, noticed_at=went)
-                    if core.started and core.vehicles[agent_id].status == "dead" and not (went and why_held()):
+                    if core.started and core.vehicles[agent_id].status == "dead":
                         if core.on_agent_back(agent_id):
                             log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
                         else:
