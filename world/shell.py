@@ -159,6 +159,14 @@ def run_world(
         held_deaths: dict[int, float] = {}  # agent -> wall clock its token went, held (a freeze of ours, our link)
         link = LinkHold()  # a client world's own link to its router (world/freeze.py)
         settling: dict[int, float] = {}  # agent -> monotonic time its loss waits for: did our link go with it?
+        returned: set[int] = set()  # settling agents whose token is back already (decided when they settle)
+        lost_at: dict[int, float] = {}  # agent -> monotonic time its token last went (a client world)
+
+        def readmit(agent_id: int) -> None:
+            if core.on_agent_back(agent_id):
+                log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
+            else:
+                log.warning("agent %d is back at t=%.3f, but has nothing to rejoin (it had finished)", agent_id, core.t)
 
         def why_held() -> str:
             return "freeze" if freeze.recent() else "link's outage" if link.down_since is not None else ""
@@ -213,21 +221,16 @@ def run_world(
                     return
                 if item.kind == "put":
                     alive.add(agent_id)
-                    went = held_deaths.pop(agent_id, None)
-                    settling.pop(agent_id, None)
-                    why = why_held()
-                    if went is not None and why:
-                        log.warning("agent %d is back after our %s: it goes on", agent_id, why)
+                    if agent_id in settling and not why_held():
+                        returned.add(agent_id)  # ours or its own link? decided when it settles
                         return
-                    if went is not None:  # its own link went and came back: dead then, re-admitted now
-                        log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
-                        core.on_agent_dead(agent_id, noticed_at=went)
+                    if held_deaths.pop(agent_id, None) is not None:
+                        settling.pop(agent_id, None)
+                        returned.discard(agent_id)
+                        log.warning("agent %d is back after our %s: it goes on", agent_id, why_held())
+                        return
                     if core.started and core.vehicles[agent_id].status == "dead":
-                        if core.on_agent_back(agent_id):
-                            log.warning("agent %d is back (liveliness token again) at t=%.3f: re-admitted", agent_id, core.t)
-                        else:
-                            log.warning("agent %d is back at t=%.3f, but has nothing to rejoin (it had finished)",
-                                        agent_id, core.t)
+                        readmit(agent_id)
                 else:
                     alive.discard(agent_id)
                     if core.started and freeze.recent():
@@ -242,10 +245,14 @@ def run_world(
                         # reconnects us); the first tokens can go before the link is seen gone, so
                         # each loss waits LinkHold.settle_s before it counts
                         now = time.monotonic()
-                        if not bus.linked():
+                        lost_at[agent_id] = now
+                        running = [i for i in core.ids if core.vehicles[i].status == "running"]
+                        burst = len(running) > 1 and all(now - lost_at.get(i, -1e9) < link.settle_s for i in running)
+                        if burst or not bus.linked():  # (every agent at once: the reconnection can be that quick)
                             link_down(now)
                         held_deaths.setdefault(agent_id, time.time())
                         settling[agent_id] = now + link.settle_s
+                        returned.discard(agent_id)
                     elif core.started:
                         log.warning("agent %d died (liveliness token gone) at t=%.3f", agent_id, core.t)
                         core.on_agent_dead(agent_id, noticed_at=time.time())
@@ -337,8 +344,18 @@ def run_world(
             if outage is not None:
                 log.warning("this world's link to its router is back after %.1f s", outage)
                 core.note_link_outage(at=time.time(), for_s=outage)
+            why = why_held()
+            for i in sorted(i for i in returned if now >= settling[i]):  # settled, its token back
+                went = held_deaths.pop(i)
+                settling.pop(i)
+                returned.discard(i)
+                if why:
+                    log.warning("agent %d is back after our %s: it goes on", i, why)
+                else:  # its own link went and came back: dead then, re-admitted now
+                    log.warning("agent %d died (liveliness token gone) at t=%.3f", i, core.t)
+                    core.on_agent_dead(i, noticed_at=went)
+                    readmit(i)
             if held_deaths and not freeze.recent(now) and not link.holding(now):  # not back in time: dead after all
-                why = why_held()
                 for i in sorted(i for i in held_deaths if now >= settling.get(i, 0.0)):
                     if why:
                         log.warning("agent %d did not come back after our %s: counted dead at t=%.3f", i, why, core.t)
