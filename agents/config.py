@@ -12,8 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
-from mission.schedule import Schedule, waypoint_schedule
-from protocol.scenario import Scenario, ScenarioError
+from auvfleet.mission.schedule import Schedule, waypoint_schedule
+from auvfleet.protocol.scenario import Scenario, ScenarioError
 
 __all__ = [
     "AgentConfig", "dissemination_tree", "hop_depths", "nominal_positions", "report_children", "report_patience",

@@ -31,8 +31,8 @@ The core keeps the state machine and the stop's bookkeeping; what it does at a s
 is done by parts it composes, each owning its state: the :class:`~agents.role.Role`
 (who leads, the trees rooted at it), the :class:`~agents.planner.Planner` (the law and
 the schedule in force), the dissemination scheme (:mod:`agents.dissemination`), and
-either the leader's part (:class:`~agents.leading.Leading`: estimator and frames) or
-a follower's :class:`~agents.report_relay.ReportRelay`. With leadership succession
+either the leader's part (:class:`~auvfleet.agents.leading.Leading`: estimator and frames) or
+a follower's :class:`~auvfleet.agents.report_relay.ReportRelay`. With leadership succession
 (scenario ``[leadership]``, issue 12) the leader can change at a round: the parts
 rooted at the old leader are replaced (:meth:`AgentCore._set_role`)::
 
@@ -54,9 +54,9 @@ from typing import Callable
 
 import numpy as np
 
-from mission.estimation import RecursiveEstimate
-from protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
-from protocol.messages import (
+from auvfleet.mission.estimation import RecursiveEstimate
+from auvfleet.protocol.codec import DecodeError, decode_frame, decode_step, encode, peek_frame_kind
+from auvfleet.protocol.messages import (
     PROTOCOL_VERSION,
     Ack,
     EstimateRecord,
@@ -73,7 +73,7 @@ from protocol.messages import (
     WaypointFrame,
     ack_of,
 )
-from protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
+from auvfleet.protocol.reports import NO_RECEIPT, Reports, fleet_index, read_receipt
 
 from .config import AgentConfig
 from .dissemination import dissemination_for

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.codec import encode
-from protocol.messages import Tx, WaypointFrame
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.messages import Tx, WaypointFrame
 
 from .config import AgentConfig
 from .role import Role

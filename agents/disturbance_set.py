@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import integrate, optimize, special
 
-from mission.arrays import finite_array
+from auvfleet.mission.arrays import finite_array
 
 __all__ = [
     "InvalidCovariance",

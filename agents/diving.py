@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.messages import Dive, Finish, SetTimer, StopRecord
+from auvfleet.protocol.messages import Dive, Finish, SetTimer, StopRecord
 
 from .control import ControlError, saturate, velocity_to
 from .modes import Mode

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mission.estimation import RecursiveEstimate
-from protocol.reports import Reports, receipt_bits, receipt_keys
+from auvfleet.mission.estimation import RecursiveEstimate
+from auvfleet.protocol.reports import Reports, receipt_bits, receipt_keys
 
 __all__ = ["FleetEstimate"]
 

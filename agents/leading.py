@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Callable
 
-from protocol.codec import DecodeError, decode_frame, encode
-from protocol.messages import ReportFrame, Tx, WaypointFrame
-from protocol.reports import Reports
+from auvfleet.protocol.codec import DecodeError, decode_frame, encode
+from auvfleet.protocol.messages import ReportFrame, Tx, WaypointFrame
+from auvfleet.protocol.reports import Reports
 
 from .config import AgentConfig
 from .dissemination import Flooding, TreeDissemination

@@ -30,11 +30,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from protocol import keys
-from protocol.limits import INBOX_MAX_ITEMS, message_max_bytes
-from protocol.scenario import Scenario
-from protocol.transport import Bus, Inbox
-from protocol.zenoh_config import make_config
+from auvfleet.protocol import keys
+from auvfleet.protocol.limits import INBOX_MAX_ITEMS, message_max_bytes
+from auvfleet.protocol.scenario import Scenario
+from auvfleet.protocol.transport import Bus, Inbox
+from auvfleet.protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode
@@ -144,7 +144,7 @@ def _loop(
     bus: Bus, members: dict[str, _Member], cpu: _CpuSplit, *, fleet: str, world_timeout: float, t_open: float,
     stop_signal: dict, rejoin_grace: float,
 ) -> int:
-    """Steps in, each to its agent's core, acks out, until every agent is over (as agents.shell._loop, K times)."""
+    """Steps in, each to its agent's core, acks out, until every agent is over (as auvfleet.agents.shell._loop, K times)."""
     seen_world = False
     cut_off_since: float | None = None
     live = len(members)

@@ -13,8 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from mission.estimation import RecursiveEstimate
-from protocol.messages import Tx
+from auvfleet.mission.estimation import RecursiveEstimate
+from auvfleet.protocol.messages import Tx
 
 from .config import AgentConfig
 from .control import final_approach_waypoint, h1_waypoint, h2_waypoint
@@ -121,7 +121,7 @@ class Planner:
         if not cfg.adaptive or estimate.n < cfg.min_reports or k >= self.sched.n_waypoints + self.k_base:
             return False
         from .disturbance_set import gamma_k
-        from mission.schedule import ScheduleError, waypoint_schedule
+        from auvfleet.mission.schedule import ScheduleError, waypoint_schedule
 
         g = float(gamma_k(mu=estimate.mu, sigma=estimate.sigma, k=cfg.confidence_k))
         if not (g > 0 and np.isfinite(g)):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from mission.schedule import Schedule
+from auvfleet.mission.schedule import Schedule
 
 __all__ = ["harmonic", "ReachabilityReport", "reachability", "Unreachable"]
 

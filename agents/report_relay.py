@@ -10,9 +10,9 @@ sending. Built for one role; a change of leader builds it anew.
 
 from __future__ import annotations
 
-from protocol.codec import encode
-from protocol.messages import CancelTimer, ReportFrame, SetTimer, Tx
-from protocol.reports import NO_RECEIPT, Receipt, Reports
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.messages import CancelTimer, ReportFrame, SetTimer, Tx
+from auvfleet.protocol.reports import NO_RECEIPT, Receipt, Reports
 
 from .role import Role
 

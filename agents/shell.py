@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from protocol import keys
-from protocol.codec import DecodeError, decode_step
-from protocol.limits import message_max_bytes
-from protocol.scenario import Scenario
-from protocol.security import Security
-from protocol.transport import Bus, InboxItem
-from protocol.zenoh_config import make_config
+from auvfleet.protocol import keys
+from auvfleet.protocol.codec import DecodeError, decode_step
+from auvfleet.protocol.limits import message_max_bytes
+from auvfleet.protocol.scenario import Scenario
+from auvfleet.protocol.security import Security
+from auvfleet.protocol.transport import Bus, InboxItem
+from auvfleet.protocol.zenoh_config import make_config
 
 from .config import AgentConfig
 from .core import AgentCore, Mode
@@ -225,7 +225,7 @@ def _loop(
             continue
         bus.publish(ack_key, ack, block=False)  # lost or dropped: the world re-sends the step
         if log.isEnabledFor(logging.DEBUG):
-            from protocol.codec import decode_ack
+            from auvfleet.protocol.codec import decode_ack
 
             a = decode_ack(ack)
             log.debug("out ack %d: %s (mode %s)", a.step, ", ".join(x.type for x in a.actions) or "-", core.mode.value)

@@ -10,8 +10,8 @@ behaviour on those rules).
 
 from __future__ import annotations
 
-from protocol.codec import encode
-from protocol.messages import Lead, Tx, WaypointFrame
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.messages import Lead, Tx, WaypointFrame
 
 from .fleet_estimate import FleetEstimate
 from .role import Role

@@ -47,7 +47,7 @@ import re
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 __all__ = [
     "ComposeError",

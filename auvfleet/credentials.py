@@ -21,8 +21,8 @@ import secrets
 from collections.abc import Sequence
 from pathlib import Path
 
-from protocol import keys
-from protocol.security import (
+from auvfleet.protocol import keys
+from auvfleet.protocol.security import (
     HUB, MANIFEST, OBSERVER, ROUTER, SCHEMES, WORLD, Scheme, SecurityError, access_control, agent_identity,
 )
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Sequence
 
-from agents.config import AgentConfig
-from agents.core import AgentCore
-from protocol.scenario import Scenario
-from world.core import WorldCore
-from world.record import build_record
+from auvfleet.agents.config import AgentConfig
+from auvfleet.agents.core import AgentCore
+from auvfleet.protocol.scenario import Scenario
+from auvfleet.world.core import WorldCore
+from auvfleet.world.record import build_record
 
 __all__ = ["run_inproc", "EngineError", "build_agents"]
 

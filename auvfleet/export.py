@@ -80,7 +80,7 @@ def export_mcap(run_dir: Path, path: Path) -> dict[str, int]:
     """Write ``run_dir``'s events.jsonl to ``path`` as MCAP; returns the messages written by topic."""
     from mcap.writer import CompressionType, Writer
 
-    from world.events import EVENTS_FILE, read_events
+    from auvfleet.world.events import EVENTS_FILE, read_events
 
     entries, _cut = read_events(run_dir / EVENTS_FILE)
     if not entries or entries[0].get("kind") != "header":

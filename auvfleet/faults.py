@@ -25,7 +25,7 @@ import signal as _signal
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from world.record import apply_outcome
+from auvfleet.world.record import apply_outcome
 
 __all__ = ["ProcessFacts", "LEASE_SLACK_S", "LOST_WORLD_RC", "classify", "merge_process_faults", "signal_name"]
 

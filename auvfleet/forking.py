@@ -27,8 +27,8 @@ __all__ = ["Adopted", "PRELOAD", "TREE_PRELOAD", "cmdline", "fork_agents", "pid_
 #: what every agent imports before it does anything of its own, zenoh and its shell aside
 PRELOAD = (
     "numpy", "msgpack", "pydantic", "typer", "rich",
-    "protocol.codec", "protocol.messages", "protocol.scenario", "protocol.reports",
-    "agents.config", "agents.core", "auvfleet.cli",
+    "auvfleet.protocol.codec", "auvfleet.protocol.messages", "auvfleet.protocol.scenario", "auvfleet.protocol.reports",
+    "auvfleet.agents.config", "auvfleet.agents.core", "auvfleet.cli",
 )
 #: what a tree-disseminating agent imports as well (0.2-0.37 s more)
 TREE_PRELOAD = ("scipy.sparse.csgraph",)

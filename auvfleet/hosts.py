@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 __all__ = ["AGENTS_FACTS", "GroupError", "merge_host_facts", "parse_ids", "read_host_facts", "run_agents"]
 
@@ -81,7 +81,7 @@ def run_agents(
     0: every agent exited 0 (shut down by the world at the mission's end); 3: some did
     not; 130: interrupted (SIGINT/SIGTERM: every agent is stopped, SIGKILL after
     ``grace_s``). ``OUT/agents.json`` is written in every case. ``per_process`` K > 1
-    packs K agents into each process (agents.pack): each agent's facts are its pack's.
+    packs K agents into each process (auvfleet.agents.pack): each agent's facts are its pack's.
     """
     from auvfleet.launcher import (
         AGENT_NICE, LaunchOptions, agent_args, agent_preload, pack_agents, pack_args, resolve_spawn, yield_to_world,

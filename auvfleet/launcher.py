@@ -13,7 +13,7 @@ world's death stops everything, leaves no process behind and still writes a vali
 (partial) record. It notes when each process exits and with what code, and merges
 that with what the world recorded (auvfleet.faults): an agent the world saw vanish
 was ``killed``, ``exited`` or, alive long after, had its ``lease`` expire; the
-record's ``outcome`` is then decided again (world.record.outcome_of).
+record's ``outcome`` is then decided again (auvfleet.world.record.outcome_of).
 If the world died without a record, it is rebuilt from the world's events.jsonl
 (world/journal.py), with every stop up to the death.
 
@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from auvfleet.signals import Interrupted, interrupted_by_signals
-from protocol import keys
-from protocol.scenario import Scenario
+from auvfleet.protocol import keys
+from auvfleet.protocol.scenario import Scenario
 
 __all__ = ["LaunchOptions", "SPAWN_MODES", "launch", "agent_args", "agent_command", "resolve_spawn", "world_command",
            "LaunchError"]
@@ -74,7 +74,7 @@ class LaunchOptions:
     forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
     view_port: int | None = None  # start a viewer (auvfleet view) of the fleet on this port (0: a free one)
     view_host: str = "127.0.0.1"
-    secure: str | None = None  # None: plain tcp; "tls" or "usrpwd": credentials made for the run (protocol.security)
+    secure: str | None = None  # None: plain tcp; "tls" or "usrpwd": credentials made for the run (auvfleet.protocol.security)
     agents_per_process: int = 1  # K > 1: K agent cores in each process, one session (agents.pack); not with secure
 
     @property
@@ -157,7 +157,7 @@ def pack_args(
     opts: LaunchOptions, name: str, agent_ids: Sequence[int], *, endpoint: str, fleet: str,
     world_timeout: float | None = None,
 ) -> list[str]:
-    """The ``auvfleet`` arguments of a pack process ``name`` running ``agent_ids`` (agents.pack).
+    """The ``auvfleet`` arguments of a pack process ``name`` running ``agent_ids`` (auvfleet.agents.pack).
 
     Its own log is ``OUT/NAME.log``; each agent's is ``OUT/agent-N.log``, as without packing.
     """
@@ -244,8 +244,8 @@ def _connect_to_world(
     launcher connects; its record says how it went). Gives up (``_NoHub``, the reason
     said) after the start-up timeout.
     """
-    from protocol.router import open_client
-    from protocol.transport import BusOpenError
+    from auvfleet.protocol.router import open_client
+    from auvfleet.protocol.transport import BusOpenError
 
     assert opts.startup_timeout is not None  # resolved by launch()
     deadline = time.monotonic() + opts.startup_timeout
@@ -308,11 +308,11 @@ def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: C
     line was cut off), ``complete`` is false and ``outcome`` "aborted". Without a
     journal (the world never started) it is the record of a run where nothing happened.
     """
-    from world.core import WorldCore
-    from world.events import EVENTS_FILE, read_events
-    from world.journal import JournalError
-    from world.record import build_record
-    from world.replay import rebuild_record
+    from auvfleet.world.core import WorldCore
+    from auvfleet.world.events import EVENTS_FILE, read_events
+    from auvfleet.world.journal import JournalError
+    from auvfleet.world.record import build_record
+    from auvfleet.world.replay import rebuild_record
 
     events = opts.out_dir / EVENTS_FILE
     record = None
@@ -349,13 +349,13 @@ def _launch(
     not one of the fleet's processes (not in the record). It is appended to ``viewer``
     (and left running: the caller ends it) if that is given, else stopped at the end.
     """
-    from protocol.codec import DecodeError, decode_progress
-    from protocol.limits import PROGRESS_MAX_BYTES
-    from protocol.router import open_router
-    from protocol.transport import Inbox
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint
+    from auvfleet.protocol.codec import DecodeError, decode_progress
+    from auvfleet.protocol.limits import PROGRESS_MAX_BYTES
+    from auvfleet.protocol.router import open_router
+    from auvfleet.protocol.transport import Inbox
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint
 
-    from world.shell import default_startup_timeout
+    from auvfleet.world.shell import default_startup_timeout
 
     t_launch = time.time()
     if opts.spawn not in SPAWN_MODES:
@@ -363,7 +363,7 @@ def _launch(
     if opts.agents_per_process < 1:
         raise LaunchError(f"agents per process {opts.agents_per_process}: at least 1")
     if opts.secure and opts.agents_per_process > 1:
-        from agents.pack import SECURE_REFUSAL
+        from auvfleet.agents.pack import SECURE_REFUSAL
 
         raise LaunchError(SECURE_REFUSAL)
     if opts.startup_timeout is None:
@@ -380,7 +380,7 @@ def _launch(
         import shutil
 
         from auvfleet.credentials import make_credentials
-        from protocol.security import OBSERVER, ROUTER, SCHEMES, Security
+        from auvfleet.protocol.security import OBSERVER, ROUTER, SCHEMES, Security
 
         if opts.secure not in SCHEMES:
             raise LaunchError(f"secure {opts.secure!r}: one of {', '.join(SCHEMES)}")
@@ -607,7 +607,7 @@ def _launch(
     }
     record["fleet"] = fleet
     record["security"] = {"scheme": opts.secure or "none", "credentials_s": credentials_s}
-    from world.shell import write_record
+    from auvfleet.world.shell import write_record
 
     write_record(record, opts.out_dir)
     return record

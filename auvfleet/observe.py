@@ -13,12 +13,12 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from protocol import keys
-from protocol.codec import DecodeError, decode_progress
-from protocol.limits import PROGRESS_MAX_BYTES
-from protocol.security import Security
-from protocol.transport import Bus, BusOpenError
-from protocol.zenoh_config import make_config
+from auvfleet.protocol import keys
+from auvfleet.protocol.codec import DecodeError, decode_progress
+from auvfleet.protocol.limits import PROGRESS_MAX_BYTES
+from auvfleet.protocol.security import Security
+from auvfleet.protocol.transport import Bus, BusOpenError
+from auvfleet.protocol.zenoh_config import make_config
 
 __all__ = ["ObserveError", "observe"]
 

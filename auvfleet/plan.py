@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.reachability import reachability
-from mission.schedule import waypoint_schedule
-from protocol.scenario import Scenario
+from auvfleet.agents.reachability import reachability
+from auvfleet.mission.schedule import waypoint_schedule
+from auvfleet.protocol.scenario import Scenario
 
 __all__ = ["plan_scenario", "refusals"]
 
@@ -64,8 +64,8 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
         "agents": len(scenario.agents),
     }
     if len(scenario.agents) > 1:
-        from agents.config import nominal_positions
-        from agents.formation.report import formation_report
+        from auvfleet.agents.config import nominal_positions
+        from auvfleet.agents.formation.report import formation_report
 
         ids = scenario.ids
         positions = nominal_positions(scenario)
@@ -99,11 +99,11 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
                 )
     cur = scenario.current
     if cur.model != "none":
-        from agents.disturbance_set import gamma_table
+        from auvfleet.agents.disturbance_set import gamma_table
 
         mu, sigma = cur.known_moments()
         out["gamma_table"] = gamma_table(mu=np.asarray(mu), sigma=np.asarray(sigma), ks=(1, 2, 3))
-        from agents.disturbance_set import prob_in_disc
+        from auvfleet.agents.disturbance_set import prob_in_disc
 
         out["p_within_gamma"] = prob_in_disc(mu=np.asarray(mu), sigma=np.asarray(sigma), radius=m.gamma)
     out["warnings"] = warnings
@@ -120,8 +120,8 @@ def _trees(scenario: Scenario, positions: np.ndarray, r: float) -> dict[str, Any
     The trees are the ones the agents build (``comms.tree_links``); one that cannot be
     built says why.
     """
-    from agents.config import dissemination_tree
-    from protocol.scenario import ScenarioError
+    from auvfleet.agents.config import dissemination_tree
+    from auvfleet.protocol.scenario import ScenarioError
 
     index = {i: n for n, i in enumerate(scenario.ids)}
     eps = scenario.mission.epsilon

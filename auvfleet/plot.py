@@ -42,7 +42,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from agents.disturbance_set import ellipse_boundary
+from auvfleet.agents.disturbance_set import ellipse_boundary
 
 __all__ = [
     "InvalidRecord",

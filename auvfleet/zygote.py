@@ -18,7 +18,7 @@ shows) that is the command line it stands for, fleet name included. It waits for
 starting gun (a pipe that reads end-of-file once every child is forked, so that
 forking does not compete with children already at work), then runs the CLI with the
 job's arguments and exits with the CLI's exit code. The zygote also parses the
-fleet's scenario file once (``--scenario``, :func:`protocol.scenario.preload_scenario`),
+fleet's scenario file once (``--scenario``, :func:`auvfleet.protocol.scenario.preload_scenario`),
 so that no child parses it again while its text is unchanged, and works out the
 formation's tree and hop depths for it once (kept with that scenario by
 :mod:`agents.config`).
@@ -148,8 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if "zenoh" in sys.modules:  # never fork after zenoh is loaded (ZENOH_NOTES.md)
                 raise ImportError(f"preloading {name} loaded zenoh: a zygote must not fork with zenoh loaded")
         if args.scenario:
-            from agents.config import AgentConfig
-            from protocol.scenario import ScenarioError, preload_scenario
+            from auvfleet.agents.config import AgentConfig
+            from auvfleet.protocol.scenario import ScenarioError, preload_scenario
 
             for path in args.scenario:
                 try:

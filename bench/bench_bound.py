@@ -50,9 +50,9 @@ from typing import Any
 from auvfleet.engine import build_agents
 from bench.bench_echo import echo_replay
 from bench.bench_run import BenchRunError, _cli_run, count_stops, load_average, print_rows
-from protocol.scenario import Scenario, load_scenario
-from world.core import WorldCore
-from world.record import build_record
+from auvfleet.protocol.scenario import Scenario, load_scenario
+from auvfleet.world.core import WorldCore
+from auvfleet.world.record import build_record
 
 __all__ = ["mission_batches", "timed_inproc", "measure_repeat", "main"]
 

@@ -37,8 +37,8 @@ from pathlib import Path
 from contextlib import contextmanager
 from typing import Any, Iterator, Sequence
 
-from protocol.transport import Bus
-from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+from auvfleet.protocol.transport import Bus
+from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
 __all__ = ["echo_floor", "echo_replay", "main"]
 

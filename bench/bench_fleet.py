@@ -56,9 +56,9 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from agents.formation.report import grid_formation
+from auvfleet.agents.formation.report import grid_formation
 from bench.bench_run import leftover_processes, load_average
-from protocol.scenario import DISSEMINATIONS, Scenario, load_scenario, parse_scenario
+from auvfleet.protocol.scenario import DISSEMINATIONS, Scenario, load_scenario, parse_scenario
 
 __all__ = [
     "grid_scenario_dict",
@@ -412,10 +412,10 @@ def _inproc_child(n: int, *, dissemination: str) -> None:
 
 
 def record_digest(record: Mapping[str, Any]) -> str:
-    """A hash of the record's comparable part (world.record.comparable): equal digests, equal records."""
+    """A hash of the record's comparable part (auvfleet.world.record.comparable): equal digests, equal records."""
     import hashlib
 
-    from world.record import comparable
+    from auvfleet.world.record import comparable
 
     return hashlib.sha256(json.dumps(comparable(dict(record)), sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -559,7 +559,7 @@ def mean_degree(n: int) -> float:
     Flooding's work per agent follows it: every broadcast is heard by each neighbour.
     On a grid it grows towards 8 as the share of agents on the edge falls.
     """
-    from agents.formation.graph import range_adjacency
+    from auvfleet.agents.formation.graph import range_adjacency
 
     if n < 2:
         return 0.0
@@ -614,7 +614,7 @@ _CPU_LINE = re.compile(
 
 
 def agent_cpu_split(run_dir: Path) -> dict[str, Any] | None:
-    """The agents' own CPU split, summed over their ``agent-N.log`` last words (agents.shell).
+    """The agents' own CPU split, summed over their ``agent-N.log`` last words (auvfleet.agents.shell).
 
     ``core_us_per_step`` is the main thread inside the core's steps, ``outside_us_per_step``
     everything else the process spent after its first step (the Zenoh session and its
@@ -712,7 +712,7 @@ def measure_packs(
 def _print_packs(rows: Sequence[Mapping[str, Any]], ref: Mapping[int, Mapping[str, Any]], *, load: str) -> bool:
     print(f"grid formations, spacing {SPACING_M:g} m, radio range {RADIO_RANGE_M:g} m, 20 waypoints = 21 rounds; "
           f"{os.cpu_count()} CPUs, load average {load} before (each row: the 1-min load after its run)")
-    print("\nover Zenoh, K agents per process (agents.pack; K = 1: a process each); CPU: every process of the run")
+    print("\nover Zenoh, K agents per process (auvfleet.agents.pack; K = 1: a process each); CPU: every process of the run")
     print(f"  {'agents':>6s} {'K':>4s} {'procs':>5s} {'complete':>8s} {'start-up s':>10s} {'mission s':>9s} "
           f"{'ms/stop':>8s} {'inproc ms/stop':>14s} {'PSS MB':>7s} {'RSS MB':>7s} {'wall s':>7s} {'CPU s':>7s} "
           f"{'world CPU s':>11s} {'= inproc':>8s} {'left':>4s} {'load after':>10s}")  # fmt: skip

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from bench.bench_fleet import grid_scenario_dict, to_toml
-from protocol.scenario import load_scenario
+from auvfleet.protocol.scenario import load_scenario
 from tests import netns
 from tests.netfleet import run_fleet, split_ids
 

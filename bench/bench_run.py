@@ -46,7 +46,7 @@ from typing import Any, Callable, Iterable
 from auvfleet.engine import run_inproc
 from auvfleet.forking import cmdline, pid_alive
 from bench import bench_transport
-from protocol.scenario import load_scenario
+from auvfleet.protocol.scenario import load_scenario
 
 __all__ = ["main", "measure_repeat", "count_stops", "leftover_processes", "console_script", "load_average", "print_rows"]
 

@@ -39,11 +39,11 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from protocol import keys
-from protocol.security import ROUTER, WORLD, Security, agent_identity
-from protocol.router import open_router
-from protocol.transport import Bus
-from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+from auvfleet.protocol import keys
+from auvfleet.protocol.security import ROUTER, WORLD, Security, agent_identity
+from auvfleet.protocol.router import open_router
+from auvfleet.protocol.transport import Bus
+from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
 __all__ = ["main"]
 

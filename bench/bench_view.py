@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.bench_run import load_average
-from protocol import keys
+from auvfleet.protocol import keys
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -84,7 +84,7 @@ def _cpu_s(pid: int) -> float | None:
 def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     """Example 3 over Zenoh with agent 5 started by the bench once the viewer (if any) is attached."""
     from auvfleet.launcher import VIEW_NICE, LaunchOptions, launch, view_command, yield_to_world
-    from protocol.scenario import load_scenario
+    from auvfleet.protocol.scenario import load_scenario
 
     path = ROOT / "examples" / "example3.toml"
     out = Path(tempfile.mkdtemp(prefix=f"view-{mode}-", dir=work))
@@ -111,14 +111,14 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
         if mode in ("subscriber", "connected"):  # a Zenoh session in this process: the world's side of the cost alone
             import zenoh
 
-            from protocol.zenoh_config import make_config
+            from auvfleet.protocol.zenoh_config import make_config
 
             session = zenoh.open(make_config(mode="client", connect=[run["endpoint"]]))
             sub = session.declare_subscriber(
                 keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
                 lambda sample: counted.append(len(sample.payload)))
         elif mode != "bare":
-            from protocol.zenoh_config import free_loopback_port
+            from auvfleet.protocol.zenoh_config import free_loopback_port
 
             port = free_loopback_port()
             viewer = subprocess.Popen(view_command(run["endpoint"], run["fleet"], port=port), stdout=subprocess.DEVNULL,
@@ -178,13 +178,13 @@ def page_rate(n: int, work: Path, pw: Any, *, seconds: float = 4.0) -> dict[str,
     """Replay of the n-agent grid at 20x in headless Chromium: renders a second and ms a render."""
     from auvfleet.engine import run_inproc
     from bench.bench_fleet import grid_scenario
-    from world.events import write_record
+    from auvfleet.world.events import write_record
 
     journal: list[dict[str, Any]] = []
     rec = run_inproc(grid_scenario(n, dissemination="broadcast"), journal=journal)
     run_dir = work / f"grid{n}"
     write_record(rec, run_dir, journal)
-    from protocol.zenoh_config import free_loopback_port
+    from auvfleet.protocol.zenoh_config import free_loopback_port
 
     port = free_loopback_port()
     viewer = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(run_dir), "--port", str(port)],

@@ -1,4 +1,4 @@
-"""msgpack codec for :mod:`protocol.messages`, validating on decode.
+"""msgpack codec for :mod:`auvfleet.protocol.messages`, validating on decode.
 
 ``encode`` turns a message model into bytes; ``decode_step``, ``decode_ack``,
 ``decode_frame`` and ``decode_progress`` turn bytes back into a validated model or

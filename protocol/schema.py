@@ -1,4 +1,4 @@
-"""JSON Schema for every message of the protocol, generated from :mod:`protocol.messages`.
+"""JSON Schema for every message of the protocol, generated from :mod:`auvfleet.protocol.messages`.
 
 Never written by hand: ``auvfleet schema --out DIR`` writes what :func:`schemas` returns,
 and a test checks that ``docs/schema/`` is exactly that. The wire format is msgpack

@@ -11,7 +11,7 @@ zenoh from it) is the only one besides the shells that imports zenoh. It offers:
 - :class:`Bus`: one session as a context manager that always undeclares and
   closes (a session left open at exit hangs the interpreter).
 
-Beside it, :mod:`protocol.zenoh_config` makes a session's configuration
+Beside it, :mod:`auvfleet.protocol.zenoh_config` makes a session's configuration
 (:func:`~protocol.zenoh_config.make_config`: scouting off, explicit endpoints, leases,
 a security profile) and validates endpoints, and :mod:`protocol.router` opens a router
 inside a Python process (the pip package ships no ``zenohd``) or a client session.

@@ -38,12 +38,12 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from protocol import keys  # noqa: E402
-from protocol.codec import decode_step, encode  # noqa: E402
-from protocol.messages import Ack, Dive, Fix, Rx, Step, WaypointFrame  # noqa: E402
-from protocol.security import Security, read_manifest  # noqa: E402
-from protocol.transport import Bus, BusOpenError  # noqa: E402
-from protocol.zenoh_config import make_config  # noqa: E402
+from auvfleet.protocol import keys  # noqa: E402
+from auvfleet.protocol.codec import decode_step, encode  # noqa: E402
+from auvfleet.protocol.messages import Ack, Dive, Fix, Rx, Step, WaypointFrame  # noqa: E402
+from auvfleet.protocol.security import Security, read_manifest  # noqa: E402
+from auvfleet.protocol.transport import Bus, BusOpenError  # noqa: E402
+from auvfleet.protocol.zenoh_config import make_config  # noqa: E402
 
 
 def sha(data: bytes) -> str:

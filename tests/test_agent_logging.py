@@ -10,7 +10,7 @@ from .conftest import ROOT
 _SCRIPT = """
 import logging, sys
 from pathlib import Path
-from agents.shell import setup_logging
+from auvfleet.agents.shell import setup_logging
 setup_logging(name="agent-3", level="info", log_file=Path(sys.argv[1]))
 logging.getLogger("auvfleet.agent").info("ready: listening")
 print("a print of the vehicle code", file=sys.stderr)

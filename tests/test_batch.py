@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 from auvfleet.batch.engine import BatchError, run_batch
 from auvfleet.batch.support import unsupported
 from auvfleet.engine import run_inproc
-from protocol.scenario import ScenarioError, load_scenario, parse_scenario
+from auvfleet.protocol.scenario import ScenarioError, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 STOP_KEYS = ("k", "t", "x", "waypoint", "drift", "u", "u_requested", "clipped", "lost", "rejoined", "alone",

@@ -144,7 +144,7 @@ def test_the_agents_cpu_split_is_summed_from_their_last_words(tmp_path):
 def test_a_missions_batches_are_every_step_the_world_sent_in_the_order_it_sent_them():
     from auvfleet.engine import run_inproc
     from bench.bench_bound import mission_batches
-    from protocol.scenario import load_scenario
+    from auvfleet.protocol.scenario import load_scenario
 
     scn = load_scenario(ROOT / "examples" / "example3.toml")
     batches = mission_batches(scn)
@@ -159,7 +159,7 @@ def test_a_missions_batches_are_every_step_the_world_sent_in_the_order_it_sent_t
 
 def test_the_work_of_a_mission_in_process_is_its_world_and_slowest_agents_and_the_idle_is_left_out():
     from bench.bench_bound import timed_inproc
-    from protocol.scenario import load_scenario
+    from auvfleet.protocol.scenario import load_scenario
 
     scn = load_scenario(ROOT / "examples" / "example1.toml")
     hot = timed_inproc(scn)

@@ -119,7 +119,7 @@ def test_a_timeout_that_is_not_a_positive_number_is_refused(tmp_path):
 def test_the_default_start_up_allowance_grows_with_the_fleet(tmp_path):
     """30 s for a small fleet; a 100-agent fleet on 2 cores gets the 45 s it was measured to need, and more."""
     from auvfleet.launcher import LaunchOptions, agent_command
-    from world.shell import default_startup_timeout
+    from auvfleet.world.shell import default_startup_timeout
 
     assert default_startup_timeout(1, cores=2) == 31.0
     assert default_startup_timeout(100, cores=2) == 130.0 > 45.0

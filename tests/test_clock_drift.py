@@ -15,10 +15,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mission.schedule import waypoint_schedule
+from auvfleet.mission.schedule import waypoint_schedule
 from auvfleet.engine import run_inproc
-from protocol.scenario import Clock, parse_scenario
-from world.clock import VehicleClock
+from auvfleet.protocol.scenario import Clock, parse_scenario
+from auvfleet.world.clock import VehicleClock
 
 TOL = 1e-9
 PROPERTY = settings(max_examples=20, deadline=None, derandomize=True)

@@ -1,4 +1,4 @@
-"""protocol.codec: a table of known-good messages checked both ways, a table of known-bad
+"""auvfleet.protocol.codec: a table of known-good messages checked both ways, a table of known-bad
 inputs refused with DecodeError, and hypothesis properties (STYLE.md rule 4, h11's tables).
 """
 
@@ -14,11 +14,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
 
-from protocol import messages as M
-from protocol.codec import (
+from auvfleet.protocol import messages as M
+from auvfleet.protocol.codec import (
     DecodeError, _peek_unpacked, decode_ack, decode_frame, decode_progress, decode_step, encode, peek_frame_kind,
 )
-from protocol.reports import ENTRY_DTYPE, Reports
+from auvfleet.protocol.reports import ENTRY_DTYPE, Reports
 
 
 def raw_rows(*rows: tuple) -> bytes:

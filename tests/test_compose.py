@@ -29,8 +29,8 @@ from typer.testing import CliRunner
 
 from auvfleet.cli import app
 from auvfleet.compose import RUNS_VOLUME, ComposeError, compose_spec, compose_yaml, dump_yaml
-from protocol.scenario import load_scenario, parse_scenario
-from protocol.zenoh_config import free_loopback_port
+from auvfleet.protocol.scenario import load_scenario, parse_scenario
+from auvfleet.protocol.zenoh_config import free_loopback_port
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = ROOT / "docker" / "compose.yaml"

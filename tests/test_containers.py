@@ -28,8 +28,8 @@ from typing import Any
 import pytest
 import yaml
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
-from world.record import EXIT_CODES, comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import EXIT_CODES, comparable
 
 from . import podman_env
 from .podman_env import Fleet, PodmanError, podman

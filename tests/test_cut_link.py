@@ -137,8 +137,8 @@ def test_a_world_whose_own_link_is_cut_holds_its_agents_and_the_mission_goes_on(
     them dead would end the mission there (it did); they are held, the world reconnects, they
     are all still there, and the run is the undisturbed one, the outage on its record."""
     from auvfleet.engine import run_inproc
-    from protocol.scenario import load_scenario
-    from world.record import comparable
+    from auvfleet.protocol.scenario import load_scenario
+    from auvfleet.world.record import comparable
 
     rc, err, rec = _run_with_cut(namespace, tmp_path / "run", victim="world", cut_s=3.0,
                                  extra=("--router", "launcher"))

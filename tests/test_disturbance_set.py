@@ -1,4 +1,4 @@
-"""Tests for agents.disturbance_set: confidence ellipses and gamma (sections 4.1-4.2, 5.1)."""
+"""Tests for auvfleet.agents.disturbance_set: confidence ellipses and gamma (sections 4.1-4.2, 5.1)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate, stats
 
-from agents.disturbance_set import (
+from auvfleet.agents.disturbance_set import (
     InvalidCovariance,
     confidence_level,
     ellipse_boundary,

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 from auvfleet import engine
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 

@@ -1,4 +1,4 @@
-"""Tests for mission.estimation: eqs. 4.3-4.7 and the errors of section 5.1.2."""
+"""Tests for auvfleet.mission.estimation: eqs. 4.3-4.7 and the errors of section 5.1.2."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mission.estimation import (
+from auvfleet.mission.estimation import (
     InvalidMeasurement,
     RecursiveEstimate,
     batch_covariance,
@@ -240,7 +240,7 @@ def test_estimate_errors_zero_for_exact_estimate() -> None:
 
 def test_math_modules_do_not_import_zenoh() -> None:
     code = (
-        "import sys, mission.estimation, agents.disturbance_set; "
+        "import sys, auvfleet.mission.estimation, auvfleet.agents.disturbance_set; "
         "sys.exit(1 if 'zenoh' in sys.modules else 0)"
     )
     root = Path(__file__).resolve().parents[1]

@@ -9,8 +9,8 @@ import sys
 from mcap.reader import make_reader
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
-from world.events import write_record
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.events import write_record
 
 from .conftest import EXAMPLES, ROOT
 

@@ -16,10 +16,10 @@ from hypothesis import strategies as st
 from pydantic import BaseModel
 
 from auvfleet.engine import run_inproc
-from protocol import codec
-from protocol import messages as M
-from protocol.codec import encode
-from protocol.scenario import load_scenario
+from auvfleet.protocol import codec
+from auvfleet.protocol import messages as M
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.scenario import load_scenario
 from tests.test_codec import GOOD, acks, frames, progresses, steps
 
 PROPERTY = settings(max_examples=200, deadline=None, derandomize=True)
@@ -75,8 +75,8 @@ def test_every_message_of_a_mission_is_encoded_as_model_dump_does(
         return data
 
     real = codec.encode
-    for module in ("protocol.codec", "agents.core", "agents.dissemination", "agents.leading",
-                   "agents.report_relay", "agents.succession", "world.core"):
+    for module in ("auvfleet.protocol.codec", "auvfleet.agents.core", "auvfleet.agents.dissemination", "auvfleet.agents.leading",
+                   "auvfleet.agents.report_relay", "auvfleet.agents.succession", "auvfleet.world.core"):
         monkeypatch.setattr(f"{module}.encode", checked)
     sc = load_scenario("examples/example3.toml")
     run_inproc(sc, seed=2, dissemination=dissemination, strategy="h2")
@@ -87,7 +87,7 @@ def test_every_message_of_a_mission_is_encoded_as_model_dump_does(
 def _check_says(data: bytes) -> bool:
     import numpy as np
 
-    from protocol.reports import ReportsError, _check
+    from auvfleet.protocol.reports import ReportsError, _check
 
     try:
         _check(np.frombuffer(data, dtype="<u8").reshape(-1, 4))
@@ -109,7 +109,7 @@ _row = st.tuples(
 def test_rows_checked_one_by_one_agree_with_the_array_check(rows: list[tuple]) -> None:
     import struct
 
-    from protocol.reports import Reports, ReportsError, _rows_valid
+    from auvfleet.protocol.reports import Reports, ReportsError, _rows_valid
 
     data = b"".join(struct.pack("<IIddd", *r) for r in rows)
     assert _rows_valid(data) == _check_says(data)
@@ -131,7 +131,7 @@ _w = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e150, max_valu
 def test_folding_rows_in_floats_gives_the_bits_of_the_array_form(first: list, rows: list) -> None:
     import numpy as np
 
-    from mission.estimation import RecursiveEstimate
+    from auvfleet.mission.estimation import RecursiveEstimate
 
     fast, slow = RecursiveEstimate(), RecursiveEstimate()
     for est in (fast, slow):  # from a state reached the old way, so mu and sigma are arbitrary arrays
@@ -150,7 +150,7 @@ def reference_transmit(relay: Any, *, t: float, src: int, dst: int | None, data:
     """Relay.transmit as it was, every frame's reach worked out anew with arrays (the reference)."""
     import numpy as np
 
-    from world.rng import keyed_rng
+    from auvfleet.world.rng import keyed_rng
 
     c, g, n = relay.counters, geometry, len(data)
     c.frames_tx += 1
@@ -214,8 +214,8 @@ def reference_transmit(relay: Any, *, t: float, src: int, dst: int | None, data:
     }),
 )
 def test_relay_reach_per_geometry_agrees_with_the_array_reference(m: int, seed: int, data: Any, radio: dict) -> None:
-    from protocol.scenario import Outage, Radio
-    from world.relay import Geometry, Relay
+    from auvfleet.protocol.scenario import Outage, Radio
+    from auvfleet.world.relay import Geometry, Relay
 
     ids = list(range(1, m + 1))
     outage = st.tuples(st.sampled_from(ids), st.sampled_from([0.0, 1.0]), st.sampled_from([1.0, 3.0])).map(
@@ -253,8 +253,8 @@ def test_current_velocity_is_the_array_form_and_the_batch_engines(
 ) -> None:
     import numpy as np
 
-    from protocol.scenario import Current
-    from world.currents import _z, cholesky_2x2, current_velocity, velocities
+    from auvfleet.protocol.scenario import Current
+    from auvfleet.world.currents import _z, cholesky_2x2, current_velocity, velocities
 
     b = rho * (a * d) ** 0.5
     model = Current(model="normal-per-dive", mean=mean, cov=((a, b), (b, d)))
@@ -271,7 +271,7 @@ def test_current_velocity_is_the_array_form_and_the_batch_engines(
 def test_control_laws_still_refuse_a_non_finite_vector(bad: Any) -> None:
     import numpy as np
 
-    from agents.control import ControlError, saturate, velocity_to
+    from auvfleet.agents.control import ControlError, saturate, velocity_to
 
     if bad == "array-inf":
         bad = np.array([1.0, -np.inf])
@@ -286,7 +286,7 @@ def test_control_laws_still_refuse_a_non_finite_vector(bad: Any) -> None:
 def test_control_laws_take_any_2_vector_alike() -> None:
     import numpy as np
 
-    from agents.control import velocity_to
+    from auvfleet.agents.control import velocity_to
 
     want = np.array([1.5, -2.0])
     for x in ((3.0, -4.0), [3, -4], np.array([[3.0, -4.0]]), np.array([3, -4]), np.array([3.0, -4.0])):
@@ -301,7 +301,7 @@ def test_control_laws_take_any_2_vector_alike() -> None:
 def test_receipt_bits_are_the_packed_bitmaps(ids: list[int], rounds: tuple[int, int], data: Any) -> None:
     import numpy as np
 
-    from protocol.reports import receipt_bits, report_key
+    from auvfleet.protocol.reports import receipt_bits, report_key
 
     span = range(rounds[0], rounds[0] + rounds[1])
     pairs = [(i, r) for i in ids for r in range(rounds[0] - 1, span.stop + 1)]
@@ -360,7 +360,7 @@ def test_ack_of_takes_action_dicts_through_validation() -> None:
 def test_tables_built_from_tables_stay_read_only() -> None:
     import numpy as np
 
-    from protocol.reports import Reports
+    from auvfleet.protocol.reports import Reports
 
     a = Reports.one(origin=1, round=1, w_bar=np.array([0.5, -0.5]), dt=2.0)
     b = Reports.one(origin=2, round=1, w_bar=np.array([1.5, 0.0]), dt=2.0)
@@ -380,8 +380,8 @@ def test_the_agents_fix_and_waypoint_arithmetic_is_the_array_forms(
     """Every fix's drift and report (eqs. 2.25, 4.3) and every follower's W^j (eqs. 3.14, 3.15), bit for bit."""
     import numpy as np
 
-    from agents import core as agent_core
-    from agents.modes import Mode
+    from auvfleet.agents import core as agent_core
+    from auvfleet.agents.modes import Mode
 
     on_fix, on_rx = agent_core.AgentCore._on_fix, agent_core.AgentCore._on_rx
     seen = {"fix": 0, "waypoint": 0}
@@ -427,8 +427,8 @@ def test_the_worlds_dive_end_is_the_array_form(monkeypatch: pytest.MonkeyPatch) 
     """x1 = x + (u + w) duration (eq. 2.5) for every dive of missions with currents and clock lags, bit for bit."""
     import numpy as np
 
-    from world import dives
-    from world.clock import VehicleClock
+    from auvfleet.world import dives
+    from auvfleet.world.clock import VehicleClock
 
     durations: list[float] = []
     real_duration, real_dive = VehicleClock.dive_duration, dives.Dives._dive

@@ -11,8 +11,8 @@ from __future__ import annotations
 from auvfleet import engine
 from auvfleet.sweep.grid import SweepPoint
 from auvfleet.sweep.rows import mission_row
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES
 from .test_doc_agent import _inproc

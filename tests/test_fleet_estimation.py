@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.config import AgentConfig
-from agents.core import AgentCore
-from mission.estimation import batch_covariance, batch_mean
+from auvfleet.agents.config import AgentConfig
+from auvfleet.agents.core import AgentCore
+from auvfleet.mission.estimation import batch_covariance, batch_mean
 from auvfleet.engine import run_inproc
-from protocol.codec import encode
-from protocol.messages import ReportEntry, ReportFrame, Rx, Start, Step
-from protocol.scenario import load_scenario, parse_scenario
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.messages import ReportEntry, ReportFrame, Rx, Start, Step
+from auvfleet.protocol.scenario import load_scenario, parse_scenario
 
 from .conftest import EXAMPLES
 
@@ -162,8 +162,8 @@ def test_report_routing_is_independent_of_waypoint_dissemination(dissemination, 
 
 def grid(n: int, dissemination: str, epsilon: float = 10.0, **comms):
     """The benchmark grid (bench/README.md): 40 m spacing, range 60 m, so diagonal links break now and then."""
-    from agents.formation.report import grid_formation
-    from protocol.scenario import parse_scenario
+    from auvfleet.agents.formation.report import grid_formation
+    from auvfleet.protocol.scenario import parse_scenario
 
     pos = grid_formation(n, spacing=40.0)
     agents = [{"id": 1, "role": "leader"}] + [
@@ -192,7 +192,7 @@ def test_flooded_reports_cost_one_frame_per_follower_per_round_even_when_links_b
 
 
 def test_report_patience_is_depth_from_the_bottom():
-    from agents.config import report_patience
+    from auvfleet.agents.config import report_patience
 
     tree = {1: None, 2: 1, 3: 2, 4: 1, 5: 3}
     assert report_patience(tree, {i: 0 for i in tree}) == {1: 3, 2: 2, 3: 1, 4: 2, 5: 0}
@@ -210,9 +210,9 @@ def test_the_leaders_receipt_saves_bytes_and_changes_no_estimate(monkeypatch, na
     # estimate and every trajectory are the same as when everything is re-sent.
     scn = load_scenario(EXAMPLES / name)
     with_receipt = run_inproc(scn, dissemination=dissemination)
-    from protocol.reports import NO_RECEIPT
+    from auvfleet.protocol.reports import NO_RECEIPT
 
-    monkeypatch.setattr("agents.core.read_receipt", lambda *args: NO_RECEIPT)
+    monkeypatch.setattr("auvfleet.agents.core.read_receipt", lambda *args: NO_RECEIPT)
     without = run_inproc(scn, dissemination=dissemination)
     assert with_receipt["estimate"] == without["estimate"]
     assert with_receipt["agents"] == without["agents"]
@@ -220,7 +220,7 @@ def test_the_leaders_receipt_saves_bytes_and_changes_no_estimate(monkeypatch, na
 
 
 def test_flooded_report_children_are_the_deeper_neighbours_over_links_eq_3_19_keeps():
-    from agents.config import report_children
+    from auvfleet.agents.config import report_children
 
     # 3 x 3 grid, 40 m spacing, range 60 m: agent 2 at (0, 40) has two neighbours one hop
     # deeper, 3 at 40 m and 6 on the diagonal (56.6 m). With eps = 10, 40 + 2 eps <= 60:
@@ -247,7 +247,7 @@ def test_a_tree_of_sure_links_keeps_the_grid_together_where_the_range_tree_does_
 
 
 def test_a_tree_of_sure_links_that_cannot_connect_the_formation_is_refused():
-    from protocol.scenario import ScenarioError
+    from auvfleet.protocol.scenario import ScenarioError
 
     scn = load_scenario(EXAMPLES / "example3.toml", overrides={"comms.tree_links": "sure"})
     with pytest.raises(ScenarioError, match=r'tree_links = "sure" \(links up to r - 2 eps = 70 m\)'):

@@ -1,4 +1,4 @@
-"""Tests for agents.formation (agents/formation/): closed forms, defining properties, thesis numbers."""
+"""Tests for auvfleet.agents.formation (agents/formation/): closed forms, defining properties, thesis numbers."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph, csr_matrix
 
-from agents.formation.bounds import collision_bound, range_bound
-from agents.formation.checks import FormationDisconnected
-from agents.formation.graph import (
+from auvfleet.agents.formation.bounds import collision_bound, range_bound
+from auvfleet.agents.formation.checks import FormationDisconnected
+from auvfleet.agents.formation.graph import (
     components,
     connected_components,
     degree_matrix,
@@ -25,8 +25,8 @@ from agents.formation.graph import (
     laplacian,
     range_adjacency,
 )
-from agents.formation.report import formation_report, grid_formation
-from agents.formation.trees import spanning_tree, tree_children, tree_depth, tree_path_to_root
+from auvfleet.agents.formation.report import formation_report, grid_formation
+from auvfleet.agents.formation.trees import spanning_tree, tree_children, tree_depth, tree_path_to_root
 
 from .conftest import EXAMPLES
 
@@ -522,7 +522,7 @@ def test_grid_formation_rejects_bad_arguments(n, spacing):
 def test_module_is_pure_math(name):
     import importlib
 
-    module = importlib.import_module(f"agents.formation.{name}")
+    module = importlib.import_module(f"auvfleet.agents.formation.{name}")
     source = open(module.__file__, encoding="utf-8").read()
     assert "zenoh" not in source
     assert "open(" not in source
@@ -561,10 +561,10 @@ def test_a_flooding_agent_starts_without_scipy():
 
     code = (
         "import sys\n"
-        "from protocol.scenario import load_scenario\n"
-        "from agents.config import AgentConfig\n"
-        "from agents.core import AgentCore\n"
-        "import agents.shell\n"
+        "from auvfleet.protocol.scenario import load_scenario\n"
+        "from auvfleet.agents.config import AgentConfig\n"
+        "from auvfleet.agents.core import AgentCore\n"
+        "import auvfleet.agents.shell\n"
         f"scn = load_scenario({str(EXAMPLES / 'example5.toml')!r})\n"
         "for i in scn.ids:\n"
         "    AgentCore(AgentConfig.from_scenario(scn, i, dissemination='broadcast'), pid=1)\n"

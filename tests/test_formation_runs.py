@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from agents.config import dissemination_tree
+from auvfleet.agents.config import dissemination_tree
 from auvfleet.engine import run_inproc
-from protocol.codec import decode_frame
-from protocol.scenario import Radio, load_scenario, parse_scenario
-from world.record import comparable
-from world.relay import Geometry, Relay
+from auvfleet.protocol.codec import decode_frame
+from auvfleet.protocol.scenario import Radio, load_scenario, parse_scenario
+from auvfleet.world.record import comparable
+from auvfleet.world.relay import Geometry, Relay
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 TOL = 1e-9

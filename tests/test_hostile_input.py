@@ -22,8 +22,8 @@ import pytest
 
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, pid_alive
 

@@ -25,8 +25,8 @@ from auvfleet.engine import run_inproc
 from auvfleet.faults import LOST_WORLD_RC, ProcessFacts, classify
 from auvfleet.hosts import GroupError, merge_host_facts, parse_ids
 from bench.bench_fleet import grid_scenario_dict, to_toml
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from . import netns
 from .conftest import EXAMPLES, ROOT, pid_alive

@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 
 from auvfleet.cli import app
 from auvfleet.engine import build_agents, run_inproc
-from protocol.scenario import load_scenario
-from world.core import WorldCore
-from world.events import EventsWriter, read_events
-from world.journal import JournalError, header, parse_lines, scenario_sha256
-from world.record import build_record, comparable
-from world.replay import rebuild_record, replay
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.core import WorldCore
+from auvfleet.world.events import EventsWriter, read_events
+from auvfleet.world.journal import JournalError, header, parse_lines, scenario_sha256
+from auvfleet.world.record import build_record, comparable
+from auvfleet.world.replay import rebuild_record, replay
 
 from .conftest import EXAMPLES
 

@@ -15,6 +15,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("protocol", "mission", "agents", "world", "auvfleet")
+#: the design card's folders, installed under the one import name (pyproject's package-dir)
+MAPPED = ("protocol", "mission", "agents", "world")
+
+
+def side(module: str) -> str:
+    """The folder a dotted module name lives in: ``auvfleet.world.core`` -> ``world``."""
+    parts = module.split(".")
+    return parts[1] if parts[0] == "auvfleet" and len(parts) > 1 and parts[1] in MAPPED else parts[0]
 
 
 def modules(root: Path = ROOT) -> dict[str, tuple[Path, bool]]:
@@ -23,6 +31,8 @@ def modules(root: Path = ROOT) -> dict[str, tuple[Path, bool]]:
     for pkg in PACKAGES:
         for f in sorted((root / pkg).rglob("*.py")):
             parts = list(f.relative_to(root).with_suffix("").parts)
+            if pkg in MAPPED:
+                parts.insert(0, "auvfleet")
             is_pkg = parts[-1] == "__init__"
             found[".".join(parts[:-1] if is_pkg else parts)] = (f, is_pkg)
     return found
@@ -110,7 +120,7 @@ def test_no_import_cycles() -> None:
 def _crossings(graph: dict[str, dict[str, int]], src: str, dst: str) -> list[str]:
     return [
         f"{a} -> {b} (line {line})" for a, targets in sorted(graph.items()) for b, line in sorted(targets.items())
-        if a.split(".")[0] == src and b.split(".")[0] == dst
+        if side(a) == src and side(b) == dst
     ]
 
 
@@ -135,27 +145,36 @@ def test_the_graph_sees_every_kind_of_import(tmp_path: Path) -> None:
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
     (pkg / "a.py").write_text("def f():\n    from .b import g\n    return g\n")
-    (pkg / "b.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from world import c\n")
-    (pkg / "c.py").write_text("import world.a\n")
+    (pkg / "b.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from auvfleet.world import c\n")
+    (pkg / "c.py").write_text("import auvfleet.world.a\n")
     (tmp_path / "agents").mkdir()
     (tmp_path / "agents" / "__init__.py").write_text("")
-    (tmp_path / "agents" / "x.py").write_text("from world.a import f\n")
+    (tmp_path / "agents" / "x.py").write_text("from auvfleet.world.a import f\n")
     graph = import_graph(tmp_path)
-    assert graph["world.a"] == {"world.b": 2} and graph["world.b"] == {"world.c": 3}
-    assert graph["world.c"] == {"world.a": 1}
-    assert cycles(graph) == [["world.a", "world.b", "world.c"]]
-    assert _crossings(graph, "agents", "world") == ["agents.x -> world.a (line 1)"]
+    w = "auvfleet.world"
+    assert graph[f"{w}.a"] == {f"{w}.b": 2} and graph[f"{w}.b"] == {f"{w}.c": 3}
+    assert graph[f"{w}.c"] == {f"{w}.a": 1}
+    assert cycles(graph) == [[f"{w}.a", f"{w}.b", f"{w}.c"]]
+    assert _crossings(graph, "agents", "world") == [f"auvfleet.agents.x -> {w}.a (line 1)"]
 
 
 def test_every_package_is_packaged_and_in_the_image() -> None:
     """A new top-level package is installed (pyproject) and copied into the image (docker/Dockerfile)."""
     import tomllib
 
-    include = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"]["find"]["include"]
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]
+    packaged = set(setup["packages"])
     copied = {line.split()[1].rstrip("/") for line in (ROOT / "docker" / "Dockerfile").read_text(encoding="utf-8").splitlines()
               if line.startswith("COPY ")}
     on_disk = {p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file() and p.name not in ("tests", "bench")}
     assert on_disk == set(PACKAGES)
     for pkg in PACKAGES:
-        assert f"{pkg}*" in include, f"pyproject.toml does not package {pkg}/"
         assert pkg in copied, f"docker/Dockerfile does not copy {pkg}/"
+        assert setup["package-dir"].get(pkg if pkg == "auvfleet" else f"auvfleet.{pkg}") == pkg, \
+            f"pyproject.toml does not install {pkg}/ under auvfleet"
+        for init in (ROOT / pkg).rglob("__init__.py"):
+            parts = init.parent.relative_to(ROOT).parts
+            name = ".".join(parts if pkg == "auvfleet" else ("auvfleet", *parts))
+            assert name in packaged, f"pyproject.toml does not package {name} ({init.parent.relative_to(ROOT)}/)"
+    # and it claims no other top-level name
+    assert {name.split(".")[0] for name in packaged} == {"auvfleet"}

@@ -17,15 +17,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
-from agents.core import AgentCore
-from agents.modes import Mode
-from agents.role import Role
-from agents.formation.graph import components, range_adjacency
+from auvfleet.agents.config import AgentConfig, hop_depths, nominal_positions, succession_order
+from auvfleet.agents.core import AgentCore
+from auvfleet.agents.modes import Mode
+from auvfleet.agents.role import Role
+from auvfleet.agents.formation.graph import components, range_adjacency
 from auvfleet.engine import run_inproc
-from protocol.codec import decode_ack, decode_frame, encode
-from protocol.messages import Fix, Rx, Start, Step, Timer, WaypointFrame
-from protocol.scenario import Scenario, ScenarioError, load_scenario
+from auvfleet.protocol.codec import decode_ack, decode_frame, encode
+from auvfleet.protocol.messages import Fix, Rx, Start, Step, Timer, WaypointFrame
+from auvfleet.protocol.scenario import Scenario, ScenarioError, load_scenario
 
 from .conftest import EXAMPLES
 
@@ -297,7 +297,7 @@ def grid_around_the_leader(**leadership) -> Scenario:
     """A 3 x 3 grid, 60 m apart, led from its centre: without a1 the ring is still connected."""
     import tomllib
 
-    from protocol.scenario import parse_scenario
+    from auvfleet.protocol.scenario import parse_scenario
 
     data = tomllib.loads(EX3.read_text())
     offsets = [(x, y) for x in (-60.0, 0.0, 60.0) for y in (-60.0, 0.0, 60.0) if (x, y) != (0.0, 0.0)]

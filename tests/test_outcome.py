@@ -1,6 +1,6 @@
 """The record tells the truth: outcome, faults, statuses; an impossible mission is refused.
 
-Pure parts (world.record.outcome_of, auvfleet.faults.classify) and the CLI's refusal
+Pure parts (auvfleet.world.record.outcome_of, auvfleet.faults.classify) and the CLI's refusal
 of a mission ``auvfleet plan`` refuses (here in one process; the exit codes of runs
 over Zenoh processes are in tests/test_outcome_processes.py).
 """
@@ -17,8 +17,8 @@ import pytest
 
 from auvfleet.engine import run_inproc
 from auvfleet.faults import LEASE_SLACK_S, ProcessFacts, classify, merge_process_faults
-from protocol.scenario import load_scenario
-from world.record import EXIT_CODES, EXIT_REFUSED, build_record, outcome_of
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED, build_record, outcome_of
 
 from .conftest import EXAMPLES, ROOT
 
@@ -174,9 +174,9 @@ def test_a_forced_impossible_mission_runs_and_misses_its_target(tmp_path: Path) 
 
 
 def test_an_agent_that_never_answers_has_a_timeout_fault_and_the_run_is_aborted() -> None:
-    from protocol.codec import decode_step, encode
-    from protocol.messages import Ack
-    from world.core import WorldCore
+    from auvfleet.protocol.codec import decode_step, encode
+    from auvfleet.protocol.messages import Ack
+    from auvfleet.world.core import WorldCore
 
     w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
     for i, data in w.start():

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from world.record import EXIT_CODES
+from auvfleet.world.record import EXIT_CODES
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 from .test_outcome import UNREACHABLE, impossible

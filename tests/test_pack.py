@@ -22,8 +22,8 @@ from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchError, LaunchOptions, launch, pack_agents
 from bench.bench_fleet import grid_scenario_dict, to_toml
 from bench.bench_run import leftover_processes
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 

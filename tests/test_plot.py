@@ -21,7 +21,7 @@ from matplotlib.patches import Circle
 
 from auvfleet import plot
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
+from auvfleet.protocol.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

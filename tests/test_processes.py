@@ -23,8 +23,8 @@ import pytest
 
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 
@@ -126,9 +126,9 @@ def _fuzz_payloads(rng: random.Random, n: int) -> list[bytes]:
 
 
 def test_fuzzed_frames_leave_the_result_unchanged(tmp_path):
-    from protocol import keys
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol import keys
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
 
     path = EXAMPLES / "example1.toml"
     result: dict = {}
@@ -415,7 +415,7 @@ def test_launched_agents_yield_the_cpu_to_the_world():
 def _rebuilds_the_record(run_dir: Path, rec: dict) -> None:
     """events.jsonl, replayed, gives the record on disk (wall-clock fields excepted; a
     fault the launcher refined from the process's exit is kept from summary.json)."""
-    from world.events import rebuild_run
+    from auvfleet.world.events import rebuild_run
 
     rebuilt, notes = rebuild_run(run_dir)
     assert notes == []
@@ -432,7 +432,7 @@ def _facts(journal: list[dict]) -> list[dict]:
 def test_sigkill_of_the_world_at_half_time_leaves_every_instant_before_it(tmp_path):
     """SIGKILL of the world half-way: events.jsonl holds every fact up to the kill, and the
     launcher's partial record, rebuilt from it, has the stops of the same seed's complete run."""
-    from world.events import read_events
+    from auvfleet.world.events import read_events
 
     path = EXAMPLES / "example3.toml"
     result: dict = {}

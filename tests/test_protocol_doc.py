@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from protocol import keys
-from protocol.messages import PROTOCOL_VERSION, Ack, Step
-from protocol.schema import MESSAGES, dumps, schemas
+from auvfleet.protocol import keys
+from auvfleet.protocol.messages import PROTOCOL_VERSION, Ack, Step
+from auvfleet.protocol.schema import MESSAGES, dumps, schemas
 
 from .conftest import ROOT
 
@@ -41,7 +41,7 @@ def _models() -> dict[str, type]:
     """
     import typing
 
-    from protocol import messages as M
+    from auvfleet.protocol import messages as M
 
     def members(union) -> list[type]:
         args = typing.get_args(union)
@@ -80,8 +80,8 @@ def test_protocol_md_states_the_version_and_every_key():
 
 def test_protocol_md_examples_are_valid_messages():
     """Each ```json block headed by a message name in docs/protocol.md validates as that message."""
-    from protocol.codec import decode_frame
-    from protocol.messages import Progress
+    from auvfleet.protocol.codec import decode_frame
+    from auvfleet.protocol.messages import Progress
 
     text = PROTOCOL_MD.read_text()
     blocks = re.findall(r"<!-- example (\w+) -->\n```json\n(.*?)```", text, flags=re.S)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import msgpack
 
-from agents.config import AgentConfig
-from agents.core import AgentCore
-from protocol.codec import decode_ack, decode_step, encode
-from protocol.messages import PROTOCOL_VERSION, Ack, version_mismatch
-from protocol.scenario import load_scenario
-from world.core import WorldCore
-from world.record import build_record
+from auvfleet.agents.config import AgentConfig
+from auvfleet.agents.core import AgentCore
+from auvfleet.protocol.codec import decode_ack, decode_step, encode
+from auvfleet.protocol.messages import PROTOCOL_VERSION, Ack, version_mismatch
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.core import WorldCore
+from auvfleet.world.record import build_record
 
 from .conftest import EXAMPLES
 
@@ -78,10 +78,10 @@ def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
     import sys
     import time
 
-    from protocol import keys
-    from protocol.messages import Shutdown, Start, Step
-    from protocol.transport import Bus
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+    from auvfleet.protocol import keys
+    from auvfleet.protocol.messages import Shutdown, Start, Step
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     from .conftest import ROOT, pid_alive
 
@@ -124,8 +124,8 @@ def test_auvfleet_agent_told_of_a_mismatch_exits_5_with_the_message(tmp_path):
 
 
 def test_a_refusal_is_journaled_and_rebuilt():
-    from world.replay import rebuild_record
-    from world.record import comparable
+    from auvfleet.world.replay import rebuild_record
+    from auvfleet.world.record import comparable
 
     w = WorldCore(load_scenario(EXAMPLES / "example3.toml"))
     out = w.start()

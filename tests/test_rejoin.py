@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from auvfleet.engine import run_inproc
-from protocol.codec import decode_step, encode
-from protocol.messages import Resync, Step
-from protocol.scenario import load_scenario
+from auvfleet.protocol.codec import decode_step, encode
+from auvfleet.protocol.messages import Resync, Step
+from auvfleet.protocol.scenario import load_scenario
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 
@@ -77,7 +77,7 @@ def test_an_agent_gone_for_four_rounds_drifts_and_navigates_alone_to_the_end():
 
 def _line(scn, agent: int):
     """Agent ``agent``'s slot of the formation's ideal line at stop i (eq. 2.37)."""
-    from agents.config import AgentConfig
+    from auvfleet.agents.config import AgentConfig
 
     cfg = AgentConfig.from_scenario(scn, agent)
     x0, xt, n = np.asarray(cfg.x_0, float), np.asarray(cfg.x_target, float), cfg.schedule.n_waypoints
@@ -98,8 +98,8 @@ def test_a_follower_back_after_rounds_away_comes_back_within_range_and_arrives(a
 
 
 def test_the_line_plan_puts_the_next_waypoint_on_the_ideal_line_and_the_last_on_the_target():
-    from agents.config import AgentConfig
-    from agents.planner import Planner
+    from auvfleet.agents.config import AgentConfig
+    from auvfleet.agents.planner import Planner
 
     scn = load_scenario(EX3)
     cfg = AgentConfig.from_scenario(scn, 4)
@@ -116,9 +116,9 @@ def test_the_line_plan_puts_the_next_waypoint_on_the_ideal_line_and_the_last_on_
 
 
 def test_a_resync_restarts_the_step_sequence_and_an_unexpected_one_is_ignored_once_finished():
-    from agents.config import AgentConfig
-    from agents.core import AgentCore
-    from agents.modes import Mode
+    from auvfleet.agents.config import AgentConfig
+    from auvfleet.agents.core import AgentCore
+    from auvfleet.agents.modes import Mode
 
     scn = load_scenario(EX3)
     core = AgentCore(AgentConfig.from_scenario(scn, 3, strategy="h1", dissemination="broadcast"))
@@ -223,10 +223,10 @@ def test_a_readmitted_process_is_version_checked_too():
     """A restarted process is a new process: its answer to the Resync states its protocol version."""
     import msgpack
 
-    from protocol.codec import decode_ack
+    from auvfleet.protocol.codec import decode_ack
 
-    from world.core import WorldCore
-    from world.record import build_record
+    from auvfleet.world.core import WorldCore
+    from auvfleet.world.record import build_record
     from auvfleet.engine import build_agents
 
     scn = load_scenario(EX3)

@@ -1,12 +1,12 @@
-"""protocol.reports: the packed report table (set algebra the agents rely on)."""
+"""auvfleet.protocol.reports: the packed report table (set algebra the agents rely on)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from protocol.messages import ReportEntry
-from protocol.reports import ENTRY_DTYPE, Reports, ReportsError
+from auvfleet.protocol.messages import ReportEntry
+from auvfleet.protocol.reports import ENTRY_DTYPE, Reports, ReportsError
 
 
 def table(*pairs: tuple[int, int]) -> Reports:
@@ -68,7 +68,7 @@ def test_torn_bytes_are_refused() -> None:
 
 
 def test_a_receipt_names_exactly_the_reports_held() -> None:
-    from protocol.reports import receipt_bits, receipt_keys, report_key
+    from auvfleet.protocol.reports import receipt_bits, receipt_keys, report_key
 
     ids = tuple(range(1, 12))  # 11 agents: two bytes per round, the last one partly used
     have = {report_key(o, r) for o, r in [(1, 3), (11, 3), (5, 4), (9, 2), (2, 7)]}
@@ -82,7 +82,7 @@ def test_a_receipt_names_exactly_the_reports_held() -> None:
 
 
 def test_a_receipt_over_ids_that_are_not_contiguous() -> None:
-    from protocol.reports import receipt_bits, receipt_keys, report_key
+    from auvfleet.protocol.reports import receipt_bits, receipt_keys, report_key
 
     ids = (3, 40, 41, 1000)
     have = {report_key(40, 1), report_key(1000, 1)}
@@ -105,7 +105,7 @@ def table_of(origin: int, rnd: int, w: tuple[float, float], dt: float) -> Report
 
 
 def test_rows_a_receipt_names_are_left_out_and_the_rest_kept_in_order() -> None:
-    from protocol.reports import NO_RECEIPT, fleet_index, read_receipt, receipt_bits, report_key
+    from auvfleet.protocol.reports import NO_RECEIPT, fleet_index, read_receipt, receipt_bits, report_key
 
     ids = (3, 40, 41, 1000)
     have = {report_key(40, 1), report_key(1000, 2), report_key(3, 2)}

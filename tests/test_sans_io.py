@@ -15,29 +15,29 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 CORE_MODULES = [
-    "agents.core",
-    "agents.diving",
-    "agents.succession",
-    "agents.modes",
-    "agents.control",
-    "mission.estimation",
-    "mission.schedule",
-    "agents.formation.graph",
-    "agents.formation.bounds",
-    "agents.formation.trees",
-    "agents.formation.report",
-    "world.core",
-    "world.vehicle",
-    "world.dives",
-    "world.membership",
-    "world.facts",
-    "world.relay",
-    "world.record",
-    "world.journal",
-    "world.replay",
-    "world.events",  # (file I/O, for the CLI and launcher: no zenoh either)
-    "protocol.codec",
-    "protocol.scenario",
+    "auvfleet.agents.core",
+    "auvfleet.agents.diving",
+    "auvfleet.agents.succession",
+    "auvfleet.agents.modes",
+    "auvfleet.agents.control",
+    "auvfleet.mission.estimation",
+    "auvfleet.mission.schedule",
+    "auvfleet.agents.formation.graph",
+    "auvfleet.agents.formation.bounds",
+    "auvfleet.agents.formation.trees",
+    "auvfleet.agents.formation.report",
+    "auvfleet.world.core",
+    "auvfleet.world.vehicle",
+    "auvfleet.world.dives",
+    "auvfleet.world.membership",
+    "auvfleet.world.facts",
+    "auvfleet.world.relay",
+    "auvfleet.world.record",
+    "auvfleet.world.journal",
+    "auvfleet.world.replay",
+    "auvfleet.world.events",  # (file I/O, for the CLI and launcher: no zenoh either)
+    "auvfleet.protocol.codec",
+    "auvfleet.protocol.scenario",
     "auvfleet.engine",
 ]
 
@@ -47,7 +47,7 @@ mods = json.loads(sys.argv[1])
 for m in mods:
     importlib.import_module(m)
 if len(sys.argv) > 2:
-    from protocol.scenario import load_scenario
+    from auvfleet.protocol.scenario import load_scenario
     from auvfleet.engine import run_inproc
     record = run_inproc(load_scenario(sys.argv[2]), seed=1, dissemination="tree-bfs")
     assert record["complete"], record["aborted"]

@@ -1,4 +1,4 @@
-"""protocol.scenario: errors name the file, the field and the reason; examples 1-5 load."""
+"""auvfleet.protocol.scenario: errors name the file, the field and the reason; examples 1-5 load."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import ScenarioError, load_scenario, parse_scenario
+from auvfleet.protocol.scenario import ScenarioError, load_scenario, parse_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 BASE = (EXAMPLES / "example3.toml").read_text()
@@ -162,7 +162,7 @@ def test_formation_errors_name_the_agents_field(agents, why) -> None:
 
 def test_offsets_in_one_pass_equal_offset_per_agent():
     """Scenario.offsets() (one pass over the agents) is offset(i) for every i, leader at zero, starts relative."""
-    from protocol.scenario import AgentSpec
+    from auvfleet.protocol.scenario import AgentSpec
 
     scn = load_scenario(EXAMPLES / "example3.toml")
     assert scn.offsets() == {i: scn.offset(i) for i in scn.ids}
@@ -173,7 +173,7 @@ def test_offsets_in_one_pass_equal_offset_per_agent():
 
 
 def test_a_preloaded_scenario_is_returned_only_for_the_same_text(tmp_path: Path, monkeypatch) -> None:
-    import protocol.scenario as sc
+    import auvfleet.protocol.scenario as sc
 
     monkeypatch.setattr(sc, "_PRELOADED", {})
     path = tmp_path / "s.toml"

@@ -28,9 +28,9 @@ import pytest
 from auvfleet.credentials import make_credentials
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
-from protocol.scenario import load_scenario
-from protocol.zenoh_config import free_loopback_port
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.protocol.zenoh_config import free_loopback_port
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 

@@ -15,11 +15,11 @@ import pytest
 
 from auvfleet.cli import _secure_default
 from auvfleet.credentials import identities, make_credentials
-from protocol import keys
-from protocol.security import (
+from auvfleet.protocol import keys
+from auvfleet.protocol.security import (
     OBSERVER, ROUTER, WORLD, Security, SecurityError, access_control, agent_identity, read_manifest,
 )
-from protocol.zenoh_config import InvalidEndpoint, exposure_warning, make_config, validate_endpoint
+from auvfleet.protocol.zenoh_config import InvalidEndpoint, exposure_warning, make_config, validate_endpoint
 
 FLEET = "f1"
 IDS = [1, 2, 3]
@@ -235,7 +235,7 @@ def test_secure_inproc_is_refused() -> None:
 
 def test_committed_secure_compose_file_equals_a_fresh_generation() -> None:
     from auvfleet.compose import compose_yaml
-    from protocol.scenario import load_scenario
+    from auvfleet.protocol.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1]
     scenario = Path("examples/example3.toml")

@@ -18,10 +18,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agents.reachability import harmonic, reachability
-from mission.schedule import waypoint_schedule
+from auvfleet.agents.reachability import harmonic, reachability
+from auvfleet.mission.schedule import waypoint_schedule
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario, parse_scenario
+from auvfleet.protocol.scenario import load_scenario, parse_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PROPERTY = settings(max_examples=25, deadline=None, derandomize=True)

@@ -26,7 +26,7 @@ from auvfleet.sweep.overrides import parse_set
 from auvfleet.sweep.rows import CSV_METRICS, mission_row
 from auvfleet.sweep.run import run_sweep
 from auvfleet.sweep.summary import percent, wilson_interval
-from protocol.scenario import load_scenario
+from auvfleet.protocol.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE5 = ROOT / "examples" / "example5.toml"

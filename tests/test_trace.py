@@ -11,8 +11,8 @@ import pstats
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
 from bench.bench_stop import SEGMENTS, _load, segments
-from protocol.scenario import load_scenario
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES
 

@@ -1,4 +1,4 @@
-"""Tests of protocol.transport over real Zenoh, on loopback only.
+"""Tests of auvfleet.protocol.transport over real Zenoh, on loopback only.
 
 A router is hosted in the test process (``open_router``); clients run as
 subprocesses started by ``subprocess.Popen`` (fork+exec, so no Python runs in
@@ -23,9 +23,9 @@ from types import SimpleNamespace
 import pytest
 import zenoh
 
-from protocol.router import open_router, run_router
-from protocol.transport import Bus, BusClosed, BusOpenError, Inbox, InboxItem, InvalidKeyExpr
-from protocol.zenoh_config import InvalidEndpoint, free_loopback_port, loopback_endpoint, make_config, validate_endpoint
+from auvfleet.protocol.router import open_router, run_router
+from auvfleet.protocol.transport import Bus, BusClosed, BusOpenError, Inbox, InboxItem, InvalidKeyExpr
+from auvfleet.protocol.zenoh_config import InvalidEndpoint, free_loopback_port, loopback_endpoint, make_config, validate_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -289,8 +289,8 @@ def test_bus_open_without_router_raises_connection_error() -> None:
 
 SINK = """
     import json, sys, time
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
     endpoint, n = sys.argv[1], int(sys.argv[2])
     got = []
     with Bus(make_config(mode="client", connect=[endpoint])) as bus:
@@ -306,8 +306,8 @@ SINK = """
 
 SOURCE = """
     import sys, time
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
     endpoint, n = sys.argv[1], int(sys.argv[2])
 
     def wait(bus, kind):
@@ -342,8 +342,8 @@ def test_hundred_messages_through_router_in_order(router_endpoint: str, spawn: S
 
 TOKEN_HOLDER = """
     import sys, time
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
     with Bus(make_config(mode="client", connect=[sys.argv[1]])) as bus:
         bus.declare_token("test/agent/7")
         print("token", flush=True)
@@ -387,8 +387,8 @@ def test_liveliness_history_reports_existing_token(router_endpoint: str, spawn: 
 
 EXITER = """
     import sys
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
     with Bus(make_config(mode="client", connect=[sys.argv[1]])) as bus:
         bus.subscribe("test/exit/**", "data")
         bus.watch_liveliness("test/exit/**", "live")
@@ -400,7 +400,7 @@ EXITER = """
 
 EXITER_WITHOUT_CLOSE = """
     import sys, zenoh
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.zenoh_config import make_config
     session = zenoh.open(make_config(mode="client", connect=[sys.argv[1]]))
     session.declare_subscriber("test/exit/**", lambda sample: None)
 """
@@ -427,8 +427,8 @@ def test_control_process_without_close_hangs(router_endpoint: str, spawn: Spawne
 
 LATE_CLIENT = """
     import sys
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
     conf = make_config(mode="client", connect=[sys.argv[1]])
     print("trying", flush=True)
     with Bus(conf) as bus:
@@ -463,7 +463,7 @@ def test_run_router_stops_on_event() -> None:
 
 ROUTER_PROCESS = """
     import sys
-    from protocol.router import run_router
+    from auvfleet.protocol.router import run_router
     run_router(listen=[sys.argv[1]])
     print("stopped", flush=True)
 """
@@ -484,8 +484,8 @@ def test_run_router_stops_on_sigterm(spawn: Spawner) -> None:
 # unnamed right after the open, so with two asked for the names are read until both show or 5 s pass)
 _THREADS = textwrap.dedent("""
     import glob, json, os, sys, time
-    from protocol.transport import Bus
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
     with Bus(make_config(mode="router", listen=[loopback_endpoint(free_loopback_port())])) as bus:
         bus.subscribe("t/x", "x")
         deadline = time.monotonic() + 5
@@ -502,7 +502,7 @@ _THREADS = textwrap.dedent("""
 @pytest.mark.parametrize("user_setting", [None, "single", "(app: (worker_threads: 2))"])
 def test_zenoh_runs_on_its_own_runtimes_unless_the_user_says_otherwise(user_setting):
     """No ZENOH_RUNTIME of auvfleet's (one cut link stalls a single worker: tests/test_cut_link.py)."""
-    from protocol.transport import SINGLE_WORKER_RUNTIME
+    from auvfleet.protocol.transport import SINGLE_WORKER_RUNTIME
 
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     setting = SINGLE_WORKER_RUNTIME if user_setting == "single" else user_setting

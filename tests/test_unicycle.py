@@ -1,4 +1,4 @@
-"""Tests for world.unicycle: the unicycle of thesis section 1.4.2 (eqs. 1.14-1.19).
+"""Tests for auvfleet.world.unicycle: the unicycle of thesis section 1.4.2 (eqs. 1.14-1.19).
 
 Each result three ways where it applies: closed forms (A(th), the heading's
 tan(e/2) decay, the integrator's stop), defining properties (A A^-1 = I, bounds
@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from world.unicycle import (
+from auvfleet.world.unicycle import (
     DiveStats,
     UnicycleParams,
     UnicycleState,
@@ -388,7 +388,7 @@ def test_example_1_legs_land_on_target(heading):
 
 
 def test_module_imports_no_zenoh():
-    code = "import sys, world.unicycle; assert 'zenoh' not in sys.modules"
+    code = "import sys, auvfleet.world.unicycle; assert 'zenoh' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=str(_repo_root()))
 
 

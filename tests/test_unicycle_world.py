@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
+from auvfleet.protocol.scenario import load_scenario
 
 from .conftest import EXAMPLES
 

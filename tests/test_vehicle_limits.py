@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from auvfleet.engine import run_inproc
-from protocol.codec import decode_step, encode
-from protocol.messages import Ack, Dive
-from protocol.scenario import load_scenario
-from world.core import WorldCore
-from world.record import build_record
+from auvfleet.protocol.codec import decode_step, encode
+from auvfleet.protocol.messages import Ack, Dive
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.core import WorldCore
+from auvfleet.world.record import build_record
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -117,10 +117,10 @@ def test_over_zenoh_a_forged_agent_cannot_outrun_u_max(tmp_path: Path) -> None:
     import time
 
     from auvfleet.launcher import LaunchOptions, launch
-    from protocol import keys
-    from protocol.messages import Finish, Shutdown, StopRecord
-    from protocol.transport import Bus
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol import keys
+    from auvfleet.protocol.messages import Finish, Shutdown, StopRecord
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import make_config
 
     from .conftest import pid_alive
 

@@ -18,11 +18,11 @@ import pytest
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
 from auvfleet.view.source import JournalLines, load_run
-from protocol import keys
-from protocol.scenario import load_scenario
-from world.events import read_events
-from world.observe import parse_chunk
-from world.record import comparable
+from auvfleet.protocol import keys
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.events import read_events
+from auvfleet.world.observe import parse_chunk
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, pid_alive
 
@@ -115,7 +115,7 @@ def test_a_slow_viewer_is_dropped_not_waited_for(tmp_path):
     """A subscriber whose callback takes 0.5 s a chunk: the world never waits, the record is the same."""
     import zenoh
 
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.zenoh_config import make_config
 
     path = EXAMPLES / "example3.toml"
     scn = load_scenario(path)
@@ -163,7 +163,7 @@ def _published(world_log: Path) -> str:
 
 
 def test_a_replay_reads_the_run_directory(tmp_path):
-    from world.events import write_record
+    from auvfleet.world.events import write_record
 
     journal: list[dict] = []
     rec = run_inproc(load_scenario(EXAMPLES / "example1.toml"), journal=journal)
@@ -177,8 +177,8 @@ def test_a_frozen_observer_never_blocks_the_feed():
     """40 MB put on a feed whose only subscriber is frozen: dropped at once (with BLOCK: 5 s a put, measured)."""
     import zenoh
 
-    from protocol.transport import Bus
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     endpoint = loopback_endpoint(free_loopback_port())
     release = threading.Event()
@@ -216,8 +216,8 @@ def test_a_frozen_observer_never_blocks_the_feed():
 
 def test_the_feed_is_not_wanted_by_its_own_sessions_wildcard_subscriber():
     """The world subscribes to auv/<fleet>/** itself: that must not count as a viewer (a run nobody watches puts nothing)."""
-    from protocol.transport import Bus
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     endpoint = loopback_endpoint(free_loopback_port())
     with Bus(make_config(mode="router", listen=[endpoint])) as world:

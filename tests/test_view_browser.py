@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
-from world.events import write_record
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.events import write_record
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world.view_feed import PIECE_BYTES, ViewFeed, parse_chunk, pieces
+from auvfleet.world.view_feed import PIECE_BYTES, ViewFeed, parse_chunk, pieces
 
 
 def _lines(n: int, width: int = 100) -> list[str]:
@@ -55,8 +55,8 @@ def test_pieces_property(widths, first, limit):
 
 
 def _feed_world(tmp_path, n_lines: int):
-    from protocol.transport import Bus
-    from protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
+    from auvfleet.protocol.transport import Bus
+    from auvfleet.protocol.zenoh_config import free_loopback_port, loopback_endpoint, make_config
 
     endpoint = loopback_endpoint(free_loopback_port())
     path = tmp_path / "events.jsonl"
@@ -68,7 +68,7 @@ def _feed_world(tmp_path, n_lines: int):
 def test_the_journal_is_answered_in_pieces_from_any_index(tmp_path):
     import zenoh
 
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.zenoh_config import make_config
 
     endpoint, path, lines, world = _feed_world(tmp_path, 3000)  # ~1.1 MB
     with world as bus:
@@ -97,7 +97,7 @@ def test_a_querier_that_does_not_read_never_freezes_the_router(tmp_path):
     """
     import zenoh
 
-    from protocol.zenoh_config import make_config
+    from auvfleet.protocol.zenoh_config import make_config
 
     endpoint, path, lines, world = _feed_world(tmp_path, 12_000)  # ~4.4 MB: more than the socket buffers hold
     release = threading.Event()
@@ -131,8 +131,8 @@ def test_a_querier_that_does_not_read_never_freezes_the_router(tmp_path):
 def test_offered_lines_are_put_coalesced_at_most_every_tenth_of_a_second_in_order(tmp_path):
     import zenoh
 
-    from protocol.zenoh_config import make_config
-    from world.view_feed import VIEW_EVERY_S
+    from auvfleet.protocol.zenoh_config import make_config
+    from auvfleet.world.view_feed import VIEW_EVERY_S
 
     endpoint, path, _, world = _feed_world(tmp_path, 1)
     lines = _lines(4000, 200)  # ~1 MB, offered a few lines at a time as the mission loop does

@@ -21,9 +21,9 @@ import pytest
 
 from auvfleet.engine import run_inproc
 from auvfleet.launcher import LaunchOptions, launch
-from protocol.scenario import load_scenario
-from world.events import read_events
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.events import read_events
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 from .test_view import _wait_url
@@ -113,7 +113,7 @@ def test_auvfleet_view_endpoint_secure_scheme_credentials_follows_a_secure_run(t
     """``auvfleet view ENDPOINT --secure tls --credentials OUT/credentials``, started by hand beside a secure run."""
     import urllib.request
 
-    from protocol.zenoh_config import free_loopback_port
+    from auvfleet.protocol.zenoh_config import free_loopback_port
 
     path = EXAMPLES / "example3.toml"
     scn = load_scenario(path)

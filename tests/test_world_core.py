@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol.codec import decode_step, encode
-from protocol.messages import Ack, CancelTimer, SetTimer, Tx
-from protocol.scenario import load_scenario
-from world.core import Outgoing, WorldCore
+from auvfleet.protocol.codec import decode_step, encode
+from auvfleet.protocol.messages import Ack, CancelTimer, SetTimer, Tx
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.core import Outgoing, WorldCore
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -78,7 +78,7 @@ def test_without_the_cancel_both_timers_fire() -> None:
 
 
 def test_a_frame_the_receiver_does_not_listen_to_is_counted_delivered_but_costs_no_step() -> None:
-    from protocol.messages import Listen, ReportEntry, ReportFrame, WaypointFrame
+    from auvfleet.protocol.messages import Listen, ReportEntry, ReportFrame, WaypointFrame
 
     w, out, t = started()
     wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=10.0))
@@ -104,9 +104,9 @@ def test_the_receive_filter_changes_nothing_but_the_steps(monkeypatch) -> None:
     """Agents filter only what they would ignore: the record is the same without the filter."""
     import copy
 
-    from agents.core import AgentCore
+    from auvfleet.agents.core import AgentCore
     from auvfleet.engine import run_inproc
-    from world.record import comparable
+    from auvfleet.world.record import comparable
 
     def run(path: Path, dissemination: str | None = None) -> dict:
         rec = copy.deepcopy(comparable(run_inproc(load_scenario(path), dissemination=dissemination)))
@@ -135,8 +135,8 @@ def line_surfaced(*, gather: list[int], waypoints: bool = False) -> tuple[WorldC
     Agent 2 asks to gather the reports of ``gather`` and does not listen to waypoints
     (what a diving follower tells the radio). Returns the first batch at t = 4.
     """
-    from protocol.messages import Dive, Listen
-    from protocol.scenario import parse_scenario
+    from auvfleet.protocol.messages import Dive, Listen
+    from auvfleet.protocol.scenario import parse_scenario
 
     scn = parse_scenario({
         "name": "line3", "seed": 0,
@@ -153,7 +153,7 @@ def line_surfaced(*, gather: list[int], waypoints: bool = False) -> tuple[WorldC
 
 
 def test_a_gathering_agent_gets_its_fix_with_its_childrens_reports_in_one_step() -> None:
-    from protocol.messages import ReportEntry, ReportFrame, WaypointFrame
+    from auvfleet.protocol.messages import ReportEntry, ReportFrame, WaypointFrame
 
     w, out = line_surfaced(gather=[3])
     assert w.t == 4.0
@@ -169,7 +169,7 @@ def test_a_gathering_agent_gets_its_fix_with_its_childrens_reports_in_one_step()
 
 
 def test_a_gather_that_cannot_complete_is_handed_over_when_the_radio_is_quiet_before_any_timer() -> None:
-    from protocol.messages import WaypointFrame
+    from auvfleet.protocol.messages import WaypointFrame
 
     w, out = line_surfaced(gather=[3])
     wp = encode(WaypointFrame(src=1, origin=1, basis=1, round=1, w=(10.0, 0.0), arrival=8.0))
@@ -182,7 +182,7 @@ def test_a_gather_that_cannot_complete_is_handed_over_when_the_radio_is_quiet_be
 
 
 def test_without_a_gather_the_fix_comes_at_once_and_the_mode_filter_applies() -> None:
-    from protocol.messages import WaypointFrame
+    from auvfleet.protocol.messages import WaypointFrame
 
     w, out = line_surfaced(gather=[])
     assert events(out) == {1: [("fix", None)], 2: [("fix", None)], 3: [("fix", None)]}
@@ -201,9 +201,9 @@ def test_gathering_changes_no_outcome_and_saves_steps(monkeypatch) -> None:
     """
     import copy
 
-    from agents.core import AgentCore
+    from auvfleet.agents.core import AgentCore
     from auvfleet.engine import run_inproc
-    from world.record import comparable
+    from auvfleet.world.record import comparable
 
     def run(path: Path, dissemination: str | None = None) -> dict:
         return copy.deepcopy(comparable(run_inproc(load_scenario(path), dissemination=dissemination)))
@@ -238,12 +238,12 @@ def test_the_mission_loop_imports_nothing():
     root = Path(__file__).resolve().parents[1]
     code = (
         "import sys\n"
-        "import world.shell, agents.shell\n"
+        "import auvfleet.world.shell, auvfleet.agents.shell\n"
         "from auvfleet.engine import run_inproc\n"
-        "from protocol.scenario import load_scenario\n"
-        "from agents.config import AgentConfig\n"
-        "from agents.core import AgentCore\n"
-        "from world.core import WorldCore\n"
+        "from auvfleet.protocol.scenario import load_scenario\n"
+        "from auvfleet.agents.config import AgentConfig\n"
+        "from auvfleet.agents.core import AgentCore\n"
+        "from auvfleet.world.core import WorldCore\n"
         "scns = [load_scenario(f'examples/{n}.toml') for n in ('example1', 'example5')]\n"
         "for s in scns:  # what each process does before its mission\n"
         "    WorldCore(s, transport='zenoh')\n"
@@ -263,11 +263,11 @@ def test_the_mission_loop_imports_nothing():
 def test_an_agent_shut_down_before_its_first_fix_finishes_stopped_without_a_stop():
     """A run aborted during the readiness handshake (Ctrl-C at start-up) shuts agents down before
     any fix: each finishes "stopped" with no stop record (it used to fail an assertion, exit 1)."""
-    from agents.config import AgentConfig
-    from agents.core import AgentCore
-    from agents.modes import Mode
-    from protocol.codec import decode_ack, encode
-    from protocol.messages import Finish, Shutdown, StopRecord, Step
+    from auvfleet.agents.config import AgentConfig
+    from auvfleet.agents.core import AgentCore
+    from auvfleet.agents.modes import Mode
+    from auvfleet.protocol.codec import decode_ack, encode
+    from auvfleet.protocol.messages import Finish, Shutdown, StopRecord, Step
 
     s = load_scenario(EXAMPLES / "example3.toml")
     for i in s.ids:

@@ -18,11 +18,11 @@ import time
 import pytest
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import load_scenario
-from world.freeze import GAP_S, FreezeWatch
-from world.events import read_events
-from world.record import comparable
-from world.replay import rebuild_record
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.freeze import GAP_S, FreezeWatch
+from auvfleet.world.events import read_events
+from auvfleet.world.record import comparable
+from auvfleet.world.replay import rebuild_record
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 
@@ -117,7 +117,7 @@ def test_an_agent_killed_while_the_world_was_frozen_is_dead_after_the_hold(tmp_p
 
 
 def test_a_link_hold_holds_while_the_link_is_down_and_briefly_after_it_is_back():
-    from world.freeze import LinkHold
+    from auvfleet.world.freeze import LinkHold
 
     hold = LinkHold(hold_s=10.0, back_s=2.0)
     assert not hold.holding(0.0) and hold.poll(0.0, linked=True) is None  # nothing lost: nothing held

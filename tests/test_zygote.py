@@ -19,9 +19,9 @@ import pytest
 from auvfleet.launcher import LaunchError, LaunchOptions, agent_preload, launch
 from auvfleet.forking import PRELOAD, TREE_PRELOAD, Adopted, fork_agents, set_child_subreaper
 from bench.bench_run import leftover_processes
-from protocol.scenario import load_scenario
-from protocol.zenoh_config import free_loopback_port
-from world.record import comparable
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.protocol.zenoh_config import free_loopback_port
+from auvfleet.world.record import comparable
 
 from .conftest import EXAMPLES, ROOT, pid_alive
 
@@ -126,7 +126,7 @@ def test_a_failing_zygote_hands_every_job_back(tmp_path):
 def test_the_zygote_never_forks_with_zenoh_loaded(tmp_path):
     # ZENOH_NOTES.md: never fork after zenoh is loaded; the fleet's own preload must not load it
     jobs = [("agent-1", ["plan", str(EXAMPLES / "example1.toml")])]
-    started, left = _fork(jobs, tmp_path, preload=["protocol.transport"])
+    started, left = _fork(jobs, tmp_path, preload=["auvfleet.protocol.transport"])
     assert started == {} and [name for name, _ in left] == ["agent-1"]
     assert "loaded zenoh" in (tmp_path / "zygote.log").read_text()
     code = "import sys, importlib; from auvfleet.forking import PRELOAD, TREE_PRELOAD\n" \

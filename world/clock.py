@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from protocol.scenario import Clock
+from auvfleet.protocol.scenario import Clock
 
 from .rng import keyed_rng
 

@@ -28,10 +28,10 @@ vehicle's status, a rejection, the counters) is also appended to :attr:`WorldCor
 as it happens (world/journal.py), for the shell to drain and write after each batch.
 
 This file is the queue and the advance (acks in, steps out, a batch's actions applied);
-the class's other behaviour has files of its own: :mod:`world.dives` (surfacing with a
+the class's other behaviour has files of its own: :mod:`auvfleet.world.dives` (surfacing with a
 fix, a dive with the current, u_max), :mod:`world.membership` (agents refused, dead,
 re-admitted, their faults) and :mod:`world.facts` (stops, estimates, leadership and
-connectivity as recorded); :mod:`world.vehicle` is a vehicle's true state and
+connectivity as recorded); :mod:`auvfleet.world.vehicle` is a vehicle's true state and
 :mod:`world.queue` the order of events within an instant.
 """
 
@@ -43,10 +43,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from mission.schedule import waypoint_schedule
-from protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
-from protocol.messages import PROTOCOL_VERSION, Rx, Shutdown, Start, Step, Timer, step_of, version_mismatch
-from protocol.scenario import Scenario
+from auvfleet.mission.schedule import waypoint_schedule
+from auvfleet.protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
+from auvfleet.protocol.messages import PROTOCOL_VERSION, Rx, Shutdown, Start, Step, Timer, step_of, version_mismatch
+from auvfleet.protocol.scenario import Scenario
 
 from .clock import VehicleClock
 from .dives import Dives

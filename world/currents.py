@@ -16,7 +16,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from protocol.scenario import Current
+from auvfleet.protocol.scenario import Current
 
 from .rng import keyed_rng
 

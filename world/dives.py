@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from protocol.messages import Fix
+from auvfleet.protocol.messages import Fix
 
 from .currents import current_velocity
 from .queue import PRIO_RADIO as _PRIO_RADIO
@@ -51,7 +51,7 @@ class Dives:
         The world is the vehicle: a command beyond u_max is saturated (kept in direction,
         recorded as requested and as applied), and a dive that would end before now or
         after the last instant the run may reach (``t_end``) is refused and counted. An
-        agent's own dives are clipped to u_max by the agent (agents.control.saturate) and
+        agent's own dives are clipped to u_max by the agent (auvfleet.agents.control.saturate) and
         end by the mission's end, so the world never changes them.
         """
         if not v.surfaced or v.departing:

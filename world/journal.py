@@ -33,7 +33,7 @@ one reducer of these entries (auvfleet/view/static/view.js), and ``auvfleet expo
 writes them as MCAP.
 
 A new fact is one call in the core, ``self._journal("kind", **fields)``, and one
-function in :mod:`world.replay`, registered with ``@_replays("kind")``, that applies it to the world
+function in :mod:`auvfleet.world.replay`, registered with ``@_replays("kind")``, that applies it to the world
 being rebuilt. A vehicle attribute needs neither: ``self._set_vehicle(v, attr=value)``.
 """
 
@@ -43,7 +43,7 @@ import hashlib
 import json
 from typing import Any, Iterable
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 __all__ = ["JOURNAL_VERSION", "Entry", "JournalError", "header", "parse_lines", "scenario_sha256"]
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.codec import encode
-from protocol.messages import Resync, Shutdown, Step
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.messages import Resync, Shutdown, Step
 
 from .queue import PRIO_RADIO as _PRIO_RADIO
 from .vehicle import Vehicle

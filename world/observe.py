@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from protocol import keys
-from protocol.transport import Bus
+from auvfleet.protocol import keys
+from auvfleet.protocol.transport import Bus
 
 from .events import EventsWriter
 from .view_feed import REPLY_MAX_BYTES, VIEW_EVERY_S, ViewFeed, parse_chunk

@@ -68,7 +68,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mission.estimation import estimate_errors
+from auvfleet.mission.estimation import estimate_errors
 
 if TYPE_CHECKING:  # pragma: no cover
     from .core import WorldCore

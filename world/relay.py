@@ -17,7 +17,7 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-from protocol.scenario import Radio
+from auvfleet.protocol.scenario import Radio
 
 from .rng import keyed_rng
 

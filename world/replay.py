@@ -1,7 +1,7 @@
 """The record rebuilt from the world's journal (world/journal.py), by replaying it (no I/O).
 
 :func:`rebuild_record` replays the entries onto a fresh ``WorldCore`` built from the
-header's scenario and calls :func:`world.record.build_record`, the one place that
+header's scenario and calls :func:`auvfleet.world.record.build_record`, the one place that
 shapes a record: a complete run's rebuilt record equals the one the world wrote
 (``comparable``), and a cut-off journal gives the record of the run so far. Each kind
 of entry has one function here, registered with ``@_replays("kind")``, that applies it
@@ -14,7 +14,7 @@ from typing import Any, Callable, Iterable
 
 from pydantic import ValidationError
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 from .core import WorldCore
 from .journal import JOURNAL_VERSION, Entry, JournalError, scenario_sha256

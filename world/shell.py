@@ -23,14 +23,14 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from protocol import keys
-from protocol.codec import encode
-from protocol.limits import message_max_bytes
-from protocol.messages import Progress
-from protocol.scenario import Scenario
-from protocol.security import Security
-from protocol.transport import Bus, InboxItem
-from protocol.zenoh_config import make_config
+from auvfleet.protocol import keys
+from auvfleet.protocol.codec import encode
+from auvfleet.protocol.limits import message_max_bytes
+from auvfleet.protocol.messages import Progress
+from auvfleet.protocol.scenario import Scenario
+from auvfleet.protocol.security import Security
+from auvfleet.protocol.transport import Bus, InboxItem
+from auvfleet.protocol.zenoh_config import make_config
 
 from .core import WorldCore
 from .events import EventsWriter, write_record
@@ -110,7 +110,7 @@ def run_world(
     exempt: Sequence[int] = (),
     security: Security | None = None,
 ) -> int:
-    """Run the world process. Returns the exit code of the record's outcome (world.record.EXIT_CODES).
+    """Run the world process. Returns the exit code of the record's outcome (auvfleet.world.record.EXIT_CODES).
 
     With ``listen`` the world's own session is the fleet's router (the agents and the
     launcher connect to it): a step and its ack then cross one link each way instead
@@ -123,7 +123,7 @@ def run_world(
     on without it (None: wait for it forever, up to ``stall_timeout`` for the whole
     fleet). Agents in ``exempt`` (started by hand, perhaps in a debugger) never time out.
 
-    ``security``: the world's profile (protocol.security; with ``listen``, the router's too).
+    ``security``: the world's profile (auvfleet.protocol.security; with ``listen``, the router's too).
     """
     keys.validate_fleet(fleet)
     if startup_timeout is None:

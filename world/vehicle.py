@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.messages import Ack
+from auvfleet.protocol.messages import Ack
 
 from .clock import VehicleClock
 

@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 from typing import Any, Iterator
 
-from protocol.transport import Bus, Feed, Query, QueryGone
+from auvfleet.protocol.transport import Bus, Feed, Query, QueryGone
 
 __all__ = ["HELD_MAX_BYTES", "PIECE_BYTES", "REPLY_MAX_BYTES", "VIEW_EVERY_S", "ViewFeed", "parse_chunk", "pieces"]
 

@@ -24,7 +24,7 @@ Pure math: no I/O, no messaging. One module a concept:
 * :mod:`agents.formation.bounds`: the collision and range bounds on epsilon (eqs. 3.18, 3.19);
 * :mod:`agents.formation.trees`: spanning trees rooted at the leader (eq. 3.15), BFS or MST,
   and their children, depths and paths;
-* :mod:`agents.formation.report`: a formation's summary for ``auvfleet plan``, and the
+* :mod:`auvfleet.agents.formation.report`: a formation's summary for ``auvfleet plan``, and the
   square grid formations of the benchmarks;
 * :mod:`agents.formation.checks`: the input checks they share, and
   :class:`~agents.formation.checks.FormationDisconnected`.

@@ -17,7 +17,7 @@ running agent of a seed (support.py lists what guarantees it):
    (``on_lost = "stop"``) or plan alone with their own law (section 5.2.2);
 5. every dive: u = (W - x) / (t_{k+1} - t) clipped to u_max (eq. 2.9), and
    x_{k+1} = x_k + (u + omega_k) dt (eq. 2.5) with omega from
-   :func:`world.currents.normal_block`, the world's own draws.
+   :func:`auvfleet.world.currents.normal_block`, the world's own draws.
 
 Every float is computed with the same operations, in the same order, as the event
 engine (agents/core.py, world/core.py), so states agree bit for bit. The leader's
@@ -38,11 +38,11 @@ from typing import Any
 
 import numpy as np
 
-from agents.config import AgentConfig
-from agents.planner import MIN_DIVE
-from mission.schedule import ScheduleError, waypoint_schedule
-from protocol.scenario import Scenario
-from world.currents import normal_block, velocities
+from auvfleet.agents.config import AgentConfig
+from auvfleet.agents.planner import MIN_DIVE
+from auvfleet.mission.schedule import ScheduleError, waypoint_schedule
+from auvfleet.protocol.scenario import Scenario
+from auvfleet.world.currents import normal_block, velocities
 
 from .reach import adjacency, flood_adopters, reports_flooded, reports_on_tree, tree_adopters
 from .support import unsupported
@@ -133,7 +133,7 @@ def _stop_dict(rec: dict[str, np.ndarray], s: int, m: int, k: int) -> dict[str, 
 
 
 def _saturate(u: np.ndarray, u_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """agents.control.saturate over (..., 2): u cut to |u| <= u_max (eq. 2.9), direction kept.
+    """auvfleet.agents.control.saturate over (..., 2): u cut to |u| <= u_max (eq. 2.9), direction kept.
 
     The norm that decides and scales is math.hypot's, as the agent's: np.hypot picks the
     candidates (it may differ from it by a rounding), math.hypot settles each of them.
@@ -149,7 +149,7 @@ def _saturate(u: np.ndarray, u_max: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Schedules:
-    """The leader's schedule in force per seed (mission.schedule.Schedule as arrays)."""
+    """The leader's schedule in force per seed (auvfleet.mission.schedule.Schedule as arrays)."""
 
     def __init__(self, s: int, sched) -> None:
         self.t0 = np.full(s, sched.t0)
@@ -455,8 +455,8 @@ def _fold(mask: np.ndarray, w: np.ndarray, n: np.ndarray, mu: np.ndarray, sigma:
 
 
 def _replan(s, *, k, sch, k_base, x_ref, aimed, gamma_use, replans, mu, sigma, scenario) -> None:
-    """Adaptive gamma for seed s (agents.planner.Planner.maybe_replan): gamma^k (eq. 4.13), schedule anew."""
-    from agents.disturbance_set import gamma_k
+    """Adaptive gamma for seed s (auvfleet.agents.planner.Planner.maybe_replan): gamma^k (eq. 4.13), schedule anew."""
+    from auvfleet.agents.disturbance_set import gamma_k
 
     est = scenario.estimation
     g = float(gamma_k(mu=mu[s], sigma=sigma[s], k=est.confidence_k))

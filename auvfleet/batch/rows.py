@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mission.schedule import waypoint_schedule
+from auvfleet.mission.schedule import waypoint_schedule
 
 from .engine import _ARRIVED, _LOST, BatchRun
 

@@ -12,9 +12,9 @@ estimate must be folded in the leader's order of arrival). Anything else runs on
 
 from __future__ import annotations
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
-from mission.schedule import waypoint_schedule
+from auvfleet.mission.schedule import waypoint_schedule
 
 __all__ = ["unsupported", "MIN_WINDOW"]
 

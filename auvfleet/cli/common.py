@@ -12,8 +12,8 @@ from typing import Any, List, Optional
 import typer
 from rich.console import Console
 
-from protocol.scenario import Scenario, ScenarioError, load_scenario
-from world.record import EXIT_REFUSED
+from auvfleet.protocol.scenario import Scenario, ScenarioError, load_scenario
+from auvfleet.world.record import EXIT_REFUSED
 
 
 app = typer.Typer(
@@ -59,7 +59,7 @@ def _security(directory: Optional[Path], identity: str, *, hub: bool = False) ->
     """The profile of ``identity`` from ``--secure DIR`` (None without it); exit 2 if the material is unusable."""
     if directory is None:
         return None
-    from protocol.security import Security, SecurityError
+    from auvfleet.protocol.security import Security, SecurityError
 
     try:
         return Security.load(directory, identity, hub=hub)
@@ -69,7 +69,7 @@ def _security(directory: Optional[Path], identity: str, *, hub: bool = False) ->
 
 
 def _warn_exposed(listen: List[str], security: Any) -> None:
-    from protocol.zenoh_config import exposure_warning
+    from auvfleet.protocol.zenoh_config import exposure_warning
 
     warning = exposure_warning(listen, security)
     if warning:
@@ -96,7 +96,7 @@ def _load(
     """
     try:
         scn = load_scenario(path)
-        from agents.config import AgentConfig
+        from auvfleet.agents.config import AgentConfig
 
         if isinstance(only, int) and only in scn.ids:
             chosen = [only]

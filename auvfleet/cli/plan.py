@@ -9,7 +9,7 @@ from typing import Any, Optional
 import typer
 from rich.table import Table
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 from .common import _fmt, _load, _val, app, console, out, Strategy
 

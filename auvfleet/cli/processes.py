@@ -10,7 +10,7 @@ from typing import List, Optional
 
 import typer
 
-from world.record import EXIT_CODES, EXIT_REFUSED
+from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
 from .common import (
     _check_timeout, _load, _refuse_or_force, _SECURE_HELP, _security, _val, _warn_exposed, app, console,
@@ -55,12 +55,12 @@ def world(
     _check_timeout("--answer-timeout", answer_timeout)
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination))
     forced = _refuse_or_force(scn, scenario, force)
-    from protocol.security import WORLD
+    from auvfleet.protocol.security import WORLD
 
     security = _security(secure, WORLD, hub=bool(listen))
     _warn_exposed(listen, security)
-    from agents.shell import setup_logging
-    from world.shell import run_world
+    from auvfleet.agents.shell import setup_logging
+    from auvfleet.world.shell import run_world
 
     setup_logging(name="world", level=log_level, log_file=log_file)
     rc = _profiled("world", run_world)(
@@ -124,10 +124,10 @@ def agent(
     if agent_id not in scn.ids:
         console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
         raise typer.Exit(2)
-    from protocol.security import agent_identity
+    from auvfleet.protocol.security import agent_identity
 
     security = _security(secure, agent_identity(agent_id))
-    from agents.shell import run_agent, setup_logging
+    from auvfleet.agents.shell import run_agent, setup_logging
 
     setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
     rc = _profiled(f"agent-{agent_id}", run_agent)(
@@ -143,11 +143,11 @@ def _agent_pack(
     log_level: str, log_file: Optional[Path], log_dir: Optional[Path], world_timeout: float, rejoin: bool,
     rejoin_grace: float, secure: Optional[Path],
 ) -> None:
-    """``auvfleet agent --ids``: a pack of agents in this process (agents.pack); never returns."""
+    """``auvfleet agent --ids``: a pack of agents in this process (auvfleet.agents.pack); never returns."""
     from auvfleet.hosts import GroupError, parse_ids
 
     if secure is not None:
-        from agents.pack import SECURE_REFUSAL
+        from auvfleet.agents.pack import SECURE_REFUSAL
 
         console.print(f"[red]error:[/red] {SECURE_REFUSAL} (here: one --id per process)", highlight=False)
         raise typer.Exit(EXIT_REFUSED)
@@ -160,8 +160,8 @@ def _agent_pack(
     except GroupError as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
-    from agents.pack import run_pack
-    from agents.shell import setup_logging
+    from auvfleet.agents.pack import run_pack
+    from auvfleet.agents.shell import setup_logging
 
     setup_logging(name=f"pack-{chosen[0]}", level=log_level, log_file=log_file)
     try:
@@ -203,8 +203,8 @@ def agents(
     except GroupError as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
-    from protocol.keys import validate_fleet
-    from protocol.zenoh_config import InvalidEndpoint, validate_endpoint
+    from auvfleet.protocol.keys import validate_fleet
+    from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
 
     try:
         validate_fleet(fleet)
@@ -230,7 +230,7 @@ def merge_hosts(
     Exit code: the merged record's (0 complete, 3 degraded, 4 aborted); 2 if a file is missing or bad.
     """
     from auvfleet.hosts import GroupError, merge_host_facts
-    from world.shell import write_record
+    from auvfleet.world.shell import write_record
 
     try:
         record = json.loads((world_out / "summary.json").read_text(encoding="utf-8"))
@@ -252,9 +252,9 @@ def router(
     secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; the router enforces the fleet's ACL"),
 ) -> None:
     """A Zenoh router (for docker-compose or multi-host runs: one per host, meshed with --connect)."""
-    from protocol.security import ROUTER
-    from protocol.router import run_router
-    from protocol.zenoh_config import InvalidEndpoint
+    from auvfleet.protocol.security import ROUTER
+    from auvfleet.protocol.router import run_router
+    from auvfleet.protocol.zenoh_config import InvalidEndpoint
 
     security = _security(secure, ROUTER, hub=True)
     _warn_exposed(listen, security)
@@ -277,7 +277,7 @@ def credentials(
 ) -> None:
     """Make a fleet's credentials by hand: for router/world/agent --secure DIR on several machines."""
     from auvfleet.credentials import make_credentials
-    from protocol.security import SecurityError
+    from auvfleet.protocol.security import SecurityError
 
     scn = _load(scenario)
     try:
@@ -298,7 +298,7 @@ def observe(
 ) -> None:
     """Print a running fleet's live progress as an outside client (the observer identity with --secure)."""
     from auvfleet.observe import ObserveError, observe as run_observe
-    from protocol.security import OBSERVER, read_manifest
+    from auvfleet.protocol.security import OBSERVER, read_manifest
 
     security = _security(secure, OBSERVER)
     if fleet is None and secure is not None:

@@ -11,7 +11,7 @@ from typing import Any, List, Optional
 import typer
 from rich.table import Table
 
-from world.record import EXIT_CODES, EXIT_REFUSED
+from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
 from .common import (
     _check_timeout, _default_out, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
@@ -77,7 +77,7 @@ def run(
             console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
             raise typer.Exit(2)
         from auvfleet.engine import run_inproc
-        from world.shell import write_record
+        from auvfleet.world.shell import write_record
 
         journal: list[dict[str, Any]] = []
         record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal,

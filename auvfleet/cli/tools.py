@@ -9,8 +9,8 @@ from typing import List, Optional
 
 import typer
 
-from protocol.scenario import ScenarioError
-from world.record import EXIT_REFUSED
+from auvfleet.protocol.scenario import ScenarioError
+from auvfleet.world.record import EXIT_REFUSED
 
 from .common import _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
 
@@ -32,8 +32,8 @@ def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.
 @app.command()
 def record(run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl")) -> None:
     """Rebuild summary.json from events.jsonl (the world's journal), also of a run cut short."""
-    from world.events import rebuild_run, write_record
-    from world.journal import JournalError
+    from auvfleet.world.events import rebuild_run, write_record
+    from auvfleet.world.journal import JournalError
 
     try:
         rec, notes = rebuild_run(run_dir)
@@ -53,7 +53,7 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
 
 def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
     """``--secure SCHEME --credentials DIR``: DIR, if its material is of that scheme (exit 2 if not)."""
-    from protocol.security import SCHEMES, SecurityError, read_manifest
+    from auvfleet.protocol.security import SCHEMES, SecurityError, read_manifest
 
     if secure is not None and str(secure) not in SCHEMES:
         console.print(f"[red]error:[/red] --credentials {credentials}: give --secure {' or '.join(SCHEMES)} with it, "
@@ -86,8 +86,8 @@ def view(
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
     from auvfleet.view.server import serve
     from auvfleet.view.source import JournalLines, ViewSourceError, load_run
-    from protocol.zenoh_config import InvalidEndpoint, validate_endpoint
-    from world.journal import JournalError
+    from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
+    from auvfleet.world.journal import JournalError
 
     path = Path(source)
     if path.is_dir():
@@ -107,7 +107,7 @@ def view(
             secure = _credentials_for(secure, credentials)
         if secure is not None:  # (the observer identity: checked now, not after the page is up)
             from auvfleet.view.source import observer_profile
-            from protocol.zenoh_config import make_config
+            from auvfleet.protocol.zenoh_config import make_config
 
             try:
                 make_config(mode="client", connect=[source], security=observer_profile(secure))
@@ -134,7 +134,7 @@ def export(
 ) -> None:
     """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
     from auvfleet.export import export_mcap
-    from world.journal import JournalError
+    from auvfleet.world.journal import JournalError
 
     try:
         counts = export_mcap(run_dir, mcap)
@@ -201,7 +201,7 @@ def compose(
 
     if secure is not None:
         from auvfleet.credentials import make_credentials
-        from protocol.security import SecurityError
+        from auvfleet.protocol.security import SecurityError
 
         if output is None:
             console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
@@ -231,7 +231,7 @@ def schema(
     out_dir: Optional[Path] = typer.Option(None, "--out", help="directory to write <message>.json into (default: print)"),
 ) -> None:
     """JSON Schema of every protocol message, generated from the message models (docs/protocol.md)."""
-    from protocol.schema import schemas, write_schemas
+    from auvfleet.protocol.schema import schemas, write_schemas
 
     if out_dir is None:
         print(json.dumps(schemas(), indent=2, sort_keys=True))

@@ -11,7 +11,7 @@ import time
 from typing import Any
 
 from auvfleet.engine import run_inproc
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 from .grid import SPECIAL_NAMES, SweepPoint, SweepSpec, point_engine
 from .rows import _error_row, mission_row

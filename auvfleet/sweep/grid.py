@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from protocol.scenario import DISSEMINATIONS, STRATEGIES, Scenario, ScenarioError, load_scenario
+from auvfleet.protocol.scenario import DISSEMINATIONS, STRATEGIES, Scenario, ScenarioError, load_scenario
 
 __all__ = ["SweepError", "ENGINES", "SHORT_NAMES", "SPECIAL_NAMES", "SweepSpec", "SweepPoint", "grid_points", "validate_grid", "point_engine"]
 

@@ -9,7 +9,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from protocol.scenario import Scenario
+from auvfleet.protocol.scenario import Scenario
 
 from .grid import SHORT_NAMES, SPECIAL_NAMES, SweepError
 

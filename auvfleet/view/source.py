@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from protocol import keys
+from auvfleet.protocol import keys
 
 __all__ = ["JournalLines", "ViewSourceError", "find_fleets", "load_run", "observer_profile", "run_live"]
 
@@ -92,7 +92,7 @@ def _no_constant(name: str) -> Any:
 
 def load_run(run_dir: Path) -> JournalLines:
     """The journal of a finished (or aborted) run, from its events.jsonl (checked as ``auvfleet record`` does)."""
-    from world.events import EVENTS_FILE, SUMMARY_FILE, read_events
+    from auvfleet.world.events import EVENTS_FILE, SUMMARY_FILE, read_events
 
     path = run_dir / EVENTS_FILE
     if not path.exists():
@@ -125,14 +125,14 @@ def find_fleets(session: Any, *, timeout: float = 2.0) -> list[str]:
 
 
 def observer_profile(secure_dir: Path) -> Any:
-    """The fleet's observer identity from credentials directory ``secure_dir`` (protocol.security).
+    """The fleet's observer identity from credentials directory ``secure_dir`` (auvfleet.protocol.security).
 
     Under the fleet's access control the observer may subscribe to everything of the
     fleet, query the world's journal (``world/journal``) and receive its answers, and
     nothing else: it puts nothing, holds no token and answers no query. ViewSourceError
     if the material is missing or unreadable.
     """
-    from protocol.security import OBSERVER, Security, SecurityError
+    from auvfleet.protocol.security import OBSERVER, Security, SecurityError
 
     try:
         return Security.load(secure_dir, OBSERVER)
@@ -142,7 +142,7 @@ def observer_profile(secure_dir: Path) -> Any:
 
 def _from_file(journal: JournalLines, run_dir: Path | None) -> bool:
     """Whatever the journal lacks, from ``run_dir``'s events.jsonl (a run that ended, or the world gone); True if read."""
-    from world.events import EVENTS_FILE
+    from auvfleet.world.events import EVENTS_FILE
 
     if run_dir is None or not (run_dir / EVENTS_FILE).exists():
         return False
@@ -163,13 +163,13 @@ def run_live(
     is gone (a short run can be over before the viewer is up), what is missing is read
     from its events.jsonl.
     """
-    from protocol.transport import Bus, BusOpenError
-    from protocol.zenoh_config import make_config
-    from world.observe import parse_chunk
+    from auvfleet.protocol.transport import Bus, BusOpenError
+    from auvfleet.protocol.zenoh_config import make_config
+    from auvfleet.world.observe import parse_chunk
 
     security = observer_profile(secure) if secure is not None else None
     if fleet is None and secure is not None:
-        from protocol.security import read_manifest
+        from auvfleet.protocol.security import read_manifest
 
         fleet = read_manifest(secure).get("fleet")  # (the credentials are one fleet's)
     config = make_config(mode="client", connect=[endpoint], security=security)
