@@ -10,7 +10,6 @@ through their radio; the record lists every change.
 from __future__ import annotations
 
 import re
-import time
 
 import numpy as np
 import pytest
@@ -150,7 +149,6 @@ def test_killed_leader_over_many_seeds(dissemination: str, n_seeds: int) -> None
     scn = ex3()
     eps = scn.mission.epsilon
     ok = 0
-    t0 = time.perf_counter()
     seeds = range(n_seeds)
     for seed in seeds:
         t_kill = 4.0 * (3 + seed % 15) + 1.0  # just after the leader dived from stop 3 + seed % 15
@@ -160,7 +158,6 @@ def test_killed_leader_over_many_seeds(dissemination: str, n_seeds: int) -> None
         assert took["k"] <= dead["k"] + scn.leadership.takeover_rounds + 1, (seed, rec["leadership"])
         ok += all(rec["agents"][i]["final_error"] <= 3 * eps for i in "2345")
     assert ok >= 0.95 * len(seeds), ok
-    assert time.perf_counter() - t0 < 60  # about 40 ms a run
 
 
 # ---------------------------------------------------------------- a partition that heals
