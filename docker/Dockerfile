@@ -14,12 +14,13 @@ ENV PYTHONUNBUFFERED=1 \
 # Install the project (not editable) from a copy of the sources, then drop the copy:
 # the image runs the installed package, never the build context.
 WORKDIR /src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md LICENSE ./
 COPY protocol/ protocol/
 COPY mission/ mission/
 COPY agents/ agents/
 COPY world/ world/
 COPY auvfleet/ auvfleet/
+COPY examples/ examples/
 RUN pip install --no-cache-dir . \
  && cd / && rm -rf /src \
  && auvfleet --help > /dev/null

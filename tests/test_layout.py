@@ -17,6 +17,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("protocol", "mission", "agents", "world", "auvfleet")
 #: the design card's folders, installed under the one import name (pyproject's package-dir)
 MAPPED = ("protocol", "mission", "agents", "world")
+#: folders installed under the one import name for their data only (no code to check)
+DATA = {"examples": "auvfleet.examples"}
 
 
 def side(module: str) -> str:
@@ -167,7 +169,10 @@ def test_every_package_is_packaged_and_in_the_image() -> None:
     copied = {line.split()[1].rstrip("/") for line in (ROOT / "docker" / "Dockerfile").read_text(encoding="utf-8").splitlines()
               if line.startswith("COPY ")}
     on_disk = {p.name for p in ROOT.iterdir() if (p / "__init__.py").is_file() and p.name not in ("tests", "bench")}
-    assert on_disk == set(PACKAGES)
+    assert on_disk == set(PACKAGES) | set(DATA)
+    for folder, name in DATA.items():
+        assert setup["package-dir"].get(name) == folder and name in packaged, f"pyproject.toml does not install {folder}/"
+        assert folder in copied, f"docker/Dockerfile does not copy {folder}/"
     for pkg in PACKAGES:
         assert pkg in copied, f"docker/Dockerfile does not copy {pkg}/"
         assert setup["package-dir"].get(pkg if pkg == "auvfleet" else f"auvfleet.{pkg}") == pkg, \

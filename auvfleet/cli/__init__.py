@@ -5,7 +5,7 @@ group of commands, registered on one typer app (:mod:`auvfleet.cli.common`) in t
 order ``auvfleet --help`` lists them: :mod:`~auvfleet.cli.run`, :mod:`~auvfleet.cli.plan`,
 :mod:`~auvfleet.cli.processes` (world, agent, agents, merge-hosts, router, credentials,
 observe) and :mod:`~auvfleet.cli.tools` (plot, record, view, export, sweep, compose,
-schema). ``python -m auvfleet.cli`` and the ``auvfleet`` script run :func:`main`.
+schema), :mod:`~auvfleet.cli.package` (examples, --version). ``python -m auvfleet.cli`` and the ``auvfleet`` script run :func:`main`.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ from . import run  # isort: skip
 from . import plan  # isort: skip
 from . import processes  # isort: skip
 from . import tools  # isort: skip
+from . import package  # isort: skip
 
 #: the modules of the commands, in the order they are registered
-COMMANDS = (run, plan, processes, tools)
+COMMANDS = (run, plan, processes, tools, package)
 
 __all__ = ["app", "main"]
 

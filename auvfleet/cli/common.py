@@ -11,9 +11,36 @@ from typing import Any, List, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from auvfleet.protocol.scenario import Scenario, ScenarioError, load_scenario
 from auvfleet.world.record import EXIT_REFUSED
+
+
+def _flags_take_no_value() -> None:
+    """``--help`` shows no ``<bool>`` after a flag: typer (0.2x's rich help) prints a flag's type as if it took one.
+
+    Its ``TyperOption.display_type_rich`` returns ``display_type()`` (``<bool>``) for every
+    option, flags included, and the rich help panel prints it beside ``--force``,
+    ``--help`` and every other flag. A flag takes no value, so it gets no type column;
+    every other option keeps its own (``<float>``, ``<text>``, the choices).
+    """
+    from typer.core import TyperOption
+
+    shown = getattr(TyperOption, "display_type_rich", None)
+    if shown is None or getattr(shown, "_auvfleet_flags", False):
+        return  # an older typer, which shows none, or done already
+
+    def display_type_rich(self: TyperOption, ctx: Any) -> Any:
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    display_type_rich._auvfleet_flags = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_flags_take_no_value()
 
 
 app = typer.Typer(
@@ -64,7 +91,7 @@ def _security(directory: Optional[Path], identity: str, *, hub: bool = False) ->
     try:
         return Security.load(directory, identity, hub=hub)
     except SecurityError as exc:
-        console.print(f"[red]error:[/red] --secure {directory}: {exc}", highlight=False)
+        console.print(f"[red]error:[/red] --secure {escape(str(directory))}: {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
 
 
@@ -73,16 +100,46 @@ def _warn_exposed(listen: List[str], security: Any) -> None:
 
     warning = exposure_warning(listen, security)
     if warning:
-        console.print(f"[yellow]{warning}[/yellow]", highlight=False, soft_wrap=True)
+        console.print(f"[yellow]{escape(str(warning))}[/yellow]", highlight=False, soft_wrap=True)
 
 
 _SECURE_HELP = "credentials directory (auvfleet credentials, auvfleet compose --secure): TLS or user/password, ACL"
+
+
+class Engine(str, Enum):
+    """``auvfleet sweep --engine`` (auvfleet.sweep.grid.ENGINES)."""
+
+    auto = "auto"
+    batch = "batch"
+    event = "event"
 
 
 class Spawn(str, Enum):
     auto = "auto"
     fork = "fork"
     exec = "exec"
+
+
+#: the help of every SCENARIO argument (resolved by :func:`_scenario_arg`)
+SCENARIO_HELP = "scenario: a TOML file, or the name of a shipped one (auvfleet examples lists them)"
+
+
+#: the help of --strategy and --dissemination where a command does not say more
+STRATEGY_HELP = "leader control law (default: the scenario's)"
+DISSEMINATION_HELP = "how waypoints travel (default: the scenario's)"
+
+
+def _scenario_arg(value: Optional[Path]) -> Optional[Path]:
+    """A SCENARIO argument as the file it names: a path, or a shipped scenario's name (exit 2 if neither)."""
+    if value is None:
+        return None
+    from auvfleet.shipped import resolve
+
+    try:
+        return resolve(value)
+    except FileNotFoundError as exc:
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_REFUSED) from None
 
 
 def _load(
@@ -108,7 +165,7 @@ def _load(
             AgentConfig.from_scenario(scn, i, strategy=strategy, dissemination=dissemination)
         return scn
     except (ScenarioError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", markup=True, highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
 
 
@@ -122,9 +179,9 @@ def _refuse_or_force(scn: Scenario, path: Path, force: bool) -> list[str]:
     found = refusals(scn)
     for why in found:
         if force:
-            console.print(f"[yellow]warning:[/yellow] {path}: {why} (running it anyway: --force)", highlight=False)
+            console.print(f"[yellow]warning:[/yellow] {escape(str(path))}: {escape(str(why))} (running it anyway: --force)", highlight=False)
         else:
-            console.print(f"[red]error:[/red] {path}: {why} (--force runs it anyway)", highlight=False)
+            console.print(f"[red]error:[/red] {escape(str(path))}: {escape(str(why))} (--force runs it anyway)", highlight=False)
     if found and not force:
         raise typer.Exit(EXIT_REFUSED)
     return found

@@ -7,18 +7,23 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from auvfleet.protocol.scenario import Scenario
 
 from .common import _fmt, _load, _val, app, console, out, Strategy
+from .common import _scenario_arg, SCENARIO_HELP
 
 
 @app.command()
 def plan(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
-    strategy: Optional[Strategy] = typer.Option(None),
+    strategy: Optional[Strategy] = typer.Option(
+        None, help="the leader's control law whose reachability condition is checked: 2 for h1, 3 for h2 "
+        "(default: the scenario's)",
+    ),
 ) -> None:
     """Schedule, reachability conditions 1-3, eps bounds, connectivity, gamma^k; no simulation."""
     scn = _load(scenario)
@@ -27,7 +32,7 @@ def plan(
     try:
         p = plan_scenario(scn, strategy=_val(strategy))
     except ValueError as exc:
-        console.print(f"[red]error:[/red] {scenario}: {exc}")
+        console.print(f"[red]error:[/red] {escape(str(scenario))}: {escape(str(exc))}")
         raise typer.Exit(2) from None
     if as_json:
         print(json.dumps(p, indent=1))
@@ -35,14 +40,14 @@ def plan(
         _print_plan(p, scn)
     if p["errors"]:
         for e in p["errors"]:
-            console.print(f"[red]error:[/red] {e}")
+            console.print(f"[red]error:[/red] {escape(str(e))}")
         raise typer.Exit(2)
 
 
 def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
     s = p["schedule"]
     m = scn.mission
-    out.print(f"[bold]{scn.name}[/bold]: {scn.description}", highlight=False)
+    out.print(f"[bold]{escape(str(scn.name))}[/bold]: {escape(str(scn.description))}", highlight=False)
     out.print(
         f"schedule: t_eps = eps/gamma = {m.epsilon:g}/{m.gamma:g} = {s['t_eps']:.4g} s, "
         f"N = {s['n_waypoints']} waypoints, t_N = {p['t_n']:.4g} s, t_f = {s['t_f']:.4g} s", highlight=False,
@@ -57,7 +62,7 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
     out.print(t)
     f = p.get("formation")
     if f:
-        out.print(f"formation graph at r = {f['radio_range']:g} m: edges {f['edges']}", highlight=False)
+        out.print(f"formation graph at r = {f['radio_range']:g} m: edges {escape(str(f['edges']))}", highlight=False)
         out.print("Laplacian L = D - A (eq. 3.2):", highlight=False)
         for row in f["laplacian"]:
             out.print("  " + " ".join(f"{v:3d}" for v in row), highlight=False)
@@ -70,7 +75,7 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
         )
         for kind, tree in p.get("trees", {}).items():
             if tree.get("error"):
-                out.print(f"tree-{kind}: cannot be built: {tree['error']}", highlight=False)
+                out.print(f"tree-{kind}: cannot be built: {escape(str(tree['error']))}", highlight=False)
                 continue
             out.print(
                 f"tree-{kind}: {len(tree['links'])} links, {len(tree['unsure_links'])} longer than r - 2 eps "
@@ -78,12 +83,12 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
             )
     g = p.get("gamma_table")
     if g:
-        t = Table(title=f"disturbance bounds for the scenario's current (gamma = {m.gamma:g}: "
-                        f"P[|w| <= gamma] = {p['p_within_gamma']:.4f})")
+        t = Table(title=escape(f"disturbance bounds for the scenario's current (gamma = {m.gamma:g}: "
+                               f"P[|w| <= gamma] = {p['p_within_gamma']:.4f})"))
         for col in ("k", "P[w in E(mu, k^2 Sigma)]", "gamma^k = max |w| on it", "P[|w| <= gamma^k]"):
-            t.add_column(col)
+            t.add_column(escape(col))
         for row in g:
             t.add_row(f"{row['k']:g}", f"{row['confidence']:.4f}", f"{row['gamma']:.4f}", f"{row['p_disc']:.4f}")
         out.print(t)
     for w in p["warnings"]:
-        out.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+        out.print(f"[yellow]warning:[/yellow] {escape(str(w))}", highlight=False)

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
@@ -16,26 +17,27 @@ from .common import (
     _check_timeout, _load, _refuse_or_force, _SECURE_HELP, _security, _val, _warn_exposed, app, console,
     Dissemination, SecureScheme, Spawn, Strategy,
 )
+from .common import _scenario_arg, DISSEMINATION_HELP, SCENARIO_HELP, STRATEGY_HELP
 from .run import _print_summary
 
 
 @app.command()
 def world(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     connect: List[str] = typer.Option([], help="router endpoint, e.g. tcp/127.0.0.1:7447"),
     listen: List[str] = typer.Option(
         [], help="be the fleet's router yourself, listening here (agents --connect to it) instead of --connect"
     ),
     fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
     out_dir: Path = typer.Option(..., "--out", help="where to write summary.json and events.jsonl"),
-    seed: Optional[int] = typer.Option(None),
-    strategy: Optional[Strategy] = typer.Option(None),
-    dissemination: Optional[Dissemination] = typer.Option(None),
+    seed: Optional[int] = typer.Option(None, help="random seed (default: the scenario's)"),
+    strategy: Optional[Strategy] = typer.Option(None, help=STRATEGY_HELP),
+    dissemination: Optional[Dissemination] = typer.Option(None, help=DISSEMINATION_HELP),
     speed: Optional[float] = typer.Option(None, help="pace virtual time at X times wall time"),
     startup_timeout: Optional[float] = typer.Option(
         None, help="seconds to wait for every agent's token (default: 30 + 2 x agents / CPU cores)"
     ),
-    log_level: str = typer.Option("info"),
+    log_level: str = typer.Option("info", help="log level (debug, info, warning, error)"),
     log_file: Optional[Path] = typer.Option(None, help="log file (default OUT/world.log via the launcher)"),
     force: bool = typer.Option(False, "--force", help="run a mission auvfleet plan refuses (unreachable target)"),
     answer_timeout: float = typer.Option(
@@ -91,7 +93,7 @@ def _profiled(name, fn):
 
 @app.command()
 def agent(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     agent_id: Optional[int] = typer.Option(None, "--id", help="agent id in the scenario"),
     ids: Optional[str] = typer.Option(
         None, "--ids", help="instead of --id: several agents in this one process (a pack), e.g. 2-6 or 2,4,7; "
@@ -99,8 +101,8 @@ def agent(
     ),
     connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
     fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
-    strategy: Optional[Strategy] = typer.Option(None),
-    dissemination: Optional[Dissemination] = typer.Option(None),
+    strategy: Optional[Strategy] = typer.Option(None, help=STRATEGY_HELP),
+    dissemination: Optional[Dissemination] = typer.Option(None, help=DISSEMINATION_HELP),
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     log_dir: Optional[Path] = typer.Option(None, help="with --ids: where each agent's agent-N.log goes"),
@@ -122,7 +124,7 @@ def agent(
     assert agent_id is not None
     scn = _load(scenario, strategy=_val(strategy), dissemination=_val(dissemination), only=agent_id)
     if agent_id not in scn.ids:
-        console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
+        console.print(f"[red]error:[/red] {escape(str(scenario))}: no agent {agent_id} (agents {scn.ids})")
         raise typer.Exit(2)
     from auvfleet.protocol.security import agent_identity
 
@@ -158,7 +160,7 @@ def _agent_pack(
     try:
         chosen = parse_ids(ids, known=scn.ids)
     except GroupError as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     from auvfleet.agents.pack import run_pack
     from auvfleet.agents.shell import setup_logging
@@ -169,21 +171,21 @@ def _agent_pack(
                       dissemination=dissemination, world_timeout=world_timeout, rejoin_grace=rejoin_grace,
                       log_level=log_level, log_dir=log_dir)
     except ValueError as exc:  # an agent's configuration (checked by whoever started the pack, usually)
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     raise typer.Exit(rc)
 
 
 @app.command()
 def agents(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     ids: str = typer.Option(..., "--ids", help="the agents this host runs, e.g. 1-50 or 2,4,6-9"),
     connect: List[str] = typer.Option(..., help="this host's router, e.g. tcp/127.0.0.1:7447"),
     fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/), the world's"),
     out_dir: Path = typer.Option(Path("."), "--out", help="where the agents' logs and agents.json go"),
-    strategy: Optional[Strategy] = typer.Option(None),
-    dissemination: Optional[Dissemination] = typer.Option(None),
-    log_level: str = typer.Option("info"),
+    strategy: Optional[Strategy] = typer.Option(None, help=STRATEGY_HELP),
+    dissemination: Optional[Dissemination] = typer.Option(None, help=DISSEMINATION_HELP),
+    log_level: str = typer.Option("info", help="log level of the agent processes"),
     spawn: Spawn = typer.Option(Spawn.auto, help="forked from a zygote or an interpreter each (as auvfleet run)"),
     world_timeout: float = typer.Option(60.0, help="seconds each agent waits for its router and the world"),
     agents_per_process: int = typer.Option(
@@ -201,7 +203,7 @@ def agents(
     try:
         chosen = parse_ids(ids, known=scn.ids)
     except GroupError as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     from auvfleet.protocol.keys import validate_fleet
     from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
@@ -211,7 +213,7 @@ def agents(
         for ep in connect:
             validate_endpoint(ep, role="connect")
     except (InvalidEndpoint, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     rc = run_agents(scn, scenario_path=scenario, ids=chosen, connect=connect, fleet=fleet, out_dir=out_dir,
                     strategy=_val(strategy), dissemination=_val(dissemination), log_level=log_level,
@@ -236,7 +238,7 @@ def merge_hosts(
         record = json.loads((world_out / "summary.json").read_text(encoding="utf-8"))
         merge_host_facts(record, hosts)
     except (OSError, ValueError, KeyError, GroupError) as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
     write_record(record, world_out)
     _print_summary(record, world_out)
@@ -258,19 +260,19 @@ def router(
 
     security = _security(secure, ROUTER, hub=True)
     _warn_exposed(listen, security)
-    console.print(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else "")
+    console.print(f"router listening on {escape(str(', '.join(listen)))}" + (f", linked to {escape(str(', '.join(connect)))}" if connect else "")
                   + (f" ({security.scheme}, access control)" if security else ""))
     try:
         run_router(listen=listen, connect=connect, security=security)
     except InvalidEndpoint as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
 
 
 @app.command()
 def credentials(
     directory: Path = typer.Argument(..., help="new directory for the credentials (made 0700)"),
-    scenario: Path = typer.Option(..., help="scenario TOML file (its agent ids)"),
+    scenario: Path = typer.Option(..., help=SCENARIO_HELP + " (its agent ids)", callback=_scenario_arg),
     fleet: Optional[str] = typer.Option(None, help="fleet name (default: the scenario's name)"),
     scheme: SecureScheme = typer.Option(SecureScheme.tls, help="tls (a CA and a certificate each) or usrpwd"),
     host: List[str] = typer.Option([], help="more names or addresses the router is reached by (tls)"),
@@ -283,9 +285,9 @@ def credentials(
     try:
         make_credentials(directory, scheme=scheme.value, fleet=fleet or scn.name, agent_ids=scn.ids, hosts=host)
     except (SecurityError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
-    console.print(f"wrote {scheme.value} credentials for fleet {fleet or scn.name} into {directory}: give each "
+    console.print(f"wrote {scheme.value} credentials for fleet {escape(str(fleet or scn.name))} into {escape(str(directory))}: give each "
                   f"machine ca.pem (tls), security.json and only its own directory (hub/ to the router)")
 
 
@@ -310,6 +312,6 @@ def observe(
         rc = run_observe(endpoint, fleet=fleet, security=security, timeout=timeout,
                          say=lambda line: print(line, flush=True))
     except ObserveError as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(1) from None
     raise typer.Exit(rc)

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, List, Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
@@ -17,11 +18,12 @@ from .common import (
     _check_timeout, _default_out, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
     RouterHost, SecureScheme, Spawn, Strategy, Transport,
 )
+from .common import _scenario_arg, SCENARIO_HELP
 
 
 @app.command()
 def run(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/)"),
     seed: Optional[int] = typer.Option(None, help="random seed (default: the scenario's)"),
     strategy: Optional[Strategy] = typer.Option(None, help="leader control law"),
@@ -128,7 +130,7 @@ def run(
                 record = launch(scn, opts, say=say, on_progress=on_progress, viewer=viewers)
             except LaunchError as exc:
                 _stop_viewers(viewers)
-                console.print(f"[red]error:[/red] {exc}")
+                console.print(f"[red]error:[/red] {escape(str(exc))}")
                 raise typer.Exit(EXIT_REFUSED) from None
     if plots:
         try:
@@ -136,7 +138,7 @@ def run(
 
             plot_run(record, out_dir)
         except Exception as exc:  # figures must never lose the record
-            console.print(f"[yellow]warning:[/yellow] figures not drawn: {exc}")
+            console.print(f"[yellow]warning:[/yellow] figures not drawn: {escape(str(exc))}")
     _print_summary(record, out_dir)
     if transport is Transport.zenoh and viewers:
         if sys.stdin.isatty():
@@ -192,13 +194,13 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
     colour = {"complete": "green", "degraded": "yellow", "aborted": "red"}.get(outcome, "red")
     out.print(f"outcome: [bold {colour}]{outcome}[/bold {colour}] (exit {EXIT_CODES.get(outcome, 4)})", highlight=False)
     for aid, fault in faulted:
-        out.print(f"  agent {aid}: [bold]{fault['kind']}[/bold]: {fault['why']}", highlight=False)
+        out.print(f"  agent {aid}: [bold]{fault['kind']}[/bold]: {escape(str(fault['why']))}", highlight=False)
     limited = {aid: (a.get("world_saturated", 0), a.get("refused_dives", 0)) for aid, a in record["agents"].items()
                if a.get("world_saturated") or a.get("refused_dives")}
     for aid, (sat, ref) in limited.items():
         out.print(f"  agent {aid}: {sat} dive(s) saturated to u_max by the world, {ref} refused", highlight=False)
     if record.get("forced"):
-        out.print(f"[yellow]forced:[/yellow] {'; '.join(record['forced'])}", highlight=False)
+        out.print(f"[yellow]forced:[/yellow] {escape(str('; '.join(record['forced'])))}", highlight=False)
     r = record.get("radio", {})
     est = record.get("estimate", {})
     line = (
@@ -216,13 +218,13 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
                                              "took over" if e["leader"] == e["agent"] else f"follows a{e['leader']}")
             for e in changes
         )
-        out.print(f"leadership: {said}", highlight=False)
+        out.print(f"leadership: {escape(str(said))}", highlight=False)
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
-    out.print(f"{timing}   record: {out_dir / 'summary.json'}", highlight=False)
+    out.print(f"{timing}   record: {escape(str(out_dir / 'summary.json'))}", highlight=False)
     if record.get("aborted"):
-        out.print(f"[red]aborted:[/red] {record['aborted']}", highlight=False)
+        out.print(f"[red]aborted:[/red] {escape(str(record['aborted']))}", highlight=False)
 
 
 def _fault_cell(fault: dict[str, Any] | None, restarts: int) -> str:

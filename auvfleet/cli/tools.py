@@ -8,11 +8,13 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+from rich.markup import escape
 
 from auvfleet.protocol.scenario import ScenarioError
 from auvfleet.world.record import EXIT_REFUSED
 
 from .common import _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
+from .common import _scenario_arg, DISSEMINATION_HELP, Engine, SCENARIO_HELP, STRATEGY_HELP
 
 
 @app.command()
@@ -23,7 +25,7 @@ def plot(run_dir: Path = typer.Argument(..., help="a run directory with summary.
     try:
         paths = plot_run_dir(run_dir)
     except (FileNotFoundError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
     for p in paths:
         out.print(str(p))
@@ -38,17 +40,17 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     try:
         rec, notes = rebuild_run(run_dir)
     except FileNotFoundError as exc:
-        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl to rebuild the record from ({exc.strerror})")
+        console.print(f"[red]error:[/red] {escape(str(run_dir))}: no events.jsonl to rebuild the record from ({escape(str(exc.strerror))})")
         raise typer.Exit(2) from None
     except JournalError as exc:
-        console.print(f"[red]error:[/red] {run_dir / 'events.jsonl'}: {exc}")
+        console.print(f"[red]error:[/red] {escape(str(run_dir / 'events.jsonl'))}: {escape(str(exc))}")
         raise typer.Exit(2) from None
     for note in notes:
-        console.print(f"[yellow]note:[/yellow] {note}", highlight=False)
+        console.print(f"[yellow]note:[/yellow] {escape(str(note))}", highlight=False)
     path = write_record(rec, run_dir)
     stops = sum(len(a["stops"]) for a in rec["agents"].values())
     state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
-    out.print(f"wrote {path}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
+    out.print(f"wrote {escape(str(path))}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
 
 
 def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
@@ -56,16 +58,16 @@ def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
     from auvfleet.protocol.security import SCHEMES, SecurityError, read_manifest
 
     if secure is not None and str(secure) not in SCHEMES:
-        console.print(f"[red]error:[/red] --credentials {credentials}: give --secure {' or '.join(SCHEMES)} with it, "
+        console.print(f"[red]error:[/red] --credentials {escape(str(credentials))}: give --secure {' or '.join(SCHEMES)} with it, "
                       "or --secure DIR alone", highlight=False)
         raise typer.Exit(2)
     try:
         scheme = read_manifest(credentials)["scheme"]
     except SecurityError as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None
     if secure is not None and str(secure) != scheme:
-        console.print(f"[red]error:[/red] --secure {secure}: the credentials in {credentials} are {scheme}'s",
+        console.print(f"[red]error:[/red] --secure {escape(str(secure))}: the credentials in {escape(str(credentials))} are {scheme}'s",
                       highlight=False)
         raise typer.Exit(2)
     return credentials
@@ -94,14 +96,14 @@ def view(
         try:
             journal = load_run(path)
         except (ViewSourceError, JournalError, OSError) as exc:
-            console.print(f"[red]error:[/red] {exc}")
+            console.print(f"[red]error:[/red] {escape(str(exc))}")
             raise typer.Exit(2) from None
         live = None
     else:
         try:
             validate_endpoint(source, role="connect")
         except InvalidEndpoint as exc:
-            console.print(f"[red]error:[/red] {source}: not a run directory, and {exc}")
+            console.print(f"[red]error:[/red] {escape(str(source))}: not a run directory, and {escape(str(exc))}")
             raise typer.Exit(2) from None
         if credentials is not None:
             secure = _credentials_for(secure, credentials)
@@ -112,7 +114,7 @@ def view(
             try:
                 make_config(mode="client", connect=[source], security=observer_profile(secure))
             except (ViewSourceError, InvalidEndpoint) as exc:
-                console.print(f"[red]error:[/red] {exc}", highlight=False)
+                console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
                 raise typer.Exit(2) from None
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
@@ -123,7 +125,7 @@ def view(
     try:
         serve(journal, host=host, port=port, say=say, live=live)
     except OSError as exc:
-        console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}")
+        console.print(f"[red]error:[/red] cannot serve on {escape(str(host))}:{port}: {escape(str(exc))}")
         raise typer.Exit(2) from None
 
 
@@ -139,26 +141,26 @@ def export(
     try:
         counts = export_mcap(run_dir, mcap)
     except FileNotFoundError as exc:
-        console.print(f"[red]error:[/red] {run_dir}: no events.jsonl ({exc.strerror})")
+        console.print(f"[red]error:[/red] {escape(str(run_dir))}: no events.jsonl ({escape(str(exc.strerror))})")
         raise typer.Exit(2) from None
     except (JournalError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
+        console.print(f"[red]error:[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
-    out.print(f"wrote {mcap}: {sum(counts.values())} messages on {len(counts)} channels", highlight=False)
+    out.print(f"wrote {escape(str(mcap))}: {sum(counts.values())} messages on {len(counts)} channels", highlight=False)
 
 
 @app.command()
 def sweep(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     set_: List[str] = typer.Option([], "--set", help="NAME=V1,V2,... (epsilon, gamma, range, ... or a dotted field)"),
     seeds: int = typer.Option(100, help="number of seeds per grid point"),
     seed_base: int = typer.Option(0, help="first seed"),
-    strategy: Optional[Strategy] = typer.Option(None),
-    dissemination: Optional[Dissemination] = typer.Option(None),
+    strategy: Optional[Strategy] = typer.Option(None, help=STRATEGY_HELP),
+    dissemination: Optional[Dissemination] = typer.Option(None, help=DISSEMINATION_HELP),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
-    out_dir: Optional[Path] = typer.Option(None, "--out"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="sweep directory (default runs/sweep-<name>-<time>/)"),
     force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
-    engine: str = typer.Option("auto", "--engine", help="auto: the batch engine where it models the point, "
+    engine: Engine = typer.Option(Engine.auto, "--engine", help="auto: the batch engine where it models the point, "
                                "else the event engine; batch: refuse points it cannot run; event: never batch"),
     cluster: Optional[str] = typer.Option(None, "--cluster", help="a dask.distributed scheduler address "
                                           "(tcp://host:8786), or 'local' for a LocalCluster of --workers processes"),
@@ -174,21 +176,21 @@ def sweep(
         spec = SweepSpec(
             scenario=scenario, params=params, seeds=seeds, seed_base=seed_base,
             strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
-            engine=engine, cluster=cluster,
+            engine=engine.value, cluster=cluster,
         )
         out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
         result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(EXIT_REFUSED) from None
-    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", highlight=False)
+    out.print(str(getattr(result, "summary_text", "")) or f"wrote {out_dir}", markup=False, highlight=False)
     if getattr(result, "interrupted", False):
         raise typer.Exit(130)
 
 
 @app.command()
 def compose(
-    scenario: Path = typer.Argument(..., help="scenario TOML file"),
+    scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="compose file to write (default stdout)"),
     secure: Optional[SecureScheme] = typer.Option(
         None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
@@ -210,9 +212,9 @@ def compose(
             make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
                              agent_ids=scn.ids)
         except SecurityError as exc:
-            console.print(f"[red]error:[/red] {exc}", highlight=False)
+            console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
             raise typer.Exit(EXIT_REFUSED) from None
-        console.print(f"wrote {secure.value} credentials into {output.parent / 'credentials'}")
+        console.print(f"wrote {secure.value} credentials into {escape(str(output.parent / 'credentials'))}")
     else:
         console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
                       "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
@@ -221,7 +223,7 @@ def compose(
                         **({"file": output.as_posix()} if output is not None else {}))
     if output:
         output.write_text(text, encoding="utf-8")
-        console.print(f"wrote {output}")
+        console.print(f"wrote {escape(str(output))}")
     else:
         print(text, end="")
 
@@ -237,4 +239,4 @@ def schema(
         print(json.dumps(schemas(), indent=2, sort_keys=True))
         return
     for path in write_schemas(out_dir):
-        console.print(f"wrote {path}", highlight=False)
+        console.print(f"wrote {escape(str(path))}", highlight=False)

@@ -1,0 +1,1 @@
+"""The shipped scenarios (``*.toml`` here, package data): see :mod:`auvfleet.shipped`."""
