@@ -1,7 +1,7 @@
 """What one agent knows before the mission: derived from the scenario, no I/O.
 
 Every agent derives the same schedule and, for tree dissemination, the same
-spanning tree of the nominal formation graph (DESIGN.md, "One stop", step 3).
+spanning tree of the nominal formation graph (eq. 3.15; docs/architecture.md, "Layers").
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Control laws h1 (eq. 2.27) and h2 (eq. 2.34), the final approach (theorem 3), u_max.
 
 Every law is written as the waypoint it aims for, W_{k+1}; the dive's control is
-then u = (W_{k+1} - x_k) / (t_{k+1} - t_now) (DESIGN.md, step 4), which equals the
+then u = (W_{k+1} - x_k) / (t_{k+1} - t_now) (docs/thesis-reading.md, note 11), which equals the
 thesis's u_{k,k+1} when the vehicle departs at t_k.
 """
 
@@ -53,7 +53,7 @@ def h1_waypoint(*, x_k: ArrayLike, t_k: float, t_next: float, x_target: ArrayLik
 def h2_waypoint(
     *, x_k: ArrayLike, drift_k: ArrayLike, x_0: ArrayLike, x_target: ArrayLike, t_0: float, t_n: float, t_eps: float
 ) -> np.ndarray:
-    """h2 (eq. 2.34, ERRATA 3): u = (x_target - x_0)/(t_N - t_0) - delta_k / t_eps.
+    """h2 (eq. 2.34, docs/thesis-reading.md note 3): u = (x_target - x_0)/(t_N - t_0) - delta_k / t_eps.
 
     W_{k+1} = x_k + u t_eps = W_k + (x_target - x_0) t_eps / (t_N - t_0): the waypoints
     lie on the ideal line (eq. 2.37). Theorem 2: x(t_N) = x_target + delta_N (eq. 2.35).
@@ -65,7 +65,7 @@ def h2_waypoint(
 
 
 def final_approach_waypoint(*, x_target: ArrayLike) -> np.ndarray:
-    """Theorem 3 (eq. 2.44): W_f = x_N + u_f t_f = x_target with u_f = -delta_N / t_f (ERRATA 2)."""
+    """Theorem 3 (eq. 2.44): W_f = x_N + u_f t_f = x_target with u_f = -delta_N / t_f (docs/thesis-reading.md, note 2)."""
     return _vec(x_target, "x_target")
 
 

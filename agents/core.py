@@ -1,4 +1,4 @@
-"""The agent's onboard state machine: events in, actions out, no I/O (STYLE.md rule 1).
+"""The agent's onboard state machine: events in, actions out, no I/O (a sans-IO core).
 
 One :class:`AgentCore` per AUV. The world hands it :class:`~protocol.messages.Step`
 batches (a fix, radio frames, timers); it returns one :class:`~protocol.messages.Ack`

@@ -2,7 +2,7 @@
 
 With the disturbance estimate ``(mu, Sigma)`` the disturbance set is approximated
 by the ellipse ``E(mu, k^2 Sigma)`` (eq. 4.8), which holds a fraction
-``1 - exp(-k^2/2)`` of the disturbances (ERRATA note 1). The bound ``gamma`` of
+``1 - exp(-k^2/2)`` of the disturbances (docs/thesis-reading.md, note 1). The bound ``gamma`` of
 eq. 2.12 becomes the radius of the smallest origin-centred disc holding that
 ellipse (eqs. 4.10, 4.12, 4.13); the disc itself is the over-approximating set
 of eq. 4.11, and :func:`prob_in_disc` gives its probability by integrating the
@@ -102,7 +102,7 @@ def _eig(sigma: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 def confidence_level(k: float) -> float:
     """Probability that a bivariate normal lies in its ellipse ``E(mu, k^2 Sigma)``.
 
-    Appendix A.1, derivation 1, with the correction of ERRATA note 1:
+    Appendix A.1, derivation 1, with the correction of docs/thesis-reading.md, note 1:
 
     .. math:: P[X \\in \\mathcal{E}(\\mu, k^2\\Sigma)] = 1 - e^{-k^2/2}
 
@@ -122,7 +122,7 @@ def confidence_level(k: float) -> float:
 
 
 def gamma_zero_mean(*, sigma: ArrayLike, k: float) -> float:
-    """Disturbance bound for a zero-mean ellipse, section 4.2.4 with ERRATA note 6.
+    """Disturbance bound for a zero-mean ellipse, section 4.2.4 with docs/thesis-reading.md, note 6.
 
     .. math:: \\gamma^k = k \\sqrt{\\lambda_{max}(\\Sigma)}
 
@@ -413,7 +413,7 @@ def gamma_table(
 ) -> list[dict[str, float]]:
     """Candidate disturbance bounds, one row per ellipse scale ``k`` (section 5.1).
 
-    For each ``k`` the row holds the ellipse's confidence (table 4.1 with ERRATA
+    For each ``k`` the row holds the ellipse's confidence (table 4.1 with docs/thesis-reading.md,
     note 1), the bound ``gamma_k`` (eq. 4.13) and the probability that the
     disturbance lands in the disc of that radius (the over-approximating set of
     eq. 4.11, at least the confidence). Section 5.1 chooses gamma from such a

@@ -1,6 +1,6 @@
 """The leader's estimator: the fleet's disturbance estimate and which reports it holds.
 
-A part the agent core composes (STYLE.md: parts that own their state). Only the agent
+A part the agent core composes (a part that owns its state). Only the agent
 that leads folds reports; a successor resumes from the estimate the last leader's
 waypoint frames carried (issue 12), so the estimate carries on across a change of
 leader.

@@ -2,8 +2,8 @@
 
 ``auvfleet compose SCENARIO -o docker/compose.yaml`` writes what :func:`compose_yaml`
 returns. Every service runs the same image (``docker/Dockerfile``, entrypoint
-``auvfleet``) with the command of one process of ``auvfleet run`` (DESIGN.md
-"Contracts"): ``router``, ``world`` and ``agent --id N``; the agents and the world
+``auvfleet``) with the command of one process of ``auvfleet run`` (docs/guide.md,
+"docker-compose"): ``router``, ``world`` and ``agent --id N``; the agents and the world
 are Zenoh clients of the router, which they reach by its service name
 (``tcp/router:PORT``) on the compose network.
 

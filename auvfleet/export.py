@@ -26,7 +26,7 @@ def _obj(props: dict[str, Any], required: Iterable[str] = ()) -> dict[str, Any]:
     return {"type": "object", "properties": {"kind": {"type": "string"}, **props}, "required": ["kind", *required]}
 
 
-#: a JSON Schema for each kind of entry (the fields the record's DESIGN.md documents)
+#: a JSON Schema for each kind of entry (the fields docs/guide.md, "Run record", documents)
 SCHEMAS: dict[str, dict[str, Any]] = {
     "header": _obj({"version": {"type": "integer"}, "scenario": {"type": "object"}, "seed": {"type": "integer"},
                     "strategy": {"type": "string"}, "dissemination": {"type": "string"},

@@ -479,7 +479,7 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
     Left: the ellipses ``E(mu, k^2 Sigma)`` (eq. 4.8) of the true disturbance
     (blue) and of the final estimate ``(mu_N, Sigma_N)`` (red) for
     ``k = 1, 2, 3``, which hold 39 %, 86 % and 99 % of the disturbances (table 4.1,
-    ERRATA note 1), and the origin-centred disc of radius ``gamma``, the
+    docs/thesis-reading.md, note 1), and the origin-centred disc of radius ``gamma``, the
     over-approximating set of eq. 4.11. Right: at each stop, the errors of
     section 5.1.2, ``e^Sigma_k = sigma_1(Sigma - Sigma_k)`` and
     ``e^mu_k = ||mu - mu_k||``.

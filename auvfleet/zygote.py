@@ -4,7 +4,7 @@ A fresh interpreter per agent spends 0.5-0.9 s of CPU on imports (numpy, pydanti
 the Zenoh binding, and scipy where a spanning tree needs it) before it does anything
 of its own, so 100 agents on 2 cores took 30-42 s to come up. The zygote is one
 interpreter that imports those modules once and then forks a child per agent. It
-never loads zenoh (``../shared/ZENOH_NOTES.md``: a session opened before a fork is
+never loads zenoh (docs/zenoh.md, fact 13: a session opened before a fork is
 broken in the child, and a fresh open there can hang; never fork after zenoh is
 loaded): it refuses a preload that brings zenoh in, and each child imports zenoh and
 the Zenoh shell (:mod:`protocol.transport`, :mod:`agents.shell`, a few ms) and opens
@@ -145,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         jobs = _check_jobs(json.loads(sys.stdin.read() or "null"))
         for name in args.preload:
             importlib.import_module(name)
-            if "zenoh" in sys.modules:  # never fork after zenoh is loaded (ZENOH_NOTES.md)
+            if "zenoh" in sys.modules:  # never fork after zenoh is loaded (docs/zenoh.md, fact 13)
                 raise ImportError(f"preloading {name} loaded zenoh: a zygote must not fork with zenoh loaded")
         if args.scenario:
             from auvfleet.agents.config import AgentConfig

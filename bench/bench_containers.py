@@ -18,7 +18,7 @@ Measures
     starts (its own timestamp), the mission from the record (``mission_s``), ``up``'s
     wall time (to the fleet stopped) and ``down``'s.
 
-Run from the repository root (as root, podman installed: see CONTAINERS.md)::
+Run from the repository root (as root, podman installed: see docs/containers.md)::
 
     .venv/bin/python -m bench.bench_containers [--repeat 3] [--rebuild] [--json]
 """

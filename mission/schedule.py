@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 __all__ = ["Schedule", "waypoint_schedule", "ScheduleError"]
 
-#: relative tolerance on the floor of eq. 2.21 (ERRATA: 100 / (10/1.5) = 14.999999999999998)
+#: relative tolerance on the floor of eq. 2.21 (docs/thesis-reading.md, note 8: 100 / (10/1.5) = 14.999999999999998)
 FLOOR_RTOL = 1e-9
 
 

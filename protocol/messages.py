@@ -4,7 +4,7 @@ The world drives every agent with :class:`Step` messages (a batch of events that
 happened to that vehicle at one virtual instant) and each agent answers each step
 with exactly one :class:`Ack` carrying everything the events caused (radio frames,
 a dive command, timers, its stop record). Times inside events and actions are the
-*vehicle's local clock* (DESIGN.md, "Time"); only the world knows true time.
+*vehicle's local clock* (docs/architecture.md); only the world knows true time.
 
 Radio payloads (:class:`WaypointFrame`, :class:`ReportFrame`) travel as opaque
 ``bytes`` inside ``Tx`` actions and ``Rx`` events and are decoded by the receiving

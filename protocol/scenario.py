@@ -79,8 +79,8 @@ class Current(_Model):
     """The ocean current omega acting while submerged.
 
     ``none``: omega = 0. ``constant``: omega = mean. ``normal-per-dive``: omega is held
-    constant over each dive and drawn from N(mean, cov) per agent per dive (ERRATA,
-    "Disturbance in the examples").
+    constant over each dive and drawn from N(mean, cov) per agent per dive (docs/thesis-reading.md,
+    note 7).
     """
 
     model: Literal["none", "constant", "normal-per-dive"] = "none"
@@ -177,7 +177,7 @@ class Radio(_Model):
 
 
 class Comms(_Model):
-    """How agents use the radio while surfaced (DESIGN.md, "One stop")."""
+    """How agents use the radio while surfaced (docs/architecture.md)."""
 
     listen_window: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2.0
     hold: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0

@@ -16,7 +16,7 @@ Identities (certificate common names, or user names) are :data:`WORLD`, ``agent-
 (:func:`agent_identity`), :data:`OBSERVER` and :data:`ROUTER`. The router enforces
 :func:`access_control` (default deny) on every client link; a denied message is
 dropped by the router without an error to anyone, so the receiving side is where its
-absence shows (ZENOH_NOTES "Access control"). Only clients fall under the ACL: a
+absence shows (docs/zenoh.md, fact 10). Only clients fall under the ACL: a
 session that *is* the router (the world of a local run) is trusted as the router is.
 
 The credential files of a run live in one directory (:func:`identity_dir`)::

@@ -1,4 +1,4 @@
-"""Real containers for the container tests: Podman set up as /work/shared/CONTAINERS.md says.
+"""Real containers for the container tests: Podman set up as docs/containers.md says.
 
 Everything specific to the test machines lives here, never in ``docker/Dockerfile`` or
 the compose files:
@@ -64,7 +64,7 @@ LAST_BUILD = CACHE / "last-build.json"
 HOST_CA = Path("/etc/ssl/certs/ca-certificates.crt")
 
 CONTAINERS_CONF = """\
-# containers.conf for the auvfleet container tests (CONTAINERS.md): crun fails here
+# containers.conf for the auvfleet container tests (docs/containers.md): crun fails here
 # ("cgroups in hybrid mode not supported"), runc needs cgroupfs (no systemd), and the
 # sandbox cannot raise podman's default ulimits (no CAP_SYS_RESOURCE).
 [containers]
@@ -183,7 +183,7 @@ def check_podman() -> None:
 
 
 def ensure_conf() -> Path:
-    """Write the containers.conf of CONTAINERS.md into the cache unless it is there already."""
+    """Write the containers.conf of docs/containers.md into the cache unless it is there already."""
     path = CACHE / "containers.conf"
     CACHE.mkdir(parents=True, exist_ok=True)
     if not path.is_file() or path.read_text(encoding="utf-8") != CONTAINERS_CONF:

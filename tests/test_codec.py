@@ -1,5 +1,5 @@
 """auvfleet.protocol.codec: a table of known-good messages checked both ways, a table of known-bad
-inputs refused with DecodeError, and hypothesis properties (STYLE.md rule 4, h11's tables).
+inputs refused with DecodeError, and hypothesis properties (h11's tables).
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def binomial_tolerance(p: float, n: int, sds: float = 5.0) -> float:
     return sds * math.sqrt(p * (1.0 - p) / n)
 
 
-# --- confidence levels (appendix A.1, ERRATA note 1) ------------------------------
+# --- confidence levels (appendix A.1, docs/thesis-reading.md, note 1) ------------------------------
 
 
 @pytest.mark.parametrize(("k", "table"), [(1, 0.3935), (2, 0.8647), (3, 0.9889), (4, 0.9997)])
@@ -87,7 +87,7 @@ def test_confidence_against_monte_carlo() -> None:
         assert abs(frac - p) < binomial_tolerance(p, n), (k, frac, p)
 
 
-# --- zero-mean gamma (section 4.2.4, ERRATA note 6) ---------------------------------
+# --- zero-mean gamma (section 4.2.4, docs/thesis-reading.md, note 6) ---------------------------------
 
 
 def test_gamma_zero_mean_closed_form() -> None:

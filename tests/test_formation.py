@@ -32,7 +32,7 @@ from .conftest import EXAMPLES
 
 PROPERTY = settings(max_examples=60, deadline=None, derandomize=True)
 
-# Thesis section 5.2 / figure 5.5 (ERRATA reading): chevron, a1 leads, r = 90 m.
+# Thesis section 5.2 / figure 5.5 (docs/thesis-reading.md, note 10): chevron, a1 leads, r = 90 m.
 THESIS_IDS = [1, 2, 3, 4, 5]
 THESIS_POSITIONS = np.array(
     [(0.0, 0.0), (-50.0, 50.0), (-50.0, -50.0), (-100.0, 100.0), (-100.0, -100.0)]
@@ -151,7 +151,7 @@ def test_thesis_edges_and_matrices():
 
 
 def test_thesis_distances_are_50_root_2():
-    # ERRATA: smallest distance and longest connected edge are both 50*sqrt(2).
+    # note 10: smallest distance and longest connected edge are both 50*sqrt(2).
     d = distance_matrix(THESIS_POSITIONS)
     a = range_adjacency(THESIS_POSITIONS, radio_range=THESIS_RANGE)
     assert d[~np.eye(5, dtype=bool)].min() == pytest.approx(50 * math.sqrt(2))

@@ -384,7 +384,7 @@ def test_killing_a_relay_strands_its_child() -> None:
     assert all(record["agents"][j]["status"] == "arrived" for j in ("1", "2", "3", "4"))
 
 
-# --- determinism (STYLE.md rule 8, PettingZoo's same-seed test) -----------------------------
+# --- determinism (keyed draws, PettingZoo's same-seed test) -----------------------------
 
 
 @pytest.mark.parametrize(("ex", "dissemination"), [(3, "tree-bfs"), (5, "broadcast"), (1, "broadcast")])

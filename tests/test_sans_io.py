@@ -1,4 +1,4 @@
-"""Cores are sans-IO (STYLE.md rule 1): importing them, and running a mission in process,
+"""Cores are sans-IO: importing them, and running a mission in process,
 never loads the ``zenoh`` module. Checked in a fresh interpreter so that other tests'
 imports cannot hide a leak.
 """

@@ -2,7 +2,7 @@
 
 Every outside client is its own process with its own session (tests/secure_client.py).
 A denied publication vanishes at the router without an error to anyone
-(ZENOH_NOTES), so each test looks for it where it would have arrived: listeners with
+(docs/zenoh.md, fact 10), so each test looks for it where it would have arrived: listeners with
 every identity that may read the key, the world's count of every input it sees on
 the fleet's keys (``rejections.by_key``), the agents' refusals, and the record.
 Each denial is paired with an allowed control from the same client, so a client

@@ -92,7 +92,7 @@ def missions(draw: st.DrawFn) -> dict[str, Any]:
     gamma = draw(st.floats(min_value=0.2, max_value=5.0))
     n = draw(st.integers(min_value=1, max_value=30))
     frac = draw(st.sampled_from([0.0, 0.25, 0.5, 0.9]))
-    t0 = draw(st.sampled_from([0.0, 37.5, -20.0]))  # t0 != 0: the general law of ERRATA 3
+    t0 = draw(st.sampled_from([0.0, 37.5, -20.0]))  # t0 != 0: the general law of docs/thesis-reading.md, note 3
     t_eps = eps / gamma
     return {
         "epsilon": eps, "gamma": gamma, "t0": t0, "t_target": t0 + t_eps * (n + frac),
@@ -180,7 +180,7 @@ def test_tiny_sigma_normal_current_keeps_every_stop_within_eps(strategy: str, se
             assert math.dist(s["x"], s["waypoint"]) <= 20.0 + TOL
 
 
-# --- theorem 3: the final approach (eqs. 2.43-2.46, ERRATA 2) ------------------------------
+# --- theorem 3: the final approach (eqs. 2.43-2.46, docs/thesis-reading.md, note 2) ------------------------------
 
 
 @pytest.mark.parametrize("strategy", ["h1", "h2"])
@@ -199,7 +199,7 @@ def test_final_approach_without_current_lands_on_target(strategy: str) -> None:
 @pytest.mark.parametrize("strategy", ["h1", "h2"])
 @pytest.mark.parametrize("seed", range(3))
 def test_final_approach_control_is_minus_drift_over_tf(strategy: str, seed: int) -> None:
-    """u_f = -delta_N / t_f (eq. 2.43 with ERRATA 2), and W_f = x_target (eq. 2.44)."""
+    """u_f = -delta_N / t_f (eq. 2.43 with docs/thesis-reading.md, note 2), and W_f = x_target (eq. 2.44)."""
     record = run_inproc(single(current=THESIS_CURRENT, seed=seed), strategy=strategy)
     n = record["schedule"]["n_waypoints"]
     s_n, s_f = stop(record, n), stop(record, n + 1)
@@ -294,7 +294,7 @@ def test_h1_h2_share_draws_and_mean_control(seed: int) -> None:
     assert not np.allclose([s["u"] for s in s1[2 : n + 1]], [s["u"] for s in s2[2 : n + 1]])
 
 
-# --- the thesis's schedules (section 5.1, 5.2; ERRATA) -------------------------------------
+# --- the thesis's schedules (section 5.1, 5.2; docs/thesis-reading.md) -------------------------------------
 
 
 @pytest.mark.parametrize(
@@ -314,7 +314,7 @@ def test_example_schedules(example: int, t_eps: float, n: int, t_f: float) -> No
 
 
 def test_example_4_floor_tolerance() -> None:
-    # ERRATA: in floating point the naive floor / mod of eqs. 2.21-2.22 give N = 14 and
+    # note 8: in floating point the naive floor / mod of eqs. 2.21-2.22 give N = 14 and
     # t_f ~ t_eps, yet example 4 has N = 15 and t_f = 0
     assert 100.0 // (10.0 / 1.5) == 14.0
     assert 100.0 % (10.0 / 1.5) == pytest.approx(10.0 / 1.5)

@@ -124,7 +124,7 @@ def test_a_failing_zygote_hands_every_job_back(tmp_path):
 
 
 def test_the_zygote_never_forks_with_zenoh_loaded(tmp_path):
-    # ZENOH_NOTES.md: never fork after zenoh is loaded; the fleet's own preload must not load it
+    # docs/zenoh.md, fact 13: never fork after zenoh is loaded; the fleet's own preload must not load it
     jobs = [("agent-1", ["plan", str(EXAMPLES / "example1.toml")])]
     started, left = _fork(jobs, tmp_path, preload=["auvfleet.protocol.transport"])
     assert started == {} and [name for name, _ in left] == ["agent-1"]

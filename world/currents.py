@@ -1,11 +1,11 @@
 """Current models acting on submerged vehicles: none, constant, normal-per-dive.
 
 normal-per-dive holds omega constant over each dive and draws it per agent per dive
-from N(mean, cov) (ERRATA, "Disturbance in the examples"), so the drift of dive k is
+from N(mean, cov) (docs/thesis-reading.md, note 7), so the drift of dive k is
 delta_k = omega_k * dt_k (eq. 2.6). omega_k = mean + L z_k with L the Cholesky factor
 of cov and z_k row k-1 of one block of standard normals per (seed, agent): one
 generator keyed by (seed, "current", agent) draws the dives in order, so dive k's
-draw depends only on (seed, agent, k) (STYLE.md rule 8), and the batch engine
+draw depends only on (seed, agent, k) (keyed draws, world/rng.py), and the batch engine
 (auvfleet/batch) draws a whole mission's dives in one call per agent
 (:func:`normal_block`), the same numbers the world draws one dive at a time.
 """

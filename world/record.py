@@ -1,6 +1,6 @@
-"""The run record (DESIGN.md, "Run record"): built from the world core's state, no I/O.
+"""The run record (docs/guide.md, "Run record"): built from the world core's state, no I/O.
 
-Fields beyond DESIGN.md's minimum (all additive): per agent ``start``, ``target``,
+Fields beyond the record's first version (all additive): per agent ``start``, ``target``,
 ``rejoined_rounds``, ``clipped_stops``, ``saturations``; per stop ``x_fix``,
 ``t_local``, ``t_depart``, ``u_requested``, ``clipped``, ``lost``, ``rejoined``,
 ``alone``, ``neighbors``, ``current`` (the true omega of the dive, known to the

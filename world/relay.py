@@ -1,4 +1,4 @@
-"""The world's range-gated radio relay (DESIGN.md: every agent-to-agent byte goes through it).
+"""The world's range-gated radio relay (docs/architecture.md: every agent-to-agent byte goes through it).
 
 A frame transmitted by i at true time t reaches j only if both are surfaced at that
 instant and |x_i - x_j| <= range (thesis section 3.1.2), and, once a latency has

@@ -1,8 +1,8 @@
 """Keyed randomness: every draw is keyed by (seed, stream, agent, interval, ...).
 
-STYLE.md rule 8: changing the order of events cannot change a draw, and h1 and h2
-runs with one seed see the very same disturbance (ERRATA, "the same disturbance
-for both strategies").
+Changing the order of events cannot change a draw, and h1 and h2
+runs with one seed see the very same disturbance (docs/thesis-reading.md,
+note 7).
 """
 
 from __future__ import annotations

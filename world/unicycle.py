@@ -52,7 +52,7 @@ __all__ = [
 _SATURATION_RTOL = 1e-9
 
 # ceil(duration / dt) with a tolerance: 0.07 / 0.01 = 7.000000000000001 in floating
-# point and must give 7 steps, not 8 (the same trap as N in ERRATA.md).
+# point and must give 7 steps, not 8 (the same trap as N: docs/thesis-reading.md, note 8).
 _STEP_COUNT_TOL = 1e-9
 
 

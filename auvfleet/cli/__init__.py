@@ -1,4 +1,4 @@
-"""The ``auvfleet`` command line (DESIGN.md "Contracts": run, plan, world, agent, router, ...).
+"""The ``auvfleet`` command line (docs/guide.md: run, plan, world, agent, router, ...).
 
 Argument parsing only; every command calls a typed function elsewhere. One module a
 group of commands, registered on one typer app (:mod:`auvfleet.cli.common`) in the
