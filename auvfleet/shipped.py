@@ -62,10 +62,10 @@ def resolve(spec: str | Path) -> Path:
     FileNotFoundError
         Neither a file nor a shipped name; the message names the shipped choices.
     """
-    path = Path(spec)
-    if path.exists():
-        return path
     text = str(spec)
+    path = Path(spec)
+    if text and path.exists():
+        return path
     if path.name == text and text not in ("", ".", ".."):
         try:
             return path_of(text)

@@ -152,19 +152,26 @@ def _py(inst: Installed, code: str) -> str:
 
 
 def test_both_agents_packages_import(installed: Installed) -> None:
-    """The SDK's ``agents`` (with its ``Agent``) and ``auvfleet.agents`` live side by side, both from the venv."""
-    out = _py(installed, (
-        "import json, agents, auvfleet, auvfleet.agents, auvfleet.agents.core\n"
-        "from agents import Agent\n"
-        "print(json.dumps({'sdk': agents.__file__, 'agent_cls': Agent.__module__, 'ours': auvfleet.agents.__file__,"
-        " 'pkg': auvfleet.__file__}))\n"
-    ))
-    found = json.loads(out)
+    """The SDK's ``agents`` (with its ``Agent``) and ``auvfleet.agents`` live side by side, both from the venv.
+
+    The SDK first, alone: on the old layout (auvfleet installing a top-level ``agents``)
+    this is what broke, ``from agents import Agent`` failing after the wheel replaced the
+    SDK's ``agents/__init__.py``.
+    """
+    sdk = json.loads(_py(installed, (
+        "import json, agents\nfrom agents import Agent\n"
+        "print(json.dumps({'file': agents.__file__, 'agent_cls': Agent.__module__}))\n"
+    )))
+    ours = json.loads(_py(installed, (
+        "import json, auvfleet, auvfleet.agents, auvfleet.agents.core, agents\nfrom agents import Agent\n"
+        "print(json.dumps({'file': auvfleet.agents.__file__, 'pkg': auvfleet.__file__, 'sdk': agents.__file__}))\n"
+    )))
     site = installed.venv / "lib"
-    for key in ("sdk", "ours", "pkg"):
-        assert Path(found[key]).is_relative_to(site), (key, found[key])
-    assert Path(found["sdk"]).parent.name == "agents" and found["agent_cls"].startswith("agents")
-    assert Path(found["ours"]).parent.parent.name == "auvfleet"
+    for path in (sdk["file"], ours["file"], ours["pkg"]):
+        assert Path(path).is_relative_to(site), path
+    assert Path(sdk["file"]).parent.name == "agents" and sdk["agent_cls"].startswith("agents")
+    assert ours["sdk"] == sdk["file"]  # importing auvfleet.agents leaves the SDK's agents alone
+    assert Path(ours["file"]).parent.parent.name == "auvfleet"
     # and the wheel claims no other top-level name
     top = _py(installed, (
         "import importlib.metadata as m\n"
