@@ -300,7 +300,7 @@ def test_dockerignore_keeps_the_context_small_but_complete() -> None:
         if line.strip() and not line.startswith("#")
     }
     assert {".venv", "runs", ".git", ".pytest_cache", ".hypothesis", "**/__pycache__"} <= patterns
-    needed = {"pyproject.toml", "README.md", "protocol", "mission", "agents", "world", "auvfleet", "examples", "docker/Dockerfile"}
+    needed = {"pyproject.toml", "README.md", "LICENSE", "protocol", "mission", "agents", "world", "auvfleet", "examples", "docker/Dockerfile"}
     assert not needed & {p.rstrip("/") for p in patterns}
 
 
