@@ -44,10 +44,25 @@ __all__ = [
     "parse_scenario",
     "STRATEGIES",
     "DISSEMINATIONS",
+    "SHORT_NAMES",
 ]
 
 STRATEGIES = ("h1", "h2")
 DISSEMINATIONS = ("broadcast", "tree-bfs", "tree-mst")
+
+#: short names of scenario fields (``auvfleet sweep --set epsilon=...``, :meth:`Scenario.with_overrides`)
+#: and the dotted field each means
+SHORT_NAMES: dict[str, str] = {
+    "epsilon": "mission.epsilon",
+    "gamma": "mission.gamma",
+    "u_max": "mission.u_max",
+    "t_target": "mission.t_target",
+    "range": "radio.range",
+    "loss": "radio.loss",
+    "latency": "radio.latency",
+    "listen_window": "comms.listen_window",
+    "hold": "comms.hold",
+}
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[Finite, Finite]
@@ -349,6 +364,42 @@ class Scenario(_Model):
 
     def fleet_name(self) -> str:
         return self.name
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Scenario":
+        """A new scenario with some fields changed, validated as a whole.
+
+        Parameters
+        ----------
+        overrides : dict
+            Dotted field names, as ``auvfleet sweep --set`` takes them, to values:
+            ``{"mission.epsilon": 10, "radio.range": 120.0, "strategy": "h2"}``; the
+            short names of :data:`SHORT_NAMES` (``"epsilon"``) mean their dotted field.
+
+        Returns
+        -------
+        Scenario
+            This scenario as given (its file's fields) with the overrides applied; this
+            one is unchanged (scenarios are frozen).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field: an unknown one (``mission.epsilonn: Extra inputs are not
+            permitted``), a value it refuses, or a path through a field that is not a table.
+        """
+        data = self.model_dump(by_alias=True, exclude_unset=True)
+        for name, value in overrides.items():
+            set_dotted(data, SHORT_NAMES.get(name, name), value)
+        return parse_scenario(data, source=f"{self.name} with overrides {sorted(overrides)}")
+
+    def to_toml(self) -> str:
+        """This scenario as TOML text that :func:`load_scenario` reads back to an equal scenario.
+
+        The fields given (a file's, a dict's, overrides), not the defaults filled in.
+        """
+        import tomli_w
+
+        return tomli_w.dumps(self.model_dump(by_alias=True, exclude_unset=True, exclude_none=True))
 
 
 def _format_error(source: str, exc: ValidationError) -> str:

@@ -40,5 +40,25 @@ No CLI code here: ``auvfleet.cli`` turns ``--set``/``--seeds``/``--workers`` int
 * :mod:`auvfleet.sweep.rows`: one mission's row and ``sweep.csv``;
 * :mod:`auvfleet.sweep.summary`: per grid point, the loss share and its Wilson interval;
 * :mod:`auvfleet.sweep.plot`: ``sweep.png``;
-* :mod:`auvfleet.sweep.run`: :func:`~auvfleet.sweep.run.run_sweep`, the driver that ties them together.
+* :mod:`auvfleet.sweep.run`: :func:`~auvfleet.sweep.run.run_sweep`, the driver that ties them together;
+* :mod:`auvfleet.sweep.frame`: :func:`~auvfleet.sweep.frame.sweep`, the same from Python, a DataFrame back.
+
+The package is callable: ``auvfleet.sweep(scenario, grid=..., seeds=...)`` is
+:func:`auvfleet.sweep.frame.sweep` (the public name, docs/api.md), while
+``auvfleet.sweep.run`` and the rest stay its modules.
 """
+
+import sys as _sys
+import types as _types
+
+
+class _CallableModule(_types.ModuleType):
+    """This package's module type: calling it runs :func:`auvfleet.sweep.frame.sweep`."""
+
+    def __call__(self, *args, **kwargs):
+        from .frame import sweep
+
+        return sweep(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _CallableModule

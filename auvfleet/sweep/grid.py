@@ -8,27 +8,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from auvfleet.protocol.scenario import DISSEMINATIONS, STRATEGIES, Scenario, ScenarioError, load_scenario
+from auvfleet.protocol.scenario import DISSEMINATIONS, SHORT_NAMES, STRATEGIES, Scenario, ScenarioError, load_scenario
 
 __all__ = ["SweepError", "ENGINES", "SHORT_NAMES", "SPECIAL_NAMES", "SweepSpec", "SweepPoint", "grid_points", "validate_grid", "point_engine"]
 
 
 class SweepError(ValueError):
     """A sweep that cannot run: a malformed spec or a grid point whose scenario is invalid."""
-
-
-#: short parameter names accepted by ``--set`` and the dotted scenario field each means
-SHORT_NAMES: dict[str, str] = {
-    "epsilon": "mission.epsilon",
-    "gamma": "mission.gamma",
-    "u_max": "mission.u_max",
-    "t_target": "mission.t_target",
-    "range": "radio.range",
-    "loss": "radio.loss",
-    "latency": "radio.latency",
-    "listen_window": "comms.listen_window",
-    "hold": "comms.hold",
-}
 
 
 #: parameters passed to run_inproc instead of the scenario, with their allowed values

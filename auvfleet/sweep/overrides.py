@@ -13,7 +13,7 @@ from auvfleet.protocol.scenario import Scenario
 
 from .grid import SHORT_NAMES, SPECIAL_NAMES, SweepError
 
-__all__ = ["parse_set"]
+__all__ = ["parse_set", "grid_param"]
 
 
 _SEGMENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -128,3 +128,50 @@ def parse_set(spec: str) -> tuple[str, list[Any]]:
             raise SweepError(f"--set {spec!r}: value {v!r} is repeated")
         seen.append(v)
     return dotted, values
+
+
+def grid_param(name: str, values: Any) -> tuple[str, list[Any]]:
+    """One entry of ``auvfleet.sweep(grid={NAME: [V1, V2, ...]})``, as :func:`parse_set` makes ``--set NAME=V1,V2``.
+
+    The same names (short, dotted, ``strategy``, ``dissemination``) and the same typing
+    of values that are already Python values: an int given for a float field becomes a
+    float (``{"mission.epsilon": [10, 20]}`` sweeps 10.0 and 20.0, as ``--set
+    epsilon=10,20`` does), so the rows are those of the CLI's sweep.csv.
+
+    Raises
+    ------
+    SweepError
+        An empty or unknown name, no values, a repeated value, or a strategy or
+        dissemination the engine does not know; names the entry.
+    """
+    where = f"grid {name!r}"
+    if not isinstance(name, str) or not name.strip():
+        raise SweepError(f"{where}: the parameter name is empty")
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple)):
+        raise SweepError(f"{where}: give its values as a list, e.g. [10, 20], got {values!r}")
+    if not values:
+        raise SweepError(f"{where}: no values")
+    if name in SPECIAL_NAMES:
+        bad = [v for v in values if v not in SPECIAL_NAMES[name]]
+        if bad:
+            raise SweepError(f"{where}: unknown {name} {bad}; choose from {list(SPECIAL_NAMES[name])}")
+        dotted, typed = name, list(values)
+    else:
+        if "." in name:
+            if not all(_SEGMENT.match(p) for p in name.split(".")):
+                raise SweepError(f"{where}: not a dotted field path like mission.epsilon")
+            dotted = name
+        elif name in SHORT_NAMES:
+            dotted = SHORT_NAMES[name]
+        else:
+            known = sorted([*SHORT_NAMES, *SPECIAL_NAMES])
+            raise SweepError(f"{where}: unknown parameter; use one of {known} or a dotted path")
+        args = _union_args(_field_annotation(dotted)) if _field_annotation(dotted) is not None else ()
+        floats = float in args and int not in args
+        typed = [float(v) if floats and isinstance(v, int) and not isinstance(v, bool) else v for v in values]
+    seen: list[Any] = []
+    for v in typed:
+        if any(type(v) is type(s) and v == s for s in seen):
+            raise SweepError(f"{where}: value {v!r} is repeated")
+        seen.append(v)
+    return dotted, typed

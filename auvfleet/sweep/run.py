@@ -63,7 +63,36 @@ class SweepResult:
         return self.finished / self.run_s if self.run_s > 0 else 0.0
 
 
-def _progress(enabled: bool):
+class _TqdmBar:
+    """The few calls the sweep makes on a rich Progress, on a ``tqdm.auto`` bar (a widget in a notebook)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: Any = None
+
+    def __enter__(self) -> "_TqdmBar":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def add_task(self, description: str, *, total: int) -> int:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total, desc=description, unit=" missions", disable=not self.enabled)
+        return 0
+
+    def advance(self, task_id: int, advance: float = 1) -> None:  # noqa: ARG002 - one task
+        self.bar.update(advance)
+
+
+def _progress(enabled: bool | str):
+    """(console, bar): ``True`` or ``"rich"`` a rich bar on stderr, ``"tqdm"`` a tqdm.auto bar, False none."""
+    if enabled == "tqdm":
+        from rich.console import Console
+
+        return Console(stderr=True), _TqdmBar(True)
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
     from rich.text import Text
@@ -88,7 +117,7 @@ def _progress(enabled: bool):
     return console, bar
 
 
-def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) -> SweepResult:
+def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool | str = True) -> SweepResult:
     """Run every grid point for every seed and write sweep.csv, sweep_summary.json, sweep.png.
 
     Parameters
@@ -97,8 +126,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         The grid, the seeds and the worker count.
     out_dir : str | Path
         Created if missing; the three files are (over)written there.
-    progress : bool
-        Show a progress bar (missions done / total, missions/s, ETA) on stderr.
+    progress : bool or str
+        Show a progress bar (missions done / total, missions/s, ETA) on stderr;
+        ``"tqdm"``: a ``tqdm.auto`` bar instead (a widget in a notebook: auvfleet.sweep(...)).
 
     Returns
     -------
