@@ -24,6 +24,13 @@ The figures:
   ``e^Sigma_k = sigma_1(Sigma - Sigma_k)`` of section 5.1.2 at each stop
   (figures 5.1, 5.4, 5.14).
 
+Each figure is drawn by functions on matplotlib Axes, so a notebook composes them
+(docs/api.md): :func:`formation`, :func:`controls`, :func:`trajectory`,
+:func:`disturbance`, :func:`estimation_errors` and, for a sweep's DataFrame,
+:func:`sweep`. Each takes a run record (a :class:`auvfleet.Record` or its dict) and
+``ax=None`` (a new pyplot figure then) and returns the Axes it drew on; the
+``*_figure`` functions above are those the CLI writes, made of the same calls.
+
 Artists that tests (and anyone post-processing a figure) need to find carry a
 ``gid``; the constants ``GID_*`` below name them.
 """
@@ -65,6 +72,12 @@ __all__ = [
     "GID_GAMMA_DISC",
     "GID_E_MU",
     "GID_E_SIGMA",
+    "formation",
+    "controls",
+    "trajectory",
+    "disturbance",
+    "estimation_errors",
+    "sweep",
     "trajectory_figure",
     "control_figure",
     "formation_figure",
@@ -117,6 +130,22 @@ class InvalidRecord(ValueError):
 
 
 # --------------------------------------------------------------------- record access
+def _raw(record: Any) -> Mapping[str, Any]:
+    """The record's dict, of a :class:`auvfleet.Record` (``to_dict``) or a dict as it is."""
+    if not isinstance(record, Mapping) and callable(getattr(record, "to_dict", None)):
+        return record.to_dict()
+    return record
+
+
+def _axes(ax: Any, *, figsize: tuple[float, float]) -> Any:
+    """``ax``, or the Axes of a new pyplot figure (shown in a notebook) when it is None."""
+    if ax is not None:
+        return ax
+    import matplotlib.pyplot as plt
+
+    return plt.figure(figsize=figsize).add_subplot()
+
+
 def _get(obj: Any, key: str, where: str) -> Any:
     if not isinstance(obj, Mapping):
         raise InvalidRecord(f"{where or 'record'} must be an object, got {type(obj).__name__}")
@@ -243,16 +272,63 @@ def _draw_trajectory(
         ax.legend(loc="best", fontsize=8)
 
 
-def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
-    """One agent's planned and true paths (thesis figures 5.2 and 5.3, panels a-d).
+def trajectory(record: Any, agent_id: int | str, ax: Any = None, *, legend: bool = True, zoom: bool = False) -> Any:
+    """One agent's planned and true paths on ``ax`` (thesis figures 5.2 and 5.3, panels a-d).
 
-    Draws the planned path through the waypoints ``W_1 .. W_N`` (and the target
-    of the final approach), the true path through the stops ``x_k``, a disc of
-    radius ``epsilon`` round each ``W_k``, ``k = 1 .. N`` (the bound
-    ``||x_k - W_k|| <= epsilon`` of eq. 2.14 that a good ``gamma`` keeps), lost
-    stops, the target, and, when ``t_f > 0``, the disc of radius ``gamma t_f``
-    round the target that the final approach lands in (eq. 2.46), with a second
-    panel zoomed on it (panels c-d).
+    The planned path through the waypoints ``W_1 .. W_N``, the true path through the
+    stops ``x_k``, a disc of radius ``epsilon`` round each ``W_k`` (the bound
+    ``||x_k - W_k|| <= epsilon`` of eq. 2.14), lost stops, the target, and when
+    ``t_f > 0`` the disc of radius ``gamma t_f`` round the target (eq. 2.46). Axes in m.
+
+    Parameters
+    ----------
+    record : Record or mapping
+        The run record.
+    agent_id : int or str
+        The agent to draw.
+    ax : matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure.
+    legend : bool
+        Draw the legend.
+    zoom : bool
+        Limit the view to the final approach round the target (panels c-d).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    InvalidRecord
+        The record has no such agent, no stops for it, or lacks a field.
+    """
+    record = _raw(record)
+    key = str(agent_id)
+    agent = _agent(record, key)
+    stops = _stops(agent, key)
+    if not stops:
+        raise InvalidRecord(f"run record field 'agents.{key}.stops' is empty: nothing to draw for agent {key}")
+    epsilon, gamma, _ = _mission(record)
+    n_waypoints, t_f = _schedule(record)
+    target = np.asarray(_get(agent, "target", f"agents.{key}"), dtype=float)
+    radius_f = gamma * t_f if t_f > 0 else 0.0
+    ax = _axes(ax, figsize=(8.0, 6.5))
+    _draw_trajectory(ax, stops=stops, target=target, n_waypoints=n_waypoints, epsilon=epsilon, radius_f=radius_f,
+                     legend=legend)
+    if zoom:
+        last = _xy([s for s in stops if s["k"] >= n_waypoints])
+        far = float(np.max(np.hypot(*(last - target).T))) if len(last) else 0.0
+        half = 1.15 * max(radius_f, far, epsilon)  # W_N = target: its eps disc shows too
+        ax.set_xlim(target[0] - half, target[0] + half)
+        ax.set_ylim(target[1] - half, target[1] + half)
+        ax.set_aspect("equal", adjustable="box")
+    return ax
+
+
+def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
+    """One agent's planned and true paths (thesis figures 5.2 and 5.3, panels a-d): :func:`trajectory`.
+
+    When ``t_f > 0`` a second panel zooms on the final approach (panels c-d).
 
     Parameters
     ----------
@@ -270,44 +346,94 @@ def trajectory_figure(record: Mapping[str, Any], agent_id: int | str) -> Figure:
     InvalidRecord
         The record has no such agent or lacks a field.
     """
+    record = _raw(record)
     key = str(agent_id)
     agent = _agent(record, key)
-    stops = _stops(agent, key)
-    if not stops:
-        raise InvalidRecord(f"run record field 'agents.{key}.stops' is empty: nothing to draw for agent {key}")
-    epsilon, gamma, _ = _mission(record)
-    n_waypoints, t_f = _schedule(record)
-    target = np.asarray(_get(agent, "target", f"agents.{key}"), dtype=float)
-    radius_f = gamma * t_f if t_f > 0 else 0.0
-    zoom = radius_f > 0
+    _, gamma, _ = _mission(record)
+    _, t_f = _schedule(record)
+    zoom = t_f > 0 and gamma * t_f > 0
     fig = _new_figure(width=13.0 if zoom else 8.0, height=6.5, wspace=0.15)
     axes = fig.subplots(1, 2, width_ratios=[1.6, 1]) if zoom else [fig.subplots()]
-    kw = dict(stops=stops, target=target, n_waypoints=n_waypoints, epsilon=epsilon, radius_f=radius_f)
-    _draw_trajectory(axes[0], legend=True, **kw)
+    trajectory(record, key, axes[0], legend=True)
     status = agent.get("status", "?")
     axes[0].set_title(f"agent {_label(key, agent)}, {status}: paths and eps discs", fontsize=10)
     if zoom:
-        ax = axes[1]
-        _draw_trajectory(ax, legend=False, **kw)
-        last = _xy([s for s in stops if s["k"] >= n_waypoints])
-        far = float(np.max(np.hypot(*(last - target).T))) if len(last) else 0.0
-        half = 1.15 * max(radius_f, far, epsilon)  # W_N = target: its eps disc shows too
-        ax.set_xlim(target[0] - half, target[0] + half)
-        ax.set_ylim(target[1] - half, target[1] + half)
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_title(f"final approach (t_f = {t_f:g} s)", fontsize=10)
+        trajectory(record, key, axes[1], legend=False, zoom=True)
+        axes[1].set_title(f"final approach (t_f = {t_f:g} s)", fontsize=10)
     fig.suptitle(_title(record, f"Trajectory of a{key}"))
     return fig
 
 
 # --------------------------------------------------------------------- control norms
-def control_figure(record: Mapping[str, Any]) -> Figure:
-    """``||u||`` of each dive, one panel per agent (figures 5.2e-f, 5.3e-f, 5.7, 5.9).
+def controls(record: Any, ax: Any = None, *, agents: Any = None) -> Any:
+    """``||u||`` (m/s) of each dive against the stop time t_k (s), for some agents, on ``ax``.
 
-    Stop ``k >= 1`` records the control of the dive that ended there; its norm
-    is drawn at the stop time ``t_k``.
-    The dashed line is ``u_max``; dives whose requested control was clipped to
-    it are crossed, lost stops ringed.
+    Stop ``k >= 1`` records the control of the dive that ended there; its norm is
+    drawn at the stop time ``t_k`` (figures 5.2e-f, 5.3e-f, 5.7, 5.9). The dashed
+    line is ``u_max``; dives whose requested control was clipped to it are crossed,
+    lost stops ringed. One agent is drawn as a line with its dives as dots; several
+    share the Axes as thin lines (the control figure of a large fleet).
+
+    Parameters
+    ----------
+    record : Record or mapping
+        The run record.
+    ax : matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure.
+    agents : iterable of int or str, optional
+        The agents to draw; None: every agent.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    record = _raw(record)
+    every = _agents(record)
+    keys = list(every) if agents is None else [str(a) for a in agents]
+    for key in keys:
+        if key not in every:
+            raise InvalidRecord(f"run record has no agent {key!r} (agents: {', '.join(every)})")
+    _, _, u_max = _mission(record)
+    ax = _axes(ax, figsize=(9.0, 4.5))
+    single = len(keys) == 1
+    top, clipped, lost = 0.0, [], []
+    rows = {key: n for n, key in enumerate(every)}
+    for key in keys:
+        dives = [s for s in _stops(every[key], key) if s["k"] >= 1 and s.get("u") is not None]
+        t = np.array([s["t"] for s in dives], dtype=float)
+        norm = np.array([math.hypot(*s["u"]) for s in dives], dtype=float)
+        if single:
+            ax.plot(t, norm, "-o", color=_color(rows[key]), ms=3, lw=1.2, gid=GID_CONTROL,
+                    label="||u|| of the dive ending at stop k")
+        else:
+            ax.plot(t, norm, "-", color=_color(rows[key]), lw=0.6, alpha=0.5, gid=GID_CONTROL,
+                    label=f"||u|| of the dive ending at stop k ({len(keys)} agents)" if key == keys[0] else None)
+        top = max(top, *norm, 0.0)
+        clipped += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("clipped")]
+        lost += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("lost")]
+        if single and not dives:
+            ax.text(0.5, 0.5, "no dives recorded", transform=ax.transAxes, ha="center", va="center")
+    if u_max is not None:
+        ax.axhline(u_max, ls="--", color="k", lw=1.0, gid=GID_U_MAX, label=f"u_max = {u_max:g} m/s")
+    if clipped:
+        c = np.asarray(clipped)
+        ax.plot(c[:, 0], c[:, 1], "x", color=_C_CLIPPED, ms=9 if single else 7, mew=2 if single else 1.5, ls="none",
+                gid=GID_CLIPPED, label="clipped to u_max")
+    if lost:
+        c = np.asarray(lost)
+        ax.plot(c[:, 0], c[:, 1], "o", mfc="none", mec=_C_LOST, ms=8 if single else 6, mew=1.5 if single else 1.2,
+                ls="none", gid=GID_LOST, label="lost stop")
+    ax.set_ylim(0.0, 1.08 * max(u_max or 0.0, top, 1e-9))
+    ax.set_xlabel("stop time t_k (s)")
+    ax.set_ylabel("||u|| (m/s)")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
+def control_figure(record: Mapping[str, Any]) -> Figure:
+    """``||u||`` of each dive, one panel per agent (figures 5.2e-f, 5.3e-f, 5.7, 5.9): :func:`controls` each.
+
+    More than :data:`CONTROL_PANELS_MAX` agents share one panel.
 
     Parameters
     ----------
@@ -318,105 +444,61 @@ def control_figure(record: Mapping[str, Any]) -> Figure:
     -------
     matplotlib.figure.Figure
     """
+    record = _raw(record)
     agents = _agents(record)
-    _, _, u_max = _mission(record)
     n = len(agents)
     if n > CONTROL_PANELS_MAX:
-        return _control_figure_shared(record, agents, u_max)
+        fig = _new_figure(width=9.0, height=5.0)
+        ax = controls(record, fig.subplots())
+        ax.legend(loc="best", fontsize=7)
+        ax.set_title(f"all {n} agents in one panel (a panel each up to {CONTROL_PANELS_MAX})", fontsize=9, loc="left")
+        fig.suptitle(_title(record, "Control signal norms"))
+        return fig
     fig = _new_figure(width=9.0, height=min(2.0 + 1.7 * n, 12.0) if n > 1 else 4.5, hspace=0.4)
     axes = np.atleast_1d(fig.subplots(n, 1, sharex=True, sharey=True, squeeze=False)[:, 0])
+    top = 0.0
     for row, ((key, agent), ax) in enumerate(zip(agents.items(), axes)):
-        stops = _stops(agent, key)
-        dives = [s for s in stops if s["k"] >= 1 and s.get("u") is not None]
-        t = np.array([s["t"] for s in dives], dtype=float)
-        norm = np.array([math.hypot(*s["u"]) for s in dives], dtype=float)
-        ax.plot(t, norm, "-o", color=_color(row), ms=3, lw=1.2,
-                gid=GID_CONTROL, label="||u|| of the dive ending at stop k")
-        if u_max is not None:
-            ax.axhline(u_max, ls="--", color="k", lw=1.0, gid=GID_U_MAX, label=f"u_max = {u_max:g} m/s")
-        clipped = [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("clipped")]
-        if clipped:
-            c = np.asarray(clipped)
-            ax.plot(c[:, 0], c[:, 1], "x", color=_C_CLIPPED, ms=9, mew=2, ls="none",
-                    gid=GID_CLIPPED, label="clipped to u_max")
-        lost = [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("lost")]
-        if lost:
-            c = np.asarray(lost)
-            ax.plot(c[:, 0], c[:, 1], "o", mfc="none", mec=_C_LOST, ms=8, mew=1.5, ls="none",
-                    gid=GID_LOST, label="lost stop")
+        controls(record, ax, agents=[key])
+        top = max(top, ax.get_ylim()[1])
         status = agent.get("status", "?")
         ax.set_title(f"{_label(key, agent)}: {status}", fontsize=9, loc="left")
-        ax.set_ylabel("||u|| (m/s)")
-        ax.grid(True, alpha=0.3)
-        ax.set_ylim(0.0, 1.08 * max([u_max or 0.0, *norm, 1e-9]))
-        if not dives:
-            ax.text(0.5, 0.5, "no dives recorded", transform=ax.transAxes, ha="center", va="center")
-        if row == 0 or clipped or lost:
+        if row < n - 1:
+            ax.set_xlabel("")
+        marks = any(line.get_gid() in (GID_CLIPPED, GID_LOST) for line in ax.get_lines())
+        if row == 0 or marks:
             ax.legend(loc="best", fontsize=7)
-    axes[-1].set_xlabel("stop time t_k (s)")
-    fig.suptitle(_title(record, "Control signal norms"))
-    return fig
-
-
-def _control_figure_shared(record: Mapping[str, Any], agents: Mapping[str, Mapping[str, Any]],
-                           u_max: float | None) -> Figure:
-    """The control figure of a large fleet: every agent's ``||u||`` in one panel (more than CONTROL_PANELS_MAX)."""
-    fig = _new_figure(width=9.0, height=5.0)
-    ax = fig.subplots()
-    top, clipped, lost = 0.0, [], []
-    for row, (key, agent) in enumerate(agents.items()):
-        dives = [s for s in _stops(agent, key) if s["k"] >= 1 and s.get("u") is not None]
-        t = np.array([s["t"] for s in dives], dtype=float)
-        norm = np.array([math.hypot(*s["u"]) for s in dives], dtype=float)
-        ax.plot(t, norm, "-", color=_color(row), lw=0.6, alpha=0.5, gid=GID_CONTROL,
-                label=f"||u|| of the dive ending at stop k ({len(agents)} agents)" if row == 0 else None)
-        top = max(top, *norm, 0.0)
-        clipped += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("clipped")]
-        lost += [(s["t"], math.hypot(*s["u"])) for s in dives if s.get("lost")]
-    if u_max is not None:
-        ax.axhline(u_max, ls="--", color="k", lw=1.0, gid=GID_U_MAX, label=f"u_max = {u_max:g} m/s")
-    if clipped:
-        c = np.asarray(clipped)
-        ax.plot(c[:, 0], c[:, 1], "x", color=_C_CLIPPED, ms=7, mew=1.5, ls="none", gid=GID_CLIPPED,
-                label="clipped to u_max")
-    if lost:
-        c = np.asarray(lost)
-        ax.plot(c[:, 0], c[:, 1], "o", mfc="none", mec=_C_LOST, ms=6, mew=1.2, ls="none", gid=GID_LOST,
-                label="lost stop")
-    ax.set_ylim(0.0, 1.08 * max(u_max or 0.0, top, 1e-9))
-    ax.set_xlabel("stop time t_k (s)")
-    ax.set_ylabel("||u|| (m/s)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=7)
-    ax.set_title(f"all {len(agents)} agents in one panel (a panel each up to {CONTROL_PANELS_MAX})", fontsize=9,
-                 loc="left")
+    axes[-1].set_ylim(0.0, top)  # (shared: the highest panel's)
     fig.suptitle(_title(record, "Control signal norms"))
     return fig
 
 
 # --------------------------------------------------------------------- formation
-def formation_figure(record: Mapping[str, Any]) -> Figure:
-    """Every agent's true path and the radio links at each surfacing (figures 5.6-5.16).
+def formation(record: Any, ax: Any = None, *, legend: bool = True) -> Any:
+    """Every agent's true path and the radio links at each surfacing on ``ax`` (figures 5.6-5.16). Axes in m.
 
-    At each surfacing instant in ``record["connectivity"]``, every pair of
-    surfaced agents within radio range is joined by a dashed segment between
-    their positions then, so one sees how the network graph evolves (section
-    5.2.2). Stops are dots, lost stops rings, a dead agent a cross at its last
-    stop, targets stars.
+    One line per agent through its stops (gid ``true-path-<id>``, label ``a<id>, status``).
+    At each surfacing instant in ``record["connectivity"]``, every pair of surfaced
+    agents within radio range is joined by a dashed segment between their positions
+    then, so one sees how the network graph evolves (section 5.2.2). Lost stops are
+    rings, a dead agent a cross at its last stop, targets stars.
 
     Parameters
     ----------
-    record : mapping
-        The run record (summary.json).
+    record : Record or mapping
+        The run record.
+    ax : matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure.
+    legend : bool
+        Draw the legend (right of the map).
 
     Returns
     -------
-    matplotlib.figure.Figure
+    matplotlib.axes.Axes
     """
+    record = _raw(record)
     agents = _agents(record)
     conn = record.get("connectivity") or []
-    fig = _new_figure(width=12.0, height=7.0, right=2.6)  # the legend sits right of the map
-    ax = fig.subplots()
+    ax = _axes(ax, figsize=(12.0, 7.0))
     segments = []
     for n, snap in enumerate(conn):
         pos = _get(snap, "positions", f"connectivity.{n}")
@@ -464,25 +546,16 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+    if legend:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     rng = (record.get("mission") or {}).get("radio_range")
     ax.set_title(f"true paths; dashed: links within radio range {'' if rng is None else f'{rng:g} m '}"
                  f"at each of {len(conn)} surfacings", fontsize=10)
-    fig.suptitle(_title(record, "Formation trajectory"))
-    return fig
+    return ax
 
 
-# --------------------------------------------------------------------- disturbance
-def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
-    """True and estimated disturbance sets and the estimation errors (figures 5.1, 5.4, 5.14).
-
-    Left: the ellipses ``E(mu, k^2 Sigma)`` (eq. 4.8) of the true disturbance
-    (blue) and of the final estimate ``(mu_N, Sigma_N)`` (red) for
-    ``k = 1, 2, 3``, which hold 39 %, 86 % and 99 % of the disturbances (table 4.1,
-    ERRATA note 1), and the origin-centred disc of radius ``gamma``, the
-    over-approximating set of eq. 4.11. Right: at each stop, the errors of
-    section 5.1.2, ``e^Sigma_k = sigma_1(Sigma - Sigma_k)`` and
-    ``e^mu_k = ||mu - mu_k||``.
+def formation_figure(record: Mapping[str, Any]) -> Figure:
+    """Every agent's true path and the radio links at each surfacing (figures 5.6-5.16): :func:`formation`.
 
     Parameters
     ----------
@@ -491,27 +564,60 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
 
     Returns
     -------
-    matplotlib.figure.Figure or None
-        None when the record holds no disturbance estimate.
+    matplotlib.figure.Figure
     """
+    record = _raw(record)
+    fig = _new_figure(width=12.0, height=7.0, right=2.6)  # the legend sits right of the map
+    formation(record, fig.subplots())
+    fig.suptitle(_title(record, "Formation trajectory"))
+    return fig
+
+
+# --------------------------------------------------------------------- disturbance
+def _estimate(record: Mapping[str, Any]) -> Mapping[str, Any] | None:
     est = record.get("estimate")
     if not isinstance(est, Mapping) or est.get("mu") is None or est.get("sigma") is None:
         return None
+    return est
+
+
+def disturbance(record: Any, ax: Any = None, *, legend: bool = True) -> Any:
+    """The true and estimated disturbance sets on ``ax`` (figures 5.1, 5.4, 5.14), axes w_x, w_y in m/s.
+
+    The ellipses ``E(mu, k^2 Sigma)`` (eq. 4.8) of the true disturbance (blue) and of
+    the final estimate ``(mu_N, Sigma_N)`` (red) for ``k = 1, 2, 3``, which hold 39 %,
+    86 % and 99 % of the disturbances (table 4.1), and the origin-centred disc of
+    radius ``gamma``, the over-approximating set of eq. 4.11.
+
+    Parameters
+    ----------
+    record : Record or mapping
+        The run record.
+    ax : matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure.
+    legend : bool
+        Draw the legend (below the map).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    InvalidRecord
+        The record holds no disturbance estimate (a run without reports).
+    """
+    record = _raw(record)
+    est = _estimate(record)
+    if est is None:
+        raise InvalidRecord("run record field 'estimate' holds no estimate (mu, sigma): nothing to draw")
     true = _get(est, "true", "estimate")
     mu_t = np.asarray(_get(true, "mu", "estimate.true"), dtype=float)
     sig_t = np.asarray(_get(true, "sigma", "estimate.true"), dtype=float)
     mu_e = np.asarray(est["mu"], dtype=float)
     sig_e = np.asarray(est["sigma"], dtype=float)
     _, gamma, _ = _mission(record)
-    history = est.get("history") or []
-
-    width, height = 12.0, 6.5
-    fig = _new_figure(width=width, height=height)
-    # two grids: the ellipse map keeps room below for its legend, the error panels do not
-    map_grid = fig.add_gridspec(1, 1, left=0.8 / width, right=0.52, bottom=1.5 / height, top=1 - 0.75 / height)
-    err_grid = fig.add_gridspec(2, 1, left=0.62, right=1 - 0.2 / width, bottom=0.6 / height,
-                                top=1 - 0.75 / height, hspace=0.35)
-    ax = fig.add_subplot(map_grid[0, 0])
+    ax = _axes(ax, figsize=(7.0, 7.0))
     ax.add_patch(Circle((0.0, 0.0), gamma, fill=True, facecolor="0.92", edgecolor="k", lw=1.0, ls="--",
                         gid=GID_GAMMA_DISC, label=f"over-approximation: ||w|| <= gamma = {gamma:g} m/s"))
     for kk in ELLIPSE_KS:
@@ -530,24 +636,112 @@ def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
     ax.set_ylabel("w_y (m/s)")
     ax.set_title("disturbance set at the end of the trajectory", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.09), fontsize=8, ncol=2)
+    if legend:
+        ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.09), fontsize=8, ncol=2)
+    return ax
 
+
+def estimation_errors(record: Any, axes: Any = None) -> tuple[Any, Any]:
+    """The estimation errors of section 5.1.2 at each stop, on two Axes (figures 5.1, 5.4, 5.14, right).
+
+    ``e^Sigma_k = sigma_1(Sigma - Sigma_k)`` in (m/s)^2 on the first, ``e^mu_k =
+    ||mu - mu_k||`` in m/s on the second, against the stop time t_k (s).
+
+    Parameters
+    ----------
+    record : Record or mapping
+        The run record.
+    axes : pair of matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure with two rows.
+
+    Returns
+    -------
+    tuple of two matplotlib.axes.Axes
+    """
+    record = _raw(record)
+    est = record.get("estimate") if isinstance(record.get("estimate"), Mapping) else {}
+    history = est.get("history") or []
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        axes = plt.figure(figsize=(7.0, 6.0), layout="constrained").subplots(2, 1)
     t = np.array([h["t"] for h in history], dtype=float)
-    for r, (field, gid, ylabel, title) in enumerate((
+    for r, ((field, gid, ylabel, title), axe) in enumerate(zip((
         ("e_sigma", GID_E_SIGMA, "e^Sigma_k ((m/s)^2)", "covariance error sigma_1(Sigma - Sigma_k)"),
         ("e_mu", GID_E_MU, "e^mu_k (m/s)", "mean error ||mu - mu_k||"),
-    )):
-        axe = fig.add_subplot(err_grid[r, 0])
+    ), axes)):
         y = np.array([np.nan if h.get(field) is None else h[field] for h in history], dtype=float)
         axe.plot(t, y, "-o", ms=3, color="k", gid=gid)
         axe.set_ylabel(ylabel)
         axe.set_title(title, fontsize=10)
         axe.grid(True, alpha=0.3)
         axe.set_ylim(bottom=0.0)
-        if r == 1:
-            axe.set_xlabel("stop time t_k (s)")
+        axe.set_xlabel("stop time t_k (s)" if r == 1 else "")
+    return axes[0], axes[1]
+
+
+def disturbance_figure(record: Mapping[str, Any]) -> Figure | None:
+    """:func:`disturbance` and :func:`estimation_errors` side by side (figures 5.1, 5.4, 5.14).
+
+    Parameters
+    ----------
+    record : mapping
+        The run record (summary.json).
+
+    Returns
+    -------
+    matplotlib.figure.Figure or None
+        None when the record holds no disturbance estimate.
+    """
+    record = _raw(record)
+    if _estimate(record) is None:
+        return None
+    width, height = 12.0, 6.5
+    fig = _new_figure(width=width, height=height)
+    # two grids: the ellipse map keeps room below for its legend, the error panels do not
+    map_grid = fig.add_gridspec(1, 1, left=0.8 / width, right=0.52, bottom=1.5 / height, top=1 - 0.75 / height)
+    err_grid = fig.add_gridspec(2, 1, left=0.62, right=1 - 0.2 / width, bottom=0.6 / height,
+                                top=1 - 0.75 / height, hspace=0.35)
+    disturbance(record, fig.add_subplot(map_grid[0, 0]))
+    estimation_errors(record, (fig.add_subplot(err_grid[0, 0]), fig.add_subplot(err_grid[1, 0])))
     fig.suptitle(_title(record, "Disturbance set estimation"))
     return fig
+
+
+# --------------------------------------------------------------------- sweeps
+def sweep(frame: Any, ax: Any = None, *, x: str | None = None, metric: str = "shares") -> Any:
+    """A sweep's outcome against one swept parameter, on ``ax``, from :func:`auvfleet.sweep`'s DataFrame.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        The rows of a sweep (``auvfleet.sweep(...)``, or ``pandas.read_csv("sweep.csv")``).
+    ax : matplotlib Axes, optional
+        Where to draw; None: a new pyplot figure.
+    x : str, optional
+        The swept parameter on the x axis (a column, e.g. ``"mission.epsilon"``, or
+        ``"strategy"``); None: the first swept one. One line per combination of the others.
+    metric : str
+        ``"shares"``: the share of runs (%) that lost an agent (solid) and that ended
+        an agent outside eps (``missed``, dashed), with their 95 % Wilson intervals;
+        ``"final_error"``: the mean over runs of the agents' mean final error (solid)
+        and of the worst agent's (dashed), m.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The lines carry gids ``sweep-lost``, ``sweep-missed``, ``sweep-mean-final-error``
+        and ``sweep-max-final-error``.
+    """
+    from auvfleet.sweep.plot import draw_sweep, frame_points
+
+    params, points = frame_points(frame)
+    ax = _axes(ax, figsize=(6.0, 4.5))
+    names = [n for n, _ in params] or ["scenario"]
+    if x is not None and x not in names:
+        raise ValueError(f"plot.sweep: x={x!r} is not a swept parameter of this sweep; choose from {names}")
+    draw_sweep(ax, params=params, points=points, name=x or names[0], metric=metric)
+    return ax
 
 
 # --------------------------------------------------------------------- files

@@ -21,11 +21,13 @@ aside). Outputs, in ``out_dir``:
 ``sweep.csv``
     one row per mission (see :data:`auvfleet.sweep.rows.CSV_METRICS`).
 ``sweep_summary.json``
-    per grid point: runs, runs that lost at least one agent, their share and its
-    95 % Wilson interval (:func:`auvfleet.sweep.summary.wilson_interval`).
+    per grid point: runs, runs that lost at least one agent and runs that ended an
+    agent outside eps (``missed``), their shares and 95 % Wilson intervals
+    (:func:`auvfleet.sweep.summary.wilson_interval`), mean final errors (m).
 ``sweep.png``
-    for each swept parameter, that share with its interval against the value,
-    one line per combination of the other swept parameters.
+    for each swept parameter, those two shares (%) with their intervals against the
+    value, and below the mean final error (m), one colour per combination of the other
+    swept parameters (auvfleet.sweep.plot).
 
 No CLI code here: ``auvfleet.cli`` turns ``--set``/``--seeds``/``--workers`` into a
 :class:`~auvfleet.sweep.grid.SweepSpec`. One module a step:

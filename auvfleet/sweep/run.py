@@ -39,16 +39,22 @@ class SweepResult:
 
     @property
     def summary_text(self) -> str:
-        """A few lines for the terminal: each point's loss share and interval, and where the files are."""
+        """A few lines for the terminal: each point's loss and missed shares with their intervals, its mean
+        final error, and where the files are."""
         lines = []
         for p in self.points:
             label = ", ".join(f"{_short(k)}={_fmt(v)}" for k, v in p["params"].items()) or "(scenario as written)"
             if p["runs"]:
                 lo, hi = p["ci95"]
+                mlo, mhi = p["missed_ci95"]
+                err = p.get("mean_final_error")
                 lines.append(
                     f"{label}: {p['any_lost']}/{p['runs']} runs lost an agent "
-                    f"({percent(p['share'])} %, 95 % CI {percent(lo)}-{percent(hi)} %)"
-                    + (f", {p['runs_with_missed']} ended an agent outside eps" if p.get("runs_with_missed") else "")
+                    f"({percent(p['share'])} %, 95 % CI {percent(lo)}-{percent(hi)} %), "
+                    f"{p['runs_with_missed']}/{p['runs']} ended an agent outside eps "
+                    f"({percent(p['missed_share'])} %, 95 % CI {percent(mlo)}-{percent(mhi)} %)"
+                    + (f", mean final error {err:.3g} m (worst agent {p['mean_max_final_error']:.3g} m)"
+                       if err is not None else "")
                     + (f", {p['errors']} failed" if p["errors"] else "")
                 )
             else:

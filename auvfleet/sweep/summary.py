@@ -1,4 +1,4 @@
-"""Per grid point: runs, runs that lost at least one agent, their share and its 95 % Wilson interval."""
+"""Per grid point: runs, the shares that lost an agent and that missed (with 95 % Wilson intervals), mean final errors."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 from .grid import SweepPoint
 
-__all__ = ["percent", "wilson_interval"]
+__all__ = ["percent", "point_stats", "wilson_interval"]
 
 
 def wilson_interval(k: int, n: int, *, confidence: float = 0.95) -> tuple[float, float]:
@@ -61,32 +61,45 @@ def percent(x: float) -> str:
 
 
 def _summarise(points: list[SweepPoint], by_point: dict[int, list[dict[str, Any]]]) -> list[dict[str, Any]]:
-    """Per grid point: runs, runs losing >= 1 agent, their share and its Wilson interval."""
+    """Per grid point: its parameters, then :func:`point_stats` of its runs."""
     out = []
     for p in points:
         runs = by_point.get(p.index, [])
-        ok = [r for r in runs if not r["error"]]
-        n, k = len(ok), sum(r["any_lost"] for r in ok)
-        lo_hi = wilson_interval(k, n) if n else None
-        out.append(
-            {
-                "index": p.index,
-                "params": dict(p.values),
-                "strategy": p.strategy,
-                "dissemination": p.dissemination,
-                "runs": n,
-                "errors": len(runs) - n,
-                "any_lost": k,
-                "share": k / n if n else None,
-                "ci95": list(lo_hi) if lo_hi else None,
-                "mean_lost_agents": sum(r["lost_agents"] for r in ok) / n if n else None,
-                "runs_with_dead": sum(1 for r in ok if r["dead_agents"]),
-                "runs_with_missed": sum(1 for r in ok if r["missed_agents"]),
-                "mean_max_final_error": _mean([r["max_final_error"] for r in ok]),
-                "mean_max_error_at_tN": _mean([r["max_error_at_tN"] for r in ok]),
-            }
-        )
+        out.append({"index": p.index, "params": dict(p.values), "strategy": p.strategy,
+                    "dissemination": p.dissemination, **point_stats(runs)})
     return out
+
+
+def point_stats(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """What sweep_summary.json says of one grid point's runs (sweep.csv rows; failed runs are counted apart).
+
+    ``any_lost`` runs lost at least one agent, ``share`` is their share and ``ci95`` its
+    95 % Wilson interval (:func:`wilson_interval`); ``runs_with_missed`` runs ended an agent
+    outside eps of its target (status ``missed``), ``missed_share`` and ``missed_ci95``
+    likewise; ``mean_final_error`` is the mean over runs of the agents' mean final
+    error, ``mean_max_final_error`` of the worst agent's (m); ``mean_max_error_at_tN``
+    of the worst ``||x_N - x_target||`` (m).
+    """
+    ok = [r for r in runs if not r["error"]]
+    n, k = len(ok), sum(r["any_lost"] for r in ok)
+    missed = sum(1 for r in ok if r["missed_agents"])
+    lo_hi = wilson_interval(k, n) if n else None
+    missed_ci = wilson_interval(missed, n) if n else None
+    return {
+        "runs": n,
+        "errors": len(runs) - n,
+        "any_lost": k,
+        "share": k / n if n else None,
+        "ci95": list(lo_hi) if lo_hi else None,
+        "mean_lost_agents": sum(r["lost_agents"] for r in ok) / n if n else None,
+        "runs_with_dead": sum(1 for r in ok if r["dead_agents"]),
+        "runs_with_missed": missed,
+        "missed_share": missed / n if n else None,
+        "missed_ci95": list(missed_ci) if missed_ci else None,
+        "mean_final_error": _mean([r["mean_final_error"] for r in ok]),
+        "mean_max_final_error": _mean([r["max_final_error"] for r in ok]),
+        "mean_max_error_at_tN": _mean([r["max_error_at_tN"] for r in ok]),
+    }
 
 
 def _mean(xs: list[Any]) -> float | None:
