@@ -19,9 +19,16 @@ else:  # pragma: no cover
 __all__ = ["load_scenario"]
 
 
+def _is_file(text: str) -> bool:
+    try:
+        return Path(text).is_file()
+    except (OSError, ValueError):  # too long a name, a NUL in it: not a file's
+        return False
+
+
 def _looks_like_toml(text: str) -> bool:
-    """TOML text, not a path or a name: a path or an example's name has neither a line break nor an ``=``."""
-    return "\n" in text or "=" in text
+    """TOML text, not a path or a name: it has a line break, or an ``=`` and names no file."""
+    return "\n" in text or ("=" in text and not _is_file(text))
 
 
 def _shipped(name: str) -> Path:
@@ -71,13 +78,11 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any] | Scenario)
         return _load_file(Path(source))
     if not isinstance(source, str):
         raise TypeError(f"load_scenario: expected a path, a name, TOML text or a dict, got {type(source).__name__}")
-    if _looks_like_toml(source) and not Path(source).is_file():
+    if _looks_like_toml(source):
         try:
             data = tomllib.loads(source)
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError(f"<TOML text>: not valid TOML: {exc}") from None
         return parse_scenario(data, source="<TOML text>")
-    path = Path(source)
-    if not path.is_file():
-        path = _shipped(source)
+    path = Path(source) if _is_file(source) else _shipped(source)
     return _load_file(path)
