@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .grid import SPECIAL_NAMES, SweepSpec
+from .grid import SPECIAL_NAMES, SweepError, SweepSpec
 from .overrides import grid_param
 from .rows import CSV_METRICS
 
@@ -113,8 +113,11 @@ def sweep(
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "scenario.toml"
         path.write_text(scn.to_toml(), encoding="utf-8")
-        result = run_sweep(SweepSpec(scenario=path, **spec_args), out_dir=out_dir,
-                           progress="tqdm" if progress else False)
+        try:
+            result = run_sweep(SweepSpec(scenario=path, **spec_args), out_dir=out_dir,
+                               progress="tqdm" if progress else False)
+        except SweepError as exc:  # (name the scenario, not the file written for it)
+            raise SweepError(str(exc).replace(str(path), f"scenario {scn.name}")) from None
         frame = rows_frame(result.rows, [n for n, _ in params if n not in SPECIAL_NAMES])
         frame.attrs["summary"] = result.points
         if result.interrupted:
