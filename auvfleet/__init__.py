@@ -18,7 +18,7 @@ imports nothing itself (no numpy, pandas, matplotlib or zenoh).
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 __version__ = "0.1.0"
 
@@ -37,15 +37,6 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 }
 
 __all__ = ["__version__", *_LAZY]
-
-if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
-    from auvfleet import plot, sweep
-    from auvfleet.protocol.scenario import Scenario, ScenarioError
-    from auvfleet.record import AgentResult, Record
-    from auvfleet.scenarios import load_scenario
-    from auvfleet.simulation import SimulationInterrupted, simulate
-    from auvfleet.sweep.grid import SweepError
-
 
 def __getattr__(name: str) -> Any:
     try:
