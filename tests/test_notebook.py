@@ -54,4 +54,8 @@ def test_the_notebook_runs(kernel: str) -> None:
     assert "mission.epsilon" in text and "missed_agents" in text  # the sweep's table
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(images) == 3  # the formation and disturbance, the controls, the sweep
+    sweep_cell = next(c for c in nb.cells if c.cell_type == "code" and "auvfleet.sweep(" in c.source)
+    widgets = [o for o in sweep_cell.outputs if "application/vnd.jupyter.widget-view+json" in o.get("data", {})]
+    assert len(widgets) == 1  # the sweep's progress bar, a widget in the notebook
+    assert not [o for o in sweep_cell.outputs if o.output_type == "stream" and "Warning" in o.text]
     assert sorted(p.name for p in NOTEBOOK.parent.iterdir()) == before  # it wrote nothing beside itself

@@ -77,7 +77,8 @@ def sweep(
         A directory for sweep.csv, sweep_summary.json and sweep.png (and the
         scenario.toml swept); None: a temporary one, removed after.
     progress : bool
-        Show a ``tqdm.auto`` progress bar (a widget in a notebook, a line in a terminal).
+        Show a ``tqdm`` progress bar: a widget in a notebook where ipywidgets is
+        installed, else a line of text (a terminal's, or a notebook's stderr).
     seed_base, strategy, dissemination, workers, force
         As ``--seed-base``, ``--strategy``, ``--dissemination``, ``--workers`` (None:
         every core; 1: in this process) and ``--force``.

@@ -70,7 +70,7 @@ class SweepResult:
 
 
 class _TqdmBar:
-    """The few calls the sweep makes on a rich Progress, on a ``tqdm.auto`` bar (a widget in a notebook)."""
+    """The few calls the sweep makes on a rich Progress, on a ``tqdm.auto`` bar (a widget in a notebook with ipywidgets)."""
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
@@ -84,7 +84,12 @@ class _TqdmBar:
             self.bar.close()
 
     def add_task(self, description: str, *, total: int) -> int:
-        from tqdm.auto import tqdm
+        try:  # a widget in a notebook needs ipywidgets; without it tqdm.auto warns and falls back to text
+            import ipywidgets  # noqa: F401
+
+            from tqdm.auto import tqdm
+        except ImportError:
+            from tqdm import tqdm
 
         self.bar = tqdm(total=total, desc=description, unit=" missions", disable=not self.enabled)
         return 0
