@@ -129,3 +129,25 @@ def test_an_interrupted_zenoh_run_ends_every_process(tmp_path: Path, how: str) -
     assert len(info["pids"]) == 6 and not left, f"still running: {sorted(left)}"
     rec = json.loads((out / "summary.json").read_text())
     assert rec["outcome"] == "aborted"
+
+
+def test_the_safety_net_ends_only_the_runs_own_processes(tmp_path: Path) -> None:
+    """What the launcher's clean-up left (cut short by a second Ctrl-C) is ended, by run.json's pids, and only
+    processes whose command line names the run's fleet: a pid the system reused is never touched."""
+    from auvfleet.simulation import _end_processes
+
+    sleep = [sys.executable, "-c", "import time; time.sleep(120)"]
+    ours = subprocess.Popen([*sleep, "--fleet", "example3-5f1e2d"], start_new_session=True)
+    other = subprocess.Popen([*sleep, "--fleet", "someone-else"], start_new_session=True)
+    try:
+        (tmp_path / "run.json").write_text(json.dumps({"fleet": "example3-5f1e2d",
+                                                        "pids": {"world": ours.pid, "agent-1": other.pid}}))
+        assert _end_processes(tmp_path) == [ours.pid]
+        assert not pid_alive(ours.pid)  # (ended and reaped: _end_processes waits for its own children)
+        assert other.poll() is None
+        assert _end_processes(tmp_path) == []  # (gone: nothing to do)
+    finally:
+        for p in (ours, other):
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
