@@ -59,6 +59,9 @@ def test_every_public_name_resolves_and_is_listed() -> None:
     assert set(auvfleet.__all__) <= set(dir(auvfleet))
     assert auvfleet.Scenario is Scenario and auvfleet.ScenarioError is ScenarioError
     assert callable(auvfleet.sweep) and callable(auvfleet.plot.formation)
+    import inspect
+
+    assert list(inspect.signature(auvfleet.sweep).parameters)[:3] == ["scenario", "grid", "seeds"]
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         auvfleet.nope  # noqa: B018
 

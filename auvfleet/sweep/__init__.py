@@ -62,5 +62,13 @@ class _CallableModule(_types.ModuleType):
 
         return sweep(*args, **kwargs)
 
+    @property
+    def __signature__(self):  # (what a notebook's help and completion show for auvfleet.sweep)
+        import inspect
+
+        from .frame import sweep
+
+        return inspect.signature(sweep)
+
 
 _sys.modules[__name__].__class__ = _CallableModule
