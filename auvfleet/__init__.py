@@ -18,7 +18,6 @@ imports nothing itself (no numpy, pandas, matplotlib or zenoh).
 from __future__ import annotations
 
 import importlib
-from typing import Any
 
 __version__ = "0.1.0"
 
@@ -38,7 +37,7 @@ _LAZY: dict[str, tuple[str, str | None]] = {
 
 __all__ = ["__version__", *_LAZY]
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     try:
         module, attr = _LAZY[name]
     except KeyError:

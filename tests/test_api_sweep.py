@@ -145,3 +145,25 @@ def test_sweep_png_shows_both_shares_and_the_errors_with_units(eps_sweep) -> Non
         assert [y for _, y in _series(ax, GID_MAX_ERROR)] == pytest.approx([w["worst_error"] for w in want.values()])
         assert ax.get_ylabel() == "final error, mean over runs (m)" and ax.get_xlabel() == "epsilon (m)"
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_ctrl_c_raises_with_the_rows_that_finished(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from auvfleet.sweep import pool
+    from auvfleet.sweep.frame import SweepInterrupted
+
+    real, calls = pool._run_one, []
+
+    def run_one(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt  # Ctrl-C during the 4th mission (a notebook's "interrupt the kernel")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pool, "_run_one", run_one)
+    with pytest.raises(SweepInterrupted) as info:
+        auvfleet.sweep(EXAMPLE5, grid={"epsilon": [10, 20]}, seeds=3, engine="event", workers=1, progress=False,
+                       out=tmp_path)
+    assert isinstance(info.value, KeyboardInterrupt)
+    frame = info.value.frame
+    assert frame["seed"].tolist() == [0, 1, 2] and set(frame["mission.epsilon"]) == {10.0}
+    assert len(pd.read_csv(tmp_path / "sweep.csv")) == 3  # and the files hold them
