@@ -251,3 +251,24 @@ def test_load_errors_name_the_file(tmp_path: Path) -> None:
     (tmp_path / "summary.json").write_text("[]")
     with pytest.raises(ValueError, match=r"summary.json: Record: not a run record"):
         auvfleet.Record.load(tmp_path)
+
+
+def test_to_toml_keeps_aliases_per_agent_tables_and_sections() -> None:
+    text = EXAMPLE3.read_text(encoding="utf-8") + """
+[leadership]
+takeover_rounds = 2
+succession = [3, 2]
+
+[[radio.outages]]
+agent = 2
+from = 10.0
+to = 30.5
+"""
+    scn = auvfleet.load_scenario(text)
+    scn = scn.with_overrides({"gps.noise_std": 0.5, "vehicle.heading": 0.25})
+    assert scn.radio.outages[0].start == 10.0 and scn.leadership.succession == [3, 2]
+    toml = scn.to_toml()
+    assert "from = 10.0" in toml and "None" not in toml
+    assert auvfleet.load_scenario(toml) == scn
+    back = auvfleet.simulate(toml, seed=1).comparable()
+    assert back == auvfleet.simulate(scn, seed=1).comparable()
