@@ -21,11 +21,13 @@ aside). Outputs, in ``out_dir``:
 ``sweep.csv``
     one row per mission (see :data:`auvfleet.sweep.rows.CSV_METRICS`).
 ``sweep_summary.json``
-    per grid point: runs, runs that lost at least one agent, their share and its
-    95 % Wilson interval (:func:`auvfleet.sweep.summary.wilson_interval`).
+    per grid point: runs, runs that lost at least one agent and runs that ended an
+    agent outside eps (``missed``), their shares and 95 % Wilson intervals
+    (:func:`auvfleet.sweep.summary.wilson_interval`), mean final errors (m).
 ``sweep.png``
-    for each swept parameter, that share with its interval against the value,
-    one line per combination of the other swept parameters.
+    for each swept parameter, those two shares (%) with their intervals against the
+    value, and below the mean final error (m), one colour per combination of the other
+    swept parameters (auvfleet.sweep.plot).
 
 No CLI code here: ``auvfleet.cli`` turns ``--set``/``--seeds``/``--workers`` into a
 :class:`~auvfleet.sweep.grid.SweepSpec`. One module a step:
@@ -40,5 +42,33 @@ No CLI code here: ``auvfleet.cli`` turns ``--set``/``--seeds``/``--workers`` int
 * :mod:`auvfleet.sweep.rows`: one mission's row and ``sweep.csv``;
 * :mod:`auvfleet.sweep.summary`: per grid point, the loss share and its Wilson interval;
 * :mod:`auvfleet.sweep.plot`: ``sweep.png``;
-* :mod:`auvfleet.sweep.run`: :func:`~auvfleet.sweep.run.run_sweep`, the driver that ties them together.
+* :mod:`auvfleet.sweep.run`: :func:`~auvfleet.sweep.run.run_sweep`, the driver that ties them together;
+* :mod:`auvfleet.sweep.frame`: :func:`~auvfleet.sweep.frame.sweep`, the same from Python, a DataFrame back.
+
+The package is callable: ``auvfleet.sweep(scenario, grid=..., seeds=...)`` is
+:func:`auvfleet.sweep.frame.sweep` (the public name, docs/api.md), while
+``auvfleet.sweep.run`` and the rest stay its modules.
 """
+
+import sys as _sys
+import types as _types
+
+
+class _CallableModule(_types.ModuleType):
+    """This package's module type: calling it runs :func:`auvfleet.sweep.frame.sweep`."""
+
+    def __call__(self, *args, **kwargs):
+        from .frame import sweep
+
+        return sweep(*args, **kwargs)
+
+    @property
+    def __signature__(self):  # (what a notebook's help and completion show for auvfleet.sweep)
+        import inspect
+
+        from .frame import sweep
+
+        return inspect.signature(sweep)
+
+
+_sys.modules[__name__].__class__ = _CallableModule

@@ -39,16 +39,22 @@ class SweepResult:
 
     @property
     def summary_text(self) -> str:
-        """A few lines for the terminal: each point's loss share and interval, and where the files are."""
+        """A few lines for the terminal: each point's loss and missed shares with their intervals, its mean
+        final error, and where the files are."""
         lines = []
         for p in self.points:
             label = ", ".join(f"{_short(k)}={_fmt(v)}" for k, v in p["params"].items()) or "(scenario as written)"
             if p["runs"]:
                 lo, hi = p["ci95"]
+                mlo, mhi = p["missed_ci95"]
+                err = p.get("mean_final_error")
                 lines.append(
                     f"{label}: {p['any_lost']}/{p['runs']} runs lost an agent "
-                    f"({percent(p['share'])} %, 95 % CI {percent(lo)}-{percent(hi)} %)"
-                    + (f", {p['runs_with_missed']} ended an agent outside eps" if p.get("runs_with_missed") else "")
+                    f"({percent(p['share'])} %, 95 % CI {percent(lo)}-{percent(hi)} %), "
+                    f"{p['runs_with_missed']}/{p['runs']} ended an agent outside eps "
+                    f"({percent(p['missed_share'])} %, 95 % CI {percent(mlo)}-{percent(mhi)} %)"
+                    + (f", mean final error {err:.3g} m (worst agent {p['mean_max_final_error']:.3g} m)"
+                       if err is not None else "")
                     + (f", {p['errors']} failed" if p["errors"] else "")
                 )
             else:
@@ -63,7 +69,41 @@ class SweepResult:
         return self.finished / self.run_s if self.run_s > 0 else 0.0
 
 
-def _progress(enabled: bool):
+class _TqdmBar:
+    """The few calls the sweep makes on a rich Progress, on a ``tqdm.auto`` bar (a widget in a notebook with ipywidgets)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: Any = None
+
+    def __enter__(self) -> "_TqdmBar":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def add_task(self, description: str, *, total: int) -> int:
+        try:  # a widget in a notebook needs ipywidgets; without it tqdm.auto warns and falls back to text
+            import ipywidgets  # noqa: F401
+
+            from tqdm.auto import tqdm
+        except ImportError:
+            from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=description, unit=" missions", disable=not self.enabled)
+        return 0
+
+    def advance(self, task_id: int, advance: float = 1) -> None:  # noqa: ARG002 - one task
+        self.bar.update(advance)
+
+
+def _progress(enabled: bool | str):
+    """(console, bar): ``True`` or ``"rich"`` a rich bar on stderr, ``"tqdm"`` a tqdm.auto bar, False none."""
+    if enabled == "tqdm":
+        from rich.console import Console
+
+        return Console(stderr=True), _TqdmBar(True)
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, ProgressColumn, TextColumn, TimeRemainingColumn
     from rich.text import Text
@@ -88,7 +128,7 @@ def _progress(enabled: bool):
     return console, bar
 
 
-def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) -> SweepResult:
+def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool | str = True) -> SweepResult:
     """Run every grid point for every seed and write sweep.csv, sweep_summary.json, sweep.png.
 
     Parameters
@@ -97,8 +137,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         The grid, the seeds and the worker count.
     out_dir : str | Path
         Created if missing; the three files are (over)written there.
-    progress : bool
-        Show a progress bar (missions done / total, missions/s, ETA) on stderr.
+    progress : bool or str
+        Show a progress bar (missions done / total, missions/s, ETA) on stderr;
+        ``"tqdm"``: a ``tqdm.auto`` bar instead (a widget in a notebook: auvfleet.sweep(...)).
 
     Returns
     -------
