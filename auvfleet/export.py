@@ -86,7 +86,8 @@ def export_mcap(run_dir: Path, path: Path) -> dict[str, int]:
     if not entries or entries[0].get("kind") != "header":
         raise ValueError(f"{run_dir / EVENTS_FILE}: does not start with the journal's header")
     counts: dict[str, int] = {}
-    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.parent.is_dir():  # (never a folder nobody asked for)
+        raise FileNotFoundError(2, f"{path.parent} does not exist", str(path.parent))
     with open(path, "wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD if _has_zstd() else CompressionType.NONE)
         writer.start(profile="", library="auvfleet")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from enum import Enum
 from pathlib import Path
 from typing import Any, List, Optional
@@ -134,8 +133,15 @@ def _val(e: Enum | None) -> str | None:
     return None if e is None else e.value
 
 
-def _default_out(scn: Scenario) -> Path:
-    return Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+def _check_output(make: Any) -> Any:
+    """``make()`` (auvfleet.outputs: claim a directory, check a file or a port), or its error in one line and exit 2."""
+    from auvfleet.outputs import OutputError
+
+    try:
+        return make()
+    except OutputError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_REFUSED) from None
 
 
 def _check_timeout(option: str, seconds: float | None) -> None:

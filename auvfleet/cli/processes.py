@@ -12,8 +12,10 @@ import typer
 
 from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
+from auvfleet.outputs import claim_dir
+
 from .common import (
-    _check_timeout, _load, _refuse_or_force, _SECURE_HELP, _security, _val, _warn_exposed, app, console,
+    _check_output, _check_timeout, _load, _refuse_or_force, _SECURE_HELP, _security, _val, _warn_exposed, app, console,
     Dissemination, SecureScheme, Spawn, Strategy,
 )
 from .run import _print_summary
@@ -269,7 +271,8 @@ def router(
 
 @app.command()
 def credentials(
-    directory: Path = typer.Argument(..., help="new directory for the credentials (made 0700)"),
+    directory: Path = typer.Argument(..., help="new (or empty) directory for the credentials (made 0700)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="empty the directory first if it holds anything"),
     scenario: Path = typer.Option(..., help="scenario TOML file (its agent ids)"),
     fleet: Optional[str] = typer.Option(None, help="fleet name (default: the scenario's name)"),
     scheme: SecureScheme = typer.Option(SecureScheme.tls, help="tls (a CA and a certificate each) or usrpwd"),
@@ -280,6 +283,7 @@ def credentials(
     from auvfleet.protocol.security import SecurityError
 
     scn = _load(scenario)
+    _check_output(lambda: claim_dir(directory, overwrite=overwrite, option="credentials"))
     try:
         make_credentials(directory, scheme=scheme.value, fleet=fleet or scn.name, agent_ids=scn.ids, hosts=host)
     except (SecurityError, ValueError) as exc:

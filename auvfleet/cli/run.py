@@ -13,8 +13,10 @@ from rich.table import Table
 
 from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
+from auvfleet.outputs import check_port, claim_dir, default_dir
+
 from .common import (
-    _check_timeout, _default_out, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
+    _check_output, _check_timeout, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
     RouterHost, SecureScheme, Spawn, Strategy, Transport,
 )
 
@@ -22,7 +24,9 @@ from .common import (
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help="scenario TOML file"),
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/)"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/); "
+                                           "refused if not empty, unless --overwrite"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="empty the --out directory first if it holds anything"),
     seed: Optional[int] = typer.Option(None, help="random seed (default: the scenario's)"),
     strategy: Optional[Strategy] = typer.Option(None, help="leader control law"),
     dissemination: Optional[Dissemination] = typer.Option(None, help="how waypoints travel"),
@@ -66,8 +70,6 @@ def run(
         raise typer.Exit(2)
     _check_timeout("--startup-timeout", startup_timeout)
     _check_timeout("--external-timeout", external_timeout)
-    out_dir = out_dir or _default_out(scn)
-    t0 = time.time()
     if transport is Transport.inproc:
         if external_agent or view:
             console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
@@ -76,6 +78,12 @@ def run(
         if secure is not None:
             console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
             raise typer.Exit(2)
+    elif view:  # (before anything starts: a busy port would show another program's page)
+        _check_output(lambda: check_port(view_port, option="--view-port"))
+    out_dir = _check_output(lambda: claim_dir(out_dir, overwrite=overwrite) if out_dir is not None
+                            else default_dir(scn.name))
+    t0 = time.time()
+    if transport is Transport.inproc:
         from auvfleet.engine import run_inproc
         from auvfleet.world.shell import write_record
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import List, Optional
 
@@ -12,7 +11,9 @@ import typer
 from auvfleet.protocol.scenario import ScenarioError
 from auvfleet.world.record import EXIT_REFUSED
 
-from .common import _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
+from auvfleet.outputs import check_file, check_port, claim_dir, default_dir
+
+from .common import _check_output, _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
 
 
 @app.command()
@@ -89,6 +90,7 @@ def view(
     from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
     from auvfleet.world.journal import JournalError
 
+    _check_output(lambda: check_port(port, host=host, option="--port"))  # (before anything is read or started)
     path = Path(source)
     if path.is_dir():
         try:
@@ -130,11 +132,14 @@ def view(
 @app.command()
 def export(
     run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
-    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),
+    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write (its folder must exist)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the MCAP file if it exists"),
 ) -> None:
     """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
     from auvfleet.export import export_mcap
     from auvfleet.world.journal import JournalError
+
+    _check_output(lambda: check_file(mcap, overwrite=overwrite, option="--mcap"))
 
     try:
         counts = export_mcap(run_dir, mcap)
@@ -156,7 +161,9 @@ def sweep(
     strategy: Optional[Strategy] = typer.Option(None),
     dissemination: Optional[Dissemination] = typer.Option(None),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
-    out_dir: Optional[Path] = typer.Option(None, "--out"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="sweep directory (default runs/sweep-<name>-<time>/); "
+                                           "refused if not empty, unless --overwrite"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="empty the --out directory first if it holds anything"),
     force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
     engine: str = typer.Option("auto", "--engine", help="auto: the batch engine where it models the point, "
                                "else the event engine; batch: refuse points it cannot run; event: never batch"),
@@ -176,7 +183,8 @@ def sweep(
             strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
             engine=engine, cluster=cluster,
         )
-        out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out_dir = _check_output(lambda: claim_dir(out_dir, overwrite=overwrite) if out_dir is not None
+                                else default_dir(f"sweep-{scenario.stem}"))
         result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)
@@ -194,10 +202,14 @@ def compose(
         None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
         "(credentials/), TLS endpoints, access control in the router; needs -o",
     ),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the compose file (and credentials/) if there"),
 ) -> None:
     """Write a docker-compose file: router, world and one service per agent."""
     scn = _load(scenario)
     from auvfleet.compose import compose_yaml
+
+    if output is not None:
+        _check_output(lambda: check_file(output, overwrite=overwrite, option="-o"))
 
     if secure is not None:
         from auvfleet.credentials import make_credentials
@@ -206,6 +218,7 @@ def compose(
         if output is None:
             console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
             raise typer.Exit(EXIT_REFUSED)
+        _check_output(lambda: claim_dir(output.parent / "credentials", overwrite=overwrite, option="--secure"))
         try:
             make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
                              agent_ids=scn.ids)
