@@ -124,6 +124,7 @@ class AgentCore(Succession, Diving):
         self.plan_arrival_dt = 0.0  # local length of the current dive
         self._last_step: int | None = None
         self._last_ack: bytes | None = None
+        self._last_step_data: bytes | None = None  # the step answered last, to tell a re-send from a forgery
         self.log: list[str] = []  # human-readable trace, drained by the shell
         self.shutdown_received = False
         self.shutdown_reason = ""
@@ -183,6 +184,9 @@ class AgentCore(Succession, Diving):
             self._reject(f"step for agent {step.agent} delivered to agent {self.cfg.agent_id}")
             return None
         if self._last_step is not None and step.step == self._last_step:
+            if data != self._last_step_data:  # not the world's re-send: one of the two is forged (plain mode)
+                self._reject(f"step {step.step} differs from the step {step.step} already answered: one of the two "
+                             "was not the world's (the first was acted on)")
             return self._last_ack
         expected = 0 if self._last_step is None else self._last_step + 1
         resync = step.events[0].type == "resync"  # (re-)admitted: the sequence starts anew from it
@@ -191,6 +195,7 @@ class AgentCore(Succession, Diving):
             return None
         ack = self.handle(step)
         self._last_step = step.step
+        self._last_step_data = data
         self._last_ack = encode(ack)
         return self._last_ack
 

@@ -51,6 +51,7 @@ from auvfleet.protocol.scenario import Scenario
 from .clock import VehicleClock
 from .dives import Dives
 from .facts import Facts
+from .forgery import Forgery
 from .journal import header
 from .membership import Membership
 from .queue import PRIO_RADIO as _PRIO_RADIO
@@ -68,7 +69,7 @@ class WorldError(RuntimeError):
     """An inconsistency inside the world simulator (a bug, not bad input)."""
 
 
-class WorldCore(Membership, Dives, Facts):
+class WorldCore(Membership, Dives, Facts, Forgery):
     """Discrete-event world: events in (acks, deaths), steps out."""
 
     def __init__(
@@ -286,6 +287,8 @@ class WorldCore(Membership, Dives, Facts):
                               key=f"agent/{agent_id}/ack", reason="wrong agent")
             return
         if agent_id not in self._waiting or ack.step != v.outstanding:
+            if self._second_ack(v, ack.step, data):
+                return  # the same ack again (the step was re-sent), or a conflicting one (counted: world/forgery.py)
             if agent_id not in self._waiting and v.outstanding is not None and ack.step == v.outstanding:
                 return  # a duplicate of the ack already taken for this step (the step was re-sent)
             self.reject_input(f"agent {agent_id}: unexpected ack for step {ack.step} (outstanding {v.outstanding})",
@@ -298,6 +301,7 @@ class WorldCore(Membership, Dives, Facts):
                 self._refuse_agent(v, mismatch)
                 return
         v.acked = ack
+        self._remember_ack(v, ack.step, data)
         self.acks_taken += 1
         if ack.pid is not None and ack.pid != v.pid:
             self._set_vehicle(v, pid=ack.pid)
@@ -481,6 +485,7 @@ class WorldCore(Membership, Dives, Facts):
             if v.departing:
                 v.departing = False
                 v.surfaced = False
+        self._check_stalled()
 
     def _moved(self) -> None:
         """Someone surfaced, dived or died: the views of who is where are stale."""

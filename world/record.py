@@ -25,7 +25,11 @@ Outcome and faults (additive; issue 12):
   it: its answer to step 0 stated another protocol version, or none; ``why`` names both,
   docs/protocol.md), and, where a launcher knew
   the process, ``killed`` (by ``signal``), ``exited`` (with ``returncode``) or
-  ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP);
+  ``lease`` (alive but silent past its Zenoh lease: frozen, e.g. SIGSTOP); and, in plain
+  mode, for what a forgery did (world/forgery.py, issue 24): ``diverged`` (a second,
+  different ack for a step already applied, or a forged step it would take: the agent's
+  state and the world's may disagree) and ``stalled`` (alive, surfaced longer than its
+  schedule allows; per agent ``stalled`` ``{t, since, why}`` too, present only then);
   ``noticed_at`` (wall clock, volatile) when the world shell noticed.
 * per agent ``restarts`` (how many times its process came back after it was counted
   dead and was re-admitted), ``rejoins`` (each re-admission: true time ``t``, the
@@ -93,7 +97,7 @@ def outcome_of(record: dict[str, Any]) -> str:
     if record.get("aborted"):
         return "aborted"
     for a in record.get("agents", {}).values():
-        if a.get("fault") is not None or (a.get("restarts") or 0) > 0:
+        if a.get("fault") is not None or (a.get("restarts") or 0) > 0 or a.get("stalled"):
             return "degraded"
     return "complete"
 
@@ -159,6 +163,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "start": list(scn.start(i)),
             "target": list(target),
             "stops": stops,
+            **({"stalled": dict(v.stalled)} if v.stalled is not None else {}),  # (only then: world/forgery.py)
         }
     mu_true, sigma_true = scn.current.known_moments()
     history = []

@@ -59,7 +59,6 @@ log = logging.getLogger("auvfleet.world")
 
 #: what the world refuses on the fleet's keys it does not take input from: (reason, why)
 _NOT_OURS = {
-    "step": ("not from the world", "a step not published by the world (its agent refuses it too)"),
     "progress": ("not from the world", "progress not published by the world"),
     "view": ("not from the world", "a view not published by the world"),
 }
@@ -205,6 +204,13 @@ def run_world(
                 return
             if item.tag == "fleet":
                 role = keys.classify(item.key, fleet)
+                if role == "step":  # forged: counted, and what its agent may make of it said (world/forgery.py)
+                    try:
+                        whose: int | None = keys.agent_id_from_key(item.key)
+                    except ValueError:
+                        whose = None
+                    core.on_forged_step(whose, item.key[len(prefix):], item.payload)
+                    return
                 if role != "ack":
                     refuse(item, *_NOT_OURS.get(role, ("unexpected key", "nothing is published on this key")))
                     return

@@ -45,6 +45,8 @@ class Vehicle:
     outstanding: int | None = None
     outstanding_bytes: bytes | None = None
     acked: Ack | None = None
+    stalled: dict[str, Any] | None = None  # surfaced past its schedule while running: t, since, why (world/forgery.py)
+    answered: dict[int, bytes] = field(default_factory=dict)  # the last acks applied, by step (world/forgery.py)
     rejected_reported: int = 0
     stops: list[dict[str, Any]] = field(default_factory=list)
     saturations: int = 0
