@@ -44,11 +44,15 @@ from auvfleet.protocol import keys
 from auvfleet.protocol.scenario import Scenario
 
 __all__ = ["LaunchOptions", "SPAWN_MODES", "launch", "agent_args", "agent_command", "resolve_spawn", "world_command",
-           "LaunchError"]
+           "LaunchError", "LaunchAborted"]
 
 
 class LaunchError(RuntimeError):
     """The fleet could not be started or run."""
+
+
+class LaunchAborted(LaunchError):
+    """The fleet was started but the launcher could not go on (its own files refused: a full disk): exit 4."""
 
 
 class _NoHub(Exception):
@@ -300,6 +304,20 @@ def _note_exits(procs: dict[str, Any], exited_at: dict[str, float]) -> None:
             exited_at[name] = now
 
 
+def _write_or_abort(path: Path, text: str) -> None:
+    """Write ``path`` (the launcher's own run.json) or stop the launch with a one-line :class:`LaunchError`."""
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        from auvfleet.world.disk import what_failed
+
+        try:
+            path.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise LaunchAborted(f"{what_failed(exc)} writing {path}: the fleet is stopped (nothing of it is whole)") from None
+
+
 def _partial_record(scenario: Scenario, opts: LaunchOptions, reason: str, say: Callable[[str], None]) -> dict[str, Any]:
     """The record of a world that died without writing one: rebuilt from its events.jsonl.
 
@@ -451,13 +469,13 @@ def _launch(
 
     def write_run_json() -> None:
         tmp = opts.out_dir / "run.json.tmp"
-        tmp.write_text(json.dumps({
+        _write_or_abort(tmp, json.dumps({
             "endpoint": endpoint, "fleet": fleet, "scenario": str(opts.scenario_path),
             "pids": {name: p.pid for name, p in procs.items()},
             "external": list(opts.external),
             "spawn": spawned["mode"],
             **({"packs": members} if opts.agents_per_process > 1 else {}),
-        }, indent=1), encoding="utf-8")
+        }, indent=1))
         tmp.replace(opts.out_dir / "run.json")  # whole or not at all, for whoever reads it meanwhile
 
     views: list[Any] = []
@@ -485,6 +503,7 @@ def _launch(
             start_view()
 
     sub = None
+    world_last: dict[str, str] = {}  # what the world's last progress said (its "aborted")
     try:
         with ExitStack() as stack:
             try:
@@ -528,6 +547,8 @@ def _launch(
                             progress = decode_progress(item.payload).model_dump()
                         except DecodeError:
                             continue
+                        if progress.get("aborted"):  # the world's own word (its record may not be on disk)
+                            world_last["aborted"] = progress["aborted"]
                         if progress["starting"]:  # the world's readiness handshake, still going
                             if on_progress is not None:
                                 on_progress(progress)
@@ -586,6 +607,8 @@ def _launch(
     else:
         ended = (f"was killed by {signal.Signals(-world_rc).name}" if world_rc is not None and world_rc < 0
                  and -world_rc in signal.valid_signals() else f"exited with code {world_rc}")
+        # (a world that could not write its record said why in its last progress: a full disk)
+        reason = reason or world_last.get("aborted")
         record = _partial_record(scenario, opts, reason or f"world {ended} without a record", say)
     if reason:
         world_said = record.get("aborted")
@@ -607,7 +630,21 @@ def _launch(
     }
     record["fleet"] = fleet
     record["security"] = {"scheme": opts.secure or "none", "credentials_s": credentials_s}
+    from auvfleet.world.disk import DiskError, aborted_by
     from auvfleet.world.shell import write_record
 
-    write_record(record, opts.out_dir)
+    try:
+        write_record(record, opts.out_dir)
+    except DiskError as exc:  # the record is in hand (the caller prints it) but not on disk
+        if world_last.get("aborted") and "auvfleet record" in world_last["aborted"]:
+            record["aborted"] = world_last["aborted"]  # the world's one line: what failed, what is whole
+        elif not record.get("aborted"):
+            record["aborted"] = aborted_by(exc, opts.out_dir / "summary.json", t=record["mission"].get("t_end"),
+                                           whole="events.jsonl is whole", run_dir=opts.out_dir)
+        else:
+            record["aborted"] += f"; {exc.strerror} (the record is not on disk)"
+        from auvfleet.world.record import apply_outcome
+
+        apply_outcome(record)
+        say(f"error: {record['aborted']}")
     return record

@@ -22,7 +22,7 @@ __all__ = [
     "message_max_bytes",
 ]
 
-#: a Progress message is a handful of numbers (about 60 bytes encoded)
+#: a Progress message is a handful of numbers (about 60 bytes encoded), and the last one why the run aborted
 PROGRESS_MAX_BYTES = 4096
 
 #: every Zenoh session refuses messages above this size at the link (bytes)

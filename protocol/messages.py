@@ -355,6 +355,9 @@ class Progress(Message):
     #: before the mission: ``live`` agents of ``agents`` are up so far (the readiness handshake)
     starting: Flag = False
     agents: Count = 0
+    #: with ``done``: why the run was aborted (the record's ``aborted``), which the launcher says even when
+    #: the record could not be written (a full disk, issue 24); None otherwise
+    aborted: Annotated[str, Field(max_length=1000)] | None = None
 
 
 # ---------------------------------------------------------------- radio frames

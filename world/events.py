@@ -1,17 +1,21 @@
 """events.jsonl on disk: the world's journal (world/journal.py), appended as the run goes.
 
-One JSON object per line; :class:`EventsWriter` writes a batch of entries and flushes
-once per batch (the OS has every line of every batch written before a SIGKILL of the
-world: no fsync, so a power cut may still lose the last ones). :func:`read_events`
+One JSON object per line; :class:`EventsWriter` writes a batch of entries with one
+``write`` (the OS has every line written before a SIGKILL of the world: no fsync, so a
+power cut may still lose the last ones), in the world from a thread of its own. :func:`read_events`
 reads them back, tolerating a last line cut off by a kill mid-write, and
 :func:`rebuild_run` rebuilds a run directory's record from them (``auvfleet record``).
 """
 
 from __future__ import annotations
 
+import errno
 import json
+import os
+import threading
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from .journal import parse_lines
 from .replay import rebuild_record
@@ -41,34 +45,155 @@ _ENCODER = json.JSONEncoder(default=json_default, check_circular=False)
 
 
 class EventsWriter:
-    """Appends journal entries to ``out_dir/events.jsonl`` (a new run truncates it), a flush per batch.
+    """Appends journal entries to ``out_dir/events.jsonl`` (a new run truncates it), each batch one ``write``.
 
-    Measured on example 3 (130 stops, 600 lines, 120 KB): 3-4 ms of JSON and 0.3-0.7 ms
-    of writes a run (the whole journal, appends included: 5.4 ms, 40 us a stop, against
-    1.1-1.3 ms a stop over Zenoh); a thread of its own to write them saved nothing (the
-    JSON holds the GIL either way).
+    Every batch handed over is encoded and written with one ``os.write`` of whole lines
+    (no buffer in this process: what is written is the kernel's, and a SIGKILL of the
+    world loses nothing written). With ``background`` the encoding and the write are a
+    thread's of its own (issue 24, item 7): :meth:`write` only hands the entries over and
+    the thread writes whatever has gathered in one go (batches that came while it wrote
+    go out together: fewer writes), waking as soon as there is something to write, so the
+    file lags the world by the time a write takes; :meth:`sync` waits for it (the world
+    does before its record, and :meth:`close` does). Before that thread, measured on
+    example 3 (130 stops, 600 lines, 120 KB): 3-4 ms of JSON and 0.3-0.7 ms of writes a
+    run, on the world's loop (docs/performance.md has before and after).
+
+    A write the file system refuses (ENOSPC, EIO, EROFS...: world/disk.py) is undone
+    (the file is cut back to its last whole batch) and stops the writing: :attr:`failed`
+    then says in one line what failed, where, what is whole and how to rebuild the
+    record; the world aborts the run with it. ``on_written(first, text)`` is called with
+    each write's lines (the view, world/observe.py), from the thread that wrote them.
     """
 
-    def __init__(self, out_dir: Path) -> None:
+    def __init__(self, out_dir: Path, *, background: bool = False,
+                 on_written: Callable[[int, str], None] | None = None) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.path = out_dir / EVENTS_FILE
-        self._fh = open(self.path, "w", encoding="utf-8")
-        #: entries written so far (the index of the next one)
+        self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        #: entries handed over so far (the index of the next one)
         self.count = 0
+        #: entries on disk, whole
+        self.written = 0
+        #: writes made (one per batch, or per gathered batches in the background)
+        self.writes = 0
+        #: None while writing works; else the one line that says why it stopped (world/disk.py)
+        self.failed: str | None = None
+        self.failed_errno: int | None = None
+        self.failed_what = ""  # e.g. "disk full writing RUN/events.jsonl"
+        self.on_written = on_written
+        self._size = 0  # bytes on disk, whole lines
+        self._last_stop: int | None = None  # the last stop k on disk
+        self._last_t: float | None = None  # the latest virtual time on disk
+        self._pending: list[dict[str, Any]] = []
+        self._cond = threading.Condition()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        if background:
+            self._thread = threading.Thread(target=self._run, name="events.jsonl", daemon=True)
+            self._thread.start()
 
     def write(self, entries: list[dict[str, Any]]) -> str:
-        """Append ``entries``; returns the lines written (for an observer: the same text, not encoded twice)."""
+        """Append ``entries``; returns the lines written (in the background: "", the thread writes them)."""
         if not entries:
+            return ""
+        self.count += len(entries)
+        if self._thread is None:
+            return self._put(entries)
+        with self._cond:
+            self._pending.extend(entries)
+            self._cond.notify()
+        return ""
+
+    def whole(self) -> str:
+        """What of the journal is on disk and whole, in words (for world/disk.py's sentence)."""
+        if self.failed is None and self.written == self.count:
+            return f"{EVENTS_FILE} is whole"
+        if self._last_stop is None:
+            return f"{EVENTS_FILE} holds no stop yet"
+        return f"{EVENTS_FILE} is whole up to stop {self._last_stop} (t = {self._last_t:.3f} s)"
+
+    def sync(self, timeout: float = 30.0) -> bool:
+        """Wait until everything handed over is written (or writing failed); False on timeout."""
+        if self._thread is None:
+            return True
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while (self._pending or self._busy) and self.failed is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+        return True
+
+    _busy = False
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._pending and not self._stop:
+                    self._cond.wait()
+                if not self._pending:
+                    return
+                batch, self._pending = self._pending, []
+                self._busy = True
+            try:
+                self._put(batch)
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+
+    def _put(self, entries: list[dict[str, Any]]) -> str:
+        if self.failed is not None or self._fd is None:
             return ""
         encode = _ENCODER.encode
         text = "".join([encode(e) + "\n" for e in entries])
-        self._fh.write(text)
-        self._fh.flush()
-        self.count += len(entries)
+        data = text.encode("utf-8")
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+        except OSError as exc:
+            self._fail(exc, entries)
+            return ""
+        self._size += len(data)
+        self.written += len(entries)
+        self.writes += 1
+        for e in reversed(entries):
+            if e.get("kind") == "stop":
+                self._last_stop = e["stop"]["k"]
+                self._last_t = float(e["stop"]["t"])
+                break
+        if self.on_written is not None:
+            self.on_written(self.written - len(entries), text)
         return text
 
+    def _fail(self, exc: OSError, entries: list[dict[str, Any]]) -> None:
+        from .disk import aborted_by, what_failed
+
+        try:
+            os.ftruncate(self._fd, self._size)  # the batch's part written is undone: whole lines only
+        except OSError:
+            pass
+        t = next((float(e["t"]) for e in entries if isinstance(e.get("t"), (int, float))), self._last_t)
+        self.failed_errno = exc.errno
+        self.failed_what = f"{what_failed(exc)} writing {self.path}"
+        self.failed = aborted_by(exc, self.path, t=t, whole=self.whole(), run_dir=self.path.parent)
+
     def close(self) -> None:
-        self._fh.close()
+        if self._thread is not None:
+            with self._cond:
+                self._stop = True
+                self._cond.notify_all()
+            self._thread.join(timeout=30)
+            self._thread = None
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
 
     def __enter__(self) -> "EventsWriter":
         return self
@@ -85,14 +210,32 @@ def read_events(path: Path) -> tuple[list[dict[str, Any]], str | None]:
 
 
 def write_record(record: dict[str, Any], out_dir: Path, journal: list[dict[str, Any]] | None = None) -> Path:
-    """Write summary.json atomically into out_dir (and ``journal``, if given, as events.jsonl)."""
+    """Write summary.json atomically into out_dir (and first ``journal``, if given, as events.jsonl).
+
+    Raises :class:`~world.disk.DiskError` (an ``OSError``) naming the file if the file
+    system refuses (a full disk): no partial summary.json.tmp is left behind, and a
+    journal written whole before it still rebuilds the record (``auvfleet record``).
+    """
+    from .disk import DiskError, what_failed
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1, allow_nan=False, default=json_default), encoding="utf-8")
-    tmp.replace(out_dir / SUMMARY_FILE)
     if journal is not None:
         with EventsWriter(out_dir) as events:
-            events.write(journal)
+            for at in range(0, len(journal), 256):  # (in pieces: on a full disk, what fitted is whole)
+                events.write(journal[at:at + 256])
+        if events.failed:
+            raise DiskError(events.failed_errno or errno.EIO, events.failed)
+    tmp = out_dir / (SUMMARY_FILE + ".tmp")
+    text = json.dumps(record, indent=1, allow_nan=False, default=json_default)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(out_dir / SUMMARY_FILE)
+    except OSError as exc:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise DiskError(exc.errno, f"{what_failed(exc)} writing {out_dir / SUMMARY_FILE}") from None
     return out_dir / SUMMARY_FILE
 
 

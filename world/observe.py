@@ -31,6 +31,11 @@ class Observers:
         self.events = events
         self.view = ViewFeed(bus, view_key=keys.view_key(fleet), journal_key=keys.journal_key(fleet),
                              events_path=events.path)
+        events.on_written = self._written  # (from the writer's thread: ViewFeed.offer takes its lock)
+
+    def _written(self, first: int, text: str) -> None:
+        if self.view.wanted:
+            self.view.offer(first, text)
 
     @property
     def published(self) -> int:
@@ -54,9 +59,7 @@ class Observers:
 
         ``final``: the run's last lines; what is held is put, and the feed's thread stops.
         """
-        first = self.events.count
-        text = self.events.write(entries)
-        if text and self.view.wanted:
-            self.view.offer(first, text)
+        self.events.write(entries)  # (the lines go to the view as they are written: _written)
         if final:
+            self.events.sync()
             self.view.close()

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -33,10 +34,11 @@ from auvfleet.protocol.transport import Bus, InboxItem
 from auvfleet.protocol.zenoh_config import make_config
 
 from .core import WorldCore
+from .disk import DiskError, aborted_by
 from .events import EventsWriter, write_record
 from .freeze import FreezeWatch, LinkHold
 from .observe import Observers
-from .record import build_record, exit_code
+from .record import apply_outcome, build_record, exit_code
 
 __all__ = ["default_startup_timeout", "run_world", "write_record"]
 
@@ -128,7 +130,7 @@ def run_world(
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced)
-    events = EventsWriter(out_dir)
+    events = EventsWriter(out_dir, background=True)  # (encoded and written by a thread of its own)
     events.write(core.drain_journal())  # the header: the journal exists from the start
     expected = set(core.ids)
     alive: set[int] = set()
@@ -328,6 +330,10 @@ def run_world(
             else:
                 journal.write(core.drain_journal())  # after the batch left: off the steps' path
                 item = bus.inbox.get(timeout=RESEND_AFTER_S)
+            if events.failed is not None:  # the file system refused the journal (world/disk.py): stop cleanly
+                log.error("%s", events.failed)
+                core.abort(events.failed)
+                break
             if item is not None:
                 taken = core.acks_taken
                 handle(item)
@@ -399,16 +405,29 @@ def run_world(
         mission_s = time.perf_counter() - t_mission
         freeze.close()
         mission_cpu_s = time.process_time() - cpu_mission
-        publish(core.shutdown_steps("aborted: " + core.aborted if core.aborted else "mission complete"))
-        bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True})), block=False)
+        publish(core.shutdown_steps(("aborted: " + core.aborted)[:200] if core.aborted else "mission complete"))
         journal.write(core.drain_journal(), final=True)  # the last facts and the end
         record = build_record(core)
         record["wall_s"] = mission_s
         record["mission_s"] = mission_s
         record["world_cpu_s"] = mission_cpu_s  # the world process's CPU time over the mission (all threads)
         record["started_at"] = started_at
-        write_record(record, out_dir)
-        log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
+        if events.failed is not None and record.get("aborted") != events.failed:  # (refused at the very end)
+            record["aborted"] = events.failed
+            apply_outcome(record)
+        try:
+            write_record(record, out_dir)
+            log.info("record written to %s (outcome %s)", out_dir / "summary.json", record["outcome"])
+        except DiskError as exc:  # the journal is what is left: say what of it is whole
+            said = events.failed or aborted_by(exc, out_dir / "summary.json", t=core.t, whole=events.whole(),
+                                               run_dir=out_dir)
+            record["aborted"] = said
+            apply_outcome(record)
+            log.error("%s", said)
+            print(f"world: aborted: {said}", file=sys.stderr, flush=True)
+        bus.publish(progress_key, encode(Progress(**{**core.progress(), "done": True,
+                                                     "aborted": (record["aborted"] or None) and record["aborted"][:1000]})),
+                    block=False)
         log.info("view: %s", journal.summary())
         for aid, a in record["agents"].items():
             if a["fault"] is not None:

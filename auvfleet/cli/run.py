@@ -91,11 +91,23 @@ def run(
         record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal,
                             forced=forced)
         record["wall_s"] = time.time() - t0
-        write_record(record, out_dir, journal)
+        from auvfleet.world.disk import DiskError
+
+        try:
+            write_record(record, out_dir, journal)  # (the journal first: whole, it rebuilds the record)
+        except DiskError as exc:
+            from auvfleet.world.record import apply_outcome
+
+            if "auvfleet record" in exc.strerror:  # the journal's own sentence (world/events.py)
+                record["aborted"] = exc.strerror
+            else:
+                record["aborted"] = (f"{exc.strerror}: events.jsonl is whole; `auvfleet record {out_dir}` rebuilds "
+                                     "the record once there is space")
+            apply_outcome(record)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from auvfleet.launcher import LaunchError, LaunchOptions, launch
+        from auvfleet.launcher import LaunchAborted, LaunchError, LaunchOptions, launch
 
         opts = LaunchOptions(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
@@ -136,9 +148,9 @@ def run(
                 record = launch(scn, opts, say=say, on_progress=on_progress, viewer=viewers)
             except LaunchError as exc:
                 _stop_viewers(viewers)
-                console.print(f"[red]error:[/red] {exc}")
-                raise typer.Exit(EXIT_REFUSED) from None
-    if plots:
+                console.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+                raise typer.Exit(EXIT_CODES["aborted"] if isinstance(exc, LaunchAborted) else EXIT_REFUSED) from None
+    if plots and (out_dir / "summary.json").exists():  # (no figures of a record the disk refused)
         try:
             from auvfleet.plot import plot_run
 
@@ -228,7 +240,8 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
-    out.print(f"{timing}   record: {out_dir / 'summary.json'}", highlight=False)
+    summary = out_dir / "summary.json"
+    out.print(f"{timing}   record: {summary if summary.exists() else 'not written (see aborted)'}", highlight=False)
     if record.get("aborted"):
         out.print(f"[red]aborted:[/red] {record['aborted']}", highlight=False)
 
