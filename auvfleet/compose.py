@@ -34,8 +34,13 @@ every service mounts read-only only ``credentials/security.json``, the CA
 certificate, or its password); the router also mounts ``credentials/hub/``. Each
 process gets ``--secure /credentials``. Credentials directory and compose file are
 the pair: regenerate both together. The files are the generating user's, private keys
-0600: the containers run as uid 1000 (``auv``), so generate them as that user (or
-``chown -R 1000`` the directory).
+0600: the containers run as uid 1000 (``auv``, :data:`IMAGE_UID`), so ``auvfleet compose
+--secure`` run as root gives them to uid 1000 (readable by it and by no one else); run as
+another user it says how to (``chown -R 1000:1000``, or ``podman unshare chown`` rootless).
+
+Written anywhere with ``-o`` (issue 24): the build context and the scenario's bind source
+are computed from the output file's folder (:func:`placement`), so the file works where
+it is written, not only in ``docker/``.
 
 The YAML text is written by a small emitter (:func:`dump_yaml`) so that the output
 is the same byte for byte on every machine and PyYAML is not needed at run time.
@@ -57,6 +62,9 @@ __all__ = [
     "compose_spec",
     "compose_yaml",
     "dump_yaml",
+    "IMAGE_UID",
+    "find_root",
+    "placement",
 ]
 
 #: Name of the docker volume that holds every run directory (mounted at /runs).
@@ -76,6 +84,42 @@ class ComposeError(ValueError):
 # --------------------------------------------------------------------------- #
 # The compose document
 # --------------------------------------------------------------------------- #
+
+
+#: the user the image's processes run as (docker/Dockerfile: ``useradd --uid 1000 auv``)
+IMAGE_UID = 1000
+
+
+def find_root(cwd: Path | None = None) -> Path | None:
+    """The repository root (the build context: it holds ``docker/Dockerfile``): ``cwd``, or this package's source tree."""
+    for root in (Path(cwd or Path.cwd()), Path(__file__).resolve().parents[1]):
+        if (root / "docker" / "Dockerfile").is_file():
+            return root.resolve()
+    return None
+
+
+def placement(output: Path, scenario_path: Path, *, root: Path) -> tuple[str, Path]:
+    """Where a compose file written to ``output`` finds its build context and its scenario (issue 24).
+
+    Compose resolves every relative path from the compose file's own folder, so the
+    context is the repository root seen from ``output``'s folder (``..`` from ``docker/``),
+    and the scenario is named relative to the root when it is inside it (its bind source
+    is then ``<context>/<path>``), else absolute. Returns ``(context, scenario_path)`` for
+    :func:`compose_spec`.
+    """
+    import os
+
+    folder = output.resolve().parent
+    try:
+        context = Path(os.path.relpath(root, folder)).as_posix()
+    except ValueError:  # (another drive)
+        context = root.as_posix()
+    scn = scenario_path.resolve()
+    try:
+        inside = scn.relative_to(root)
+    except ValueError:
+        return context, scn
+    return context, Path(inside.as_posix())
 
 
 def _run_dir(scenario: Scenario, out_dir: str | None) -> str:
@@ -212,11 +256,13 @@ def compose_yaml(
     secure: str | None = None,
     credentials: str = "credentials",
     file: str = "docker/compose.yaml",
+    run_from: str = "the repository root",
 ) -> str:
     """The compose file for `scenario` as YAML text, with a header that says how to run it.
 
     Same parameters as :func:`compose_spec`, and ``file``: the compose file's path as
-    the header's commands name it (from the repository root); ``yaml.safe_load`` of the text (after the
+    the header's commands name it, from ``run_from`` (where they are run: the repository
+    root by default); ``yaml.safe_load`` of the text (after the
     header comment) equals :func:`compose_spec` of the same arguments. The text is
     deterministic: the same arguments give the same bytes.
     """
@@ -234,7 +280,7 @@ def compose_yaml(
         f"# plus the world simulator and a Zenoh router; the processes meet at "
         f"{'tls' if secure == 'tls' else 'tcp'}/router:{router_port}.",
         "#",
-        "# Run from the repository root (builds the image on first use):",
+        f"# Run from {run_from} (builds the image on first use):",
         f"#   docker compose -f {file} up --abort-on-container-exit",
         "# add --exit-code-from world to get the world's exit code (0 complete, 3 degraded, 4 aborted); but the first",
         "# container to exit stops them all: to fly on past a lost agent, `up -d` and wait for the world's exit code.",

@@ -26,7 +26,7 @@ from auvfleet.protocol.security import (
     HUB, MANIFEST, OBSERVER, ROUTER, SCHEMES, WORLD, Scheme, SecurityError, access_control, agent_identity,
 )
 
-__all__ = ["CERT_DAYS", "identities", "make_credentials"]
+__all__ = ["CERT_DAYS", "give_to", "identities", "make_credentials"]
 
 #: how long a run's certificates are valid
 CERT_DAYS = 30
@@ -152,3 +152,16 @@ def make_credentials(
     _write(directory / HUB / "acl.json", json.dumps(acl, indent=1).encode(), secret=False)
     _write(directory / MANIFEST, json.dumps({"scheme": scheme, "fleet": fleet, "agents": ids}).encode(), secret=False)
     return directory
+
+
+def give_to(directory: Path | str, uid: int, gid: int | None = None) -> None:
+    """Make ``directory`` and everything in it ``uid``'s (and ``gid``'s, default ``uid``): needs root.
+
+    The modes stay (keys 0600, directories 0700): the containers' user reads them and
+    no one else does (auvfleet compose --secure; the image runs as uid 1000).
+    """
+    gid = uid if gid is None else gid
+    directory = Path(directory)
+    os.chown(directory, uid, gid)
+    for path in sorted(directory.rglob("*")):
+        os.chown(path, uid, gid, follow_symlinks=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import List, Optional
 
@@ -226,12 +227,35 @@ def compose(
             console.print(f"[red]error:[/red] {exc}", highlight=False)
             raise typer.Exit(EXIT_REFUSED) from None
         console.print(f"wrote {secure.value} credentials into {output.parent / 'credentials'}")
+        from auvfleet.compose import IMAGE_UID
+        from auvfleet.credentials import give_to
+
+        if os.geteuid() == 0:  # the containers' user reads them, and no one else
+            give_to(output.parent / "credentials", IMAGE_UID)
+        elif os.geteuid() != IMAGE_UID:
+            console.print(f"[yellow]warning:[/yellow] the containers run as uid {IMAGE_UID} and the keys are yours "
+                          f"(0600): give them to it with `sudo chown -R {IMAGE_UID}:{IMAGE_UID} "
+                          f"{output.parent / 'credentials'}` (Docker, rootful Podman) or `podman unshare chown -R "
+                          f"{IMAGE_UID}:{IMAGE_UID} ...` (rootless Podman)", highlight=False, soft_wrap=True)
     else:
         console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
                       "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
                       highlight=False, soft_wrap=True)
-    text = compose_yaml(scn, scenario_path=scenario, secure=_val(secure),
-                        **({"file": output.as_posix()} if output is not None else {}))
+    place: dict = {}
+    if output is not None:
+        from auvfleet.compose import find_root, placement
+
+        root = find_root()
+        if root is None:
+            console.print("[red]error:[/red] cannot find docker/Dockerfile (the image's build context): run auvfleet "
+                          "compose from the repository", highlight=False)
+            raise typer.Exit(EXIT_REFUSED)
+        context, scenario_path = placement(output, scenario, root=root)
+        place = {"file": output.as_posix(), "context": context,
+                 **({"run_from": "the folder it was generated in"} if Path.cwd().resolve() != root else {})}
+    else:
+        scenario_path = scenario
+    text = compose_yaml(scn, scenario_path=scenario_path, secure=_val(secure), **place)
     if output:
         output.write_text(text, encoding="utf-8")
         console.print(f"wrote {output}")
