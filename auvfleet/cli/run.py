@@ -14,8 +14,10 @@ from rich.table import Table
 
 from auvfleet.world.record import EXIT_CODES, EXIT_REFUSED
 
+from auvfleet.outputs import check_port, claim_dir, default_dir
+
 from .common import (
-    _check_timeout, _default_out, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
+    _check_output, _check_timeout, _fmt, _load, _refuse_or_force, _val, app, console, Dissemination, out,
     RouterHost, SecureScheme, Spawn, Strategy, Transport,
 )
 from .common import _scenario_arg, SCENARIO_HELP
@@ -24,7 +26,9 @@ from .common import _scenario_arg, SCENARIO_HELP
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help=SCENARIO_HELP, callback=_scenario_arg),
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/)"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="run directory (default runs/<name>-<time>/); "
+                                           "refused if not empty, unless --overwrite"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="empty the --out directory first if it holds anything"),
     seed: Optional[int] = typer.Option(None, help="random seed (default: the scenario's)"),
     strategy: Optional[Strategy] = typer.Option(None, help="leader control law"),
     dissemination: Optional[Dissemination] = typer.Option(None, help="how waypoints travel"),
@@ -68,8 +72,6 @@ def run(
         raise typer.Exit(2)
     _check_timeout("--startup-timeout", startup_timeout)
     _check_timeout("--external-timeout", external_timeout)
-    out_dir = out_dir or _default_out(scn)
-    t0 = time.time()
     if transport is Transport.inproc:
         if external_agent or view:
             console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
@@ -78,6 +80,12 @@ def run(
         if secure is not None:
             console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
             raise typer.Exit(2)
+    elif view:  # (before anything starts: a busy port would show another program's page)
+        _check_output(lambda: check_port(view_port, option="--view-port"))
+    out_dir = _check_output(lambda: claim_dir(out_dir, overwrite=overwrite) if out_dir is not None
+                            else default_dir(scn.name))
+    t0 = time.time()
+    if transport is Transport.inproc:
         from auvfleet.engine import run_inproc
         from auvfleet.world.shell import write_record
 
@@ -85,11 +93,23 @@ def run(
         record = run_inproc(scn, seed=seed, strategy=_val(strategy), dissemination=_val(dissemination), journal=journal,
                             forced=forced)
         record["wall_s"] = time.time() - t0
-        write_record(record, out_dir, journal)
+        from auvfleet.world.disk import DiskError
+
+        try:
+            write_record(record, out_dir, journal)  # (the journal first: whole, it rebuilds the record)
+        except DiskError as exc:
+            from auvfleet.world.record import apply_outcome
+
+            if "auvfleet record" in exc.strerror:  # the journal's own sentence (world/events.py)
+                record["aborted"] = exc.strerror
+            else:
+                record["aborted"] = (f"{exc.strerror}: events.jsonl is whole; `auvfleet record {out_dir}` rebuilds "
+                                     "the record once there is space")
+            apply_outcome(record)
     else:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from auvfleet.launcher import LaunchError, LaunchOptions, launch
+        from auvfleet.launcher import LaunchAborted, LaunchError, LaunchOptions, launch
 
         opts = LaunchOptions(
             scenario_path=scenario, out_dir=out_dir, seed=seed, strategy=_val(strategy),
@@ -130,9 +150,9 @@ def run(
                 record = launch(scn, opts, say=say, on_progress=on_progress, viewer=viewers)
             except LaunchError as exc:
                 _stop_viewers(viewers)
-                console.print(f"[red]error:[/red] {escape(str(exc))}")
-                raise typer.Exit(EXIT_REFUSED) from None
-    if plots:
+                console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False, soft_wrap=True)
+                raise typer.Exit(EXIT_CODES["aborted"] if isinstance(exc, LaunchAborted) else EXIT_REFUSED) from None
+    if plots and (out_dir / "summary.json").exists():  # (no figures of a record the disk refused)
         try:
             from auvfleet.plot import plot_run
 
@@ -222,7 +242,9 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
     timing = f"wall {record.get('wall_s') or 0:.2f} s"
     if record.get("startup_s") is not None:
         timing += f" (start-up {record['startup_s']:.2f} s, mission {record.get('mission_s', 0):.3f} s)"
-    out.print(f"{timing}   record: {escape(str(out_dir / 'summary.json'))}", highlight=False)
+    summary = out_dir / "summary.json"
+    out.print(f"{timing}   record: {escape(str(summary)) if summary.exists() else 'not written (see aborted)'}",
+              highlight=False)
     if record.get("aborted"):
         out.print(f"[red]aborted:[/red] {escape(str(record['aborted']))}", highlight=False)
 

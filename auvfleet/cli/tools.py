@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import time
+import os
 from pathlib import Path
 from typing import List, Optional
 
@@ -13,7 +13,9 @@ from rich.markup import escape
 from auvfleet.protocol.scenario import ScenarioError
 from auvfleet.world.record import EXIT_REFUSED
 
-from .common import _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
+from auvfleet.outputs import check_file, check_port, claim_dir, default_dir
+
+from .common import _check_output, _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
 from .common import _scenario_arg, DISSEMINATION_HELP, Engine, SCENARIO_HELP, STRATEGY_HELP
 
 
@@ -91,6 +93,7 @@ def view(
     from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
     from auvfleet.world.journal import JournalError
 
+    _check_output(lambda: check_port(port, host=host, option="--port"))  # (before anything is read or started)
     path = Path(source)
     if path.is_dir():
         try:
@@ -132,11 +135,14 @@ def view(
 @app.command()
 def export(
     run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
-    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),
+    mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write (its folder must exist)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the MCAP file if it exists"),
 ) -> None:
     """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
     from auvfleet.export import export_mcap
     from auvfleet.world.journal import JournalError
+
+    _check_output(lambda: check_file(mcap, overwrite=overwrite, option="--mcap"))
 
     try:
         counts = export_mcap(run_dir, mcap)
@@ -158,7 +164,9 @@ def sweep(
     strategy: Optional[Strategy] = typer.Option(None, help=STRATEGY_HELP),
     dissemination: Optional[Dissemination] = typer.Option(None, help=DISSEMINATION_HELP),
     workers: Optional[int] = typer.Option(None, help="worker processes (default: all cores)"),
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="sweep directory (default runs/sweep-<name>-<time>/)"),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="sweep directory (default runs/sweep-<name>-<time>/); "
+                                           "refused if not empty, unless --overwrite"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="empty the --out directory first if it holds anything"),
     force: bool = typer.Option(False, "--force", help="run grid points auvfleet plan refuses (unreachable target)"),
     engine: Engine = typer.Option(Engine.auto, "--engine", help="auto: the batch engine where it models the point, "
                                "else the event engine; batch: refuse points it cannot run; event: never batch"),
@@ -178,7 +186,8 @@ def sweep(
             strategy=_val(strategy), dissemination=_val(dissemination), workers=workers, force=force,
             engine=engine.value, cluster=cluster,
         )
-        out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out_dir = _check_output(lambda: claim_dir(out_dir, overwrite=overwrite) if out_dir is not None
+                                else default_dir(f"sweep-{scenario.stem}"))
         result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
@@ -196,10 +205,14 @@ def compose(
         None, help="--secure (tls) or --secure usrpwd: also write the credentials beside the compose file "
         "(credentials/), TLS endpoints, access control in the router; needs -o",
     ),
+    overwrite: bool = typer.Option(False, "--overwrite", help="replace the compose file (and credentials/) if there"),
 ) -> None:
     """Write a docker-compose file: router, world and one service per agent."""
     scn = _load(scenario)
     from auvfleet.compose import compose_yaml
+
+    if output is not None:
+        _check_output(lambda: check_file(output, overwrite=overwrite, option="-o"))
 
     if secure is not None:
         from auvfleet.credentials import make_credentials
@@ -208,6 +221,7 @@ def compose(
         if output is None:
             console.print("[red]error:[/red] --secure writes credentials beside the compose file: give -o FILE")
             raise typer.Exit(EXIT_REFUSED)
+        _check_output(lambda: claim_dir(output.parent / "credentials", overwrite=overwrite, option="--secure"))
         try:
             make_credentials(output.parent / "credentials", scheme=secure.value, fleet=scn.fleet_name(),
                              agent_ids=scn.ids)
@@ -215,12 +229,35 @@ def compose(
             console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
             raise typer.Exit(EXIT_REFUSED) from None
         console.print(f"wrote {secure.value} credentials into {escape(str(output.parent / 'credentials'))}")
+        from auvfleet.compose import IMAGE_UID
+        from auvfleet.credentials import give_to
+
+        if os.geteuid() == 0:  # the containers' user reads them, and no one else
+            give_to(output.parent / "credentials", IMAGE_UID)
+        elif os.geteuid() != IMAGE_UID:
+            console.print(f"[yellow]warning:[/yellow] the containers run as uid {IMAGE_UID} and the keys are yours "
+                          f"(0600): give them to it with `sudo chown -R {IMAGE_UID}:{IMAGE_UID} "
+                          f"{output.parent / 'credentials'}` (Docker, rootful Podman) or `podman unshare chown -R "
+                          f"{IMAGE_UID}:{IMAGE_UID} ...` (rootless Podman)", highlight=False, soft_wrap=True)
     else:
         console.print("[yellow]warning: the plain compose profile's router listens on 0.0.0.0 with no TLS and no "
                       "access control: anyone who reaches it can read and steer the fleet; see --secure[/yellow]",
                       highlight=False, soft_wrap=True)
-    text = compose_yaml(scn, scenario_path=scenario, secure=_val(secure),
-                        **({"file": output.as_posix()} if output is not None else {}))
+    place: dict = {}
+    if output is not None:
+        from auvfleet.compose import find_root, placement
+
+        root = find_root()
+        if root is None:
+            console.print("[red]error:[/red] cannot find docker/Dockerfile (the image's build context): run auvfleet "
+                          "compose from the repository", highlight=False)
+            raise typer.Exit(EXIT_REFUSED)
+        context, scenario_path = placement(output, scenario, root=root)
+        place = {"file": output.as_posix(), "context": context,
+                 **({"run_from": "the folder it was generated in"} if Path.cwd().resolve() != root else {})}
+    else:
+        scenario_path = scenario
+    text = compose_yaml(scn, scenario_path=scenario_path, secure=_val(secure), **place)
     if output:
         output.write_text(text, encoding="utf-8")
         console.print(f"wrote {escape(str(output))}")
