@@ -32,6 +32,15 @@ def build_agents(
     }
 
 
+def _field(scenario: Scenario):
+    """The scenario's current field, read from its file (None when the current is not a field)."""
+    if scenario.current.model != "field":
+        return None
+    from auvfleet.world.field_io import field_for
+
+    return field_for(scenario)
+
+
 def run_inproc(
     scenario: Scenario,
     *,
@@ -58,7 +67,8 @@ def run_inproc(
     strategy = strategy or scenario.strategy
     dissemination = dissemination or scenario.dissemination
     world = WorldCore(
-        scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc", forced=forced
+        scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="inproc", forced=forced,
+        field=_field(scenario),
     )
     agents = build_agents(scenario, strategy=strategy, dissemination=dissemination)
     pending = dict(kill or {})

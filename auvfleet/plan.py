@@ -98,7 +98,12 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
                     '(comms.tree_links = "sure" builds the tree from the links that hold, if they connect the formation)'
                 )
     cur = scenario.current
-    if cur.model != "none":
+    if cur.model == "field":  # its speeds against gamma (auvfleet/plan_field.py)
+        from auvfleet.plan_field import field_report, field_warnings
+
+        out["field"] = field_report(scenario)
+        warnings.extend(field_warnings(out["field"]))
+    elif cur.model != "none":
         from auvfleet.agents.disturbance_set import gamma_table
 
         mu, sigma = cur.known_moments()

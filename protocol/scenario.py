@@ -21,6 +21,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .ocean import FieldOptions, Frame, FrameError, MissionTime, apply_frame
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -75,15 +77,16 @@ class Clock(_Model):
     tau_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
 
 
-class Current(_Model):
+class Current(FieldOptions, _Model):
     """The ocean current omega acting while submerged.
 
     ``none``: omega = 0. ``constant``: omega = mean. ``normal-per-dive``: omega is held
     constant over each dive and drawn from N(mean, cov) per agent per dive (ERRATA,
-    "Disturbance in the examples").
+    "Disturbance in the examples"). ``field``: omega(x, t) read from a file (protocol/ocean.py,
+    FieldOptions), with an optional residual N(mean, cov) per dive added on top.
     """
 
-    model: Literal["none", "constant", "normal-per-dive"] = "none"
+    model: Literal["none", "constant", "normal-per-dive", "field"] = "none"
     mean: Vec2 = (0.0, 0.0)
     cov: tuple[Vec2, Vec2] = ((0.0, 0.0), (0.0, 0.0))
 
@@ -123,7 +126,7 @@ class AgentSpec(_Model):
         return self
 
 
-class Mission(_Model):
+class Mission(MissionTime, _Model):
     """The leader's mission (sections 2.2-2.3): from ``start`` at t0 to ``target`` at t_target."""
 
     t0: Finite = 0.0
@@ -248,6 +251,7 @@ class Scenario(_Model):
     vehicle: Vehicle = Vehicle()
     estimation: Estimation = Estimation()
     leadership: Leadership | None = None
+    frame: Frame | None = None
     agents: list[AgentSpec] = Field(default_factory=lambda: [AgentSpec(id=1, role="leader")], min_length=1)
 
     @field_validator("agents")
@@ -362,7 +366,9 @@ def _format_error(source: str, exc: ValidationError) -> str:
 def parse_scenario(data: dict[str, Any], *, source: str = "<scenario>") -> Scenario:
     """Validate a scenario given as a dict (e.g. parsed TOML)."""
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(apply_frame(data))
+    except FrameError as exc:
+        raise ScenarioError(f"{source}: invalid scenario\n  {exc}") from None
     except ValidationError as exc:
         raise ScenarioError(_format_error(source, exc)) from None
 
@@ -404,7 +410,16 @@ def load_scenario(path: str | Path, *, overrides: dict[str, Any] | None = None) 
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
     for dotted, value in (overrides or {}).items():
         set_dotted(data, dotted, value)
-    return parse_scenario(data, source=str(p))
+    return _field_path(parse_scenario(data, source=str(p)), p)
+
+
+def _field_path(scenario: Scenario, path: Path) -> Scenario:
+    """A current field's ``file`` made absolute, relative to the scenario file (protocol/ocean.py)."""
+    c = scenario.current
+    if c.model != "field" or c.file is None or Path(c.file).is_absolute():
+        return scenario
+    full = str((path.parent / c.file).resolve())
+    return scenario.model_copy(update={"current": c.model_copy(update={"file": full})})
 
 
 def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:

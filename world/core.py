@@ -80,7 +80,10 @@ class WorldCore(Membership, Dives, Facts):
         dissemination: str | None = None,
         transport: str = "inproc",
         forced: Sequence[str] = (),
+        field: Any = None,
     ) -> None:
+        """``field``: the current field (world/field.py) of a ``current.model = "field"`` scenario,
+        read by the shell (world/field_io.py, load_field); not needed to rebuild a record."""
         self.scn = scenario
         self.forced = [str(f) for f in forced]  # refusals overridden by the user (--force), recorded
         self.seed = scenario.seed if seed is None else int(seed)
@@ -113,6 +116,11 @@ class WorldCore(Membership, Dives, Facts):
             self.vehicles[spec.id] = v
         self.ids = sorted(self.vehicles)
         self._currents = {i: scenario.current_for(i) for i in self.ids}
+        self._ocean = None  # world/ocean.py: the current field of this run (model "field")
+        if scenario.current.model == "field" and field is not None:
+            from .ocean import FieldCurrent
+
+            self._ocean = FieldCurrent(field, scenario, seed=self.seed)
         veh = scenario.vehicle
         self._unicycle = (
             UnicycleParams(l=veh.l, u1_max=veh.u1_max or m.u_max, u2_max=veh.u2_max, dt=veh.dt)
@@ -239,7 +247,8 @@ class WorldCore(Membership, Dives, Facts):
         """
         if self._finished and not self._journal_ended:
             self._journal_ended = True
-            self._journal("end", aborted=self.aborted, **self._totals())
+            extra = {"field": self._ocean.summary()} if self._ocean is not None else {}
+            self._journal("end", aborted=self.aborted, **self._totals(), **extra)
         out, self.journal = self.journal, []
         return out
 

@@ -73,7 +73,13 @@ class Dives:
         u = self._saturate_dive(v, u)
         w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
         v.max_u = max(v.max_u, float(np.hypot(*u)))
-        if self._unicycle is not None:
+        if self._currents[v.id].model == "field":
+            x1 = self._field_dive(v, u, w, duration)
+            if x1 is None:
+                return
+            dive_v = (x1 - v.x) / duration
+            w = dive_v - u  # the dive's mean current (the record's stop "current")
+        elif self._unicycle is not None:
             state, stats = integrate_dive(
                 UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
                 u_c=u, w=w, duration=duration, params=self._unicycle,
@@ -101,6 +107,25 @@ class Dives:
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
             self._journal("depart", agent=v.id, t=t)
+
+    def _field_dive(self, v: Vehicle, u: np.ndarray, residual: np.ndarray, duration: float) -> np.ndarray | None:
+        """The end of a dive through the current field (world/ocean.py); None when the run is aborted.
+
+        A sample outside the field (or on a missing value) under ``outside = "refuse"``
+        aborts the run, saying where and when (plan refuses a mission whose box the field
+        does not cover, so this is a vehicle that drifted out of it).
+        """
+        from .field import FieldOutsideError
+
+        if self._ocean is None:
+            raise RuntimeError(f"scenario {self.scn.name}: current.model = 'field' but the world was given no field "
+                               "(auvfleet.world.field_io.load_field)")
+        try:
+            return self._ocean.dive(v.x, self.t, u, residual, duration)
+        except FieldOutsideError as exc:
+            v.dives -= 1
+            self.abort(f"agent {v.id} at t={self.t:.6g} s: {exc}")
+            return None
 
     def _saturate_dive(self, v: Vehicle, u: np.ndarray) -> np.ndarray:
         """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.

@@ -161,6 +161,9 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
             "stops": stops,
         }
     mu_true, sigma_true = scn.current.known_moments()
+    field = _field_summary(w)
+    if field is not None:  # a field has no moments of its own: those of the dives' mean currents
+        mu_true, sigma_true = _dive_moments(agents)
     history = []
     for k in sorted(w.estimates):
         e = dict(w.estimates[k])
@@ -220,7 +223,39 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
     }
     if scn.leadership is not None:
         record["leadership"] = list(w.leadership)
+    if field is not None:
+        record["current_field"] = field
+    if scn.frame is not None:
+        _add_latlon(record, scn)
     return apply_outcome(record)
+
+
+def _field_summary(w: "WorldCore") -> dict[str, Any] | None:
+    """The record's ``current_field`` (world/ocean.py): source, launch, counts; or the journal's (replay)."""
+    ocean = getattr(w, "_ocean", None)
+    if ocean is not None:
+        return ocean.summary()
+    return getattr(w, "field_summary", None)
+
+
+def _dive_moments(agents: dict[str, Any]) -> tuple[tuple[float, float], tuple[tuple[float, float], ...]]:
+    """Sample mean and covariance of every dive's mean current (the stops' ``current``) under a field."""
+    w = np.array([s["current"] for a in agents.values() for s in a["stops"] if s.get("current") is not None], float)
+    if len(w) == 0:
+        return (0.0, 0.0), ((0.0, 0.0), (0.0, 0.0))
+    mu = w.mean(axis=0)
+    cov = np.cov(w.T, bias=True) if len(w) > 1 else np.zeros((2, 2))
+    return (float(mu[0]), float(mu[1])), ((float(cov[0, 0]), float(cov[0, 1])), (float(cov[1, 0]), float(cov[1, 1])))
+
+
+def _add_latlon(record: dict[str, Any], scn: Any) -> None:
+    """With a [frame]: the frame in the record, and lat/lon beside each stop's metres (additive)."""
+    frame = scn.frame
+    record["frame"] = {"origin": {"lat": frame.origin.lat, "lon": frame.origin.lon}, "projection": frame.proj4()}
+    for a in record["agents"].values():
+        for s in a["stops"]:
+            lat, lon = frame.to_latlon(*s["x"])
+            s["latlon"] = [lat, lon]
 
 
 def comparable(record: dict[str, Any]) -> dict[str, Any]:

@@ -113,6 +113,8 @@ def _totals(w: "WorldCore", e: Entry) -> None:
     w.rejected_by = {k: dict(r) for k, r in e.get("rejected_by", {}).items()}
     w.relay.counters = RadioCounters(**e["radio"])
     if e["kind"] == "end":
+        if "field" in e:  # the current field's summary (world/ocean.py)
+            w.field_summary = e["field"]
         w.aborted = e["aborted"]
         w._finished = True
 

@@ -128,7 +128,10 @@ def run_world(
     keys.validate_fleet(fleet)
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
-    core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced)
+    from .field_io import field_for  # (the scenario's current field, when it is one: read here, the shell)
+
+    core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced,
+                     field=field_for(scenario))
     events = EventsWriter(out_dir)
     events.write(core.drain_journal())  # the header: the journal exists from the start
     expected = set(core.ids)

@@ -106,6 +106,10 @@ def _load(
             chosen = scn.ids
         for i in chosen:
             AgentConfig.from_scenario(scn, i, strategy=strategy, dissemination=dissemination)
+        if only is None and scn.current.model == "field":  # its file read and checked (world/field_io.py)
+            from auvfleet.world.field_io import check_field
+
+            check_field(scn)
         return scn
     except (ScenarioError, ValueError) as exc:
         console.print(f"[red]error:[/red] {exc}", markup=True, highlight=False)

@@ -85,5 +85,13 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
         for row in g:
             t.add_row(f"{row['k']:g}", f"{row['confidence']:.4f}", f"{row['gamma']:.4f}", f"{row['p_disc']:.4f}")
         out.print(t)
+    fld = p.get("field")
+    if fld:
+        out.print(
+            f"current field {fld['source']}: over the mission's box and time ({fld['nodes']} grid values, "
+            f"{fld['missing']} missing): |w| max {fld['max']:.4g} m/s, 95th percentile {fld['p95']:.4g} m/s, mean "
+            f"{fld['mean']:.4g} m/s; gamma = {fld['gamma']:g}: |w| <= gamma {'holds' if fld['holds'] else 'does NOT hold'}",
+            highlight=False,
+        )
     for w in p["warnings"]:
         out.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
