@@ -19,9 +19,10 @@ from . import run  # isort: skip
 from . import plan  # isort: skip
 from . import processes  # isort: skip
 from . import tools  # isort: skip
+from . import currents  # isort: skip
 
 #: the modules of the commands, in the order they are registered
-COMMANDS = (run, plan, processes, tools)
+COMMANDS = (run, plan, processes, tools, currents)
 
 __all__ = ["app", "main"]
 
