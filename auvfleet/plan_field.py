@@ -18,7 +18,7 @@ import numpy as np
 
 from auvfleet.protocol.scenario import Scenario
 
-__all__ = ["field_report", "field_warnings"]
+__all__ = ["field_report", "field_warnings", "engine_note"]
 
 
 def field_report(scenario: Scenario, field: Any = None) -> dict[str, Any]:
@@ -63,3 +63,11 @@ def field_warnings(report: dict[str, Any]) -> list[str]:
         f"box and time (95th percentile {r['p95']:.3g} m/s, {100 * r['share_above_gamma']:.1f} % of the grid nodes) "
         f"> gamma = {r['gamma']:g} m/s; agents may end farther than eps from their waypoints"
     ]
+
+
+def engine_note(scenario: Scenario, engine: str) -> str | None:
+    """What ``sweep --engine auto`` says about a field scenario: it runs on the event engine, and why."""
+    if engine != "auto" or scenario.current.model != "field":
+        return None
+    return ("current.model = field: the batch engine does not integrate a current field; --engine auto runs every "
+            "point on the event engine (the same world as auvfleet run)")

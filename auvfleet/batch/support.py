@@ -54,4 +54,6 @@ def unsupported(scenario: Scenario) -> list[str]:
         why.append("estimation.adaptive with more than one agent")
     if scenario.leadership is not None:
         why.append("[leadership] succession")
+    if scenario.current.model == "field":  # a dive's drift is integrated through the field (world/ocean.py)
+        why.append("current.model = field")
     return why

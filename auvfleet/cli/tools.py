@@ -177,6 +177,11 @@ def sweep(
             engine=engine, cluster=cluster,
         )
         out_dir = out_dir or Path("runs") / f"sweep-{scenario.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+        from auvfleet.plan_field import engine_note  # (a field scenario: said before it starts)
+        from auvfleet.protocol.scenario import load_scenario
+
+        if (note := engine_note(load_scenario(scenario), engine)) is not None:
+            console.print(note, highlight=False)
         result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {exc}", highlight=False)

@@ -175,6 +175,13 @@ def validate_grid(spec: SweepSpec) -> list[tuple[SweepPoint, Scenario]]:
             raise SweepError(
                 f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}): {'; '.join(why)} (--force runs it anyway)"
             )
+        if scn.current.model == "field":  # its file read and checked for this point (world/field_io.py)
+            from auvfleet.world.field_io import check_field
+
+            try:
+                check_field(scn)
+            except ValueError as exc:
+                raise SweepError(f"sweep: grid point {p.index + 1}/{len(points)} ({p.label()}): {exc}") from None
         if spec.engine == "batch":
             from auvfleet.batch import unsupported
 
