@@ -468,6 +468,10 @@ def formation_figure(record: Mapping[str, Any]) -> Figure:
     rng = (record.get("mission") or {}).get("radio_range")
     ax.set_title(f"true paths; dashed: links within radio range {'' if rng is None else f'{rng:g} m '}"
                  f"at each of {len(conn)} surfacings", fontsize=10)
+    if record.get("current_field"):  # a current field: drawn under the tracks (auvfleet/field_plot.py)
+        from auvfleet.field_plot import draw_record_field
+
+        draw_record_field(ax, record)
     fig.suptitle(_title(record, "Formation trajectory"))
     return fig
 

@@ -94,3 +94,29 @@ def test_a_field_run_over_zenoh_processes_has_the_in_process_record(tmp_path):
     finally:
         for name, p in rec.get("processes", {}).items():
             assert not pid_alive(p["pid"]), f"{name} (pid {p['pid']}) is still running"
+
+
+def test_the_formation_figure_draws_the_field_under_the_tracks(tmp_path):
+    from auvfleet.field_plot import GID_FIELD, field_at_mid
+    from auvfleet.plot import formation_figure
+
+    rec = run_inproc(load_scenario(GYRE), seed=1)
+    fig = formation_figure(rec)
+    ax = fig.axes[0]
+    quivers = [a for a in ax.get_children() if a.get_gid() == GID_FIELD]
+    assert len(quivers) == 1
+    t = field_at_mid(rec)
+    assert t == pytest.approx(rec["current_field"]["launch_s"] + 50.0)
+    # the arrows are the field at that time: one against the field itself
+    from auvfleet.world.field_io import read_whole
+
+    f = read_whole(rec["current_field"]["file"])
+    q = quivers[0]
+    n = len(q.U.ravel()) // 2 + 3  # an arrow inside the region the run read
+    (x, y), u, v = q.get_offsets()[n], q.U.ravel()[n], q.V.ravel()[n]
+    assert np.hypot(u, v) > 0.1
+    assert (u, v) == pytest.approx(f.velocity(float(x), float(y), t), abs=1e-6)
+    tracks = [a for a in ax.get_lines() if (a.get_gid() or "").startswith("true")]
+    assert tracks and all(line.get_zorder() > q.get_zorder() for line in tracks)
+    plain = formation_figure(run_inproc(load_scenario(EXAMPLES / "example3.toml"), seed=1))
+    assert not [a for a in plain.axes[0].get_children() if a.get_gid() == GID_FIELD]

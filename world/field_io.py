@@ -262,18 +262,24 @@ def _read(scenario: Scenario, path: Path, box: tuple[float, float, float, float]
 
 
 def read_whole(path: str | Path, *, variables: tuple[str, str] | None = None,
-               depth_range: tuple[float, float] | None = None) -> CurrentField:
-    """The whole file as a field (``auvfleet currents show``; reads every value: for files that fit in memory)."""
+               depth_range: tuple[float, float] | None = None,
+               bounds: tuple[float, float, float, float] | None = None) -> CurrentField:
+    """The whole file as a field (``auvfleet currents show``; reads every value: for files that fit in memory).
+
+    ``bounds`` (x0, x1, y0, y1) in the file's own coordinates: only that region (and every time).
+    """
     p = Path(path)
     ds = open_dataset(p)
     try:
-        return _subset(ds, p, variables=variables, depth_range=depth_range, policy="zero", scenario=None, box=None)
+        return _subset(ds, p, variables=variables, depth_range=depth_range, policy="zero", scenario=None, box=None,
+                       bounds=bounds)
     finally:
         ds.close()
 
 
 def _subset(ds: Any, path: Path, *, variables: tuple[str, str] | None, depth_range: tuple[float, float] | None,
-            policy: str, scenario: Scenario | None, box: tuple[float, float, float, float] | None) -> CurrentField:
+            policy: str, scenario: Scenario | None, box: tuple[float, float, float, float] | None,
+            bounds: tuple[float, float, float, float] | None = None) -> CurrentField:
     """The field over ``box`` (metres, the scenario's) and the scenario's time window; the whole file without them."""
     un, vn = find_components(ds, path, variables)
     uvar, vvar = ds[un], ds[vn]
@@ -305,7 +311,7 @@ def _subset(ds: Any, path: Path, *, variables: tuple[str, str] | None, depth_ran
     dim_of = {k: d for d, k in kinds.items()}
     # -- the box, in the file's coordinates
     if box is None:
-        bounds = None
+        pass  # bounds as given, in the file's coordinates (None: the whole extent)
     elif geographic:
         assert scenario is not None
         bounds = _geo_box(scenario, box)

@@ -47,6 +47,7 @@ class FieldCurrent:
 
     def __init__(self, field: CurrentField, scenario: Scenario, *, seed: int) -> None:
         c = scenario.current
+        self.scenario_current = c
         self.field = field
         self.h = float(c.dt)
         self.launch = launch_offset(seed, c.launch_window)
@@ -87,8 +88,10 @@ class FieldCurrent:
     def summary(self) -> dict[str, Any]:
         """The record's ``current_field``: where the field came from, the run's launch and the counts."""
         f = self.field
+        c = self.scenario_current
         return {
-            "source": f.name, "geographic": f.geographic, "outside": f.outside, "dt": self.h,
+            "source": f.name, "file": c.file, "variables": list(c.variables) if c.variables else None,
+            "depth_range": list(c.depth_range) if c.depth_range else None, "geographic": f.geographic, "outside": f.outside, "dt": self.h,
             "epoch": f.epoch, "start_s": self.start_s, "launch_s": self.launch, "residual": bool(self.residual),
             "extent": list(f.extent()), "counts": dict(f.counts),
         }
