@@ -250,3 +250,15 @@ def test_the_file_is_relative_to_the_scenario_file(tmp_path):
     (tmp_path / "s.toml").write_text(text)
     scn = load_scenario(tmp_path / "s.toml")
     assert scn.current.file == str((tmp_path / "f.nc").resolve())
+
+
+def test_a_zarr_store_is_read_as_a_netcdf_file_is(tmp_path):
+    pytest.importorskip("zarr")
+    import xarray as xr
+
+    nc = make(tmp_path / "a.nc", uniform(0.3, -0.2))
+    ds = xr.open_dataset(nc).load()
+    ds.to_zarr(tmp_path / "a.zarr")
+    a = load_field(field_scenario(nc))
+    b = load_field(field_scenario(tmp_path / "a.zarr"))
+    assert b.velocity(10.0, 20.0, 30.0) == a.velocity(10.0, 20.0, 30.0) == pytest.approx((0.3, -0.2))
