@@ -195,11 +195,15 @@ import xarray, netCDF4, dask.array  # what a world with a field imports anyway
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 scn = load_scenario(sys.argv[1], overrides={"current.file": sys.argv[2], "current.launch_window": 0.0})
 t0 = time.perf_counter()
-f = load_field(scn)
+if sys.argv[3] == "whole":  # the contrast: one component read whole, as an eager reader would
+    a = xarray.open_dataset(sys.argv[2])["uo"].values
+    grid = list(a.shape)
+else:
+    f = load_field(scn)
+    grid = [len(f.x), len(f.y), 1 if f.steady else len(f.t)]
 dt = time.perf_counter() - t0
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"rss_before_mb": before / 1024, "rss_after_mb": after / 1024, "load_s": dt,
-                  "grid": [len(f.x), len(f.y), 1 if f.steady else len(f.t)]}))
+print(json.dumps({"rss_before_mb": before / 1024, "rss_after_mb": after / 1024, "load_s": dt, "grid": grid}))
 """
 
 
@@ -209,9 +213,11 @@ def rss(gb: float, as_json: bool, keep: bool) -> dict:
         t0 = time.perf_counter()
         info = write_large(path, gb)
         info["write_s"] = time.perf_counter() - t0
-        probe = subprocess.run([sys.executable, "-c", _PROBE, str(GYRE), str(path)], check=True, capture_output=True,
-                               text=True, cwd=ROOT)
-        info.update(json.loads(probe.stdout.strip().splitlines()[-1]))
+        for mode in ("field", "whole"):
+            probe = subprocess.run([sys.executable, "-c", _PROBE, str(GYRE), str(path), mode], check=True,
+                                   capture_output=True, text=True, cwd=ROOT)
+            got = json.loads(probe.stdout.strip().splitlines()[-1])
+            info.update(got if mode == "field" else {f"whole_{k}": v for k, v in got.items()})
     finally:
         if not keep:
             path.unlink(missing_ok=True)
@@ -223,6 +229,8 @@ def rss(gb: float, as_json: bool, keep: bool) -> dict:
         print(f"world's field for example3-gyre's box and time: grid {info['grid']} read in {info['load_s']:.2f} s; "
               f"peak RSS {info['rss_before_mb']:.0f} MB before, {info['rss_after_mb']:.0f} MB after "
               f"(+{info['rss_after_mb'] - info['rss_before_mb']:.0f} MB); load {load_average()}")
+        print(f"contrast, one component read whole with xarray: {info['whole_load_s']:.2f} s, peak RSS "
+              f"+{info['whole_rss_after_mb'] - info['whole_rss_before_mb']:.0f} MB")
     return info
 
 

@@ -55,6 +55,15 @@ stepping down for a higher-ranked leader (leader = whom it follows now), or an a
 that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
 with ``radio.outages``.
 
+Current fields and frames (additive; issue 25, docs/ocean.md): ``current_field`` (only
+with ``current.model = "field"``): ``source``, ``file``, ``variables``, ``depth_range``,
+``geographic``, ``outside``, ``dt``, ``epoch`` (the file's first time), ``start_s`` (the
+mission's start in field seconds), ``launch_s`` (the seed's launch in the window),
+``residual``, ``extent`` (of the region read) and ``counts`` (``samples``, ``outside``,
+``missing``); ``estimate.true`` is then the sample moments of the dives' mean currents.
+``frame`` (only with ``[frame]``): ``origin`` and ``projection`` (a PROJ string), and
+each stop's ``latlon``.
+
 Security (additive, volatile; issue 13): ``security`` ``{"scheme", "credentials_s"}``,
 written by the launcher: ``none``, ``tls`` or ``usrpwd`` (auvfleet run --secure), and
 how long making the run's credentials took. A secure and a plain run of one scenario
