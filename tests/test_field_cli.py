@@ -100,3 +100,7 @@ def test_bad_files_are_one_clear_error_exit_2_before_any_process(tmp_path, case)
         assert text.startswith("error:") and "Traceback" not in res.output
         assert str(tmp_path / "bad.nc") in text and want in text and var in text
         assert not (tmp_path / "run").exists()  # refused before a run directory, let alone a process
+    res = runner.invoke(app, ["sweep", str(scn), "--seeds", "2", "--workers", "1", "--out", str(tmp_path / "sw")])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 2 and "grid point 1/1" in text and want in text, res.output
+    assert not (tmp_path / "sw" / "sweep.csv").exists()

@@ -120,3 +120,31 @@ def test_the_formation_figure_draws_the_field_under_the_tracks(tmp_path):
     assert tracks and all(line.get_zorder() > q.get_zorder() for line in tracks)
     plain = formation_figure(run_inproc(load_scenario(EXAMPLES / "example3.toml"), seed=1))
     assert not [a for a in plain.axes[0].get_children() if a.get_gid() == GID_FIELD]
+
+
+def test_the_record_rebuilt_from_the_journal_has_the_field():
+    from auvfleet.world.replay import rebuild_record
+
+    journal: list = []
+    rec = run_inproc(load_scenario(GYRE), seed=2, journal=journal)
+    again = rebuild_record(journal)
+    assert again["current_field"] == rec["current_field"]
+    assert comparable(again)["agents"] == comparable(rec)["agents"]
+
+
+def test_a_vehicle_leaving_the_field_under_refuse_aborts_the_run_saying_where(tmp_path):
+    """The file covers exactly the mission's box (margin 0); a northward current pushes agent 4 out of it."""
+    ds = dataset(lambda x, y, t: (0.0 * x, 2.0 + 0.0 * y), x=np.arange(-100.0, 501.0, 50.0),
+                 y=np.arange(-100.0, 101.0, 50.0), times=None, dtype=np.float64)
+    nc = tmp_path / "tight.nc"
+    write_netcdf(ds, nc)
+    over = {"current.model": "field", "current.file": str(nc), "current.mean": [0.0, 0.0],
+            "current.cov": [[0.0, 0.0], [0.0, 0.0]], "current.margin": 0.0}
+    scn = load_scenario(EXAMPLES / "example3.toml", overrides=over)
+    rec = run_inproc(scn, seed=1)
+    assert rec["outcome"] == "aborted"
+    assert "agent 4" in rec["aborted"] and "outside the field" in rec["aborted"] and str(nc) in rec["aborted"]
+    assert rec["current_field"]["counts"]["outside"] == 1
+    # zero flies on, counting the samples outside
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml", overrides={**over, "current.outside": "zero"}), seed=1)
+    assert rec["outcome"] == "complete" and rec["current_field"]["counts"]["outside"] > 0
