@@ -36,6 +36,10 @@ CORE_MODULES = [
     "auvfleet.world.journal",
     "auvfleet.world.replay",
     "auvfleet.world.events",  # (file I/O, for the CLI and launcher: no zenoh either)
+    "auvfleet.world.field",
+    "auvfleet.world.ocean",
+    "auvfleet.world.field_io",  # (the field's file I/O, for the shells: no zenoh either)
+    "auvfleet.protocol.ocean",
     "auvfleet.protocol.codec",
     "auvfleet.protocol.scenario",
     "auvfleet.engine",
