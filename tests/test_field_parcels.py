@@ -5,8 +5,9 @@ Parcels (PyPI ``parcels``, 4.x) advects drifters with its stock ``AdvectionRK4``
 default particle stores float32: centimetres off), on a flat mesh in metres; the world
 integrates the same file with :func:`auvfleet.world.field.integrate_dive_drift`, the
 function a dive uses. Same sub-step, same full steps. Over two simulated hours of a
-time-dependent double gyre they agree to 1 mm (measured: below 1e-6 m; a sub-step of
-half the size, or Euler steps, moves them by more than 1 mm). Drifters that leave the
+time-dependent double gyre they agree to 1 mm (measured: at most 1.9e-9 m; the world at
+half the sub-step is 1.2 m or more away, and a k4 stage taken at t + dt/2 instead of
+t + dt, hundreds of metres). Drifters that leave the
 grid in either are left out (Parcels' low-edge exit is silent), and at least 12 of 16
 must stay in.
 """
