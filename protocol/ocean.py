@@ -134,7 +134,10 @@ class Frame(BaseModel):
     def _transformers(self):
         cached = _TRANSFORMERS.get(self.proj4())
         if cached is None:
-            from pyproj import Transformer
+            try:
+                from pyproj import Transformer
+            except ImportError:
+                raise FrameError("[frame]: positions in lat/lon need pyproj: pip install 'auvfleet[ocean]'") from None
 
             fwd = Transformer.from_crs("EPSG:4326", self.proj4(), always_xy=True)
             inv = Transformer.from_crs(self.proj4(), "EPSG:4326", always_xy=True)

@@ -262,3 +262,12 @@ def test_a_zarr_store_is_read_as_a_netcdf_file_is(tmp_path):
     a = load_field(field_scenario(nc))
     b = load_field(field_scenario(tmp_path / "a.zarr"))
     assert b.velocity(10.0, 20.0, 30.0) == a.velocity(10.0, 20.0, 30.0) == pytest.approx((0.3, -0.2))
+
+
+def test_without_the_ocean_extra_a_field_is_one_clear_error(tmp_path, monkeypatch):
+    import sys
+
+    nc = make(tmp_path / "a.nc", uniform(0.1, 0.0))
+    monkeypatch.setitem(sys.modules, "xarray", None)  # import xarray now fails
+    with pytest.raises(FieldFileError, match=r"needs xarray and netCDF4: pip install 'auvfleet\[ocean\]'"):
+        check_field(field_scenario(nc, **{"current.margin": 1.0}))  # (not the cached read)

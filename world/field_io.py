@@ -67,7 +67,11 @@ class FieldFileError(ValueError):
 
 def open_dataset(path: str | Path) -> Any:
     """The file as a lazy xarray Dataset (nothing read but the metadata); FieldFileError if unreadable."""
-    import xarray as xr
+    try:
+        import xarray as xr
+    except ImportError:
+        raise FieldFileError(f"{path}: reading a current field needs xarray and netCDF4: "
+                             "pip install 'auvfleet[ocean]'") from None
 
     p = Path(path)
     if not p.exists():
