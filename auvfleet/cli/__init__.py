@@ -20,9 +20,10 @@ from . import plan  # isort: skip
 from . import processes  # isort: skip
 from . import tools  # isort: skip
 from . import package  # isort: skip
+from . import currents  # isort: skip
 
 #: the modules of the commands, in the order they are registered
-COMMANDS = (run, plan, processes, tools, package)
+COMMANDS = (run, plan, processes, tools, package, currents)
 
 __all__ = ["app", "main"]
 

@@ -188,6 +188,11 @@ def sweep(
         )
         out_dir = _check_output(lambda: claim_dir(out_dir, overwrite=overwrite) if out_dir is not None
                                 else default_dir(f"sweep-{scenario.stem}"))
+        from auvfleet.plan_field import engine_note  # (a field scenario: said before it starts)
+        from auvfleet.protocol.scenario import load_scenario
+
+        if (note := engine_note(load_scenario(scenario), engine.value)) is not None:
+            console.print(note, highlight=False)
         result = run_sweep(spec, out_dir=out_dir)
     except (ScenarioError, ValueError, ClusterError) as exc:
         console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
