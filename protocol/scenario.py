@@ -33,6 +33,7 @@ __all__ = [
     "AgentSpec",
     "Mission",
     "Radio",
+    "RADIO_MODEL_FIELDS",
     "Comms",
     "Gps",
     "Vehicle",
@@ -160,11 +161,24 @@ class Outage(_Model):
         return agent == self.agent and self.start <= t <= self.end
 
 
+#: the fields of each fading radio model (``radio.model``), required ones first; disc has none
+RADIO_MODEL_FIELDS: dict[str, tuple[str, ...]] = {
+    "disc": (),
+    "logistic": ("d50", "width"),
+    "log-distance": ("tx_power_dbm", "pl0_db", "exponent", "sensitivity_dbm", "d0_m", "shadowing_db"),
+}
+_RADIO_OPTIONAL = {"d0_m": 1.0, "shadowing_db": 0.0}
+
+
 class Radio(_Model):
     """The world's range-gated relay (in the spirit of MOOS-IvP uFldNodeComms).
 
     ``outages`` cut one agent's radio over a true-time interval (a partition the
     scenario drives): frames from or to it are dropped and counted in ``dropped_outage``.
+    ``model`` says how delivery fades with distance d inside the hard cut-off ``range``
+    (docs/radio.md): ``disc`` (the thesis's: always), ``logistic`` (d50, width, metres)
+    or ``log-distance`` (tx_power_dbm, pl0_db at d0_m metres, exponent, shadowing_db,
+    sensitivity_dbm); frames lost to it are counted in ``dropped_fading``.
     """
 
     range: Annotated[float, Field(gt=0)] = math.inf
@@ -174,6 +188,32 @@ class Radio(_Model):
     max_frame_bytes: Annotated[int, Field(ge=0)] = 0
     min_interval: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.0
     outages: list[Outage] = Field(default_factory=list)
+    model: Literal["disc", "logistic", "log-distance"] = "disc"
+    d50: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None  # m: p(d50) = 1/2
+    width: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None  # m
+    tx_power_dbm: Finite | None = None  # dBm
+    pl0_db: Finite | None = None  # dB of path loss at d0_m
+    d0_m: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None  # m (default 1)
+    exponent: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None  # path-loss exponent n
+    shadowing_db: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None  # dB, std (default 0)
+    sensitivity_dbm: Finite | None = None  # dBm
+
+    @model_validator(mode="after")
+    def _model_fields(self) -> "Radio":
+        mine = RADIO_MODEL_FIELDS[self.model]
+        for name in sorted({f for fs in RADIO_MODEL_FIELDS.values() for f in fs} - set(mine)):
+            if getattr(self, name) is not None:
+                owner = next(m for m, fs in RADIO_MODEL_FIELDS.items() if name in fs)
+                raise ValueError(f"radio.{name} is a field of model = '{owner}', not of model = '{self.model}'")
+        missing = [f"radio.{f}" for f in mine if f not in _RADIO_OPTIONAL and getattr(self, f) is None]
+        if missing:
+            raise ValueError(f"radio.model = '{self.model}' needs {', '.join(missing)}")
+        return self
+
+    def fading_param(self, name: str) -> float:
+        """A fading model's field, with its default (d0_m = 1 m, shadowing_db = 0 dB) when not given."""
+        v = getattr(self, name)
+        return _RADIO_OPTIONAL[name] if v is None else float(v)
 
 
 class Comms(_Model):

@@ -53,7 +53,7 @@ of leader, ``{k, t, agent, leader, reason}`` in true time: the scenario's leader
 k = 0 (reason "scenario"), an agent taking over (leader = agent, "takeover: ..."), or
 stepping down for a higher-ranked leader (leader = whom it follows now), or an agent
 that was leading found dead (leader None, "dead"). ``radio.dropped_outage`` only
-with ``radio.outages``.
+with ``radio.outages``; ``radio.dropped_fading`` only with a fading ``radio.model``.
 
 Security (additive, volatile; issue 13): ``security`` ``{"scheme", "credentials_s"}``,
 written by the launcher: ``none``, ``tls`` or ``usrpwd`` (auvfleet run --secure), and
@@ -176,7 +176,7 @@ def build_record(w: "WorldCore") -> dict[str, Any]:
         "true": {"mu": list(mu_true), "sigma": [list(r) for r in sigma_true], "model": scn.current.model},
         "history": history,
     }
-    radio = w.relay.counters.to_dict(outages=bool(scn.radio.outages))
+    radio = w.relay.counters.to_dict(outages=bool(scn.radio.outages), fading=scn.radio.model != "disc")
     rejected = w.rejected_world + sum(v.rejected_reported for v in w.vehicles.values())
     m = scn.mission
     aborted = w.aborted if w.done or w.aborted else "the run had not finished when its record was taken"

@@ -6,8 +6,11 @@ passed, j is still surfaced. Options in the spirit of MOOS-IvP's uFldNodeComms:
 per-frame loss (seeded, keyed by (seed, src, tx index, dst)), latency, bitrate
 (adds 8*len/bitrate seconds), maximum frame length, minimum interval between one
 sender's frames, scenario-driven outages of one agent's radio (``radio.outages``:
-frames from or to it dropped over a true-time interval, ``dropped_outage``). Every
-(frame, candidate receiver) pair ends in exactly one counter, so the counters add up.
+frames from or to it dropped over a true-time interval, ``dropped_outage``), and a
+radio that fades with distance inside the range (``radio.model``, world/fading.py:
+delivered when a uniform keyed by (seed, sender, tx index) and the receiver's rank is
+below p(d), else ``dropped_fading``). Every (frame, candidate receiver) pair ends in
+exactly one counter, so the counters add up.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 
 from auvfleet.protocol.scenario import Radio
 
+from .fading import delivery_probability, fades
 from .rng import keyed_rng
 
 __all__ = ["RadioCounters", "Relay", "Geometry"]
@@ -40,18 +44,23 @@ class RadioCounters:
     in_flight: int = 0
     rx_filtered: int = 0  # of frames_rx: dropped by the receiver's own filter (Listen), no step
     dropped_outage: int = 0  # sender or receiver in a scenario outage (radio.outages)
+    dropped_fading: int = 0  # within range, lost to a fading radio (radio.model, world/fading.py)
 
     def outcomes(self) -> int:
         return (
             self.frames_rx + self.dropped_range + self.dropped_loss + self.dropped_submerged
             + self.dropped_length + self.dropped_rate + self.dropped_dead + self.in_flight + self.dropped_outage
+            + self.dropped_fading
         )
 
-    def to_dict(self, *, outages: bool = True) -> dict[str, int]:
-        """Every counter; ``dropped_outage`` only when the scenario has outages (records without keep their keys)."""
+    def to_dict(self, *, outages: bool = True, fading: bool = True) -> dict[str, int]:
+        """Every counter; ``dropped_outage`` only when the scenario has outages, ``dropped_fading`` only with a
+        fading radio (records without either keep their keys)."""
         d = asdict(self)
         if not outages:
             del d["dropped_outage"]
+        if not fading:
+            del d["dropped_fading"]
         return d
 
 
@@ -87,6 +96,8 @@ class Relay:
         self._reach_geometry: Geometry | None = None  # the geometry _reach_cache is of
         self._reach_cache: dict[tuple[int, int | None], tuple] = {}
         self._reach_base: tuple = ()  # of that geometry: live, surfaced (lists), their counts, live & surfaced
+        self._fading = fades(radio)
+        self._p_cache: dict[int, np.ndarray] = {}  # of _reach_geometry: sender -> p(|x_j - x_src|) for all j
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
@@ -128,6 +139,8 @@ class Relay:
             dropped_range = int((rest & ~near).sum())
             receivers = g.ids[rest & near].tolist()
         c.dropped_range += dropped_range
+        if self._fading and receivers:
+            receivers = self._fade(geometry, src, idx, receivers)
         latency = radio.latency + (8.0 * n / radio.bitrate if radio.bitrate > 0 else 0.0)
         out: list[tuple[int, float]] = []
         for j in receivers:
@@ -152,6 +165,7 @@ class Relay:
         if g is not self._reach_geometry:
             self._reach_geometry = g
             self._reach_cache = {}
+            self._p_cache = {}
             up = g.live & g.surfaced
             self._reach_base = (g.live.tolist(), g.surfaced.tolist(), int(g.live.sum()),
                                 int((g.live & ~g.surfaced).sum()), int(up.sum()), up)
@@ -181,6 +195,25 @@ class Relay:
                    int(n_rest) - len(receivers), receivers)
             self._reach_cache[key] = hit
         return hit
+
+    def _fade(self, g: Geometry, src: int, idx: int, receivers: list[int]) -> list[int]:
+        """The receivers (all within range) a fading radio delivers this frame to; count the others.
+
+        One generator per frame, keyed by (seed, "fading", src, tx index), draws one
+        uniform per agent of the geometry in rank order; receiver j keeps the one at its
+        rank and hears the frame when it is below p(|x_j - x_src|). No draw depends on
+        the order of events or on who else is in range. (transmit has called _reach for
+        this geometry, which keeps _p_cache to it.)
+        """
+        p = self._p_cache.get(src)
+        if p is None:
+            d = g.positions - g.positions[g.index[src]]
+            p = self._p_cache[src] = delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1]))
+        u = keyed_rng(self.seed, "fading", src, idx).random(len(g.ids))
+        index = g.index
+        kept = [j for j in receivers if u[index[j]] < p[index[j]]]
+        self.counters.dropped_fading += len(receivers) - len(kept)
+        return kept
 
     def _out(self, t: float, g: Geometry) -> np.ndarray:
         """(M,) bool: whose radio is out at true time t (radio.outages)."""

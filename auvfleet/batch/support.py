@@ -3,7 +3,7 @@
 The batch engine (:mod:`auvfleet.batch.engine`) assumes synchronous rounds: every
 running agent surfaces at the same true instant t_k (eq. 2.23) and hears all radio
 of that instant at once. That holds for integrator dynamics (eq. 2.5), perfect
-clocks (section 2.4 with offset = skew = tau = 0), exact GPS fixes, a radio with no
+clocks (section 2.4 with offset = skew = tau = 0), exact GPS fixes, a disc radio with no
 loss, latency, bitrate, frame limit, rate limit or outage, no hold at the surface,
 no leadership succession, and adaptive gamma only for a lone vehicle (its
 estimate must be folded in the leader's order of arrival). Anything else runs on the event engine
@@ -41,6 +41,10 @@ def unsupported(scenario: Scenario) -> list[str]:
             why.append(f"radio.{name} = {getattr(r, name)}")
     if r.outages:
         why.append("radio.outages")
+    if r.model != "disc":
+        # each delivery is drawn per (frame, receiver) keyed by the sender's tx index
+        # (world/relay.py): the batch engine has rounds, not frames, so it cannot make the same draws
+        why.append(f"radio.model = {r.model}")
     if scenario.comms.hold > 0:
         why.append(f"comms.hold = {scenario.comms.hold}")
     m = scenario.mission
