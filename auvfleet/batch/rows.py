@@ -29,6 +29,7 @@ def mission_metrics(run: BatchRun) -> list[dict[str, Any]]:
     lost_any = np.stack([r["lost"] & r["has"] for r in run.stops], axis=2).any(axis=2) | (run.status == _LOST)
     xs = np.stack([r["x"] for r in run.stops], axis=2)  # (S, M, K, 2)
     us = np.stack([r["u"] for r in run.stops], axis=2)
+    lost_rounds = np.stack([r["lost"] & r["has"] for r in run.stops], axis=2).sum(axis=2)  # (S, M)
     last = np.where(has.any(axis=2), K - 1 - np.argmax(has[:, :, ::-1], axis=2), -1)
     speed = np.hypot(us[..., 0], us[..., 1])
     speed_ok = has.copy()
@@ -69,6 +70,7 @@ def mission_metrics(run: BatchRun) -> list[dict[str, Any]]:
             "dead_agents": 0,
             "missed_agents": missed,
             "any_lost": int(bool(lost_ids)),
+            "lost_rounds": int(lost_rounds[s].sum()),
             "max_final_error": max(finals) if finals else None,
             "mean_final_error": sum(finals) / len(finals) if finals else None,
             "max_error_at_tN": max(at_n) if at_n else None,

@@ -8,7 +8,7 @@ from typing import Any
 
 from .grid import SPECIAL_NAMES, SweepPoint, _fmt
 
-__all__ = ["CSV_METRICS", "mission_row"]
+__all__ = ["CSV_METRICS", "RADIO_METRICS", "mission_row"]
 
 
 #: the per-mission columns of sweep.csv, after the swept parameters
@@ -22,6 +22,7 @@ CSV_METRICS: tuple[str, ...] = (
     "dead_agents",
     "missed_agents",
     "any_lost",
+    "lost_rounds",
     "max_final_error",
     "mean_final_error",
     "max_error_at_tN",
@@ -31,6 +32,10 @@ CSV_METRICS: tuple[str, ...] = (
     "engine",
 )
 
+#: the radio's counts of a mission (its record's ``radio``), after CSV_METRICS, in a sweep with a fading
+#: radio (``radio.model`` other than disc: such points run on the event engine; empty for a batch row)
+RADIO_METRICS: tuple[str, ...] = ("frames_tx", "frames_rx", "dropped_range", "dropped_fading")
+
 
 def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict[str, Any]:
     """Reduce one run record (world/record.py) to its sweep.csv row.
@@ -38,7 +43,8 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
     An agent counts as lost if it lost any round (missed its neighbours at a stop)
     or ended with status ``lost``; ``any_lost`` is 1 if at least one agent did.
     ``missed_agents``: agents that flew their schedule to the end but ended farther
-    than eps from their target (status ``missed``).
+    than eps from their target (status ``missed``). ``lost_rounds``: the rounds lost,
+    summed over the agents. With a fading radio the row also has :data:`RADIO_METRICS`.
     """
     agents = record["agents"]
     lost = sorted(int(i) for i, a in agents.items() if a["lost_rounds"] or a["status"] == "lost")
@@ -55,6 +61,7 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
         dead_agents=sum(1 for a in agents.values() if a["status"] == "dead"),
         missed_agents=sum(1 for a in agents.values() if a["status"] == "missed"),
         any_lost=int(bool(lost)),
+        lost_rounds=sum(len(a["lost_rounds"]) for a in agents.values()),
         max_final_error=max(finals) if finals else None,
         mean_final_error=sum(finals) / len(finals) if finals else None,
         max_error_at_tN=max(at_n) if at_n else None,
@@ -63,6 +70,9 @@ def mission_row(record: dict[str, Any], *, point: SweepPoint, seed: int) -> dict
         error="",
         engine="event",
     )
+    radio = record.get("radio", {})
+    if "dropped_fading" in radio:
+        row.update({k: radio[k] for k in RADIO_METRICS})
     return row
 
 
@@ -74,8 +84,8 @@ def _error_row(point: SweepPoint, seed: int, exc: BaseException, *, engine: str 
     return row
 
 
-def _write_csv(path: Path, rows: list[dict[str, Any]], param_cols: list[str]) -> None:
-    cols = [*param_cols, *CSV_METRICS]
+def _write_csv(path: Path, rows: list[dict[str, Any]], param_cols: list[str], *, radio: bool = False) -> None:
+    cols = [*param_cols, *CSV_METRICS, *(RADIO_METRICS if radio else ())]
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)

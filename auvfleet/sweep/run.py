@@ -36,6 +36,8 @@ class SweepResult:
     abandoned: int = 0
     run_s: float = 0.0
     param_names: list[str] = field(default_factory=list)
+    #: with --engine auto: which grid points the event engine ran because the batch engine does not model them
+    engine_notes: list[str] = field(default_factory=list)
 
     @property
     def summary_text(self) -> str:
@@ -53,6 +55,7 @@ class SweepResult:
                 )
             else:
                 lines.append(f"{label}: no finished runs")
+        lines.extend(self.engine_notes)
         state = "interrupted: " if self.interrupted else ""
         lines.append(f"{state}{self.finished} of {self.total} missions; wrote {self.csv_path.parent}")
         return "\n".join(lines)
@@ -161,7 +164,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
     param_cols = [n for n, _ in spec.params if n not in SPECIAL_NAMES]
     summary = _summarise(points, by_point)
     csv_path, png_path, summary_path = out / "sweep.csv", out / "sweep.png", out / "sweep_summary.json"
-    _write_csv(csv_path, rows, param_cols)
+    _write_csv(csv_path, rows, param_cols, radio=any(scn.radio.model != "disc" for _, scn in validated))
+    notes = _engine_notes(spec, validated)
     wall = time.perf_counter() - t_start
     doc = {
         "scenario": str(spec.scenario),
@@ -173,6 +177,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         "engine": spec.engine,
         "cluster": spec.cluster,
         "rows_by_engine": {e: sum(1 for r in rows if r.get("engine") == e) for e in ("batch", "event")},
+        "engine_notes": notes,
         "total_runs": total,
         "finished_runs": len(rows),
         "error_runs": sum(1 for r in rows if r["error"]),
@@ -212,4 +217,21 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool = True) ->
         wall_s=wall,
         run_s=run_s,
         param_names=[n for n, _ in spec.params],
+        engine_notes=notes,
     )
+
+
+def _engine_notes(spec: SweepSpec, validated: list) -> list[str]:
+    """With ``--engine auto``: one line per reason the event engine ran grid points, with how many."""
+    if spec.engine != "auto":
+        return []
+    from auvfleet.batch import unsupported
+
+    by_reason: dict[str, int] = {}
+    for _, scn in validated:
+        why = unsupported(scn)
+        if why:
+            key = ", ".join(why)
+            by_reason[key] = by_reason.get(key, 0) + 1
+    return [f"event engine for {n} of {len(validated)} grid point(s): the batch engine does not model {why}"
+            for why, n in by_reason.items()]

@@ -84,8 +84,11 @@ def _summarise(points: list[SweepPoint], by_point: dict[int, list[dict[str, Any]
                 "runs_with_missed": sum(1 for r in ok if r["missed_agents"]),
                 "mean_max_final_error": _mean([r["max_final_error"] for r in ok]),
                 "mean_max_error_at_tN": _mean([r["max_error_at_tN"] for r in ok]),
+                "mean_lost_rounds": _mean([r.get("lost_rounds") for r in ok]),
             }
         )
+        if ok and all("dropped_fading" in r for r in ok):  # a fading radio (event engine): its counts
+            out[-1].update({f"mean_{k}": _mean([r[k] for r in ok]) for k in ("frames_tx", "frames_rx", "dropped_fading")})
     return out
 
 
