@@ -84,6 +84,12 @@ def plan_scenario(scenario: Scenario, *, strategy: str | None = None) -> dict[st
         if rep["components"] > 1:
             warnings.append(f"the nominal formation graph has {rep['components']} connected components")
         out["trees"] = _trees(scenario, positions, r)
+        from auvfleet.radio_plan import radio_plan
+
+        out["radio"] = radio_plan(
+            scenario, positions, edges=[tuple(e) for e in rep["edges"]],
+            trees={k: None if t.get("error") else [tuple(lk) for lk in t["links"]] for k, t in out["trees"].items()},
+        )
         diss = scenario.dissemination
         tree = out["trees"].get(diss.split("-", 1)[1]) if diss.startswith("tree-") else None
         if tree is not None:

@@ -76,6 +76,8 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
                 f"tree-{kind}: {len(tree['links'])} links, {len(tree['unsure_links'])} longer than r - 2 eps "
                 f"(may break)", highlight=False,
             )
+    if p.get("radio"):
+        _print_radio(p["radio"], m.epsilon)
     g = p.get("gamma_table")
     if g:
         t = Table(title=f"disturbance bounds for the scenario's current (gamma = {m.gamma:g}: "
@@ -87,3 +89,25 @@ def _print_plan(p: dict[str, Any], scn: Scenario) -> None:
         out.print(t)
     for w in p["warnings"]:
         out.print(f"[yellow]warning:[/yellow] {w}", highlight=False)
+
+
+def _print_radio(r: dict[str, Any], eps: float) -> None:
+    """Each formation link's delivery probability and one round's, at |c_ij| and at |c_ij| + 2 eps (auvfleet.radio_plan)."""
+    rng = "inf" if r["range"] is None else f"{r['range']:g} m"
+    out.print(f"radio: model {r['model']}, range {rng}, loss {r['loss']:g}; one frame delivered with probability "
+              f"(at |c_ij| / at |c_ij| + 2 eps = +{2 * eps:g} m):", highlight=False)
+    links = r["links"]
+    for lk in links[:12]:
+        a, b = lk["link"]
+        out.print(f"  link {a}-{b}  {lk['length']:.4g} m: {lk['p_nominal']:.4f} / {lk['p_stretched']:.4f}", highlight=False)
+    if len(links) > 12:
+        out.print(f"  ... {len(links) - 12} more links (--json)", highlight=False)
+    out.print(f"one round's waypoint reaches every agent ({r['transmissions']} transmission(s) per sender; "
+              f"over all {r['n_rounds']} rounds, as independent rounds):", highlight=False)
+    for name, row in r["rounds"].items():
+        parts = []
+        for case in ("nominal", "stretched"):
+            se = row[f"stderr_{case}"]
+            parts.append(f"{row[f'p_{case}']:.4f}" + (f" +- {se:.4f}" if se else ""))
+        out.print(f"  {name:10s} {parts[0]} / {parts[1]}   all rounds {row['p_all_rounds_nominal']:.4g} / "
+                  f"{row['p_all_rounds_stretched']:.4g}   by {row['method_nominal']}", highlight=False)
