@@ -97,7 +97,7 @@ class Relay:
         self._reach_cache: dict[tuple[int, int | None], tuple] = {}
         self._reach_base: tuple = ()  # of that geometry: live, surfaced (lists), their counts, live & surfaced
         self._fading = fades(radio)
-        self._p_cache: dict[int, np.ndarray] = {}  # of _reach_geometry: sender -> p(|x_j - x_src|) for all j
+        self._p_cache: dict[int, list[float]] = {}  # of _reach_geometry: sender -> p(|x_j - x_src|) for all j
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
@@ -208,10 +208,16 @@ class Relay:
         p = self._p_cache.get(src)
         if p is None:
             d = g.positions - g.positions[g.index[src]]
-            p = self._p_cache[src] = delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1]))
-        u = keyed_rng(self.seed, "fading", src, idx).random(len(g.ids))
+            p = self._p_cache[src] = delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1])).tolist()
         index = g.index
-        kept = [j for j in receivers if u[index[j]] < p[index[j]]]
+        pr = [p[index[j]] for j in receivers]
+        if min(pr) >= 1.0:  # certain either way (u is in [0, 1)): no draw needed, the same outcome
+            return receivers
+        if max(pr) <= 0.0:
+            self.counters.dropped_fading += len(receivers)
+            return []
+        u = keyed_rng(self.seed, "fading", src, idx).random(len(g.ids)).tolist()
+        kept = [j for j, pj in zip(receivers, pr) if u[index[j]] < pj]
         self.counters.dropped_fading += len(receivers) - len(kept)
         return kept
 
