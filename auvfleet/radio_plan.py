@@ -13,13 +13,14 @@ reaches every agent when every follower hears it before its listening window clo
   C(S) = 1 - sum over T < S, leader in T, of C(T) prod_{i in T, j in S \\ T} (1 - q_ij);
 * **a tree** (eq. 3.15): each parent sends once to each child, so with one
   transmission the round reaches everyone with probability prod over the tree's links
-  of q_e (exact).
+  of q_e (exact); with re-sends and latency, exactly by a recursion over the tree
+  (:func:`tree_exact_timed`).
 
 With ``comms.hold > 0`` the leader and every agent that has the waypoint re-send it
 every ``resend_interval`` while holding and once more as they leave (agents/core.py,
 agents/diving.py), and a frame counts only if it arrives (``latency`` after it left)
-within the receiver's ``listen_window``: these rounds are estimated by Monte Carlo
-(a stated sample count from a fixed seed, with the binomial standard error). The
+within the receiver's ``listen_window``: flooding's rounds are then estimated by
+Monte Carlo (a stated sample count from a fixed seed, with the binomial standard error). The
 model is the nominal formation (every agent on its waypoint's slot) or every link
 stretched to |c_ij| + 2 eps (each link's worst case on its own, as eq. 3.19 bounds
 it); it ignores bitrate, frame limits, rate limits and outages.
@@ -35,13 +36,16 @@ import numpy as np
 from auvfleet.protocol.scenario import Radio, Scenario
 from auvfleet.world.fading import delivery_probability
 
-__all__ = ["link_probability", "tx_offsets", "flood_exact", "tree_exact", "round_monte_carlo", "radio_plan",
-           "MC_SAMPLES", "EXACT_MAX_AGENTS"]
+__all__ = ["link_probability", "tx_offsets", "flood_exact", "tree_exact", "tree_exact_timed", "round_monte_carlo",
+           "radio_plan",
+           "MC_SAMPLES", "EXACT_MAX_AGENTS", "MC_MAX_AGENTS"]
 
-#: Monte Carlo samples per estimate (the standard error is at most 0.5 / sqrt(MC_SAMPLES) = 0.0035)
-MC_SAMPLES = 20_000
+#: Monte Carlo samples per estimate (the standard error is at most 0.5 / sqrt(MC_SAMPLES) = 0.0016)
+MC_SAMPLES = 100_000
 #: flooding's exact sum has 3^(M-1) terms: beyond this many agents, Monte Carlo
 EXACT_MAX_AGENTS = 10
+#: flooding's Monte Carlo holds samples x M x M arrays: beyond this many agents it is not estimated
+MC_MAX_AGENTS = 100
 _MIN_DIVE = 1e-6  # agents.planner.MIN_DIVE: the last re-send is before the hold's end by more than this
 
 
@@ -113,6 +117,44 @@ def tree_exact(q: np.ndarray, links: list[tuple[int, int]]) -> float:
     return float(np.prod([q[p, c] for p, c in links])) if links else 1.0
 
 
+def tree_exact_timed(q: np.ndarray, links: list[tuple[int, int]], root: int, *, offsets: list[float],
+                     latency: float, window: float) -> float:
+    """A tree's round with re-sends and latency, exactly: F_root(0) of the recursion over the tree
+
+    F_v(tau) = prod_{c child of v} sum_m (1 - q_vc)^m q_vc [t_m <= window] F_c(t_m), t_m = tau + s_m + latency:
+    v has the waypoint at tau and sends it at tau + s_m (``offsets``), each try reaching c
+    with q_vc independently; c must have it within ``window`` of the round's start, and
+    then sends on from then. One transmission and no latency is :func:`tree_exact`.
+    """
+    if window <= 0 and links:
+        return 0.0
+    children: dict[int, list[int]] = {}
+    for a, b in links:
+        children.setdefault(a, []).append(b)
+    memo: dict[tuple[int, float], float] = {}
+
+    def f(v: int, tau: float) -> float:
+        key = (v, round(tau, 9))
+        hit = memo.get(key)
+        if hit is not None:
+            return hit
+        out = 1.0
+        for c in children.get(v, ()):
+            qc = float(q[v, c])
+            total, miss = 0.0, 1.0
+            for s_m in offsets:
+                t = tau + s_m + latency
+                if t > window + 1e-12:
+                    break
+                total += miss * qc * f(c, t)
+                miss *= 1.0 - qc
+            out *= total
+        memo[key] = out
+        return out
+
+    return f(root, 0.0)
+
+
 def round_monte_carlo(q: np.ndarray, root: int, *, arcs: np.ndarray | None, offsets: list[float], latency: float,
                       window: float, samples: int = MC_SAMPLES, seed: int = 0) -> tuple[float, float]:
     """P(one round's waypoint reaches every agent in time), by Monte Carlo: (estimate, standard error).
@@ -155,8 +197,8 @@ def round_monte_carlo(q: np.ndarray, root: int, *, arcs: np.ndarray | None, offs
 
 def mc_samples(M: int, n_tx: int, wanted: int = MC_SAMPLES) -> int:
     """The samples a Monte Carlo over M agents with n_tx transmissions draws: ``wanted``, fewer for large
-    fleets (at most 2e7 draws, at least 500 samples)."""
-    return int(min(wanted, max(500, 20_000_000 // (M * M * n_tx))))
+    fleets (about 4e6 draws at most, at least 200 samples; beyond MC_MAX_AGENTS none)."""
+    return int(min(wanted, max(200, 4_000_000 // (M * M * n_tx))))
 
 
 def radio_plan(scenario: Scenario, positions: np.ndarray, trees: Mapping[str, list[tuple[int, int]] | None],
@@ -207,21 +249,43 @@ def radio_plan(scenario: Scenario, positions: np.ndarray, trees: Mapping[str, li
                 arcs = np.zeros((M, M), dtype=bool)
                 for a, b in links:
                     arcs[index[a], index[b]] = True
-            if one_try and (links is not None or M <= EXACT_MAX_AGENTS):
-                if links is None:
-                    p, method = flood_exact(q, root), f"exact (flooding: reachability over the {3 ** (M - 1)} subset pairs)"
+            if links is not None:
+                tree = [(index[a], index[b]) for a, b in links]
+                if one_try:
+                    p, method = tree_exact(q, tree), "exact (product over the tree's links)"
                 else:
-                    p, method = tree_exact(q, [(index[a], index[b]) for a, b in links]), "exact (product over the tree's links)"
+                    p = tree_exact_timed(q, tree, root, offsets=offsets, latency=latency, window=window)
+                    method = "exact (over the tree, each link's tries within the window)"
                 se = 0.0
-            else:
+            elif one_try and np.all((q == 0.0) | (q == 1.0)):  # a sure graph (the disc without loss): reachability
+                p, method = _reaches_all(q > 0.5, root), "exact (every link sure or absent: graph reachability)"
+                se = 0.0
+            elif one_try and M <= EXACT_MAX_AGENTS:
+                p, method = flood_exact(q, root), f"exact (flooding: reachability over the {3 ** (M - 1)} subset pairs)"
+                se = 0.0
+            elif M <= MC_MAX_AGENTS:
                 p, se = round_monte_carlo(q, root, arcs=arcs, offsets=offsets, latency=latency, window=window)
                 method = f"monte carlo ({mc_samples(M, len(offsets))} samples, seed 0)"
+            else:
+                p, se, method = None, None, f"not estimated beyond {MC_MAX_AGENTS} agents"
             row = out["rounds"].setdefault(name, {})
             row[f"p_{case}"] = p
             row[f"stderr_{case}"] = se
             row[f"method_{case}"] = method
-            row[f"p_all_rounds_{case}"] = p ** n_rounds
+            row[f"p_all_rounds_{case}"] = None if p is None else p ** n_rounds
     return out
+
+
+def _reaches_all(adj: np.ndarray, root: int) -> float:
+    """1.0 when every node is reachable from root over the arcs adj[i, j], else 0.0."""
+    seen = np.zeros(adj.shape[0], dtype=bool)
+    seen[root] = True
+    frontier = seen.copy()
+    while frontier.any():
+        nxt = adj[frontier].any(axis=0) & ~seen
+        seen |= nxt
+        frontier = nxt
+    return 1.0 if seen.all() else 0.0
 
 
 def scenario_rounds(scenario: Scenario) -> int:

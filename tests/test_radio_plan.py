@@ -19,7 +19,8 @@ from typer.testing import CliRunner
 from auvfleet.cli import app
 from auvfleet.plan import plan_scenario
 from auvfleet.protocol.scenario import Radio, load_scenario
-from auvfleet.radio_plan import flood_exact, link_probability, round_monte_carlo, tree_exact, tx_offsets
+from auvfleet.radio_plan import (flood_exact, link_probability, round_monte_carlo, tree_exact, tree_exact_timed,
+                                 tx_offsets)
 
 from .conftest import EXAMPLES
 
@@ -132,3 +133,33 @@ def test_plan_json_and_text_show_the_radio():
     res = CliRunner().invoke(app, ["plan", str(EXAMPLES / "example3.toml")])
     assert "link 1-2  70.71 m: 1.0000 / 0.0000" in res.output
     assert "broadcast  1.0000 / 0.0000" in res.output
+
+
+def test_a_trees_round_with_re_sends_is_exact_and_the_monte_carlo_agrees():
+    rng = np.random.default_rng(3)
+    q = rng.uniform(0.4, 0.95, (6, 6))
+    links = [(0, 1), (0, 2), (1, 3), (3, 4), (2, 5)]
+    arcs = np.zeros((6, 6), dtype=bool)
+    for a, b in links:
+        arcs[a, b] = True
+    # one try: the product of the links
+    assert tree_exact_timed(q, links, 0, offsets=[0.0], latency=0.0, window=2.0) == pytest.approx(tree_exact(q, links))
+    # every try of every depth within the window: each link gets n tries
+    n3 = float(np.prod([1 - (1 - q[a, b]) ** 3 for a, b in links]))
+    assert tree_exact_timed(q, links, 0, offsets=[0.0, 0.5, 1.0], latency=0.0, window=5.0) == pytest.approx(n3)
+    # a tight window and latency: only the recursion knows; the Monte Carlo agrees with it
+    for offsets, latency, window in (([0.0, 0.5, 1.0], 0.0, 1.2), ([0.0, 0.2, 0.4, 0.5], 0.1, 0.75)):
+        exact = tree_exact_timed(q, links, 0, offsets=offsets, latency=latency, window=window)
+        p, se = round_monte_carlo(q, 0, arcs=arcs, offsets=offsets, latency=latency, window=window)
+        assert exact < n3 and abs(p - exact) < 4 * se, (offsets, latency, window, p, se, exact)
+
+
+def test_plan_uses_the_exact_tree_with_re_sends():
+    scn = load_scenario(EXAMPLES / "example3.toml", overrides={**LOGISTIC, "comms.hold": 1.0})
+    rounds = plan_scenario(scn)["radio"]["rounds"]
+    q = 1.0 / (1.0 + math.exp((math.hypot(50, 50) - 80.0) / 5.0))
+    for kind in ("tree-bfs", "tree-mst"):  # tries at 0, 0.5 and 1 s, all within the 2 s window at depth 2
+        assert rounds[kind]["p_nominal"] == pytest.approx((1 - (1 - q) ** 3) ** 4) and rounds[kind]["stderr_nominal"] == 0
+    b = rounds["broadcast"]
+    assert b["method_nominal"].startswith("monte carlo") and abs(b["p_nominal"] - (1 - (1 - q) ** 3) ** 4) < 4 * max(
+        b["stderr_nominal"], 1e-4)

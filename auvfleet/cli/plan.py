@@ -105,6 +105,9 @@ def _print_radio(r: dict[str, Any], eps: float) -> None:
     out.print(f"one round's waypoint reaches every agent ({r['transmissions']} transmission(s) per sender; "
               f"over all {r['n_rounds']} rounds, as independent rounds):", highlight=False)
     for name, row in r["rounds"].items():
+        if row["p_nominal"] is None:
+            out.print(f"  {name:10s} {row['method_nominal']}", highlight=False)
+            continue
         parts = []
         for case in ("nominal", "stretched"):
             se = row[f"stderr_{case}"]
