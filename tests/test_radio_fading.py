@@ -17,7 +17,7 @@ import pytest
 
 from auvfleet.engine import run_inproc
 from auvfleet.protocol.scenario import Radio, ScenarioError, load_scenario, parse_scenario
-from auvfleet.world.fading import delivery_probability, margin_db
+from auvfleet.world.fading import delivery_probability, fading_uniform, margin_db
 from auvfleet.world.record import comparable
 from auvfleet.world.relay import Geometry, Relay
 
@@ -84,6 +84,20 @@ def test_a_bad_radio_is_refused_naming_the_field(radio, says):
 
 
 # -- the relay's draws ----------------------------------------------------------------
+
+
+def test_the_keyed_uniforms_are_uniform_and_independent_of_each_key():
+    from scipy.stats import kstest
+
+    u = np.array([[fading_uniform(7, 2, i, j) for j in range(1, 6)] for i in range(20000)])
+    assert np.all((0 <= u) & (u < 1))
+    assert kstest(u.ravel(), "uniform").pvalue > 1e-3
+    # neighbouring receivers, frames and seeds are not correlated
+    assert abs(np.corrcoef(u[:, 0], u[:, 1])[0, 1]) < 0.03
+    assert abs(np.corrcoef(u[:-1, 0], u[1:, 0])[0, 1]) < 0.03
+    other = np.array([fading_uniform(8, 2, i, 1) for i in range(20000)])
+    assert abs(np.corrcoef(u[:, 0], other)[0, 1]) < 0.03
+    assert fading_uniform(7, 2, 5, 3) == fading_uniform(7, 2, 5, 3) != fading_uniform(7, 3, 5, 2)
 
 
 def _geometry(xs: dict[int, tuple[float, float]]) -> Geometry:

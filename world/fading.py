@@ -11,22 +11,40 @@ delivered with probability p(d) (docs/radio.md):
   the mean margin m(d) = tx_power - PL(d) - sensitivity (sigma = 0: p = 1 if m(d) > 0,
   else 0).
 
-The world draws one uniform u in [0, 1) per (frame, receiver) and delivers when
-u < p(d) (for log-distance that is the shadowing X = sigma Phi^-1(u), by inversion).
-Pure numpy; no I/O.
+The world draws one uniform u in [0, 1) per (frame, receiver), :func:`fading_uniform`
+keyed by (seed, sender, the sender's tx index, receiver), and delivers when u < p(d)
+(for log-distance that is the shadowing X = sigma Phi^-1(u), by inversion). Pure; no I/O.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import struct
 
 import numpy as np
 
 from auvfleet.protocol.scenario import Radio
 
-__all__ = ["delivery_probability", "fades"]
+__all__ = ["delivery_probability", "fades", "fading_uniform", "margin_db"]
 
 _SQRT2 = math.sqrt(2.0)
+_KEY = struct.Struct("<4Q")
+_MASK = 0xFFFFFFFFFFFFFFFF
+_PERSON = b"auvfleet-fading"  # BLAKE2b's personalisation: this stream's own hash family
+
+
+def fading_uniform(seed: int, src: int, tx_index: int, receiver: int) -> float:
+    """u in [0, 1) for one (frame, receiver): a function of (seed, sender, tx index, receiver) only.
+
+    The top 53 bits of BLAKE2b-64 (personalised "auvfleet-fading") of the four keys as
+    little-endian 64-bit words, times 2^-53. A keyed hash rather than a generator per
+    frame (world/rng.py's keyed_rng costs about 20-40 us to build here, the hash about
+    1 us); changing the order of events or who else is in range cannot change it.
+    """
+    key = _KEY.pack(int(seed) & _MASK, int(src) & _MASK, int(tx_index) & _MASK, int(receiver) & _MASK)
+    h = int.from_bytes(hashlib.blake2b(key, digest_size=8, person=_PERSON).digest(), "little")
+    return (h >> 11) * (1.0 / 9007199254740992.0)
 
 
 def fades(radio: Radio) -> bool:

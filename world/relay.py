@@ -8,8 +8,8 @@ per-frame loss (seeded, keyed by (seed, src, tx index, dst)), latency, bitrate
 sender's frames, scenario-driven outages of one agent's radio (``radio.outages``:
 frames from or to it dropped over a true-time interval, ``dropped_outage``), and a
 radio that fades with distance inside the range (``radio.model``, world/fading.py:
-delivered when a uniform keyed by (seed, sender, tx index) and the receiver's rank is
-below p(d), else ``dropped_fading``). Every (frame, candidate receiver) pair ends in
+delivered when a uniform keyed by (seed, sender, tx index, receiver) is below p(d),
+else ``dropped_fading``). Every (frame, candidate receiver) pair ends in
 exactly one counter, so the counters add up.
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from auvfleet.protocol.scenario import Radio
 
-from .fading import delivery_probability, fades
+from .fading import delivery_probability, fades, fading_uniform
 from .rng import keyed_rng
 
 __all__ = ["RadioCounters", "Relay", "Geometry"]
@@ -199,25 +199,21 @@ class Relay:
     def _fade(self, g: Geometry, src: int, idx: int, receivers: list[int]) -> list[int]:
         """The receivers (all within range) a fading radio delivers this frame to; count the others.
 
-        One generator per frame, keyed by (seed, "fading", src, tx index), draws one
-        uniform per agent of the geometry in rank order; receiver j keeps the one at its
-        rank and hears the frame when it is below p(|x_j - x_src|). No draw depends on
-        the order of events or on who else is in range. (transmit has called _reach for
-        this geometry, which keeps _p_cache to it.)
+        Receiver j hears the frame when u = fading_uniform(seed, src, tx index, j) is
+        below p(|x_j - x_src|) (world/fading.py); no draw depends on the order of events
+        or on who else is in range, and none is made where p is 1 or 0 (the outcome is
+        certain). (transmit has called _reach for this geometry, which keeps _p_cache to it.)
         """
         p = self._p_cache.get(src)
         if p is None:
             d = g.positions - g.positions[g.index[src]]
             p = self._p_cache[src] = delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1])).tolist()
-        index = g.index
-        pr = [p[index[j]] for j in receivers]
-        if min(pr) >= 1.0:  # certain either way (u is in [0, 1)): no draw needed, the same outcome
-            return receivers
-        if max(pr) <= 0.0:
-            self.counters.dropped_fading += len(receivers)
-            return []
-        u = keyed_rng(self.seed, "fading", src, idx).random(len(g.ids)).tolist()
-        kept = [j for j, pj in zip(receivers, pr) if u[index[j]] < pj]
+        index, seed = g.index, self.seed
+        kept = []
+        for j in receivers:
+            pj = p[index[j]]
+            if pj >= 1.0 or (pj > 0.0 and fading_uniform(seed, src, idx, j) < pj):  # (u is in [0, 1))
+                kept.append(j)
         self.counters.dropped_fading += len(receivers) - len(kept)
         return kept
 
