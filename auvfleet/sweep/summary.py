@@ -67,6 +67,9 @@ def _summarise(points: list[SweepPoint], by_point: dict[int, list[dict[str, Any]
         runs = by_point.get(p.index, [])
         out.append({"index": p.index, "params": dict(p.values), "strategy": p.strategy,
                     "dissemination": p.dissemination, **point_stats(runs)})
+        if runs and all("dropped_fading" in r for r in runs if not r["error"]):  # a fading radio: its counts
+            ok = [r for r in runs if not r["error"]]
+            out[-1].update({f"mean_{k}": _mean([r[k] for r in ok]) for k in ("frames_tx", "frames_rx", "dropped_fading")})
     return out
 
 
@@ -99,6 +102,7 @@ def point_stats(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "mean_final_error": _mean([r["mean_final_error"] for r in ok]),
         "mean_max_final_error": _mean([r["max_final_error"] for r in ok]),
         "mean_max_error_at_tN": _mean([r["max_error_at_tN"] for r in ok]),
+        "mean_lost_rounds": _mean([r.get("lost_rounds") for r in ok]),
     }
 
 
