@@ -99,10 +99,11 @@ class Record:
         writes it too.
     """
 
-    def __init__(self, record: Mapping[str, Any], *, journal: list[dict[str, Any]] | None = None) -> None:
+    def __init__(self, record: Mapping[str, Any], *, journal: list[dict[str, Any]] | None = None,
+                 _is_json: bool = False) -> None:
         if not isinstance(record, Mapping) or not isinstance(record.get("agents"), Mapping):
             raise ValueError(f"Record: not a run record (no 'agents' object): {str(record)[:80]!r}")
-        self._data = _json_copy(record)
+        self._data = dict(record) if _is_json else _json_copy(record)  # (a parsed summary.json: already JSON's)
         self._journal = journal
 
     # -- files -------------------------------------------------------------------
@@ -129,7 +130,7 @@ class Record:
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path}: not valid JSON: {exc}") from None
         try:
-            return cls(data)
+            return cls(data, _is_json=True)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
 
