@@ -1,8 +1,9 @@
 """The world's drift integral against OceanParcels (issue 25): passive drifters through one NetCDF file.
 
 Parcels (PyPI ``parcels``, 4.x) advects drifters with its stock ``AdvectionRK4`` kernel
-(u = 0, so no vehicle velocity to put inside the stages), positions in float64 (its
-default particle stores float32: centimetres off), on a flat mesh in metres; the world
+(u = 0, so no vehicle velocity to put inside the stages), positions and displacements in
+float64 (its default particle stores them in float32: up to 0.16 m off here), on a flat
+mesh in metres; the world
 integrates the same file with :func:`auvfleet.world.field.integrate_dive_drift`, the
 function a dive uses. Same sub-step, same full steps. Over two simulated hours of a
 time-dependent double gyre they agree to 1 mm (measured: at most 1.9e-9 m; the world at
@@ -27,21 +28,30 @@ from auvfleet.world.field_io import read_whole
 H = 30.0  # s, the sub-step of both
 HOURS = 2.0
 TOL = 1e-3  # m
+SPATIAL = ("x", "y", "z", "dx", "dy", "dz")  # positions and a step's displacements
+
+
+def float64_particle():
+    """Parcels' default particle with float64 positions and displacements (its own: float32, 0.16 m off here)."""
+    return parcels.ParticleClass(variables=[
+        parcels.Variable(v.name, dtype=np.float64 if v.name in SPATIAL else v.dtype, initial=v.initial,
+                         to_write=v.to_write, attrs=v.attrs)
+        for v in parcels.Particle.variables
+    ])
 
 
 def parcels_drifters(nc, x0, y0, *, dt, runtime):
     """Passive drifters through the file by Parcels' AdvectionRK4 (float64 particles, flat mesh)."""
-    from parcels._core.particle import get_default_particle
-
     d = xr.open_dataset(nc).rename({"x": "lon", "y": "lat"}).expand_dims(depth=[0.0], axis=1)
     sg = parcels.convert.copernicusmarine_to_sgrid(fields={"U": d["uo"], "V": d["vo"]})
     fs = parcels.FieldSet.from_sgrid_conventions(sg, mesh="flat")
     t0 = d["time"].values[0]
-    pset = parcels.ParticleSet(fs, get_default_particle(np.float64), x=x0, y=y0, z=np.zeros(len(x0)),
+    pset = parcels.ParticleSet(fs, float64_particle(), x=x0, y=y0, z=np.zeros(len(x0)),
                                t=np.full(len(x0), t0))
     pset.execute(parcels.kernels.AdvectionRK4, dt=np.timedelta64(int(dt), "s"),
                  runtime=np.timedelta64(int(runtime), "s"), verbose_progress=False)
     assert np.allclose(np.asarray(pset.t, float), runtime)
+    assert np.asarray(pset.x).dtype == np.float64
     return np.asarray(pset.x, float), np.asarray(pset.y, float)
 
 
