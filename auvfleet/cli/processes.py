@@ -260,8 +260,8 @@ def router(
 
     security = _security(secure, ROUTER, hub=True)
     _warn_exposed(listen, security)
-    console.print(f"router listening on {escape(str(', '.join(listen)))}" + (f", linked to {escape(str(', '.join(connect)))}" if connect else "")
-                  + (f" ({security.scheme}, access control)" if security else ""))
+    said = f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else "")
+    console.print(escape(said) + (f" ({security.scheme}, access control)" if security else ""))
     try:
         run_router(listen=listen, connect=connect, security=security)
     except InvalidEndpoint as exc:

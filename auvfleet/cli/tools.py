@@ -40,7 +40,8 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     try:
         rec, notes = rebuild_run(run_dir)
     except FileNotFoundError as exc:
-        console.print(f"[red]error:[/red] {escape(str(run_dir))}: no events.jsonl to rebuild the record from ({escape(str(exc.strerror))})")
+        console.print(f"[red]error:[/red] {escape(str(run_dir))}: no events.jsonl to rebuild the record from "
+                      f"({escape(str(exc.strerror))})")
         raise typer.Exit(2) from None
     except JournalError as exc:
         console.print(f"[red]error:[/red] {escape(str(run_dir / 'events.jsonl'))}: {escape(str(exc))}")
@@ -50,7 +51,8 @@ def record(run_dir: Path = typer.Argument(..., help="a run directory with events
     path = write_record(rec, run_dir)
     stops = sum(len(a["stops"]) for a in rec["agents"].values())
     state = "complete" if rec["complete"] else f"incomplete: {rec['aborted']}"
-    out.print(f"wrote {escape(str(path))}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({state})", highlight=False)
+    out.print(f"wrote {escape(str(path))}: {stops} stops to t = {rec['mission']['t_end']:.3f} s ({escape(state)})",
+              highlight=False)
 
 
 def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
@@ -58,7 +60,8 @@ def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
     from auvfleet.protocol.security import SCHEMES, SecurityError, read_manifest
 
     if secure is not None and str(secure) not in SCHEMES:
-        console.print(f"[red]error:[/red] --credentials {escape(str(credentials))}: give --secure {' or '.join(SCHEMES)} with it, "
+        console.print(f"[red]error:[/red] --credentials {escape(str(credentials))}: give --secure "
+                      f"{' or '.join(SCHEMES)} with it, "
                       "or --secure DIR alone", highlight=False)
         raise typer.Exit(2)
     try:
@@ -67,7 +70,8 @@ def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
         console.print(f"[red]error:[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None
     if secure is not None and str(secure) != scheme:
-        console.print(f"[red]error:[/red] --secure {escape(str(secure))}: the credentials in {escape(str(credentials))} are {scheme}'s",
+        console.print(f"[red]error:[/red] --secure {escape(str(secure))}: the credentials in "
+                      f"{escape(str(credentials))} are {scheme}'s",
                       highlight=False)
         raise typer.Exit(2)
     return credentials
