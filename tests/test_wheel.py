@@ -78,7 +78,8 @@ class Installed:
         res = subprocess.run([str(self.venv / "bin" / "auvfleet"), *args], cwd=self.work, env=self.env,
                              capture_output=True, text=True, timeout=timeout)
         if check is not None:
-            assert res.returncode == check, f"auvfleet {' '.join(args)}: exit {res.returncode}\n{res.stdout}\n{res.stderr}"
+            said = f"auvfleet {' '.join(args)}: exit {res.returncode}\n{res.stdout}\n{res.stderr}"
+            assert res.returncode == check, said
         return res
 
     def start(self, *args: str, log: str) -> subprocess.Popen:
@@ -204,6 +205,8 @@ def test_a_mission_flies_in_process_and_over_zenoh(installed: Installed) -> None
     b = json.loads((installed.work / "e3-zenoh" / "summary.json").read_text())
     assert b["transport"] == "zenoh" and len(b["agents"]) == 5
     assert all(agent["pid"] for agent in b["agents"].values())
+    # each agent ran as its own `auvfleet agent` process of the venv, with its own log
+    assert all((installed.work / "e3-zenoh" / f"agent-{i}.log").stat().st_size > 0 for i in range(1, 6))
     assert comparable(a) == comparable(b)
     assert sorted(p.name for p in (installed.work / "e3-zenoh").glob("*.png")), "no figures drawn"
 

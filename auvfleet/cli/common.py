@@ -18,7 +18,7 @@ from auvfleet.world.record import EXIT_REFUSED
 
 
 def _flags_take_no_value() -> None:
-    """``--help`` shows no ``<bool>`` after a flag: typer (0.2x's rich help) prints a flag's type as if it took one.
+    """``--help`` shows no ``<bool>`` after a flag; typer's rich help (0.29 here) prints one as if it took a value.
 
     Its ``TyperOption.display_type_rich`` returns ``display_type()`` (``<bool>``) for every
     option, flags included, and the rich help panel prints it beside ``--force``,
@@ -179,9 +179,11 @@ def _refuse_or_force(scn: Scenario, path: Path, force: bool) -> list[str]:
     found = refusals(scn)
     for why in found:
         if force:
-            console.print(f"[yellow]warning:[/yellow] {escape(str(path))}: {escape(str(why))} (running it anyway: --force)", highlight=False)
+            console.print(f"[yellow]warning:[/yellow] {escape(str(path))}: {escape(str(why))} "
+                          "(running it anyway: --force)", highlight=False)
         else:
-            console.print(f"[red]error:[/red] {escape(str(path))}: {escape(str(why))} (--force runs it anyway)", highlight=False)
+            console.print(f"[red]error:[/red] {escape(str(path))}: {escape(str(why))} (--force runs it anyway)",
+                          highlight=False)
     if found and not force:
         raise typer.Exit(EXIT_REFUSED)
     return found
