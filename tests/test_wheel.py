@@ -26,6 +26,7 @@ import signal
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
@@ -276,15 +277,29 @@ def _wait_for(path: Path, pattern: str, proc: subprocess.Popen, timeout: float =
     raise AssertionError(f"{pattern!r} not in {path} after {timeout:g} s: {path.read_text(errors='replace')}")
 
 
+def _fetch(url: str, proc: subprocess.Popen, timeout: float = 30) -> tuple[int, bytes]:
+    """GET ``url``; the viewer says its URL once its socket is bound, a moment before it accepts: retry until then."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=30) as res:
+                return res.status, res.read()
+        except urllib.error.URLError as exc:
+            if not isinstance(exc.reason, ConnectionRefusedError) or time.monotonic() > deadline:
+                raise
+            assert proc.poll() is None, f"the viewer ended with {proc.returncode}"
+            time.sleep(0.1)
+
+
 def test_view_serves_a_finished_run(installed: Installed) -> None:
     _a_run(installed, "e1")
     proc = installed.start("view", "e1", "--host", "127.0.0.1", "--port", "0", log="view.log")
     try:
         url = _wait_for(installed.work / "view.log", r"http://127\.0\.0\.1:\d+/", proc).group(0)
-        with urllib.request.urlopen(url, timeout=30) as page:
-            assert page.status == 200 and "<title>auvfleet view</title>" in page.read().decode()
-        with urllib.request.urlopen(url + "static/view.js", timeout=30) as script:
-            assert script.status == 200 and len(script.read()) > 1000
+        status, page = _fetch(url, proc)
+        assert status == 200 and "<title>auvfleet view</title>" in page.decode()
+        status, script = _fetch(url + "static/view.js", proc)
+        assert status == 200 and len(script) > 1000
     finally:
         _stop(proc)
     assert not pid_alive(proc.pid)
