@@ -173,4 +173,7 @@ def write_netcdf(ds: Any, path: Any) -> None:
         origin = np.datetime64(pd.Timestamp(units.split("since", 1)[1].strip()).to_datetime64(), "ns")
         ds = ds.assign_coords(time=("time", origin + (ds["time"].values * 1e9).astype("timedelta64[ns]"),
                                     ds["time"].attrs))
-    ds.to_netcdf(path, encoding=enc)
+    from auvfleet.world.field_io import local_dask
+
+    with local_dask():  # (not on a dask.distributed default left behind by a closed client)
+        ds.to_netcdf(path, encoding=enc)

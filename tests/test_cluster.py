@@ -71,7 +71,7 @@ def dask_cluster(tmp_path):
                 cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=(tmp_path / f"{name}.log").open("w"),
             )
             procs.append(workers[name])
-        with distributed.Client(address, timeout=60) as client:
+        with distributed.Client(address, timeout=60, set_as_default=False) as client:
             client.wait_for_workers(2, timeout=60)
         yield address, workers
     finally:
@@ -88,8 +88,14 @@ def test_a_cluster_sweep_equals_a_local_sweep(dask_cluster, tmp_path):
     # latency 0.1 is not batch-capable: the sweep has chunks for both engines
     spec = dict(params=[parse_set("epsilon=10,20"), parse_set("latency=0,0.1")], seeds=5, strategy="h1",
                 dissemination="broadcast")
+    import dask
+
+    before = dask.config.get("scheduler", None)
     remote = run_sweep(SweepSpec(EXAMPLES / "example5.toml", **spec, workers=2, cluster=address),
                        out_dir=tmp_path / "remote", progress=False)
+    # the sweep's Client is not left behind as the process's default scheduler (a field's
+    # dask reads afterwards raised "no Client active")
+    assert dask.config.get("scheduler", None) == before
     local = run_sweep(SweepSpec(EXAMPLES / "example5.toml", **spec, workers=2), out_dir=tmp_path / "local",
                       progress=False)
     assert remote.finished == local.finished == 20
@@ -102,7 +108,7 @@ def test_a_worker_lost_mid_sweep_costs_only_its_chunks(dask_cluster, tmp_path):
     killed: dict[str, object] = {}
 
     def kill_w1_while_busy() -> None:
-        with distributed.Client(address, timeout=30) as client:
+        with distributed.Client(address, timeout=30, set_as_default=False) as client:
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline:
                 info = client.scheduler_info()["workers"]

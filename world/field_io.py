@@ -23,6 +23,8 @@ else as ``current.variables`` names them.
 
 from __future__ import annotations
 
+import contextlib
+
 import math
 import os
 from collections import OrderedDict
@@ -255,12 +257,28 @@ def load_field(scenario: Scenario) -> CurrentField:
     return hit.fresh()
 
 
+def local_dask() -> Any:
+    """Dask reads done here, in this thread, whatever scheduler is the process's default.
+
+    A dask.distributed ``Client`` (a sweep on a cluster, a user's notebook) makes itself
+    the default scheduler, and one that was not closed cleanly leaves that default behind
+    with no client: every ``.values`` then raises "no Client active". A field's subset is
+    small, so it is read synchronously.
+    """
+    if not _have_dask():
+        return contextlib.nullcontext()
+    import dask
+
+    return dask.config.set(scheduler="synchronous")
+
+
 def _read(scenario: Scenario, path: Path, box: tuple[float, float, float, float]) -> CurrentField:
     c = scenario.current
     ds = open_dataset(path)
     try:
-        return _subset(ds, path, variables=c.variables, depth_range=c.depth_range, policy=c.outside,
-                       scenario=scenario, box=box)
+        with local_dask():
+            return _subset(ds, path, variables=c.variables, depth_range=c.depth_range, policy=c.outside,
+                           scenario=scenario, box=box)
     finally:
         ds.close()
 
@@ -275,8 +293,9 @@ def read_whole(path: str | Path, *, variables: tuple[str, str] | None = None,
     p = Path(path)
     ds = open_dataset(p)
     try:
-        return _subset(ds, p, variables=variables, depth_range=depth_range, policy="zero", scenario=None, box=None,
-                       bounds=bounds)
+        with local_dask():
+            return _subset(ds, p, variables=variables, depth_range=depth_range, policy="zero", scenario=None,
+                           box=None, bounds=bounds)
     finally:
         ds.close()
 

@@ -50,6 +50,15 @@ def run_on_cluster(chunks: list, results: list, bar, task_id, *, address: str, w
     On Ctrl-C the chunks not yet collected are cancelled (the scheduler may already
     be running some: their rows are not waited for) and counted as abandoned.
     """
+    import dask
+
+    # the Client makes itself the process's default dask scheduler and does not always undo
+    # it on close: a field's dask reads after the sweep then raised "no Client active"
+    with dask.config.set({"scheduler": dask.config.get("scheduler", None)}):
+        return _run_on(chunks, results, bar, task_id, address=address, workers=workers, console=console)
+
+
+def _run_on(chunks: list, results: list, bar, task_id, *, address: str, workers: int, console) -> tuple[bool, int]:
     from dask.distributed import as_completed
 
     from .chunks import _run_chunk, _size
