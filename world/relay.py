@@ -97,7 +97,7 @@ class Relay:
         self._reach_cache: dict[tuple[int, int | None], tuple] = {}
         self._reach_base: tuple = ()  # of that geometry: live, surfaced (lists), their counts, live & surfaced
         self._fading = fades(radio)
-        self._p_cache: dict[int, list[float]] = {}  # of _reach_geometry: sender -> p(|x_j - x_src|) for all j
+        self._p_cache: dict[int, dict[int, float]] = {}  # of _reach_geometry: sender -> {j: p(|x_j - x_src|)}
 
     def transmit(self, *, t: float, src: int, dst: int | None, data: bytes, geometry: Geometry) -> list[tuple[int, float]]:
         """Decide who hears a frame; return (receiver, true delivery time) pairs.
@@ -206,12 +206,16 @@ class Relay:
         """
         p = self._p_cache.get(src)
         if p is None:
-            d = g.positions - g.positions[g.index[src]]
-            p = self._p_cache[src] = delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1])).tolist()
+            p = self._p_cache[src] = {}
         index, seed = g.index, self.seed
+        new = [j for j in receivers if j not in p]
+        if new:  # p(d) of the receivers not seen yet from src in this geometry, in one array call
+            rows = [index[j] for j in new]
+            d = g.positions[rows] - g.positions[index[src]]
+            p.update(zip(new, delivery_probability(self.radio, np.hypot(d[:, 0], d[:, 1])).tolist()))
         kept = []
         for j in receivers:
-            pj = p[index[j]]
+            pj = p[j]
             if pj >= 1.0 or (pj > 0.0 and fading_uniform(seed, src, idx, j) < pj):  # (u is in [0, 1))
                 kept.append(j)
         self.counters.dropped_fading += len(receivers) - len(kept)
