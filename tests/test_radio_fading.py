@@ -221,3 +221,18 @@ def test_the_batch_engine_leaves_a_fading_radio_to_the_event_engine(tmp_path):
     with pytest.raises(SweepError, match="batch engine does not model radio.model = logistic"):
         run_sweep(SweepSpec(ex5, params=spec.params, seeds=2, workers=1, engine="batch"), out_dir=tmp_path / "b",
                   progress=False)
+
+
+def test_run_says_how_many_frames_faded(tmp_path):
+    from typer.testing import CliRunner
+
+    from auvfleet.cli import app
+
+    res = CliRunner().invoke(app, ["run", str(EXAMPLES / "example3-logistic.toml"), "--transport", "inproc",
+                                   "--no-plots", "--out", str(tmp_path / "f")])
+    assert res.exit_code in (0, 3), res.output
+    rec = __import__("json").loads((tmp_path / "f" / "summary.json").read_text())
+    assert f"out of range, {rec['radio']['dropped_fading']} faded, " in res.output
+    res = CliRunner().invoke(app, ["run", str(EXAMPLES / "example3.toml"), "--transport", "inproc", "--no-plots",
+                                   "--out", str(tmp_path / "d")])
+    assert "faded" not in res.output and "out of range, 0 submerged" in res.output

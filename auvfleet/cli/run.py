@@ -203,7 +203,9 @@ def _print_summary(record: dict[str, Any], out_dir: Path) -> None:
     est = record.get("estimate", {})
     line = (
         f"radio: {r.get('frames_tx', 0)} frames sent, {r.get('frames_rx', 0)} delivered, "
-        f"{r.get('dropped_range', 0)} out of range, {r.get('dropped_submerged', 0)} submerged, "
+        f"{r.get('dropped_range', 0)} out of range, "
+        + (f"{r['dropped_fading']} faded, " if "dropped_fading" in r else "")
+        + f"{r.get('dropped_submerged', 0)} submerged, "
         f"{r.get('dropped_loss', 0)} lost   estimate: n={est.get('n_reports', 0)} "
         f"e_mu={_fmt(est.get('e_mu'), 3)} e_Sigma={_fmt(est.get('e_sigma'), 3)}   "
         f"rejected inputs: {record.get('rejected_inputs', 0)}"
