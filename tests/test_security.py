@@ -221,7 +221,9 @@ def test_plain_compose_warns_and_secure_compose_needs_a_file(tmp_path: Path) -> 
     assert secure.exit_code == 0 and "warning" not in secure.output
     assert read_manifest(tmp_path / "credentials") == {"scheme": "usrpwd", "fleet": "example3", "agents": [1, 2, 3, 4, 5]}
     again = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "usrpwd", "-o", str(tmp_path / "s.yaml")])
-    assert again.exit_code == 2 and "already holds credentials" in again.output
+    assert again.exit_code == 2 and "the file exists" in again.output  # (issue 24: nothing replaced unasked)
+    beside = runner.invoke(app, ["compose", "examples/example3.toml", "--secure", "usrpwd", "-o", str(tmp_path / "t.yaml")])
+    assert beside.exit_code == 2 and "credentials: the directory is not empty" in " ".join(beside.output.split())
 
 
 def test_secure_inproc_is_refused() -> None:
