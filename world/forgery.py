@@ -53,7 +53,8 @@ class Forgery:
         """The ack ``data`` for ``step`` was taken: kept to compare a second ack for the same step with."""
         answered = v.answered
         answered[step] = data
-        if len(answered) > ACKS_REMEMBERED:
+        answered.pop(step - ACKS_REMEMBERED, None)  # (an agent's steps are numbered one after another)
+        if len(answered) > ACKS_REMEMBERED:  # (a Resync starts its numbers anew: keep the last few all the same)
             del answered[min(answered)]
 
     def _second_ack(self, v: Vehicle, step: int, data: bytes) -> bool:
