@@ -567,6 +567,14 @@ def _launch(
                         if now >= when and procs[name].poll() is None:
                             procs[name].send_signal(signal.SIGKILL)
                             del kill_at[name]
+                while (item := inbox.get(timeout=0)) is not None:  # the world's last word, if not read yet (no wait)
+                    if item.refused is None:
+                        try:
+                            said = decode_progress(item.payload).aborted
+                        except DecodeError:
+                            continue
+                        if said:
+                            world_last["aborted"] = said
             except KeyboardInterrupt as exc:
                 reason = f"interrupted ({exc.signal_name})" if isinstance(exc, Interrupted) else "interrupted (Ctrl-C)"
                 say("interrupted: stopping the world (it writes a partial record)")
