@@ -2,7 +2,7 @@
 
 One JSON object per line; :class:`EventsWriter` writes a batch of entries with one
 ``write`` (the OS has every line written before a SIGKILL of the world: no fsync, so a
-power cut may still lose the last ones), in the world from a thread of its own. :func:`read_events`
+power cut may still lose the last ones). :func:`read_events`
 reads them back, tolerating a last line cut off by a kill mid-write, and
 :func:`rebuild_run` rebuilds a run directory's record from them (``auvfleet record``).
 """
@@ -51,12 +51,11 @@ class EventsWriter:
     (no buffer in this process: what is written is the kernel's, and a SIGKILL of the
     world loses nothing written). With ``background`` the encoding and the write are a
     thread's of its own (issue 24, item 7): :meth:`write` only hands the entries over and
-    the thread writes whatever has gathered in one go (batches that came while it wrote
-    go out together: fewer writes), waking as soon as there is something to write, so the
-    file lags the world by the time a write takes; :meth:`sync` waits for it (the world
-    does before its record, and :meth:`close` does). Before that thread, measured on
-    example 3 (130 stops, 600 lines, 120 KB): 3-4 ms of JSON and 0.3-0.7 ms of writes a
-    run, on the world's loop (docs/performance.md has before and after).
+    the thread writes whatever has gathered in one go, waking as soon as there is
+    something to write; :meth:`sync` waits for it (and :meth:`close` does). Measured, the
+    thread takes about 65 us a stop off the world's loop but the mission is no faster and
+    the world spends 10-18 % more CPU, so the world does not use it (world/shell.py
+    ``JOURNAL_THREAD``; docs/performance.md, "The journal off the mission loop").
 
     A write the file system refuses (ENOSPC, EIO, EROFS...: world/disk.py) is undone
     (the file is cut back to its last whole batch) and stops the writing: :attr:`failed`

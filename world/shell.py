@@ -65,6 +65,12 @@ _NOT_OURS = {
     "view": ("not from the world", "a view not published by the world"),
 }
 
+#: write events.jsonl from a thread of its own (world/events.py)? Measured (docs/performance.md, "The
+#: journal off the mission loop"): it takes ~65 us a stop off the loop but the mission is no faster and
+#: the world spends 10-18 % more CPU on 2 cores (the hand-over's wake-ups), so the loop writes it itself,
+#: after each batch has left, before it waits for the acks
+JOURNAL_THREAD = False
+
 RESEND_AFTER_S = 0.5
 PROGRESS_EVERY_S = 0.1
 
@@ -130,7 +136,7 @@ def run_world(
     if startup_timeout is None:
         startup_timeout = default_startup_timeout(len(scenario.agents))
     core = WorldCore(scenario, seed=seed, strategy=strategy, dissemination=dissemination, transport="zenoh", forced=forced)
-    events = EventsWriter(out_dir, background=True)  # (encoded and written by a thread of its own)
+    events = EventsWriter(out_dir, background=JOURNAL_THREAD)
     events.write(core.drain_journal())  # the header: the journal exists from the start
     expected = set(core.ids)
     alive: set[int] = set()
