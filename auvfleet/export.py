@@ -6,7 +6,11 @@ the run's true (virtual) time in nanoseconds, on the channel of its kind and age
 ``vehicle``, ``actions``, ``leadership`` by the agent that changed), ``/world/<kind>``
 for the others (``header``, ``connectivity``, ``estimate``, ``totals``, ``rejection``,
 ``end``). Each channel has a JSON Schema (:data:`SCHEMAS`). The header also goes into
-the file's metadata (``auvfleet``: scenario name, seed, strategy, dissemination).
+the file's metadata (``auvfleet``: scenario name, seed, strategy, dissemination, start).
+
+Beside them, the same journal as Foxglove's well-known messages (auvfleet/scene.py:
+poses, scenes, location fixes, logs) for the 3D, Map and Log panels. Every message is
+stamped with the scenario's start time plus its true time (``start`` in the metadata).
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 from typing import Any, Iterable
+
+from .scene import log_time_ns
 
 __all__ = ["SCHEMAS", "export_mcap", "topic_of", "log_time_ns"]
 
@@ -67,37 +73,49 @@ def topic_of(entry: dict[str, Any]) -> str:
     return f"/agent/{int(agent)}/{kind}" if agent is not None else f"/world/{kind}"
 
 
-def log_time_ns(entry: dict[str, Any], last: int) -> int:
-    """The entry's true time in ns (the time of what it tells), or ``last`` if it carries none."""
-    for where in (entry, entry.get("stop"), entry.get("snapshot"), entry.get("estimate"), entry.get("change"),
-                  entry.get("rejection")):
-        if isinstance(where, dict) and isinstance(where.get("t"), (int, float)):
-            return max(0, round(where["t"] * 1e9))
-    return last
+def export_mcap(run_dir: Path, path: Path, *, to_latlon: Any = None, start: int | None = None) -> dict[str, int]:
+    """Write ``run_dir``'s events.jsonl to ``path`` as MCAP; returns the messages written by topic.
 
-
-def export_mcap(run_dir: Path, path: Path) -> dict[str, int]:
-    """Write ``run_dir``'s events.jsonl to ``path`` as MCAP; returns the messages written by topic."""
+    ``to_latlon``, ``start``: as :class:`auvfleet.scene.Scene` takes them (None: from the scenario).
+    """
     from mcap.writer import CompressionType, Writer
 
     from auvfleet.world.events import EVENTS_FILE, read_events
 
+    from .scene import FOXGLOVE_SCHEMAS, Scene
+
     entries, _cut = read_events(run_dir / EVENTS_FILE)
     if not entries or entries[0].get("kind") != "header":
         raise ValueError(f"{run_dir / EVENTS_FILE}: does not start with the journal's header")
+    scene = Scene(to_latlon=to_latlon, start=start)
     counts: dict[str, int] = {}
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD if _has_zstd() else CompressionType.NONE)
         writer.start(profile="", library="auvfleet")
         h = entries[0]
+        first = scene.feed(h)  # (the header sets the scene's start)
         writer.add_metadata("auvfleet", {"scenario": str(h["scenario"].get("name")), "seed": str(h.get("seed")),
                                          "strategy": str(h.get("strategy")),
-                                         "dissemination": str(h.get("dissemination"))})
+                                         "dissemination": str(h.get("dissemination")),
+                                         "start": str(scene.start)})
         schemas: dict[str, int] = {}
         channels: dict[str, int] = {}
         last = 0
-        for entry in entries:
+
+        def foxglove(out: list[Any]) -> None:
+            for o in out:
+                if o.schema not in schemas:
+                    fs = FOXGLOVE_SCHEMAS[o.schema]
+                    schemas[o.schema] = writer.register_schema(name=fs.name, encoding=fs.encoding, data=fs.data)
+                if o.topic not in channels:
+                    channels[o.topic] = writer.register_channel(topic=o.topic, message_encoding=FOXGLOVE_SCHEMAS[
+                        o.schema].encoding, schema_id=schemas[o.schema])
+                writer.add_message(channel_id=channels[o.topic], log_time=o.log_time, publish_time=o.log_time,
+                                   sequence=counts.get(o.topic, 0), data=o.data)
+                counts[o.topic] = counts.get(o.topic, 0) + 1
+
+        for n, entry in enumerate(entries):
             kind = entry["kind"]
             if kind not in schemas:
                 schemas[kind] = writer.register_schema(
@@ -108,9 +126,11 @@ def export_mcap(run_dir: Path, path: Path) -> dict[str, int]:
                 channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
                                                           schema_id=schemas[kind])
             last = log_time_ns(entry, last)
-            writer.add_message(channel_id=channels[topic], log_time=last, publish_time=last,
+            stamp = scene.start + last
+            writer.add_message(channel_id=channels[topic], log_time=stamp, publish_time=stamp,
                                sequence=counts.get(topic, 0), data=json.dumps(entry, allow_nan=False).encode("utf-8"))
             counts[topic] = counts.get(topic, 0) + 1
+            foxglove(first if n == 0 else scene.feed(entry))
         writer.finish()
     return counts
 

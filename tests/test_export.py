@@ -28,13 +28,16 @@ def test_mcap_round_trip_has_every_stop_and_frame(tmp_path):
         reader = make_reader(fh)
         summary = reader.get_summary()
         assert summary is not None
-        topics = {c.topic for c in summary.channels.values()}
         schemas = {s.id: s for s in summary.schemas.values()}
-        for c in summary.channels.values():  # JSON, each with a JSON Schema of its kind
+        ours = [c for c in summary.channels.values() if schemas[c.schema_id].name.startswith("auvfleet.")]
+        topics = {c.topic for c in ours}
+        for c in ours:  # JSON, each with a JSON Schema of its kind (the foxglove.* ones: test_foxglove_export.py)
             assert c.message_encoding == "json" and schemas[c.schema_id].encoding == "jsonschema"
             json.loads(schemas[c.schema_id].data)
-        messages = [(ch.topic, msg.log_time, json.loads(msg.data)) for _, ch, msg in reader.iter_messages(log_time_order=False)]
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        start = int(meta["auvfleet"]["start"])  # (t = 0: the scenario's start time, auvfleet.scene)
+        messages = [(ch.topic, msg.log_time - start, json.loads(msg.data))
+                    for sc, ch, msg in reader.iter_messages(log_time_order=False) if sc.name.startswith("auvfleet.")]
     assert meta["auvfleet"]["scenario"] == "example3"
     # one channel per agent and kind of fact, and the world's
     for aid in ("1", "2", "3", "4", "5"):

@@ -132,7 +132,7 @@ def export(
     run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
     mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),
 ) -> None:
-    """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
+    """Write a run as an MCAP file for Foxglove and log tools: Foxglove's 3D, map and log messages, and every journal entry as JSON."""
     from auvfleet.export import export_mcap
     from auvfleet.world.journal import JournalError
 
