@@ -16,12 +16,13 @@ stamped with the scenario's start time plus its true time (``start`` in the meta
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
 from .scene import log_time_ns
 
-__all__ = ["SCHEMAS", "export_mcap", "topic_of", "log_time_ns"]
+__all__ = ["SCHEMAS", "Message", "Messages", "export_mcap", "topic_of", "log_time_ns"]
 
 _NUM = {"type": "number"}
 _VEC = {"type": "array", "items": _NUM, "minItems": 2, "maxItems": 2}
@@ -73,6 +74,77 @@ def topic_of(entry: dict[str, Any]) -> str:
     return f"/agent/{int(agent)}/{kind}" if agent is not None else f"/world/{kind}"
 
 
+@dataclass(frozen=True)
+class Message:
+    """One message of the file (and of the live server): its channel, schema, bytes and log time (ns)."""
+
+    topic: str
+    schema: str  # the schema's name: auvfleet.<kind> or foxglove.<Message>
+    schema_encoding: str  # jsonschema or protobuf
+    schema_data: bytes
+    encoding: str  # json or protobuf
+    data: bytes
+    log_time: int
+    latch: str | None = None  # (auvfleet.scene.Out.latch; the header's too)
+
+
+class Messages:
+    """Journal entries in, in order; every message they make out (:meth:`feed`): the MCAP file's and the live server's."""
+
+    def __init__(self, *, to_latlon: Any = None, start: int | None = None) -> None:
+        from .scene import Scene
+
+        self.scene = Scene(to_latlon=to_latlon, start=start)
+        self._last = 0
+        self._schemas: dict[str, bytes] = {}
+
+    @property
+    def start(self) -> int | None:
+        """The epoch of t = 0 (ns), known once the header is fed."""
+        return self.scene.start
+
+    def channels(self) -> list[tuple[str, str, str, bytes, str]]:
+        """Once the header is fed: (topic, schema, schema encoding, schema data, encoding) of every channel the run
+        can have (a live server advertises them at once: a client subscribed before their first message gets it)."""
+        from .scene import FOXGLOVE_SCHEMAS
+
+        out = []
+        for aid in sorted(self.scene.agents):
+            for kind in ("stop", "depart", "vehicle", "actions", "leadership"):
+                out.append((f"/agent/{aid}/{kind}", f"auvfleet.{kind}"))
+            out += [(f"/agent/{aid}/pose", "foxglove.FrameTransform"), (f"/agent/{aid}/scene", "foxglove.SceneUpdate")]
+            if self.scene.to_latlon is not None:
+                out.append((f"/agent/{aid}/fix", "foxglove.LocationFix"))
+        out += [(f"/world/{kind}", f"auvfleet.{kind}") for kind in ("header", "connectivity", "estimate", "totals",
+                                                                   "rejection", "end")]
+        out += [("/world/scene", "foxglove.SceneUpdate"), ("/log", "foxglove.Log")]
+        full = []
+        for topic, schema in out:
+            if schema.startswith("auvfleet."):
+                kind = schema.split(".", 1)[1]
+                full.append((topic, schema, "jsonschema", json.dumps(SCHEMAS.get(kind, _ANY)).encode("utf-8"), "json"))
+            else:
+                fs = FOXGLOVE_SCHEMAS[schema]
+                full.append((topic, fs.name, fs.encoding, fs.data, fs.encoding))
+        return full
+
+    def feed(self, entry: dict[str, Any]) -> list[Message]:
+        from .scene import FOXGLOVE_SCHEMAS
+
+        outs = self.scene.feed(entry)  # (first: the header sets the start)
+        kind = entry["kind"]
+        if kind not in self._schemas:
+            self._schemas[kind] = json.dumps(SCHEMAS.get(kind, _ANY)).encode("utf-8")
+        self._last = log_time_ns(entry, self._last)
+        msgs = [Message(topic_of(entry), f"auvfleet.{kind}", "jsonschema", self._schemas[kind], "json",
+                        json.dumps(entry, allow_nan=False).encode("utf-8"), (self.scene.start or 0) + self._last,
+                        "header" if kind == "header" else None)]
+        for o in outs:
+            fs = FOXGLOVE_SCHEMAS[o.schema]
+            msgs.append(Message(o.topic, fs.name, fs.encoding, fs.data, fs.encoding, o.data, o.log_time, o.latch))
+        return msgs
+
+
 def export_mcap(run_dir: Path, path: Path, *, to_latlon: Any = None, start: int | None = None) -> dict[str, int]:
     """Write ``run_dir``'s events.jsonl to ``path`` as MCAP; returns the messages written by topic.
 
@@ -82,55 +154,34 @@ def export_mcap(run_dir: Path, path: Path, *, to_latlon: Any = None, start: int 
 
     from auvfleet.world.events import EVENTS_FILE, read_events
 
-    from .scene import FOXGLOVE_SCHEMAS, Scene
-
     entries, _cut = read_events(run_dir / EVENTS_FILE)
     if not entries or entries[0].get("kind") != "header":
         raise ValueError(f"{run_dir / EVENTS_FILE}: does not start with the journal's header")
-    scene = Scene(to_latlon=to_latlon, start=start)
+    messages = Messages(to_latlon=to_latlon, start=start)
     counts: dict[str, int] = {}
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as fh:
         writer = Writer(fh, compression=CompressionType.ZSTD if _has_zstd() else CompressionType.NONE)
         writer.start(profile="", library="auvfleet")
         h = entries[0]
-        first = scene.feed(h)  # (the header sets the scene's start)
+        first = messages.feed(h)  # (the header sets the start)
         writer.add_metadata("auvfleet", {"scenario": str(h["scenario"].get("name")), "seed": str(h.get("seed")),
                                          "strategy": str(h.get("strategy")),
                                          "dissemination": str(h.get("dissemination")),
-                                         "start": str(scene.start)})
+                                         "start": str(messages.start)})
         schemas: dict[str, int] = {}
         channels: dict[str, int] = {}
-        last = 0
-
-        def foxglove(out: list[Any]) -> None:
-            for o in out:
-                if o.schema not in schemas:
-                    fs = FOXGLOVE_SCHEMAS[o.schema]
-                    schemas[o.schema] = writer.register_schema(name=fs.name, encoding=fs.encoding, data=fs.data)
-                if o.topic not in channels:
-                    channels[o.topic] = writer.register_channel(topic=o.topic, message_encoding=FOXGLOVE_SCHEMAS[
-                        o.schema].encoding, schema_id=schemas[o.schema])
-                writer.add_message(channel_id=channels[o.topic], log_time=o.log_time, publish_time=o.log_time,
-                                   sequence=counts.get(o.topic, 0), data=o.data)
-                counts[o.topic] = counts.get(o.topic, 0) + 1
-
         for n, entry in enumerate(entries):
-            kind = entry["kind"]
-            if kind not in schemas:
-                schemas[kind] = writer.register_schema(
-                    name=f"auvfleet.{kind}", encoding="jsonschema",
-                    data=json.dumps(SCHEMAS.get(kind, _ANY)).encode("utf-8"))
-            topic = topic_of(entry)
-            if topic not in channels:
-                channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
-                                                          schema_id=schemas[kind])
-            last = log_time_ns(entry, last)
-            stamp = scene.start + last
-            writer.add_message(channel_id=channels[topic], log_time=stamp, publish_time=stamp,
-                               sequence=counts.get(topic, 0), data=json.dumps(entry, allow_nan=False).encode("utf-8"))
-            counts[topic] = counts.get(topic, 0) + 1
-            foxglove(first if n == 0 else scene.feed(entry))
+            for m in first if n == 0 else messages.feed(entry):
+                if m.schema not in schemas:
+                    schemas[m.schema] = writer.register_schema(name=m.schema, encoding=m.schema_encoding,
+                                                               data=m.schema_data)
+                if m.topic not in channels:
+                    channels[m.topic] = writer.register_channel(topic=m.topic, message_encoding=m.encoding,
+                                                                schema_id=schemas[m.schema])
+                writer.add_message(channel_id=channels[m.topic], log_time=m.log_time, publish_time=m.log_time,
+                                   sequence=counts.get(m.topic, 0), data=m.data)
+                counts[m.topic] = counts.get(m.topic, 0) + 1
         writer.finish()
     return counts
 

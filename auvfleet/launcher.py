@@ -74,6 +74,7 @@ class LaunchOptions:
     forced: Sequence[str] = ()  # refusals the user overrode (--force): passed on to the world, recorded
     view_port: int | None = None  # start a viewer (auvfleet view) of the fleet on this port (0: a free one)
     view_host: str = "127.0.0.1"
+    foxglove_port: int | None = None  # serve the fleet to Foxglove (auvfleet foxglove) on this port (0: a free one)
     secure: str | None = None  # None: plain tcp; "tls" or "usrpwd": credentials made for the run (auvfleet.protocol.security)
     agents_per_process: int = 1  # K > 1: K agent cores in each process, one session (agents.pack); not with secure
 
@@ -198,6 +199,14 @@ def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1
                  secure: Path | None = None) -> list[str]:
     """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F``; ``secure``: as the observer)."""
     return _cli() + ["view", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
+        ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
+        ["--secure", str(secure)] if secure is not None else [])
+
+
+def foxglove_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None,
+                     secure: Path | None = None) -> list[str]:
+    """The Foxglove server of a running fleet (``auvfleet foxglove ENDPOINT --fleet F``), like :func:`view_command`."""
+    return _cli() + ["foxglove", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
         ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
         ["--secure", str(secure)] if secure is not None else [])
 
@@ -345,7 +354,8 @@ def _launch(
 ) -> dict[str, Any]:
     """Run the scenario as separate processes over Zenoh; return the record (also on disk).
 
-    With ``opts.view_port`` a viewer process (``auvfleet view``) watches the fleet; it is
+    With ``opts.view_port`` a viewer process (``auvfleet view``) watches the fleet (with
+    ``opts.foxglove_port`` a Foxglove server, ``auvfleet foxglove``, too); it is
     not one of the fleet's processes (not in the record). It is appended to ``viewer``
     (and left running: the caller ends it) if that is given, else stopped at the end.
     """
@@ -475,6 +485,19 @@ def _launch(
         host = f"[{opts.view_host}]" if ":" in opts.view_host else opts.view_host
         say(f"view: http://{host}:{port}/")
 
+    def start_foxglove() -> None:
+        port = opts.foxglove_port or free_loopback_port()
+        flog = open(opts.out_dir / "foxglove.log", "ab")
+        logs.append(flog)
+        views.append(subprocess.Popen(
+            foxglove_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
+                             secure=opts.credentials_dir if opts.secure else None), stdout=flog,
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+        ))
+        yield_to_world(views[-1].pid, VIEW_NICE)
+        host = f"[{opts.view_host}]" if ":" in opts.view_host else opts.view_host
+        say(f"foxglove: ws://{host}:{port}")
+
     def start_all() -> None:
         """The world, the agents, and run.json with their pids (the world's first, then everyone's)."""
         start_world()
@@ -483,6 +506,8 @@ def _launch(
         write_run_json()
         if opts.view_port is not None:  # (after the zygote: it kills what it finds under the fleet's name)
             start_view()
+        if opts.foxglove_port is not None:
+            start_foxglove()
 
     sub = None
     try:

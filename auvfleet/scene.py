@@ -61,6 +61,7 @@ class Out:
     schema: str
     data: bytes
     log_time: int
+    latch: str | None = None  # what a live client joining later is sent again (the last of each topic and latch)
 
 
 def _schemas() -> dict[str, Any]:
@@ -245,7 +246,7 @@ class Scene:
                                                size=m.Vector3(x=size, y=size, z=0.5), bottom_scale=1.0,
                                                top_scale=1.0, color=self._color(_TARGET))])
             out.append(Out("/world/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(),
-                           self.time_ns(0.0)))
+                           self.time_ns(0.0), "target"))
         return out
 
     def _on_stop(self, e: dict[str, Any]) -> list[Out]:
@@ -368,7 +369,7 @@ class Scene:
         tf = m.FrameTransform(timestamp=self._ts(t), parent_frame_id="world", child_frame_id=f"a{a.id}",
                               translation=m.Vector3(x=p[1], y=p[2], z=0.0),
                               rotation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
-        return [Out(f"/agent/{a.id}/pose", "foxglove.FrameTransform", tf.encode(), self.time_ns(t))]
+        return [Out(f"/agent/{a.id}/pose", "foxglove.FrameTransform", tf.encode(), self.time_ns(t), "pose")]
 
     def _fix(self, a: _Agent, t: float, x: list[float]) -> Out:
         lat, lon = self.to_latlon(float(x[0]), float(x[1]))
@@ -377,7 +378,7 @@ class Scene:
                             altitude=0.0, position_covariance=[0.0] * 9,
                             position_covariance_type=m.LocationFixPositionCovarianceType.Unknown,
                             color=self._color(self._body_color(a)))
-        return Out(f"/agent/{a.id}/fix", "foxglove.LocationFix", fix.encode(), self.time_ns(t))
+        return Out(f"/agent/{a.id}/fix", "foxglove.LocationFix", fix.encode(), self.time_ns(t), "fix")
 
     def _log(self, t: float, name: str, level: str, text: str) -> Out:
         m = self._m
@@ -436,7 +437,7 @@ class Scene:
         if full:
             ents += [self._waypoint_entity(a, t), self._track_entity(a, t)]
         return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", self._m.SceneUpdate(entities=ents).encode(),
-                   self.time_ns(t))
+                   self.time_ns(t), "full" if full else "vehicle")
 
     def _links_update(self, a: _Agent, t: float) -> Out:
         m = self._m
@@ -445,7 +446,7 @@ class Scene:
                                  scale_invariant=True, points=pts, color=self._color(_LINK))] if pts else []
         ent = m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/links", lines=lines)
         return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(),
-                   self.time_ns(t))
+                   self.time_ns(t), "links")
 
     def _estimate_update(self, a: _Agent, t: float) -> Out:
         """The estimate N(mu, Sigma) (eqs. 4.6, 4.7) as the drift over one dive: centre x + mu t_eps, semi-axes gamma sqrt(l_i) t_eps."""
@@ -466,4 +467,4 @@ class Scene:
                                        bottom_scale=1.0, top_scale=1.0, color=self._color(_ESTIMATE))]
         ent = m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/estimate", cylinders=cyl)
         return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(),
-                   self.time_ns(t))
+                   self.time_ns(t), "estimate")

@@ -37,11 +37,22 @@ def _secure_default(argv: list[str]) -> list[str]:
     return fixed
 
 
+def _foxglove_default(argv: list[str]) -> list[str]:
+    """``run``: a bare ``--foxglove`` means ``--foxglove 8765``, the port Foxglove's app tries first."""
+    if len(argv) < 2 or argv[1] != "run":
+        return argv
+    fixed = list(argv)
+    for i in range(len(fixed) - 1, 0, -1):
+        if fixed[i] == "--foxglove" and (i + 1 == len(fixed) or not fixed[i + 1].isdigit()):
+            fixed.insert(i + 1, "8765")
+    return fixed
+
+
 def main() -> None:
     # Ctrl-C stops a run even when this process was started with SIGINT ignored (a
     # background job of a non-interactive shell: Python then keeps it ignored)
     import signal
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    sys.argv = _secure_default(sys.argv)
+    sys.argv = _foxglove_default(_secure_default(sys.argv))
     app()

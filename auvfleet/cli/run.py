@@ -49,6 +49,9 @@ def run(
     ),
     view: bool = typer.Option(False, "--view", help="watch the fleet live in the browser (zenoh; prints the URL)"),
     view_port: int = typer.Option(0, help="the viewer's port (0: a free one)"),
+    foxglove: Optional[int] = typer.Option(
+        None, "--foxglove", metavar="[PORT]", help="serve the fleet live to Foxglove (zenoh; ws://127.0.0.1:PORT, "
+        "default 8765, 0: a free one)"),
     agents_per_process: int = typer.Option(
         1, "--agents-per-process", min=1, help="pack K agents into each process (zenoh), each with its own keys, "
         "token and log, over one session: for fleets of hundreds; not with --secure",
@@ -69,9 +72,10 @@ def run(
     out_dir = out_dir or _default_out(scn)
     t0 = time.time()
     if transport is Transport.inproc:
-        if external_agent or view:
-            console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
-                          " (auvfleet view RUN_DIR replays an inproc run)")
+        if external_agent or view or foxglove is not None:
+            what = '--external-agent' if external_agent else '--view' if view else '--foxglove'
+            console.print(f"[red]error:[/red] {what} needs --transport zenoh"
+                          " (auvfleet view RUN_DIR replays an inproc run; auvfleet export --mcap writes one for Foxglove)")
             raise typer.Exit(2)
         if secure is not None:
             console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
@@ -94,6 +98,7 @@ def run(
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
             spawn=spawn.value, forced=forced, secure=_val(secure), view_port=view_port if view else None,
+            foxglove_port=foxglove,
             agents_per_process=agents_per_process,
         )
         viewers: list[Any] = []

@@ -128,6 +128,39 @@ def view(
 
 
 @app.command()
+def foxglove(
+    endpoint: str = typer.Argument(..., help="a router's endpoint tcp/HOST:PORT of a running fleet"),
+    fleet: Optional[str] = typer.Option(None, help="the fleet to serve (default: the one running there)"),
+    host: str = typer.Option("127.0.0.1", help="address the Foxglove WebSocket server binds"),
+    port: int = typer.Option(8765, help="its port (Foxglove's default 8765; 0: a free one)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
+    run_dir: Optional[Path] = typer.Option(None, help="the run's directory here, read once the world is gone"),
+) -> None:
+    """Serve a running fleet live to Foxglove (WebSocket, foxglove.websocket.v1): the MCAP file's channels."""
+    from auvfleet.live_foxglove import serve_foxglove
+    from auvfleet.protocol.zenoh_config import InvalidEndpoint, make_config, validate_endpoint
+    from auvfleet.view.source import JournalLines, ViewSourceError, observer_profile
+
+    if Path(endpoint).is_dir():
+        console.print(f"[red]error:[/red] {endpoint}: a run directory; for Foxglove write it as MCAP "
+                      f"(auvfleet export {endpoint} --mcap FILE) and open the file", highlight=False)
+        raise typer.Exit(2)
+    try:
+        validate_endpoint(endpoint, role="connect")
+        if secure is not None:
+            make_config(mode="client", connect=[endpoint], security=observer_profile(secure))
+    except (InvalidEndpoint, ViewSourceError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    live = {"endpoint": endpoint, "fleet": fleet, "secure": secure, "run_dir": run_dir}
+    try:
+        serve_foxglove(JournalLines(mode="live"), host=host, port=port, say=lambda s: print(s, flush=True), live=live)
+    except OSError as exc:
+        console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}", highlight=False)
+        raise typer.Exit(2) from None
+
+
+@app.command()
 def export(
     run_dir: Path = typer.Argument(..., help="a run directory with events.jsonl"),
     mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write"),

@@ -1,0 +1,152 @@
+"""``auvfleet foxglove ENDPOINT`` (and ``auvfleet run --foxglove``): a running fleet, live in Foxglove.
+
+A Foxglove WebSocket server (protocol ``foxglove.websocket.v1``, the Foxglove SDK's own
+server, 127.0.0.1 unless told otherwise) on the same channels, schemas and bytes as the
+MCAP file (auvfleet/export.py :class:`~auvfleet.export.Messages`), fed from the world's
+journal exactly as the browser viewer is (:func:`auvfleet.view.source.run_live`: the
+fleet's view key, and the journal queryable for what came before or was dropped): the
+world never waits for it, it only reads what the world puts anyway.
+
+A client that subscribes late is sent, on that channel, the last message of each kind
+that still holds (the vehicle's pose, scene parts, fix; the header; the target), like a
+latched topic: the 3D panel then shows the fleet as it is, not only what moves next.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import signal
+import threading
+from typing import Any, Callable
+
+from .export import Message, Messages
+from .view.source import JournalLines
+
+__all__ = ["DEFAULT_PORT", "Publisher", "serve_foxglove"]
+
+log = logging.getLogger("auvfleet.foxglove")
+
+#: the port Foxglove's app connects to by default (ws://localhost:8765)
+DEFAULT_PORT = 8765
+
+#: new journal lines are looked for this often (the world puts its view every 0.1 s)
+POLL_S = 0.05
+
+
+class Publisher:
+    """Journal entries -> messages logged on the SDK's channels of ``context`` (one channel per topic)."""
+
+    def __init__(self, context: Any, *, to_latlon: Any = None, start: int | None = None) -> None:
+        self.context = context
+        self.messages = Messages(to_latlon=to_latlon, start=start)
+        self.channels: dict[str, Any] = {}
+        self.latched: dict[str, dict[str, Message]] = {}  # topic -> latch -> its last message
+        self.published = 0
+        self._resend: queue.SimpleQueue[str] = queue.SimpleQueue()
+
+    def feed(self, entry: dict[str, Any]) -> None:
+        """Log every message of one journal entry (the header: every channel of the run advertised first)."""
+        msgs = self.messages.feed(entry)
+        if entry.get("kind") == "header":
+            for topic, schema, schema_encoding, schema_data, encoding in self.messages.channels():
+                self._channel(topic, schema, schema_encoding, schema_data, encoding)
+        for m in msgs:
+            self._log(m)
+            if m.latch is not None:
+                self.latched.setdefault(m.topic, {})[m.latch] = m
+
+    def subscribed(self, topic: str) -> None:
+        """A client subscribed to ``topic`` (from the server's thread): its latched messages go again, soon."""
+        self._resend.put(topic)
+
+    def resend(self) -> None:
+        """Log again the latched messages of the topics subscribed since (in time order)."""
+        while True:
+            try:
+                topic = self._resend.get_nowait()
+            except queue.Empty:
+                return
+            for m in sorted(self.latched.get(topic, {}).values(), key=lambda m: m.log_time):
+                self._log(m)
+
+    def _channel(self, topic: str, schema: str, schema_encoding: str, schema_data: bytes, encoding: str) -> Any:
+        from foxglove import Channel, Schema
+
+        ch = self.channels.get(topic)
+        if ch is None:
+            ch = self.channels[topic] = Channel(topic, schema=Schema(name=schema, encoding=schema_encoding,
+                                                                     data=schema_data),
+                                                message_encoding=encoding, context=self.context)
+        return ch
+
+    def _log(self, m: Message) -> None:
+        ch = self._channel(m.topic, m.schema, m.schema_encoding, m.schema_data, m.encoding)
+        ch.log(m.data, log_time=m.log_time)
+        self.published += 1
+
+
+class _Listener:
+    """The SDK's server listener: a subscription asks for the channel's latched messages."""
+
+    def __init__(self, publisher: Publisher) -> None:
+        self.publisher = publisher
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:  # noqa: ARG002 - the SDK's protocol
+        self.publisher.subscribed(channel.topic)
+
+
+def serve_foxglove(
+    journal: JournalLines, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, say: Callable[[str], None] = print,
+    live: dict[str, Any] | None = None, stop: threading.Event | None = None, to_latlon: Any = None,
+) -> Publisher:
+    """Serve ``journal`` to Foxglove until ``stop`` or SIGINT/SIGTERM; says the server's address.
+
+    ``live``: :func:`auvfleet.view.source.run_live`'s arguments (a running fleet); None:
+    ``journal`` as it is (a run already read). OSError if the port cannot be bound.
+    """
+    import foxglove
+
+    stop = stop or threading.Event()
+    context = foxglove.Context()
+    publisher = Publisher(context, to_latlon=to_latlon)
+    try:
+        server = foxglove.start_server(name="auvfleet", host=host, port=port, context=context,
+                                       server_listener=_Listener(publisher))
+    except RuntimeError as exc:  # (the SDK says a bind failure so)
+        raise OSError(str(exc)) from None
+    shown = f"[{host}]" if ":" in host else host
+    say(f"foxglove: ws://{shown}:{server.port}")
+    follower = None
+    if live is not None:
+        from .view.source import run_live
+
+        def follow() -> None:
+            try:
+                run_live(journal, stop=stop, **live)
+            except Exception as exc:  # noqa: BLE001 - said: the server still serves what it has
+                journal.status = f"live source stopped: {exc}"
+                log.error("live source stopped: %s", exc)
+
+        follower = threading.Thread(target=follow, name="auvfleet-foxglove-live", daemon=True)
+        follower.start()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    cursor = 0
+    try:
+        while True:
+            lines = journal.since(cursor)
+            for line in lines:
+                publisher.feed(json.loads(line))
+            cursor += len(lines)
+            publisher.resend()
+            if stop.wait(POLL_S):
+                break
+    finally:
+        stop.set()
+        if follower is not None:
+            follower.join(timeout=5)
+        server.stop()
+    return publisher
