@@ -33,6 +33,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
@@ -209,6 +210,41 @@ def foxglove_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0
     return _cli() + ["foxglove", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
         ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
         ["--secure", str(secure)] if secure is not None else [])
+
+
+def say_when_up(proc: subprocess.Popen, log_path: Path, prefix: str, say: Callable[[str], None],
+                timeout: float = 120.0, start: int | None = None) -> threading.Thread:
+    """Say the line starting with ``prefix`` that ``proc`` writes to ``log_path`` once it serves (from a thread).
+
+    The viewer says its address when it answers (auvfleet/view/server.py), which takes its
+    imports and Zenoh's start, seconds on a loaded machine: said here only then, an address
+    printed opens at once. The line is kept as ``proc.said``.
+    """
+    if start is None:
+        try:
+            start = log_path.stat().st_size  # (the log is appended to: a line of an earlier run in it is not this one's)
+        except OSError:
+            start = 0
+
+    def watch() -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with open(log_path, "rb") as fh:
+                    fh.seek(start)
+                    text = fh.read().decode("utf-8", errors="replace")
+            except OSError:
+                text = ""
+            for line in text.splitlines():
+                if line.startswith(prefix):
+                    proc.said = line  # type: ignore[attr-defined]
+                    say(line)
+                    return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=watch, name="auvfleet-say-when-up", daemon=True)
+    th.start()
+    return th
 
 
 def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
@@ -476,27 +512,27 @@ def _launch(
         port = opts.view_port or free_loopback_port()
         vlog = open(opts.out_dir / "view.log", "ab")
         logs.append(vlog)
+        vstart = vlog.tell()
         views.append(subprocess.Popen(
             view_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
                          secure=opts.credentials_dir if opts.secure else None), stdout=vlog, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, env=env, start_new_session=True,
         ))
         yield_to_world(views[-1].pid, VIEW_NICE)
-        host = f"[{opts.view_host}]" if ":" in opts.view_host else opts.view_host
-        say(f"view: http://{host}:{port}/")
+        say_when_up(views[-1], opts.out_dir / "view.log", "view: ", say, start=vstart)
 
     def start_foxglove() -> None:
         port = opts.foxglove_port or free_loopback_port()
         flog = open(opts.out_dir / "foxglove.log", "ab")
         logs.append(flog)
+        fstart = flog.tell()
         views.append(subprocess.Popen(
             foxglove_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
                              secure=opts.credentials_dir if opts.secure else None), stdout=flog,
             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True,
         ))
         yield_to_world(views[-1].pid, VIEW_NICE)
-        host = f"[{opts.view_host}]" if ":" in opts.view_host else opts.view_host
-        say(f"foxglove: ws://{host}:{port}")
+        say_when_up(views[-1], opts.out_dir / "foxglove.log", "foxglove: ", say, start=fstart)
 
     def start_all() -> None:
         """The world, the agents, and run.json with their pids (the world's first, then everyone's)."""

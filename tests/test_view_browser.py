@@ -97,7 +97,7 @@ def _stop(proc: subprocess.Popen) -> None:
 def test_live_page_of_example3_over_zenoh_shows_five_vehicles_time_and_a_killed_follower(page, tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--view", "--speed", "8",
+        [sys.executable, "-m", "auvfleet.cli", "run", str(EXAMPLES / "example3.toml"), "--view", "--speed", "4",
          "--out", str(run_dir), "--no-plots"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, cwd=ROOT,
     )
@@ -117,9 +117,39 @@ def test_live_page_of_example3_over_zenoh_shows_five_vehicles_time_and_a_killed_
         assert set(drawn) == {1, 2, 3, 4, 5} and drawn[5]["status"] == "dead"
         assert all(drawn[i]["status"] != "dead" for i in (1, 2, 3, 4))
         assert "a5" in page.inner_text("#agents") and "dead" in page.inner_text("#agents")
+        # smoothly (not a round, 4 s, at a time), the vehicles diving between their surfacings
+        samples = []
+        for _ in range(40):
+            samples.append(page.evaluate("[+document.body.dataset.t, [...document.querySelectorAll('g.vehicle')]"
+                                         ".map(g => g.dataset.surfaced), document.getElementById('instant').textContent,"
+                                         " document.getElementById('frames').innerText]"))
+            time.sleep(0.05)
+        times = sorted({round(t, 3) for t, _, _, _ in samples})
+        inside = {}  # the times shown strictly inside a round (between two surfacings, 4 s apart)
+        for t in times:
+            if t % 4 > 0.2:
+                inside.setdefault(t // 4, []).append(t)
+        assert any(len(v) >= 2 for v in inside.values()), times
+        assert any("false" in surf for t, surf, _, _ in samples if t % 4 > 0.2)
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "view-live-example3.png"))
-        assert proc.wait(timeout=60) == 3  # degraded: the follower died, the mission ran to its end
+        deadline = time.monotonic() + 60
+        while not any("replays it until Ctrl-C" in x for x in lines):  # the run is over: the page stays
+            assert proc.poll() is None and time.monotonic() < deadline, lines
+            time.sleep(0.1)
+        # the radio line of each instant shown: that instant's counters, or that they are still coming
+        journal = [json.loads(x) for x in (run_dir / "events.jsonl").read_text().splitlines()]
+        totals = [e for e in journal if e["kind"] == "totals"]
+        for _, _, instant, frames in samples:
+            radio = [x for x in frames.splitlines() if x.startswith("radio: ")]
+            if instant == "-" or not radio or "counting" in radio[0]:
+                continue
+            ti = float(instant)
+            now = [e for e in totals if e["t"] == ti][-1]["radio"]
+            was = ([e for e in totals if e["t"] < ti] or [{"radio": {}}])[-1]["radio"]
+            assert radio[0].startswith(f"radio: {now['frames_tx'] - was.get('frames_tx', 0)} frames sent, "), (ti, radio)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 3  # degraded: the follower died, the mission ran to its end
     finally:
         _stop(proc)
     record = json.loads((run_dir / "summary.json").read_text())

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, List, Optional
@@ -144,15 +143,39 @@ def run(
             console.print(f"[yellow]warning:[/yellow] figures not drawn: {exc}")
     _print_summary(record, out_dir)
     if transport is Transport.zenoh and viewers:
-        if sys.stdin.isatty():
-            console.print("the viewer still shows the run: Ctrl-C to stop it", highlight=False)
-            try:
-                while any(v.poll() is None for v in viewers):
-                    time.sleep(0.5)
-            except KeyboardInterrupt:
-                pass
-        _stop_viewers(viewers)
+        _serve_until_interrupted(viewers)
     raise typer.Exit(EXIT_CODES[record["outcome"]])
+
+
+def _serve_until_interrupted(viewers: list[Any]) -> None:
+    """The run is over: its viewer (and Foxglove server) keep serving it, as a replay, until Ctrl-C (or SIGTERM)."""
+    import signal
+
+    for v in viewers:
+        deadline = time.monotonic() + 60  # (a short run can be over before its viewer is up)
+        while getattr(v, "said", None) is None and v.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        said = getattr(v, "said", None)
+        if said is None or v.poll() is not None:
+            continue
+        if said.startswith("view: "):
+            print(f"view: the run is over; {said.removeprefix('view: ')} replays it until Ctrl-C", flush=True)
+        else:
+            print(f"foxglove: the run is over; {said.removeprefix('foxglove: ')} serves its last state until Ctrl-C",
+                  flush=True)
+
+    def stop(*_: Any) -> None:
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, stop)
+    try:
+        while any(v.poll() is None for v in viewers):
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, before)
+        _stop_viewers(viewers)
 
 
 def _stop_viewers(viewers: list[Any]) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import threading
+import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any, Callable
@@ -104,7 +105,7 @@ def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = N
 
 def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say: Callable[[str], None] = print,
           live: dict[str, Any] | None = None) -> None:
-    """Serve the page until SIGINT/SIGTERM; says its URL. ``live``: run_live's arguments (a live fleet)."""
+    """Serve the page until SIGINT/SIGTERM; says its URL once it answers. ``live``: run_live's arguments (a live fleet)."""
     import socket
 
     import uvicorn
@@ -137,8 +138,29 @@ def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say:
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, port))
+    sock.listen(128)  # (a browser that comes before uvicorn's loop waits in the backlog, not refused)
     shown = f"[{host}]" if ":" in host else host
-    say(f"view: http://{shown}:{sock.getsockname()[1]}/")
     config = uvicorn.Config(make_app(journal, on_startup=start, on_shutdown=shutdown), log_level="warning",
                             ws="websockets-sansio", lifespan="on", timeout_graceful_shutdown=1)
-    uvicorn.Server(config).run(sockets=[sock])
+    server = uvicorn.Server(config)
+
+    def announce() -> None:
+        """The URL once the page answers: uvicorn accepts, and the page and its script were served once (the
+        first request of a process pays its imports and thread pool: 0.2-0.5 s here, more on a loaded machine)."""
+        import urllib.request
+
+        while not server.started and not server.should_exit:
+            time.sleep(0.02)
+        if not server.started:
+            return
+        url = f"http://{shown}:{sock.getsockname()[1]}/"
+        for path in ("", "static/view.js", "static/view.css"):
+            try:
+                with urllib.request.urlopen(url + path, timeout=10) as r:  # noqa: S310 - our own address
+                    r.read()
+            except OSError as exc:  # (said anyway: the page may still answer)
+                log.warning("view: %s%s: %s", url, path, exc)
+        say(f"view: {url}")
+
+    threading.Thread(target=announce, name="auvfleet-view-announce", daemon=True).start()
+    server.run(sockets=[sock])

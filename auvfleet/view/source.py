@@ -141,7 +141,10 @@ def observer_profile(secure_dir: Path) -> Any:
 
 
 def _from_file(journal: JournalLines, run_dir: Path | None) -> bool:
-    """Whatever the journal lacks, from ``run_dir``'s events.jsonl (a run that ended, or the world gone); True if read."""
+    """Whatever the journal lacks, from ``run_dir``'s events.jsonl (a run that ended, or the world gone); True if read.
+
+    The journal is then a replay's (``mode``): nothing more will come.
+    """
     from auvfleet.world.events import EVENTS_FILE
 
     if run_dir is None or not (run_dir / EVENTS_FILE).exists():
@@ -149,6 +152,7 @@ def _from_file(journal: JournalLines, run_dir: Path | None) -> bool:
     text = (run_dir / EVENTS_FILE).read_text(encoding="utf-8", errors="replace")
     lines = text[: text.rfind("\n") + 1].splitlines()
     journal.merge(0, [line for line in lines if line.strip()])
+    journal.mode = "replay"  # (the run is over: the page shows it as a replay, without its live-only controls)
     return True
 
 

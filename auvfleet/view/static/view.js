@@ -5,8 +5,10 @@ const SVGNS = "http://www.w3.org/2000/svg";
 const S = {
   n: 0, header: null, ids: [], agents: {}, conn: [], est: [], lead: [], actions: [], actionTimes: [],
   totals: [], events: [], tMax: 0, end: null, mode: "live", status: "connecting", eps: 0, range: Infinity,
-  tEps: 0, tEnd: 0, leader0: null,
+  tEps: 0, tEnd: 0, leader0: null, target: null, origin: null,
 };
+// live: when the journal's time last grew (wall ms) and the pace (virtual s per wall s), to move time between rounds
+const liveClock = { arrived: 0, pace: 0 };
 const view = { T: 0, playing: false, follow: true, speed: 5, dirty: true, lastFrame: 0,
   stats: { renders: 0, messages: 0, renderMs: 0, maxRenderMs: 0, entries: 0 } };
 
@@ -27,7 +29,20 @@ function addSample(a, t, x) {  // the vehicle's true position x at true time t (
   if (i > 0 && s[i - 1][0] === t) { s[i - 1] = [t, x[0], x[1]]; return; }
   s.splice(i, 0, [t, x[0], x[1]]);
 }
-function seen(t) { if (t > S.tMax) S.tMax = t; }
+function seen(t) {
+  if (t <= S.tMax) return;
+  const now = performance.now(), dw = (now - liveClock.arrived) / 1000;
+  if (liveClock.arrived && dw > 0.05 && dw < 30) {  // (a catch-up's burst says nothing of the pace)
+    const p = (t - S.tMax) / dw;
+    liveClock.pace = liveClock.pace ? 0.7 * liveClock.pace + 0.3 * p : p;
+  }
+  liveClock.arrived = now;
+  S.tMax = t;
+}
+function liveTime(now) {  // the fleet's time now: the journal's, moved on at its pace for at most one dive
+  if (S.mode !== "live" || S.end || !liveClock.arrived) return S.tMax;
+  return S.tMax + Math.min(Math.max(0, (now - liveClock.arrived) / 1000) * liveClock.pace, S.tEps || 0);
+}
 function apply(e) {
   switch (e.kind) {
     case "header": {
@@ -35,6 +50,9 @@ function apply(e) {
       const m = e.scenario.mission;
       S.eps = m.epsilon; S.tEnd = m.t_target; S.tEps = e.schedule.t_eps;
       S.range = (e.scenario.radio && e.scenario.radio.range) || Infinity;
+      S.target = m.target || null;
+      const fr = e.scenario.frame, o = fr && fr.origin;  // a geo-referenced scenario: [frame] origin = {lat, lon}
+      S.origin = o ? (Array.isArray(o) ? { lat: +o[0], lon: +o[1] } : { lat: +o.lat, lon: +o.lon }) : null;
       for (const spec of e.scenario.agents) {
         agent(spec.id).spec = spec;
         if (spec.role === "leader" && S.leader0 === null) S.leader0 = spec.id;
@@ -109,9 +127,16 @@ function positionAt(a, T) {  // linear between the true positions known (a dive 
   if (!s.length) return null;
   const i = lastAtOrBefore(s, T, p => p[0]);
   if (i < 0) return [s[0][1], s[0][2]];
+  if (i === s.length - 1 && T > s[i][0]) return ahead(a, T) || [s[i][1], s[i][2]];
   if (i === s.length - 1 || s[i][0] === T) return [s[i][1], s[i][2]];
   const [t0, x0, y0] = s[i], [t1, x1, y1] = s[i + 1], f = (T - t0) / (t1 - t0);
   return [x0 + (x1 - x0) * f, y0 + (y1 - y0) * f];
+}
+function ahead(a, T) {  // live, mid-dive, its end not known yet: x + (u + mu) (T - t_depart), eqs. 2.5 and 4.6
+  const st = a.stops[a.stops.length - 1], u = st && st.u_applied;
+  if (!u || st.t_depart === null || st.t_depart === undefined || T <= st.t_depart || statusAt(a, T) === "dead") return null;
+  const e = S.est.length ? S.est[S.est.length - 1] : null, w = e ? e.mu : [0, 0], dt = T - st.t_depart;
+  return [st.x[0] + (u[0] + w[0]) * dt, st.x[1] + (u[1] + w[1]) * dt];
 }
 function statusAt(a, T) {
   let st = "alive";
@@ -142,7 +167,7 @@ function stateAt(T) {
 const esc = v => String(v).replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 const map = document.getElementById("map");
 const layers = {};
-for (const name of ["discs", "links", "tracks", "est", "vehicles"]) {
+for (const name of ["grid", "discs", "targets", "links", "tracks", "est", "vehicles", "scale"]) {
   layers[name] = document.createElementNS(SVGNS, "g"); layers[name].id = "layer-" + name; map.appendChild(layers[name]);
 }
 const drawn = {};
@@ -159,7 +184,8 @@ function ensureDrawn(id) {
     g, disc: el("circle", { fill: "#9c9", "fill-opacity": 0.2, stroke: "#6a6", "stroke-width": 0.5 }, layers.discs),
     track: el("polyline", { fill: "none", stroke: "#888", "stroke-width": 1 }, layers.tracks),
     body: el("circle", { r: 4 }, g), mark: el("path", { stroke: "#c00", "stroke-width": 2, fill: "none" }, g),
-    label: el("text", { "font-size": 10, dx: 6, dy: -6 }, g),
+    label: el("text", { "font-size": 10, dx: 6, dy: -6, class: "label" }, g),
+    title: el("title", {}, g),
   };
   d.label.textContent = "a" + id;
   return d;
@@ -169,16 +195,61 @@ function fit() {
   let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
   const take = (x, y) => { x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y); };
   for (const id of S.ids) for (const s of S.agents[id].samples) take(s[1], s[2]);
-  if (S.header) { const t = S.header.scenario.mission.target; take(t[0], t[1]); }
+  if (S.target) take(S.target[0], S.target[1]);
   if (x0 === Infinity) return;
   const pad = Math.max(20, 0.08 * Math.max(x1 - x0, y1 - y0));
-  const b = [x0 - pad, -(y1 + pad), x1 - x0 + 2 * pad, y1 - y0 + 2 * pad].map(v => v.toFixed(1)).join(" ");
-  if (b !== bounds) { bounds = b; map.setAttribute("viewBox", b); }
+  const box = [x0 - pad, -(y1 + pad), x1 - x0 + 2 * pad, y1 - y0 + 2 * pad];
+  const b = box.map(v => v.toFixed(1)).join(" ");
+  if (b !== bounds) { bounds = b; map.setAttribute("viewBox", b); drawFrame(box); }
+}
+// ------------------------------------------------------------------ axes, scale bar, target
+function niceStep(span, n) {  // 1, 2 or 5 x 10^k, about span / n
+  const raw = span / n, p = Math.pow(10, Math.floor(Math.log10(raw))), f = raw / p;
+  return (f < 1.5 ? 1 : f < 3.5 ? 2 : f < 7.5 ? 5 : 10) * p;
+}
+const EARTH_R = 6371008.8;  // the flat local frame of auvfleet/scene.py (flat_latlon)
+function latOf(y) { return S.origin.lat + y / EARTH_R * 180 / Math.PI; }
+function lonOf(x) { return S.origin.lon + x / (EARTH_R * Math.cos(S.origin.lat * Math.PI / 180)) * 180 / Math.PI; }
+function drawFrame([bx, by, bw, bh]) {
+  const fs = Math.max(bw, bh) / 70, g = layers.grid, sc = layers.scale;
+  g.replaceChildren(); sc.replaceChildren();
+  const step = niceStep(Math.max(bw, bh), 8);
+  const xMin = bx, xMax = bx + bw, yMin = -(by + bh), yMax = -by;  // (world y up; the SVG's down)
+  const geo = !!S.origin, dec = v => Math.max(0, Math.ceil(-Math.log10(v)) + 1);
+  for (let x = Math.ceil(xMin / step) * step; x <= xMax; x += step) {
+    el("line", { x1: x, y1: -yMax, x2: x, y2: -yMin, class: "gridline" }, g);
+    const t = el("text", { x: x + fs * 0.3, y: -yMin - fs * 0.4, "font-size": fs, class: "axis axis-x" }, g);
+    t.textContent = geo ? lonOf(x).toFixed(dec(step / 111000)) + "°" : `${+x.toFixed(6)}`;
+  }
+  for (let y = Math.ceil(yMin / step) * step; y <= yMax; y += step) {
+    el("line", { x1: xMin, y1: -y, x2: xMax, y2: -y, class: "gridline" }, g);
+    const t = el("text", { x: xMin + fs * 0.3, y: -y - fs * 0.3, "font-size": fs, class: "axis axis-y" }, g);
+    t.textContent = geo ? latOf(y).toFixed(dec(step / 111000)) + "°" : `${+y.toFixed(6)}`;
+  }
+  const cap = el("text", { x: xMax - fs * 0.5, y: -yMax + fs * 1.4, "font-size": fs, "text-anchor": "end", class: "axis axis-caption" }, g);
+  cap.textContent = geo ? "longitude (E), latitude (N), degrees" : "x east, y north (m)";
+  // the scale bar: a round length about a fifth of the width, bottom right
+  const len = niceStep(bw, 5), sx = xMax - len - fs, sy = -yMin - fs * 1.5;
+  el("path", { d: `M${sx},${sy - fs * 0.4}V${sy}H${sx + len}V${sy - fs * 0.4}`, class: "scalebar" }, sc);
+  const lab = el("text", { x: sx + len / 2, y: sy - fs * 0.5, "font-size": fs, "text-anchor": "middle", class: "scalebar-label" }, sc);
+  lab.textContent = len >= 1000 ? `${len / 1000} km` : `${len} m`;
+  sc.dataset.metres = len;
+  // the target
+  layers.targets.replaceChildren();
+  if (S.target) {
+    const [tx, ty] = S.target, r = Math.max(S.eps, fs);
+    const tg = el("g", { class: "target", "data-x": tx, "data-y": ty }, layers.targets);
+    el("circle", { cx: tx, cy: -ty, r, fill: "none", stroke: "#080", "stroke-width": 1.5 }, tg);
+    el("path", { d: `M${tx - r},${-ty}H${tx + r}M${tx},${-ty - r}V${-ty + r}`, stroke: "#080", "stroke-width": 1 }, tg);
+    const tt = el("text", { x: tx + r * 1.1, y: -ty - r * 0.2, "font-size": fs, fill: "#080" }, tg);
+    tt.textContent = "target";
+  }
 }
 function render() {
   const t0 = performance.now();
   const T = view.T, st = stateAt(T), leaders = leadersAt(T);
   fit();
+  document.body.classList.toggle("crowded", S.ids.length > 12);  // labels on hover, the leaders' always
   // vehicles, tracks, waypoints and eps discs
   const rows = [];
   for (const id of S.ids) {
@@ -201,8 +272,11 @@ function render() {
       d.disc.setAttribute("cx", w[0]); d.disc.setAttribute("cy", -w[1]); d.disc.setAttribute("r", S.eps);
       d.disc.setAttribute("visibility", "visible");
     } else d.disc.setAttribute("visibility", "hidden");
-    const tag = [v.status, v.status === "dead" ? "" : v.surfaced ? "surfaced" : "diving", v.lost ? "lost" : "", leaders.includes(id) ? "leader" : "",
-      v.restarts ? `restarted x${v.restarts}` : ""].filter(Boolean).join(", ");
+    const tag = [...new Set([v.status, v.status === "dead" ? "" : v.surfaced ? "surfaced" : "diving",
+      v.lost && v.status !== "dead" ? "lost" : "", leaders.includes(id) ? "leader" : "",
+      v.restarts ? `restarted x${v.restarts}` : ""].filter(w => w && w !== "alive"))].join(", ");
+    d.title.textContent = `a${id}: ${tag} (${(+x).toFixed(1)}, ${(+y).toFixed(1)} m)`;
+    d.g.classList.toggle("leader", leaders.includes(id));
     rows.push(`<tr class="${v.status === "dead" ? "dead" : v.lost ? "lost" : v.surfaced ? "surfaced" : ""}"><td>a${esc(id)}</td>` +
       `<td>${esc(tag)}</td><td>${(+x).toFixed(1)}, ${(+y).toFixed(1)}</td><td>${v.stop ? esc(v.stop.k) : "-"}</td></tr>`);
   }
@@ -244,25 +318,29 @@ function render() {
   const tI = ai >= 0 ? S.actionTimes[ai] : null;
   document.getElementById("instant").textContent = tI === null ? "-" : tI.toFixed(2);
   const lines = tI === null ? [] : S.actions.filter(e => e.t === tI).map(e => `a${e.agent}: ${e.out.join(" ")}`);
-  const ti = tI === null ? -1 : lastAtOrBefore(S.totals, tI, e => e.t);  // (the counters of that instant)
-  if (ti >= 0) {
+  const ti = tI === null ? -1 : lastAtOrBefore(S.totals, tI, e => e.t);  // (the counters at the end of that instant)
+  if (ti >= 0 && S.totals[ti].t === tI) {
     let pj = ti - 1;  // the counters at the end of the instant before (an instant may have several totals)
-    while (pj >= 0 && S.totals[pj].t === S.totals[ti].t) pj--;
+    while (pj >= 0 && S.totals[pj].t === tI) pj--;
     const now = S.totals[ti].radio || {}, was = pj >= 0 ? S.totals[pj].radio || {} : {};
     const dlt = k => (now[k] || 0) - (was[k] || 0);
     lines.push(`radio: ${dlt("frames_tx")} frames sent, ${dlt("frames_rx")} delivered, ${dlt("dropped_range")} out of range`);
+  } else if (tI !== null) {  // (live: the instant's counters are not in yet)
+    lines.push("radio: counting this instant's frames");
   }
   document.getElementById("frames").innerHTML = lines.map(l => `<div class="frame">${esc(l)}</div>`).join("");
   document.getElementById("events").innerHTML = S.events.filter(e => e.t <= T).slice(-30).reverse()
     .map(e => `<div>t=${(+e.t).toFixed(1)} ${esc(e.text)}</div>`).join("");
   const slider = document.getElementById("slider");
-  slider.max = S.tMax; if (document.activeElement !== slider) slider.value = T;
+  slider.max = Math.max(S.tMax, T); if (document.activeElement !== slider) slider.value = T;
+  followBox.hidden = S.mode !== "live";  // (a replay has nothing to follow)
   const ms = performance.now() - t0;
   view.stats.renders++; view.stats.renderMs = ms; view.stats.maxRenderMs = Math.max(view.stats.maxRenderMs, ms);
 }
 
 // ------------------------------------------------------------------ controls and the loop
 const playBtn = document.getElementById("play"), follow = document.getElementById("follow");
+const followBox = document.getElementById("follow-box");
 playBtn.onclick = () => { view.playing = !view.playing; if (view.playing) { view.follow = follow.checked = false; if (view.T >= S.tMax) view.T = 0; } playBtn.textContent = view.playing ? "pause" : "play"; view.dirty = true; };
 document.getElementById("speed").onchange = ev => { view.speed = +ev.target.value; };
 document.getElementById("slider").oninput = ev => { view.follow = follow.checked = false; view.T = +ev.target.value; view.dirty = true; };
@@ -274,7 +352,7 @@ function frame(now) {
     view.T = Math.min(S.tMax, view.T + dt * view.speed); view.dirty = true;
     if (view.T >= S.tMax && S.end) { view.playing = false; playBtn.textContent = "play"; }
   }
-  if (view.follow && view.T !== S.tMax) { view.T = S.tMax; view.dirty = true; }
+  if (view.follow) { const lt = liveTime(now); if (view.T !== lt) { view.T = lt; view.dirty = true; } }
   if (view.dirty) { view.dirty = false; render(); }
   requestAnimationFrame(frame);
 }
@@ -282,7 +360,7 @@ function connect() {
   const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
   ws.onmessage = ev => {
     const msg = JSON.parse(ev.data);
-    if (msg.mode === "replay" && S.n === 0) { view.follow = follow.checked = false; }
+    if (msg.mode === "replay" && (S.n === 0 || S.mode === "live")) { view.follow = follow.checked = false; }
     applyMessage(msg);
   };
   ws.onclose = () => { S.status += " (disconnected: showing what arrived)"; view.dirty = true; setTimeout(connect, 2000); };
