@@ -5,7 +5,8 @@
    (``--external-agent``) so the bench can start it only once the viewer is attached:
    *bare* (nobody watches), *viewer* (an ``auvfleet view`` process subscribed and
    caught up) and, where Debian's Chromium and Playwright are there, *viewer+page*
-   (headless Chromium showing the live page too). Full speed: the mission takes
+   (headless Chromium showing the live page too), *foxglove* (an ``auvfleet foxglove``
+   process, and a WebSocket client subscribed to all its channels). Full speed: the mission takes
    what the messaging allows, the case where a viewer could cost the most. Target: a
    viewer adds under 10 % to the mission phase (median against median).
 2. **The page's update rate with 100 agents**: the 100-agent grid of bench_fleet
@@ -81,6 +82,58 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class _FoxgloveClient:
+    """A Foxglove WebSocket client on a thread: subscribes to every channel advertised, counts what arrives."""
+
+    def __init__(self, url: str) -> None:
+        self.url, self.count = url, 0
+        self.header = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=lambda: __import__("asyncio").run(self._run()), daemon=True)
+        self._thread.start()
+
+    async def _run(self) -> None:
+        import asyncio
+
+        import websockets
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                ws = await websockets.connect(self.url, subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"],
+                                              max_size=None, open_timeout=2)
+                break
+            except (OSError, websockets.InvalidHandshake):
+                if time.monotonic() > deadline:
+                    return
+                await asyncio.sleep(0.1)
+        header = None
+        async with ws:
+            while not self._stop.is_set():
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), timeout=0.2)
+                except asyncio.TimeoutError:
+                    continue
+                except websockets.ConnectionClosed:  # (the server ended)
+                    return
+                if isinstance(raw, bytes):
+                    self.count += 1
+                    if raw[0] == 1 and int.from_bytes(raw[1:5], "little") == header:
+                        self.header.set()
+                    continue
+                msg = json.loads(raw)
+                if msg["op"] == "advertise":
+                    for ch in msg["channels"]:
+                        if ch["topic"] == "/world/header":
+                            header = ch["id"]
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": ch["id"], "channelId": ch["id"]} for ch in msg["channels"]]}))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+
 def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     """Example 3 over Zenoh with agent 5 started by the bench once the viewer (if any) is attached."""
     from auvfleet.launcher import VIEW_NICE, LaunchOptions, launch, view_command, yield_to_world
@@ -93,7 +146,7 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     result: dict[str, Any] = {}
     th = threading.Thread(target=lambda: result.update(rec=launch(load_scenario(path), opts, say=said.append)))
     th.start()
-    viewer = agent = browser = session = None
+    viewer = agent = browser = session = fox = None
     counted: list[int] = []
     try:
         deadline = time.monotonic() + 60
@@ -117,6 +170,19 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             sub = session.declare_subscriber(
                 keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
                 lambda sample: counted.append(len(sample.payload)))
+        elif mode == "foxglove":  # auvfleet foxglove (as run --foxglove starts it) and a client subscribed to all
+            from auvfleet.launcher import foxglove_command
+            from auvfleet.protocol.zenoh_config import free_loopback_port
+
+            port = free_loopback_port()
+            viewer = subprocess.Popen(foxglove_command(run["endpoint"], run["fleet"], port=port),
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+                                      start_new_session=True)
+            yield_to_world(viewer.pid, VIEW_NICE)
+            fox = _FoxgloveClient(f"ws://127.0.0.1:{port}")
+            fox.header.wait(60)  # subscribed, and caught up with the header
+            if not fox.header.is_set():
+                raise BenchError("foxglove: the client never got the header")
         elif mode != "bare":
             from auvfleet.protocol.zenoh_config import free_loopback_port
 
@@ -152,6 +218,8 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             fig["feed_cpu_share"] = fig["feed_cpu_ms"] / 1e3 / rec["world_cpu_s"]
         if viewer is not None:
             fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
+        if fox is not None:
+            fig["foxglove_messages"] = fox.count
         if session is not None:
             fig["received"] = len(counted)
         if mode == "viewer+page":
@@ -169,6 +237,8 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
                     p.wait(timeout=5)
         if browser is not None:
             browser.close()
+        if fox is not None:
+            fox.close()
         if session is not None:
             sub.undeclare()
             session.close()
@@ -254,8 +324,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-browser", action="store_true")
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--modes", default="bare,subscriber,viewer,viewer+page",
-                    help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), viewer, viewer+page")
+    ap.add_argument("--modes", default="bare,subscriber,viewer,viewer+page,foxglove",
+                    help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), viewer, viewer+page, foxglove")
     args = ap.parse_args(argv)
     sp = None if args.no_browser else _browser()
     modes = [m for m in args.modes.split(",") if m != "viewer+page" or sp is not None]
