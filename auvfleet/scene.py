@@ -30,7 +30,8 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Any, Callable
 
-__all__ = ["DEFAULT_START", "FOXGLOVE_SCHEMAS", "Out", "Scene", "flat_latlon", "log_time_ns", "origin_of", "start_ns"]
+__all__ = ["DEFAULT_START", "FOXGLOVE_SCHEMAS", "Out", "Scene", "flat_latlon", "frame_latlon", "log_time_ns", "origin_of",
+           "start_ns"]
 
 #: the epoch of a scenario without a start time: 1 August 2009, 00:00 UTC (the thesis's month)
 DEFAULT_START = datetime(2009, 8, 1, tzinfo=timezone.utc)
@@ -143,6 +144,35 @@ def flat_latlon(origin: tuple[float, float]) -> LatLon:
     return to_latlon
 
 
+def frame_latlon(scenario: Any) -> LatLon | None:
+    """The scenario's (x, y) -> (lat, lon): its frame's own projection where it has one, else :func:`flat_latlon`.
+
+    ``scenario.frame``: a loaded frame with a ``to_latlon`` method, or its dict
+    (``{origin: {lat, lon}, ...}``) made one by ``auvfleet.protocol.ocean.Frame`` where
+    that module is installed (a local azimuthal-equidistant projection, pyproj); without
+    it (or without pyproj) the flat local frame about the same origin. None: no frame.
+    """
+    frame = _get(scenario, "frame")
+    origin = origin_of(scenario)
+    if frame is None or origin is None:
+        return None
+    own = getattr(frame, "to_latlon", None)
+    if own is None and isinstance(frame, dict):
+        try:
+            from auvfleet.protocol.ocean import Frame  # type: ignore[import-not-found]
+
+            own = Frame.model_validate({k: v for k, v in frame.items() if k in ("origin", "projection")}).to_latlon
+        except (ImportError, ValueError):
+            own = None
+    if own is not None:
+        try:
+            own(0.0, 0.0)  # (pyproj may be missing: the frame says so when first used)
+            return own
+        except (ImportError, ValueError):
+            pass
+    return flat_latlon(origin)
+
+
 def _get(obj: Any, name: str) -> Any:
     if obj is None:
         return None
@@ -171,8 +201,8 @@ class Scene:
     Parameters
     ----------
     to_latlon
-        (x, y) metres -> (lat, lon) degrees; None: from the header's ``frame.origin``
-        (:func:`flat_latlon`) if it has one, else no LocationFix is sent.
+        (x, y) metres -> (lat, lon) degrees; None: the header's frame (:func:`frame_latlon`)
+        if it has one, else no LocationFix is sent.
     start
         The epoch (ns) of t = 0; None: :func:`start_ns` of the header's scenario.
     """
@@ -218,9 +248,7 @@ class Scene:
         if self.start is None:
             self.start = start_ns(sc)
         if self.to_latlon is None:
-            origin = origin_of(sc)
-            if origin is not None:
-                self.to_latlon = flat_latlon(origin)
+            self.to_latlon = frame_latlon(sc)
         mission = sc.get("mission", {})
         self.eps = float(mission.get("epsilon", 0.0))
         self.t_eps = float(e.get("schedule", {}).get("t_eps", 0.0))

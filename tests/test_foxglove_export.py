@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from auvfleet.engine import run_inproc
 from auvfleet.export import export_mcap
 from auvfleet.protocol.scenario import load_scenario
-from auvfleet.scene import DEFAULT_START, flat_latlon, start_ns
+from auvfleet.scene import DEFAULT_START, flat_latlon, frame_latlon, start_ns
 from auvfleet.world.events import write_record
 
 from .conftest import EXAMPLES, ROOT
@@ -81,7 +81,10 @@ def test_every_message_is_valid_and_draws_the_record(tmp_path, run3):
             stamps = [m["timestamp"]] if "timestamp" in m else [e["timestamp"] for e in m["entities"]]
             assert all(ns(s) == lt for s in stamps), (schema, m)
     eps = journal[0]["scenario"]["mission"]["epsilon"]
-    to_latlon = flat_latlon((ORIGIN["lat"], ORIGIN["lon"]))
+    to_latlon = frame_latlon(journal[0]["scenario"])  # (the frame's own projection where installed, else flat)
+    assert to_latlon is not None and to_latlon(0.0, 0.0) == pytest.approx((ORIGIN["lat"], ORIGIN["lon"]), abs=1e-12)
+    assert to_latlon(0.0, 1000.0)[0] - ORIGIN["lat"] == pytest.approx(flat_latlon((43.2, 5.3))(0.0, 1000.0)[0] - 43.2,
+                                                                     rel=1e-4)
     poses = {(t, lt): m for t, lt, m in by_schema["foxglove.FrameTransform"]}
     fixes = {(t, lt): m for t, lt, m in by_schema["foxglove.LocationFix"]}
     scenes: dict[str, list] = {}
@@ -205,3 +208,21 @@ def test_the_layout_shipped_is_built_and_reads_this_export(tmp_path, run3):
 def read_all_export(run_dir, path):
     export_mcap(run_dir, path)
     return read_all(path)
+
+
+def test_a_frame_with_its_own_projection_is_used():
+    from auvfleet.scene import frame_latlon
+
+    class Frame:  # a loaded scenario's frame (after the geographic-frame change: protocol.ocean.Frame)
+        origin = {"lat": 1.0, "lon": 2.0}
+
+        def to_latlon(self, x, y):
+            return (1.0 + y, 2.0 + x)
+
+    class Scn:
+        frame = Frame()
+
+    assert frame_latlon(Scn())(3.0, 4.0) == (5.0, 5.0)
+    assert frame_latlon({"frame": None}) is None and frame_latlon({}) is None
+    flat = frame_latlon({"frame": {"origin": {"lat": 43.2, "lon": 5.3}}})  # (no projection module here: flat)
+    assert flat(0.0, 0.0) == (43.2, 5.3)
