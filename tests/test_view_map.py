@@ -217,3 +217,43 @@ def test_run_view_answers_at_once_and_replays_the_run_until_ctrl_c(page, tmp_pat
     record = json.loads((run_dir / "summary.json").read_text())
     for name, p in record["processes"].items():
         assert not pid_alive(p["pid"]), name
+
+
+def test_a_current_field_is_drawn_where_and_as_it_flows(page, tmp_path):
+    """``auvfleet view RUN_DIR --field GRID.json``: an arrow at each grid point, along (u, v), scaled alike."""
+    xs, ys = [-100.0 + 100 * i for i in range(7)], [-150.0 + 75 * j for j in range(5)]
+    u = [[-0.002 * y for x in xs] for y in ys]  # a made-up eddy about the origin
+    v = [[0.002 * x if (x, y) != (0.0, 0.0) else None for x in xs] for y in ys]
+    grid = tmp_path / "field.json"
+    grid.write_text(json.dumps({"x": xs, "y": ys, "u": u, "v": v}), encoding="utf-8")
+    journal: list[dict] = []
+    rec = run_inproc(load_scenario(EXAMPLES / "example3.toml"), journal=journal)
+    write_record(rec, tmp_path / "run", journal)
+    proc = subprocess.Popen([sys.executable, "-m", "auvfleet.cli", "view", str(tmp_path / "run"), "--field", str(grid)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
+                            cwd=ROOT)
+    try:
+        _goto(page, _read_url(proc, [], 60))
+        page.wait_for_function("document.querySelectorAll('path.current').length > 0", timeout=30_000)
+        arrows = page.evaluate("[...document.querySelectorAll('path.current')].map(p => [+p.dataset.x, +p.dataset.y,"
+                               " p.getAttribute('d')])")
+        want = {(x, y): (u[j][i], v[j][i]) for j, y in enumerate(ys) for i, x in enumerate(xs) if v[j][i] is not None}
+        assert {(x, y) for x, y, _ in arrows} == set(want)
+        speed = max(math.hypot(*w) for w in want.values())
+        for x, y, d in arrows:
+            (x0, y0), (x1, y1) = [tuple(map(float, p.split(","))) for p in d[1:].split("M")[0].split("L")]
+            assert (x0, -y0) == pytest.approx((x, y))
+            wu, wv = want[(x, y)]
+            k = 0.8 * 75 / speed  # (the fastest arrow is 0.8 of the smaller grid step)
+            assert (x1 - x0, -y1 + y0) == (pytest.approx(wu * k, abs=1e-6), pytest.approx(wv * k, abs=1e-6))
+        assert page.locator("#legend-field").is_visible()
+        assert float(page.inner_text("#legend-field-speed")) == pytest.approx(speed, abs=0.005)
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "view-map-field.png"))
+    finally:
+        _stop(proc)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"x": [0, 1], "y": [0, 1], "u": [[0, 0]], "v": [[0, 0], [0, 0]]}))
+    done = subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", str(tmp_path / "run"), "--field", str(bad)],
+                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert done.returncode == 2 and "u is not 2 rows of 2" in done.stdout + done.stderr and "Traceback" not in done.stderr

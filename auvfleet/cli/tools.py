@@ -82,6 +82,8 @@ def view(
     credentials: Optional[Path] = typer.Option(None, help="with --secure tls|usrpwd: the credentials directory "
                                                "(auvfleet run --secure writes it in OUT/credentials)"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
+    field: Optional[Path] = typer.Option(None, help="a current field to draw: JSON {x, y, u, v} (m, m/s; u[j][i] "
+                                         "at x[i], y[j])"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
     from auvfleet.view.server import serve
@@ -117,11 +119,23 @@ def view(
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
 
+    grid = None
+    if field is not None:
+        import json
+
+        from auvfleet.view.server import check_field
+
+        try:
+            grid = check_field(json.loads(field.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as exc:
+            console.print(f"[red]error:[/red] --field {field}: {exc}", highlight=False)
+            raise typer.Exit(2) from None
+
     def say(text: str) -> None:
         print(text, flush=True)
 
     try:
-        serve(journal, host=host, port=port, say=say, live=live)
+        serve(journal, host=host, port=port, say=say, live=live, field=grid)
     except OSError as exc:
         console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}")
         raise typer.Exit(2) from None

@@ -2,7 +2,8 @@
 
 Starlette (ASGI) served by uvicorn, on 127.0.0.1 unless told otherwise. Routes:
 ``/`` the page, ``/static/...`` its script and style (shipped in the package),
-``/ws`` the websocket, ``/journal?from=N`` the same lines as JSON (for scripts).
+``/ws`` the websocket, ``/journal?from=N`` the same lines as JSON (for scripts),
+``/field`` a current field's grid to draw (or null).
 
 Each websocket has its own cursor into :class:`~auvfleet.view.source.JournalLines`
 and is sent what is new at most :data:`SEND_EVERY_S` apart: a slow browser gets
@@ -29,7 +30,7 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from .source import JournalLines
 
-__all__ = ["SEND_EVERY_S", "make_app", "serve"]
+__all__ = ["SEND_EVERY_S", "check_field", "make_app", "serve"]
 
 log = logging.getLogger("auvfleet.view")
 
@@ -47,8 +48,8 @@ def _message(journal: JournalLines, start: int, lines: list[str]) -> str:
 
 
 def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = None,
-             on_shutdown: Callable[[], None] | None = None) -> Starlette:
-    """The viewer's ASGI app over ``journal``."""
+             on_shutdown: Callable[[], None] | None = None, field: dict[str, Any] | None = None) -> Starlette:
+    """The viewer's ASGI app over ``journal``; ``field``: a current field's grid for ``/field`` (:func:`check_field`)."""
 
     async def index(request: Request) -> Response:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
@@ -94,17 +95,52 @@ def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = N
             if on_shutdown is not None:
                 on_shutdown()
 
+    async def current_field(request: Request) -> Response:  # noqa: ARG001 - Starlette API
+        return JSONResponse(field)
+
     return Starlette(routes=[
         Route("/", index),
         Route("/journal", lines),
+        Route("/field", current_field),
         Route("/favicon.ico", lambda request: Response(status_code=204)),
         WebSocketRoute("/ws", ws),
         Mount("/static", StaticFiles(directory=STATIC), name="static"),
     ], lifespan=lifespan)
 
 
+def check_field(field: Any) -> dict[str, Any]:
+    """A current field's grid as the page draws it: ``{"x": [nx], "y": [ny], "u": [ny][nx], "v": [ny][nx]}``.
+
+    x, y in metres (the scenario's frame, increasing), u, v the east and north current in
+    m/s at (x[i], y[j]) as ``u[j][i]`` (null where there is none). ValueError naming what is wrong.
+    """
+    import math
+
+    if not isinstance(field, dict):
+        raise ValueError("a current field: not an object with x, y, u, v")
+    for k in ("x", "y", "u", "v"):
+        if k not in field:
+            raise ValueError(f"a current field: no {k!r}")
+    x, y = field["x"], field["y"]
+    for name, axis in (("x", x), ("y", y)):
+        if not (isinstance(axis, list) and len(axis) >= 2 and all(isinstance(a, (int, float)) and math.isfinite(a)
+                                                                   for a in axis)
+                and all(b > a for a, b in zip(axis, axis[1:]))):
+            raise ValueError(f"a current field: {name} is not at least 2 increasing finite numbers")
+    for name in ("u", "v"):
+        rows = field[name]
+        if not (isinstance(rows, list) and len(rows) == len(y) and all(isinstance(r, list) and len(r) == len(x)
+                                                                       for r in rows)):
+            raise ValueError(f"a current field: {name} is not {len(y)} rows of {len(x)}")
+        for r in rows:
+            for w in r:
+                if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w)):
+                    raise ValueError(f"a current field: {name} has {w!r}")
+    return {k: field[k] for k in ("x", "y", "u", "v")}
+
+
 def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say: Callable[[str], None] = print,
-          live: dict[str, Any] | None = None) -> None:
+          live: dict[str, Any] | None = None, field: dict[str, Any] | None = None) -> None:
     """Serve the page until SIGINT/SIGTERM; says its URL once it answers. ``live``: run_live's arguments (a live fleet)."""
     import socket
 
@@ -140,7 +176,7 @@ def serve(journal: JournalLines, *, host: str = "127.0.0.1", port: int = 0, say:
     sock.bind((host, port))
     sock.listen(128)  # (a browser that comes before uvicorn's loop waits in the backlog, not refused)
     shown = f"[{host}]" if ":" in host else host
-    config = uvicorn.Config(make_app(journal, on_startup=start, on_shutdown=shutdown), log_level="warning",
+    config = uvicorn.Config(make_app(journal, on_startup=start, on_shutdown=shutdown, field=field), log_level="warning",
                             ws="websockets-sansio", lifespan="on", timeout_graceful_shutdown=1)
     server = uvicorn.Server(config)
 

@@ -167,7 +167,7 @@ function stateAt(T) {
 const esc = v => String(v).replace(/[&<>"']/g, c => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 const map = document.getElementById("map");
 const layers = {};
-for (const name of ["grid", "discs", "targets", "links", "tracks", "est", "vehicles", "scale"]) {
+for (const name of ["grid", "field", "discs", "targets", "links", "tracks", "est", "vehicles", "scale"]) {
   layers[name] = document.createElementNS(SVGNS, "g"); layers[name].id = "layer-" + name; map.appendChild(layers[name]);
 }
 const drawn = {};
@@ -195,13 +195,37 @@ function fit() {
   let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
   const take = (x, y) => { x0 = Math.min(x0, x); x1 = Math.max(x1, x); y0 = Math.min(y0, y); y1 = Math.max(y1, y); };
   for (const id of S.ids) for (const s of S.agents[id].samples) take(s[1], s[2]);
+  if (S.field && S.ids.length) { take(S.field.x[0], S.field.y[0]); take(S.field.x[S.field.x.length - 1], S.field.y[S.field.y.length - 1]); }
   if (S.target) take(S.target[0], S.target[1]);
   if (x0 === Infinity) return;
   const pad = Math.max(20, 0.08 * Math.max(x1 - x0, y1 - y0));
   const box = [x0 - pad, -(y1 + pad), x1 - x0 + 2 * pad, y1 - y0 + 2 * pad];
   const b = box.map(v => v.toFixed(1)).join(" ");
-  if (b !== bounds) { bounds = b; map.setAttribute("viewBox", b); drawFrame(box); }
+  if (b !== bounds) { bounds = b; map.setAttribute("viewBox", b); drawFrame(box); drawField(); }
 }
+// ------------------------------------------------------------------ the current field (GET /field: {x, y, u, v})
+function drawField() {
+  const f = S.field, g = layers.field;
+  g.replaceChildren();
+  document.getElementById("legend-field").hidden = !f;
+  if (!f) return;
+  let speed = 0;
+  for (let j = 0; j < f.y.length; j++) for (let i = 0; i < f.x.length; i++) {
+    const u = f.u[j][i], v = f.v[j][i];
+    if (u !== null && v !== null) speed = Math.max(speed, Math.hypot(u, v));
+  }
+  const cell = Math.min(f.x[1] - f.x[0], f.y[1] - f.y[0]), k = speed > 0 ? 0.8 * cell / speed : 0;  // the fastest: 0.8 cell
+  for (let j = 0; j < f.y.length; j++) for (let i = 0; i < f.x.length; i++) {
+    const u = f.u[j][i], v = f.v[j][i];
+    if (u === null || v === null) continue;
+    const x0 = f.x[i], y0 = f.y[j], x1 = x0 + u * k, y1 = y0 + v * k, a = Math.atan2(v, u), h = 0.2 * Math.hypot(u, v) * k;
+    const d = `M${x0},${-y0}L${x1},${-y1}M${x1 - h * Math.cos(a - 0.5)},${-(y1 - h * Math.sin(a - 0.5))}L${x1},${-y1}` +
+      `L${x1 - h * Math.cos(a + 0.5)},${-(y1 - h * Math.sin(a + 0.5))}`;
+    el("path", { d, class: "current", "data-x": x0, "data-y": y0, "data-u": u, "data-v": v }, g);
+  }
+  document.getElementById("legend-field-speed").textContent = speed.toFixed(2);
+}
+fetch("/field").then(r => r.json()).then(f => { if (f) { S.field = f; bounds = null; view.dirty = true; } }).catch(() => {});
 // ------------------------------------------------------------------ axes, scale bar, target
 function niceStep(span, n) {  // 1, 2 or 5 x 10^k, about span / n
   const raw = span / n, p = Math.pow(10, Math.floor(Math.log10(raw))), f = raw / p;
