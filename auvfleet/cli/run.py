@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, List, Optional
@@ -55,6 +54,9 @@ def run(
     ),
     view: bool = typer.Option(False, "--view", help="watch the fleet live in the browser (zenoh; prints the URL)"),
     view_port: int = typer.Option(0, help="the viewer's port (0: a free one)"),
+    foxglove: Optional[int] = typer.Option(
+        None, "--foxglove", metavar="[PORT]", help="serve the fleet live to Foxglove (zenoh; ws://127.0.0.1:PORT, "
+        "default 8765, 0: a free one)"),
     agents_per_process: int = typer.Option(
         1, "--agents-per-process", min=1, help="pack K agents into each process (zenoh), each with its own keys, "
         "token and log, over one session: for fleets of hundreds; not with --secure",
@@ -73,9 +75,10 @@ def run(
     _check_timeout("--startup-timeout", startup_timeout)
     _check_timeout("--external-timeout", external_timeout)
     if transport is Transport.inproc:
-        if external_agent or view:
-            console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
-                          " (auvfleet view RUN_DIR replays an inproc run)")
+        if external_agent or view or foxglove is not None:
+            what = '--external-agent' if external_agent else '--view' if view else '--foxglove'
+            console.print(f"[red]error:[/red] {what} needs --transport zenoh"
+                          " (auvfleet view RUN_DIR replays an inproc run; auvfleet export --mcap writes one for Foxglove)")
             raise typer.Exit(2)
         if secure is not None:
             console.print("[red]error:[/red] --secure needs --transport zenoh (in one process nothing crosses a network)")
@@ -116,6 +119,7 @@ def run(
             dissemination=_val(dissemination), speed=speed, external=external_agent, log_level=log_level,
             startup_timeout=startup_timeout, external_timeout=external_timeout, router=router.value,
             spawn=spawn.value, forced=forced, secure=_val(secure), view_port=view_port if view else None,
+            foxglove_port=foxglove,
             agents_per_process=agents_per_process,
         )
         viewers: list[Any] = []
@@ -161,15 +165,39 @@ def run(
             console.print(f"[yellow]warning:[/yellow] figures not drawn: {escape(str(exc))}")
     _print_summary(record, out_dir)
     if transport is Transport.zenoh and viewers:
-        if sys.stdin.isatty():
-            console.print("the viewer still shows the run: Ctrl-C to stop it", highlight=False)
-            try:
-                while any(v.poll() is None for v in viewers):
-                    time.sleep(0.5)
-            except KeyboardInterrupt:
-                pass
-        _stop_viewers(viewers)
+        _serve_until_interrupted(viewers)
     raise typer.Exit(EXIT_CODES[record["outcome"]])
+
+
+def _serve_until_interrupted(viewers: list[Any]) -> None:
+    """The run is over: its viewer (and Foxglove server) keep serving it, as a replay, until Ctrl-C (or SIGTERM)."""
+    import signal
+
+    for v in viewers:
+        deadline = time.monotonic() + 60  # (a short run can be over before its viewer is up)
+        while getattr(v, "said", None) is None and v.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        said = getattr(v, "said", None)
+        if said is None or v.poll() is not None:
+            continue
+        if said.startswith("view: "):
+            print(f"view: the run is over; {said.removeprefix('view: ')} replays it until Ctrl-C", flush=True)
+        else:
+            print(f"foxglove: the run is over; {said.removeprefix('foxglove: ')} serves its last state until Ctrl-C",
+                  flush=True)
+
+    def stop(*_: Any) -> None:
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, stop)
+    try:
+        while any(v.poll() is None for v in viewers):
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, before)
+        _stop_viewers(viewers)
 
 
 def _stop_viewers(viewers: list[Any]) -> None:

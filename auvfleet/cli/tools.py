@@ -90,6 +90,8 @@ def view(
     credentials: Optional[Path] = typer.Option(None, help="with --secure tls|usrpwd: the credentials directory "
                                                "(auvfleet run --secure writes it in OUT/credentials)"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
+    field: Optional[Path] = typer.Option(None, help="a current field to draw: JSON {x, y, u, v} (m, m/s; u[j][i] "
+                                         "at x[i], y[j])"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
     from auvfleet.view.server import serve
@@ -126,13 +128,58 @@ def view(
         journal = JournalLines(mode="live")
         live = {"endpoint": source, "fleet": fleet, "secure": secure, "run_dir": run_dir}
 
+    grid = None
+    if field is not None:
+        import json
+
+        from auvfleet.view.server import check_field
+
+        try:
+            grid = check_field(json.loads(field.read_text(encoding="utf-8")))
+        except (OSError, ValueError) as exc:
+            console.print(f"[red]error:[/red] --field {field}: {exc}", highlight=False)
+            raise typer.Exit(2) from None
+
     def say(text: str) -> None:
         print(text, flush=True)
 
     try:
-        serve(journal, host=host, port=port, say=say, live=live)
+        serve(journal, host=host, port=port, say=say, live=live, field=grid)
     except OSError as exc:
         console.print(f"[red]error:[/red] cannot serve on {escape(str(host))}:{port}: {escape(str(exc))}")
+        raise typer.Exit(2) from None
+
+
+@app.command()
+def foxglove(
+    endpoint: str = typer.Argument(..., help="a router's endpoint tcp/HOST:PORT of a running fleet"),
+    fleet: Optional[str] = typer.Option(None, help="the fleet to serve (default: the one running there)"),
+    host: str = typer.Option("127.0.0.1", help="address the Foxglove WebSocket server binds"),
+    port: int = typer.Option(8765, help="its port (Foxglove's default 8765; 0: a free one)"),
+    secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
+    run_dir: Optional[Path] = typer.Option(None, help="the run's directory here, read once the world is gone"),
+) -> None:
+    """Serve a running fleet live to Foxglove (WebSocket, foxglove.websocket.v1): the MCAP file's channels."""
+    from auvfleet.live_foxglove import serve_foxglove
+    from auvfleet.protocol.zenoh_config import InvalidEndpoint, make_config, validate_endpoint
+    from auvfleet.view.source import JournalLines, ViewSourceError, observer_profile
+
+    if Path(endpoint).is_dir():
+        console.print(f"[red]error:[/red] {endpoint}: a run directory; for Foxglove write it as MCAP "
+                      f"(auvfleet export {endpoint} --mcap FILE) and open the file", highlight=False)
+        raise typer.Exit(2)
+    try:
+        validate_endpoint(endpoint, role="connect")
+        if secure is not None:
+            make_config(mode="client", connect=[endpoint], security=observer_profile(secure))
+    except (InvalidEndpoint, ViewSourceError) as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    live = {"endpoint": endpoint, "fleet": fleet, "secure": secure, "run_dir": run_dir}
+    try:
+        serve_foxglove(JournalLines(mode="live"), host=host, port=port, say=lambda s: print(s, flush=True), live=live)
+    except OSError as exc:
+        console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}", highlight=False)
         raise typer.Exit(2) from None
 
 
@@ -142,7 +189,7 @@ def export(
     mcap: Path = typer.Option(..., "--mcap", help="the MCAP file to write (its folder must exist)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="replace the MCAP file if it exists"),
 ) -> None:
-    """Write a run as an MCAP file (a channel per agent and kind, JSON with schemas) for Foxglove and log tools."""
+    """Write a run as an MCAP file for Foxglove and log tools: Foxglove's 3D, map and log messages, and every journal entry as JSON."""
     from auvfleet.export import export_mcap
     from auvfleet.world.journal import JournalError
 
