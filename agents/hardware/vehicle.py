@@ -1,0 +1,415 @@
+"""The world's part of the agent's loop, done with a vehicle's devices (sans-IO; docs/at-sea.md).
+
+In simulation the world hands :class:`~auvfleet.agents.core.AgentCore` its Steps (fixes
+with clock readings, frames heard, timers) and applies its Acks (frames, a dive, timers,
+records). On a vehicle, :class:`Vehicle` does that from the drivers' reports, with the
+vehicle's own clock, and the core is unchanged:
+
+- the **clock**: the mission's local clock is t0 + (monotonic time since the first fix);
+  it never steps. The wall clock is compared with GPS time at every TPV
+  (:class:`~.gpsd.ClockOffset`, logged), and a wall clock that steps against the
+  monotonic one is logged as a clock jump; neither changes the mission clock.
+- **Start**: the first fix that passes the rule (:class:`~.gpsd.FixRule`) with the
+  autopilot's link up is stop 0 at t0.
+- a **Dive** goes to the autopilot (:class:`~.mavlink.Autopilot`); when the local clock
+  reads its ``until`` the vehicle climbs; once the telemetry says surfaced (or, with the
+  autopilot's link lost, once a fix comes), the next fix that passes the rule is the
+  ``Fix`` of the next stop, at the local clock's reading then. Frames heard meanwhile
+  are held and handed over after the fix in the same step, with the reports of the
+  agents the core asked to gather (``Listen.gather``), until each has come or the radio
+  was quiet for ``radio.quiet`` s: the order the simulation gives.
+- **Tx** frames go to the modem (:mod:`auvfleet.protocol.framing`); frames heard pass
+  the core's ``Listen`` filter (as the world's radio applies it) and become ``Rx``.
+- **timers**: one due later fires when the clock reads it (a dive cancels those, as in
+  simulation); an end-of-instant one (due now) once the radio has been quiet for
+  ``radio.quiet`` s, lower ``patience`` first.
+- **records**: every StopRecord is written to the vehicle's own stops record (the
+  simulation's stop schema: what only the world knows is null), estimates and
+  leadership changes as the world journals them.
+
+Faults (docs/at-sea.md, "Faults at sea"): a dive the autopilot refuses or does not
+acknowledge leaves the vehicle surfaced, and the stop comes at the dive's end as usual
+(its drift says the vehicle did not move); no accepted fix: the vehicle stays surfaced
+and listening, warns every ``gps.no_fix_warn`` s, and after ``gps.no_fix_give_up`` s
+(if set) ends its mission ``stopped``; garbage on the modem is counted and dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from auvfleet.mission.geo import Datum
+from auvfleet.protocol.codec import DecodeError, decode_ack, encode, peek_frame_kind
+from auvfleet.protocol.framing import FrameDecoder, FramingError, RadioFrame, encode_frame
+from auvfleet.protocol.messages import Fix, Rx, Shutdown, Start, Step, Timer
+
+from ..core import AgentCore
+from ..modes import Mode
+from .gpsd import ClockOffset, FixRule, Tpv
+from .mavlink import ApEvent, Autopilot
+
+__all__ = ["Vehicle", "Output", "MAX_HELD"]
+
+#: frames held while waiting for a fix, at most (then the oldest are dropped, counted)
+MAX_HELD = 1000
+_EPS = 1e-9
+
+
+@dataclass
+class Output:
+    """What the I/O loop must do after a call: bytes to write, lines to record and log."""
+
+    radio: bytearray = field(default_factory=bytearray)
+    autopilot: bytearray = field(default_factory=bytearray)
+    records: list[dict[str, Any]] = field(default_factory=list)  # {"kind": "stop"|"estimate"|..., ...}
+    log: list[str] = field(default_factory=list)
+
+    def extend(self, other: "Output") -> None:
+        self.radio += other.radio
+        self.autopilot += other.autopilot
+        self.records += other.records
+        self.log += other.log
+
+
+@dataclass
+class _Timer:
+    at: float
+    tag: str
+    patience: int
+    end_of_instant: bool
+    seq: int
+
+
+@dataclass
+class Vehicle:
+    """One vehicle's agent: its core, its drivers' state machines, and its clock."""
+
+    core: AgentCore
+    datum: Datum
+    rule: FixRule
+    autopilot: Autopilot
+    radio: FrameDecoder
+    t0: float
+    quiet: float = 0.3
+    no_fix_warn: float = 30.0
+    no_fix_give_up: float = 0.0
+    clock: ClockOffset = field(default_factory=ClockOffset)
+    # state
+    phase: str = "waiting"  # waiting | surfaced | diving | climbing | fixing | done
+    m0: float | None = None  # monotonic time of stop 0
+    step_no: int = 0
+    dive_until: float | None = None
+    fix_wait_since: float | None = None
+    last_warn: float | None = None
+    last_rx: float | None = None  # monotonic time of the last frame heard
+    held: list[Rx] = field(default_factory=list)
+    pending_fix: Fix | None = None
+    gather_left: set[int] = field(default_factory=set)
+    finished: str | None = None
+    finished_at: float | None = None
+    counters: dict[str, int] = field(default_factory=dict)
+    listen: dict[str, Any] = field(default_factory=lambda: {"waypoints": True, "reports": True, "report_srcs": None,
+                                                             "gather": []})
+    _timers: list[_Timer] = field(default_factory=list)
+    _seq: int = 0
+    _last_fix_time: float | None = None
+    _wall_minus_mono: float | None = None
+    _last_tpv: Tpv | None = None
+    _last_offset: float | None = None
+
+    @property
+    def me(self) -> int:
+        return self.core.cfg.agent_id
+
+    def local(self, mono: float) -> float:
+        """The mission's local clock at monotonic time ``mono``."""
+        return self.t0 + (mono - (self.m0 if self.m0 is not None else mono))
+
+    def _count(self, what: str, n: int = 1) -> None:
+        self.counters[what] = self.counters.get(what, 0) + n
+
+    # ------------------------------------------------------------ the core
+    def _step(self, events: list, mono: float) -> Output:
+        out = Output()
+        step = Step(step=self.step_no, agent=self.me, events=events)
+        self.step_no += 1
+        data = self.core.on_step_bytes(encode(step))
+        out.log += [f"core: {line}" for line in self.core.log]
+        self.core.log.clear()
+        if data is None:
+            return out
+        try:
+            ack = decode_ack(data)
+        except DecodeError as exc:  # (the core's own bytes: never, but never silently)
+            out.log.append(f"the core's ack does not decode: {exc}")
+            return out
+        now = self.local(mono)
+        dived = False
+        for a in ack.actions:
+            if a.type == "tx":
+                try:
+                    out.radio += encode_frame(a.data, src=self.me, dst=a.dst, max_payload=self.radio.max_payload)
+                    self._count("tx frames")
+                except FramingError as exc:
+                    self._count("tx refused")
+                    out.log.append(f"radio: {exc}: not sent")
+            elif a.type == "dive":
+                dived = True
+                self._dive(a.u, a.until, mono, out)
+            elif a.type == "set_timer":
+                eoi = a.at <= now + _EPS
+                if dived and not eoi:
+                    continue  # a timer due later, set after the dive of the same ack, is not set (docs/protocol.md)
+                self._seq += 1
+                self._timers.append(_Timer(a.at, a.tag, a.patience, eoi, self._seq))
+            elif a.type == "cancel_timer":
+                self._timers = [t for t in self._timers if t.tag != a.tag]
+            elif a.type == "listen":
+                for key in ("waypoints", "reports", "report_srcs", "gather"):
+                    value = getattr(a, key)
+                    if value is not None:
+                        self.listen[key] = value
+            elif a.type == "stop":
+                out.records.append({"kind": "stop", **self._stop_record(a)})
+            elif a.type == "estimate":
+                out.records.append({"kind": "estimate", "t_local": now, **a.model_dump(exclude={"type"})})
+            elif a.type == "lead":
+                out.records.append({"kind": "lead", "t_local": now, **a.model_dump(exclude={"type"})})
+                out.log.append(f"leadership at stop {a.k}: follows a{a.leader} ({a.reason})")
+            elif a.type == "finish":
+                self.finished = a.status
+                self.finished_at = mono
+                self.phase = "done"  # (at a stop: surfaced) frames and timers still reach the core: it relays
+                out.records.append({"kind": "finish", "t_local": now, "status": a.status, "k": self.core.k})
+                out.log.append(f"mission finished: {a.status} at stop {self.core.k}")
+        return out
+
+    def _stop_record(self, a) -> dict[str, Any]:
+        tpv = self._last_tpv
+        return {
+            "k": a.k, "t": a.t, "x": list(a.x),
+            "waypoint": list(a.waypoint) if a.waypoint is not None else None,
+            "drift": list(a.drift) if a.drift is not None else None,
+            "u": list(a.u) if a.u is not None else None,
+            "u_requested": list(a.u_requested) if a.u_requested is not None else None,
+            "clipped": a.clipped, "lost": a.lost, "rejoined": a.rejoined, "alone": a.alone,
+            "x_fix": list(a.x), "t_local": a.t, "t_depart": None,
+            # what only the world knows in simulation: the true position is "x" there, here the fix
+            "u_applied": None, "neighbors": None,
+            **({"resync": True} if a.resync else {}),
+            "gps": None if tpv is None else {"time": tpv.time, "lat": tpv.lat, "lon": tpv.lon, "mode": tpv.mode,
+                                             "eph": tpv.horizontal_error, "clock_offset": self._last_offset},
+        }
+
+    def _dive(self, u, until: float, mono: float, out: Output) -> None:
+        now = self.local(mono)
+        self.dive_until = until
+        self.phase = "diving"
+        self._timers = [t for t in self._timers if t.end_of_instant]  # a dive cancels the timers due later
+        data, events = self.autopilot.dive(tuple(u), mono)
+        out.autopilot += data
+        out.records.append({"kind": "depart", "k": self.core.k, "t_local": now, "u": list(u), "until": until})
+        out.log.append(f"dive from stop {self.core.k}: u = ({u[0]:.3f}, {u[1]:.3f}) m/s until t={until:.3f}")
+        self._ap_events(events, mono, out)
+
+    # ------------------------------------------------------------ drivers' reports in
+    def on_tpv(self, report: dict[str, Any], *, mono: float, wall: float) -> Output:
+        """A TPV report from gpsd, received at monotonic ``mono`` and wall clock ``wall``."""
+        out = Output()
+        tpv = Tpv.of(report)
+        if tpv.time is not None:
+            off, jumped = self.clock.measure(tpv.time, wall)
+            self._last_offset = off
+            if jumped is not None:
+                out.log.append(f"clock jump: GPS - vehicle clock offset changed by {jumped:+.3f} s (now {off:+.3f} s); "
+                               "the mission clock (monotonic) is unaffected")
+                self._count("clock jumps")
+        if tpv.time is not None and self._last_fix_time is not None and tpv.time <= self._last_fix_time:
+            return out  # the same epoch again (gpsd reports GGA and RMC of one fix apart), or older
+        why = self.rule.check(tpv)
+        if why is not None:
+            self._count("fixes refused")
+            if self.phase in ("waiting", "fixing"):
+                out.log.append(f"gps: fix refused: {why}")
+            return out
+        if self.phase == "waiting":
+            if not self.autopilot.linked:
+                out.log.append("gps: fix accepted, waiting for the autopilot's HEARTBEAT to start")
+                return out
+            self._take(tpv)
+            self.m0 = mono
+            x = self.datum.to_xy(tpv.lat, tpv.lon)
+            out.log.append(f"stop 0: fix ({x[0]:.2f}, {x[1]:.2f}) m at t={self.t0:.3f}, clock offset "
+                           f"{self._last_offset if self._last_offset is not None else float('nan'):+.3f} s")
+            self.phase = "surfaced"
+            out.extend(self._step([Start(t=self.t0, x=x)], mono))
+            return out
+        if self.phase == "fixing":
+            self._take(tpv)
+            x = self.datum.to_xy(tpv.lat, tpv.lon)
+            now = self.local(mono)
+            waited = now - (self.dive_until if self.dive_until is not None else now)
+            out.log.append(f"fix ({x[0]:.2f}, {x[1]:.2f}) m at t={now:.3f} ({waited:.2f} s after the dive's end)")
+            self.phase = "surfaced"
+            self.fix_wait_since = None
+            self.pending_fix = Fix(t=now, x=x)
+            self.gather_left = set(self.listen["gather"] or [])
+            for rx in self.held:
+                self.gather_left.discard(rx.src)
+            out.extend(self._deliver_fix(mono, force=False))
+        return out
+
+    def _take(self, tpv: Tpv) -> None:
+        self._last_tpv = tpv
+        self._last_fix_time = tpv.time
+
+    def _deliver_fix(self, mono: float, *, force: bool) -> Output:
+        if self.pending_fix is None:
+            return Output()
+        quiet = self.last_rx is None or mono - self.last_rx >= self.quiet
+        if self.gather_left and not (force or quiet):
+            return Output()
+        events: list = [self.pending_fix, *self.held]
+        self.pending_fix = None
+        self.held = []
+        self.gather_left = set()
+        return self._step(events, mono)
+
+    def on_radio_bytes(self, data: bytes, *, mono: float) -> Output:
+        """Bytes from the modem."""
+        out = Output()
+        before = self.radio.dropped_total
+        frames = self.radio.feed(data)
+        if self.radio.dropped_total > before:
+            out.log.append(f"radio: {self.radio.dropped_total - before} damaged frames dropped "
+                           f"(so far {dict(sorted(self.radio.dropped.items()))})")
+        for f in frames:
+            out.extend(self.on_frame(f, mono=mono))
+        return out
+
+    def _filtered(self, f: RadioFrame) -> bool:
+        if f.src == self.me or (f.dst is not None and f.dst != self.me):
+            return True
+        try:
+            kind = peek_frame_kind(f.payload)
+        except DecodeError:
+            return False  # the core refuses it, counted
+        if kind == "waypoint" and not self.listen["waypoints"]:
+            return True
+        if kind == "report":
+            srcs = self.listen["report_srcs"]
+            return not self.listen["reports"] or (srcs is not None and f.src not in srcs)
+        return False
+
+    def on_frame(self, f: RadioFrame, *, mono: float) -> Output:
+        """One frame heard on the radio."""
+        self.last_rx = mono
+        if self.phase == "waiting" or self._filtered(f):
+            self._count("rx filtered")
+            return Output()
+        self._count("rx frames")
+        rx = Rx(t=self.local(mono), src=f.src, data=f.payload)
+        if self.phase in ("climbing", "fixing") or self.pending_fix is not None:
+            self.held.append(rx)
+            if len(self.held) > MAX_HELD:
+                self.held.pop(0)
+                self._count("rx dropped while waiting for a fix")
+            self.gather_left.discard(f.src)
+            return self._deliver_fix(mono, force=False) if self.pending_fix is not None else Output()
+        return self._step([rx], mono)
+
+    def on_autopilot_bytes(self, data: bytes, *, mono: float) -> Output:
+        out = Output()
+        self._ap_events(self.autopilot.feed(data, mono), mono, out)
+        return out
+
+    def _ap_events(self, events: list[ApEvent], mono: float, out: Output) -> None:
+        for e in events:
+            out.log.append(f"autopilot: {e.kind}" + (f" ({e.why})" if e.why else ""))
+            if e.kind == "dive failed":
+                self._count("dives failed")
+                out.log.append("autopilot: the vehicle stays surfaced; the stop comes at the dive's end as usual")
+            elif e.kind == "surfaced" and self.phase == "climbing":
+                self._start_fixing(mono, out)
+
+    def _start_fixing(self, mono: float, out: Output) -> None:
+        self.phase = "fixing"
+        self.fix_wait_since = mono
+        self.last_warn = mono
+
+    # ------------------------------------------------------------ the clock
+    def tick(self, *, mono: float, wall: float) -> Output:
+        """Everything due at monotonic ``mono``: the autopilot's sends, the dive's end, timers, warnings."""
+        out = Output()
+        wm = wall - mono
+        if self._wall_minus_mono is not None and abs(wm - self._wall_minus_mono) > self.clock.jump:
+            out.log.append(f"clock jump: the vehicle's wall clock stepped by {wm - self._wall_minus_mono:+.3f} s; "
+                           "the mission clock (monotonic) is unaffected")
+            self._count("clock jumps")
+        self._wall_minus_mono = wm
+        data, events = self.autopilot.poll(mono)
+        out.autopilot += data
+        self._ap_events(events, mono, out)
+        if self.radio.pending() and self.last_rx is not None and mono - self.last_rx > 2.0:
+            self.radio.flush_partial()
+        if self.phase == "waiting":
+            return out
+        now = self.local(mono)
+        if self.phase == "diving" and self.dive_until is not None and now >= self.dive_until - _EPS:
+            data, events = self.autopilot.surface(mono)
+            out.autopilot += data
+            self._ap_events(events, mono, out)
+            self.phase = "climbing"
+            out.log.append(f"dive's end at t={now:.3f}: surfacing")
+            if self.autopilot.state == "idle":  # the dive never started: already at the surface
+                self._start_fixing(mono, out)
+        if self.phase == "climbing" and not self.autopilot.linked:
+            out.log.append("autopilot: link lost while surfacing; the first accepted fix says the vehicle is up")
+            self._start_fixing(mono, out)
+        if self.phase == "fixing" and self.fix_wait_since is not None:
+            waited = mono - self.fix_wait_since
+            if self.last_warn is not None and mono - self.last_warn >= self.no_fix_warn:
+                self.last_warn = mono
+                out.log.append(f"gps: no accepted fix for {waited:.0f} s; staying surfaced and listening")
+                self._count("no fix warnings")
+            if self.no_fix_give_up and waited >= self.no_fix_give_up:
+                out.log.append(f"gps: no accepted fix for {waited:.0f} s (gps.no_fix_give_up): ending the mission")
+                self.phase = "surfaced"
+                self.fix_wait_since = None
+                out.extend(self._step([Shutdown(reason=f"no GPS fix for {waited:.0f} s")], mono))
+                self.phase = "done"
+                return out
+        if self.pending_fix is not None:
+            out.extend(self._deliver_fix(mono, force=False))
+        out.extend(self._fire_timers(mono))
+        return out
+
+    def _fire_timers(self, mono: float) -> Output:
+        out = Output()
+        if not self._timers or self.pending_fix is not None or self.phase in ("climbing", "fixing", "waiting"):
+            return out
+        now = self.local(mono)
+        due = [t for t in self._timers if not t.end_of_instant and t.at <= now + _EPS]
+        if not due:
+            quiet = self.last_rx is None or mono - self.last_rx >= self.quiet
+            eoi = [t for t in self._timers if t.end_of_instant]
+            if not eoi or not quiet:
+                return out
+            low = min(t.patience for t in eoi)
+            due = [t for t in eoi if t.patience == low]
+        due.sort(key=lambda t: (t.at, t.seq))
+        fired = {id(t) for t in due}
+        self._timers = [t for t in self._timers if id(t) not in fired]
+        if self.core.mode is Mode.STOPPED:
+            return out
+        out.extend(self._step([Timer(t=now, tag=t.tag) for t in due], mono))
+        if out.records or out.radio:
+            self.last_rx = mono  # what this group caused is radio traffic of the instant
+        return out
+
+    def shutdown(self, reason: str, *, mono: float) -> Output:
+        """End the mission (a signal, the end of the linger): the core finishes ``stopped`` if it had not."""
+        if self.phase == "waiting":
+            return Output()
+        return self._step([Shutdown(reason=reason)], mono)
