@@ -291,6 +291,10 @@ def test_world_autopilot_endpoint_follows_guided_targets_only():
     world.mode, world.armed = 4, True
     world.feed(sp, 0.1)
     assert world.velocity == (1.0, 2.0, 0.5) and world.submerged
+    world.feed(ap._setpoint(1.0, 2.0, 0.0), 0.2)
+    assert world.submerged  # level: the depth held
+    world.feed(ap._setpoint(0.0, 0.0, -0.5), 0.3)
+    assert not world.submerged
     world.silent = True
     assert world.poll(5.0) == b"" and world.feed(ap.heartbeat(), 5.0) == b""
 

@@ -59,10 +59,9 @@ class AutopilotEndpoint:
     def guided(self) -> bool:
         return self.mode == _GUIDED[self.flavour]
 
-    @property
-    def submerged(self) -> bool:
-        """Commanded down (vz > 0) in the guided mode and armed: the world's dive is on."""
-        return self.guided and self.armed and self.velocity[2] > 0
+    #: the world's dive is on: from a target going down (vz > 0) in the guided mode and armed, until
+    #: one going up (vz < 0), a disarm or a change of mode; a level target (vz = 0) holds the depth
+    submerged: bool = False
 
     def set_state(self, *, lat: float, lon: float, depth: float) -> None:
         self.lat, self.lon, self.depth = lat, lon, depth
@@ -82,6 +81,10 @@ class AutopilotEndpoint:
             elif name == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.system:
                 if self.guided and self.armed and msg.coordinate_frame == mav.MAV_FRAME_LOCAL_NED:
                     self.velocity = (float(msg.vx), float(msg.vy), float(msg.vz))
+                    if msg.vz > 0:
+                        self.submerged = True
+                    elif msg.vz < 0:
+                        self.submerged = False
         return bytes(out)
 
     def _command(self, msg) -> bytes:
@@ -90,8 +93,10 @@ class AutopilotEndpoint:
             result = mav.MAV_RESULT_DENIED
         elif msg.command == mav.MAV_CMD_DO_SET_MODE:
             self.mode = int(msg.param2)
+            self.submerged = self.submerged and self.guided
         elif msg.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
             self.armed = msg.param1 == 1.0
+            self.submerged = self.submerged and self.armed
         else:
             result = mav.MAV_RESULT_UNSUPPORTED
         return self._mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(),
