@@ -50,9 +50,10 @@ class DeviceError(OSError):
     """A device of the hardware file cannot be opened (the message names it)."""
 
 
-def build_vehicle(scenario: Scenario, agent_id: int, hw: Hardware, *, pid: int | None = None) -> Vehicle:
+def build_vehicle(scenario: Scenario, agent_id: int, hw: Hardware, *, pid: int | None = None,
+                  strategy: str | None = None, dissemination: str | None = None) -> Vehicle:
     """The Vehicle for agent ``agent_id`` with the hardware file's parameters (no I/O)."""
-    cfg = AgentConfig.from_scenario(scenario, agent_id)
+    cfg = AgentConfig.from_scenario(scenario, agent_id, strategy=strategy, dissemination=dissemination)
     ap = hw.autopilot
     max_payload = hw.radio.max_frame_bytes or scenario.radio.max_frame_bytes or 65535
     return Vehicle(
@@ -223,9 +224,10 @@ def _summary(v: Vehicle, gps: _Gpsd, status: str | None, rc: int) -> dict[str, A
     }
 
 
-def run_hardware_agent(*, scenario: Scenario, agent_id: int, hw: Hardware, poll: float = 0.02) -> int:
+def run_hardware_agent(*, scenario: Scenario, agent_id: int, hw: Hardware, poll: float = 0.02,
+                       strategy: str | None = None, dissemination: str | None = None) -> int:
     """Fly agent ``agent_id`` with the devices of ``hw`` until its mission ends; returns the exit code."""
-    v = build_vehicle(scenario, agent_id, hw, pid=os.getpid())
+    v = build_vehicle(scenario, agent_id, hw, pid=os.getpid(), strategy=strategy, dissemination=dissemination)
     kind, where, port = parse_endpoint(hw.autopilot.endpoint)
     ap_link = _Udp(kind, where, port) if kind != "serial" else _Serial(where, port, "autopilot")
     radio = _Serial(hw.radio.device, hw.radio.baud, "radio")

@@ -97,10 +97,14 @@ def agent(
         None, "--ids", help="instead of --id: several agents in this one process (a pack), e.g. 2-6 or 2,4,7; "
         "each keeps its own keys, token and log (agent-N.log in --log-dir)",
     ),
-    connect: List[str] = typer.Option(..., help="router endpoint, e.g. tcp/127.0.0.1:7447"),
-    fleet: str = typer.Option(..., help="fleet name (key prefix auv/<fleet>/)"),
+    connect: List[str] = typer.Option([], help="router endpoint, e.g. tcp/127.0.0.1:7447 (not with --hardware)"),
+    fleet: Optional[str] = typer.Option(None, help="fleet name (key prefix auv/<fleet>/; not with --hardware)"),
     strategy: Optional[Strategy] = typer.Option(None),
     dissemination: Optional[Dissemination] = typer.Option(None),
+    hardware: Optional[Path] = typer.Option(
+        None, "--hardware", help="fly on a vehicle: gpsd, the autopilot (MAVLink) and the radio modem named in this "
+        "hardware file (docs/at-sea.md), no world, no Zenoh",
+    ),
     log_level: str = typer.Option("info", help="debug shows every event handled and action taken"),
     log_file: Optional[Path] = typer.Option(None, help="this process's own log file"),
     log_dir: Optional[Path] = typer.Option(None, help="with --ids: where each agent's agent-N.log goes"),
@@ -114,6 +118,16 @@ def agent(
     """One AUV's onboard software as its own process (or, with --ids, several AUVs' in one)."""
     if (agent_id is None) == (ids is None):
         console.print("[red]error:[/red] give --id N (one agent) or --ids LIST (a pack of agents), not both")
+        raise typer.Exit(2)
+    if hardware is not None:
+        if ids is not None or connect or fleet or rejoin or secure:
+            console.print("[red]error:[/red] --hardware flies one agent (--id N) with its own devices: "
+                          "no --ids, --connect, --fleet, --rejoin or --secure")
+            raise typer.Exit(2)
+        _agent_hardware(scenario, agent_id, hardware, strategy=_val(strategy), dissemination=_val(dissemination),
+                        log_level=log_level, log_file=log_file)
+    if not connect or fleet is None:
+        console.print("[red]error:[/red] give --connect ROUTER_ENDPOINT and --fleet NAME (or --hardware HW.toml)")
         raise typer.Exit(2)
     if ids is not None:
         _agent_pack(scenario, ids, connect=connect, fleet=fleet, strategy=_val(strategy),
@@ -135,6 +149,39 @@ def agent(
         dissemination=_val(dissemination), world_timeout=world_timeout, rejoin=rejoin, rejoin_grace=rejoin_grace,
         security=security,
     )
+    raise typer.Exit(rc)
+
+
+def _agent_hardware(
+    scenario: Path, agent_id: int | None, hardware: Path, *, strategy: str | None, dissemination: str | None,
+    log_level: str, log_file: Optional[Path],
+) -> None:
+    """``auvfleet agent --hardware``: the agent on a vehicle's devices (auvfleet.agents.hardware); never returns."""
+    assert agent_id is not None
+    scn = _load(scenario, strategy=strategy, dissemination=dissemination, only=agent_id)
+    if agent_id not in scn.ids:
+        console.print(f"[red]error:[/red] {scenario}: no agent {agent_id} (agents {scn.ids})")
+        raise typer.Exit(2)
+    try:
+        from auvfleet.agents.hardware.config import HardwareError, load_hardware
+        from auvfleet.agents.hardware.shell import DeviceError, run_hardware_agent
+    except ImportError as exc:  # the extra is not installed
+        console.print(f"[red]error:[/red] --hardware needs the hardware extra (pip install 'auvfleet[hardware]'): "
+                      f"{exc}", highlight=False)
+        raise typer.Exit(2) from None
+    try:
+        hw = load_hardware(hardware)
+    except HardwareError as exc:
+        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        raise typer.Exit(2) from None
+    from auvfleet.agents.shell import setup_logging
+
+    setup_logging(name=f"agent-{agent_id}", level=log_level, log_file=log_file)
+    try:
+        rc = run_hardware_agent(scenario=scn, agent_id=agent_id, hw=hw, strategy=strategy, dissemination=dissemination)
+    except (DeviceError, OSError) as exc:
+        console.print(f"[red]error:[/red] {hardware}: {exc}", highlight=False)
+        raise typer.Exit(2) from None
     raise typer.Exit(rc)
 
 
