@@ -53,6 +53,10 @@ def run(
         1, "--agents-per-process", min=1, help="pack K agents into each process (zenoh), each with its own keys, "
         "token and log, over one session: for fleets of hundreds; not with --secure",
     ),
+    hil: Optional[int] = typer.Option(
+        None, "--hil", help="hardware in the loop: fly this agent on its hardware shell (auvfleet agent --hardware), "
+        "its GPS (a real gpsd), autopilot (MAVLink) and radio played by the world, in real time (docs/at-sea.md)",
+    ),
 ) -> None:
     """Run a mission and write its record (summary.json, events.jsonl, logs, figures).
 
@@ -68,7 +72,11 @@ def run(
     _check_timeout("--external-timeout", external_timeout)
     out_dir = out_dir or _default_out(scn)
     t0 = time.time()
-    if transport is Transport.inproc:
+    if hil is not None:
+        record = _run_hil(scn, scenario, hil, out_dir=out_dir, seed=seed, speed=speed, log_level=log_level,
+                          strategy=_val(strategy),
+                          plain=transport is Transport.zenoh and not external_agent and not view and secure is None)
+    elif transport is Transport.inproc:
         if external_agent or view:
             console.print(f"[red]error:[/red] {'--external-agent' if external_agent else '--view'} needs --transport zenoh"
                           " (auvfleet view RUN_DIR replays an inproc run)")
@@ -234,3 +242,31 @@ def _fault_cell(fault: dict[str, Any] | None, restarts: int) -> str:
     if restarts:
         parts.append(f"restarted x{restarts}")
     return ", ".join(parts) or "-"
+
+
+def _run_hil(scn, scenario: Path, agent_id: int, *, out_dir: Path, seed: Optional[int], speed: Optional[float],
+             log_level: str, plain: bool, strategy: Optional[str]) -> dict[str, Any]:
+    """``auvfleet run --hil N`` (auvfleet.hil): refused with one line, exit 2, where it cannot fly."""
+    if not plain:
+        console.print("[red]error:[/red] --hil runs the world here and the agent on its devices: no --transport, "
+                      "--external-agent, --view or --secure")
+        raise typer.Exit(EXIT_REFUSED)
+    if speed is not None and speed != 1:
+        console.print("[red]error:[/red] --hil runs at the vehicle's pace, real time: --speed 1 or none")
+        raise typer.Exit(EXIT_REFUSED)
+    from auvfleet.hil import HilError, hil_refusal, run_hil
+    from auvfleet.world.hil.devices import GpsdError
+    from auvfleet.world.shell import write_record
+
+    why = hil_refusal(scn, agent_id)
+    if why is not None:
+        console.print(f"[red]error:[/red] {why}", highlight=False)
+        raise typer.Exit(EXIT_REFUSED)
+    try:
+        record = run_hil(scn, scenario_path=scenario, agent_id=agent_id, out_dir=out_dir, seed=seed,
+                         log_level=log_level, strategy=strategy)
+    except (HilError, GpsdError) as exc:
+        console.print(f"[red]error:[/red] --hil {agent_id}: {exc} (logs in {out_dir})", highlight=False)
+        raise typer.Exit(4) from None
+    write_record(record, out_dir, [])
+    return record

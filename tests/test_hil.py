@@ -1,0 +1,111 @@
+"""Hardware in the loop (auvfleet/hil.py, world/hil/): the world core's mission flown by the agent on its devices.
+
+The agent is its own process (``auvfleet agent --hardware``) on a real gpsd fed NMEA from
+a pty, a MAVLink autopilot over UDP on 127.0.0.1 and a radio pty, all played by the
+world; the world core computes the physics (its currents, eq. 2.5) and the record. The
+record is compared with the fully simulated run's (run_inproc, same scenario and seed).
+
+Tolerance, and why: the vehicle takes its fix of stop k a latency lat_k after the stop's
+instant (the climb seen in 10 Hz telemetry, then the next fix of a 5 Hz GPS: lat_k < 0.45 s;
+the record lists them), so its dive is shorter by lat_k and ends where the simulated one
+does less the current over lat_k: |w_k| lat_k; each fix is the truth to NMEA's precision
+(1e-6 arc-minute: q, position_quantum), and the MAVLink velocity is float32 (1e-7 m/s).
+With h2 (eq. 2.34) the waypoints do not depend on when the fix came (they lie on the
+ideal line, eq. 2.37): at stop k, |x_hil - x_sim| <= |w_k| lat_{k-1} + q + 1e-6, no sum.
+h1 (eq. 2.27) is evaluated at the fix's clock reading t: W = x + (x_T - x)(t_{k+1} - t) /
+(t_N - t) moves with t, and the gap carries over, shrunk by 1 - g: the bound is the
+recursion B_{k+1} = B_k (1 - g(t_k)) + |x_T - x_hil| |g(t_hil) - g(t_k)| + |w_k| lat_k + q + 1e-6,
+g(t) = (t_{k+1} - t) / (t_N - t). The estimate's w_bar = drift / dt is the current itself in
+both runs (eq. 4.3), so mu agrees to 2 q / dt.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from auvfleet.engine import run_inproc
+from auvfleet.protocol.scenario import load_scenario
+from auvfleet.world.hil.devices import gpsd_available
+from auvfleet.world.hil.nmea import position_quantum
+from tests.conftest import pid_alive
+
+pytestmark = pytest.mark.skipif(gpsd_available() is None, reason="gpsd is not installed (apt-get install gpsd)")
+
+SHORT = Path(__file__).parent / "data" / "hardware" / "short.toml"
+
+
+def _fly(tmp_path: Path, strategy: str):
+    from auvfleet.hil import run_hil
+
+    scn = load_scenario(SHORT)
+    hil = run_hil(scn, scenario_path=SHORT, agent_id=1, out_dir=tmp_path, seed=1, strategy=strategy)
+    sim = run_inproc(scn, seed=1, strategy=strategy)
+    return scn, hil, sim
+
+
+def _common(tmp_path: Path, hil: dict, sim: dict) -> tuple[list, list, list]:
+    h, s = hil["agents"]["1"], sim["agents"]["1"]
+    assert hil["outcome"] == sim["outcome"] == "complete"
+    assert h["status"] == s["status"] == "arrived"
+    assert hil["hil"]["exit"] == 0
+    assert [st["k"] for st in h["stops"]] == [st["k"] for st in s["stops"]] == [0, 1, 2, 3, 4]
+    lat = [a["t_local"] - b["t_local"] for a, b in zip(h["stops"], s["stops"])]
+    assert lat[0] == 0.0 and all(0.0 < x < 0.45 for x in lat[1:]), lat
+    assert hil["hil"]["departure_latency_s"] == pytest.approx(lat[:4], abs=1e-9)
+    for k, (a, b) in enumerate(zip(h["stops"], s["stops"])):
+        if k:
+            assert a["current"] == pytest.approx(b["current"], abs=1e-12)  # the same draw, keyed by (seed, agent, dive)
+        assert math.dist(a["x_fix"], a["x"]) <= Q  # the fix came through gpsd: the truth to the NMEA quantum
+    mu_h, mu_s = hil["estimate"]["mu"], sim["estimate"]["mu"]
+    assert mu_h == pytest.approx(mu_s, abs=2 * Q / 3.5)
+    assert len((tmp_path / "vehicle-1" / "stops.jsonl").read_text().splitlines()) == 5  # the vehicle's own record
+    # nothing is left: the agent and gpsd, by pid
+    assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])
+    return h["stops"], s["stops"], lat
+
+
+Q = math.hypot(*position_quantum(43.295))
+
+
+def test_hil_record_equals_the_simulated_one_within_the_rates_h2(tmp_path):
+    _, hil, sim = _fly(tmp_path, "h2")
+    hs, ss, lat = _common(tmp_path, hil, sim)
+    for k in range(1, 5):
+        a, b = hs[k], ss[k]
+        bound = math.hypot(*b["current"]) * lat[k - 1] + Q + 1e-6
+        assert math.dist(a["x"], b["x"]) <= bound, (k, a["x"], b["x"], bound)
+        assert a["waypoint"] == pytest.approx(b["waypoint"], abs=Q)  # h2: on the ideal line whenever the fix came
+    last = math.hypot(*ss[4]["current"]) * lat[3] + Q + 1e-6
+    assert hil["agents"]["1"]["final_error"] == pytest.approx(sim["agents"]["1"]["final_error"], abs=last)
+
+
+def test_hil_record_equals_the_simulated_one_within_the_rates_h1(tmp_path):
+    scn, hil, sim = _fly(tmp_path, "h1")
+    hs, ss, lat = _common(tmp_path, hil, sim)
+    t_n, target = scn.mission.t_target, scn.mission.target
+    bound = 0.0
+    for k in range(4):
+        t_k, t_next = ss[k]["t_local"], ss[k + 1]["t_local"]
+
+        def g(t: float) -> float:
+            return (t_next - t) / (t_n - t)
+
+        bound = (bound * (1 - g(t_k)) + math.dist(target, hs[k]["x_fix"]) * abs(g(hs[k]["t_local"]) - g(t_k))
+                 + math.hypot(*ss[k + 1]["current"]) * lat[k] + Q + 1e-6)
+        gap = math.dist(hs[k + 1]["x"], ss[k + 1]["x"])
+        assert gap <= bound, (k + 1, gap, bound)
+    assert gap > 0.05  # (h1 does move with the fix's time: the bound is not idle)
+
+
+def test_hil_refuses_what_it_cannot_fly(tmp_path):
+    ex3 = Path(__file__).parents[1] / "examples" / "example3.toml"
+    r = subprocess.run([sys.executable, "-m", "auvfleet.cli", "run", str(ex3), "--hil", "3", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "--hil flies a lone agent for now: this scenario has 5 agents" in r.stdout + r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
