@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import random
 
 import pytest
 
@@ -94,13 +95,22 @@ def test_a_short_gap_in_fixes_delays_one_stop(ex1, clean):
 
 
 def test_garbage_on_the_modem_is_counted_and_changes_nothing(ex1, clean):
-    noise = {t: os.urandom(300) + b"\x00" + os.urandom(50) for t in (3.0, 20.5, 77.7)}
+    rng = random.Random(27)
+
+    def line_noise(n: int) -> bytes:  # no 0x00: the pieces are where the test puts them
+        return bytes(rng.randrange(1, 256) for _ in range(n))
+
+    # three bursts, each a piece and a tail without its end (dropped once the line is quiet for 2 s)
+    noise = {t: line_noise(300) + b"\x00" + line_noise(50) for t in (3.0, 20.5, 77.7)}
     noise[90.0] = encode_frame(b"\x81\xa4kind\xa5bogus", src=1)  # our own frame echoed: not for us
+    noise[100.0] = encode_frame(b"cut short", src=2)[:9]  # a frame whose end never comes
     b = Bench(ex1, current=(-0.5, 0.4)).run(limit=200, inject=noise)
     assert b.vehicle.radio.dropped_total >= 3
     assert any("damaged frames dropped" in line for line in b.log)
     assert _strip(b.stops) == _strip(clean.stops)
     assert b.vehicle.core.rejected == 0 and b.vehicle.counters.get("rx filtered") == 1
+    assert sum(b.vehicle.radio.dropped.values()) == 7  # 3 pieces, 3 tails, the cut frame
+    assert sum("a partial frame dropped" in line for line in b.log) == 4
 
 
 def test_a_clock_jump_is_logged_and_the_mission_clock_keeps_time(ex1, clean):

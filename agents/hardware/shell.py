@@ -70,6 +70,7 @@ def build_vehicle(scenario: Scenario, agent_id: int, hw: Hardware, *, pid: int |
         quiet=hw.radio.quiet,
         no_fix_warn=hw.gps.no_fix_warn,
         no_fix_give_up=hw.gps.no_fix_give_up,
+        partial_timeout=hw.radio.partial_timeout,
         clock=ClockOffset(jump=hw.gps.clock_jump),
     )
 

@@ -94,6 +94,7 @@ class Vehicle:
     quiet: float = 0.3
     no_fix_warn: float = 30.0
     no_fix_give_up: float = 0.0
+    partial_timeout: float = 2.0
     clock: ClockOffset = field(default_factory=ClockOffset)
     # state
     phase: str = "waiting"  # waiting | surfaced | diving | climbing | fixing | done
@@ -117,6 +118,7 @@ class Vehicle:
     _wall_minus_mono: float | None = None
     _last_tpv: Tpv | None = None
     _last_offset: float | None = None
+    _last_bytes: float | None = None  # monotonic time of the last bytes from the modem
 
     @property
     def me(self) -> int:
@@ -279,6 +281,7 @@ class Vehicle:
     def on_radio_bytes(self, data: bytes, *, mono: float) -> Output:
         """Bytes from the modem."""
         out = Output()
+        self._last_bytes = mono
         before = self.radio.dropped_total
         frames = self.radio.feed(data)
         if self.radio.dropped_total > before:
@@ -351,8 +354,9 @@ class Vehicle:
         data, events = self.autopilot.poll(mono)
         out.autopilot += data
         self._ap_events(events, mono, out)
-        if self.radio.pending() and self.last_rx is not None and mono - self.last_rx > 2.0:
+        if self.radio.pending() and self._last_bytes is not None and mono - self._last_bytes > self.partial_timeout:
             self.radio.flush_partial()
+            out.log.append(f"radio: a partial frame dropped (no end for {self.partial_timeout:g} s)")
         if self.phase == "waiting":
             return out
         now = self.local(mono)
