@@ -85,6 +85,24 @@ class RadioSpec(_Model):
     partial_timeout: Pos = 2.0  # s a partial frame may wait for its end before it is dropped
 
 
+class MissionSpec(_Model):
+    """When the mission starts on this vehicle."""
+
+    #: the scenario's t0 as a UTC time (ISO 8601, e.g. 2026-12-24T09:00:00Z): every vehicle of a fleet
+    #: starts its stop 0 then, by GPS time; none: at the vehicle's first accepted fix (a lone vehicle)
+    start_utc: str | None = None
+    max_fix_age: Pos = 2.0  # s: the fix of stop 0 is at most this old
+
+    @field_validator("start_utc")
+    @classmethod
+    def _utc(cls, v: str | None) -> str | None:
+        if v is not None:
+            from .gpsd import parse_time
+
+            parse_time(v)
+        return v
+
+
 class RecordSpec(_Model):
     """Where the vehicle keeps its own record, and how it ends."""
 
@@ -100,6 +118,7 @@ class Hardware(_Model):
     gps: GpsSpec = GpsSpec()
     autopilot: AutopilotSpec = AutopilotSpec()
     radio: RadioSpec
+    mission: MissionSpec = MissionSpec()
     record: RecordSpec = RecordSpec()
 
 

@@ -34,7 +34,7 @@ from auvfleet.protocol.scenario import Scenario
 from ..config import AgentConfig
 from ..core import AgentCore
 from .config import Hardware, parse_endpoint
-from .gpsd import WATCH, ClockOffset, FixRule, GpsdStream
+from .gpsd import WATCH, ClockOffset, FixRule, GpsdStream, parse_time
 from .mavlink import Autopilot
 from .vehicle import Output, Vehicle
 
@@ -71,6 +71,8 @@ def build_vehicle(scenario: Scenario, agent_id: int, hw: Hardware, *, pid: int |
         no_fix_warn=hw.gps.no_fix_warn,
         no_fix_give_up=hw.gps.no_fix_give_up,
         partial_timeout=hw.radio.partial_timeout,
+        start_utc=parse_time(hw.mission.start_utc) if hw.mission.start_utc else None,
+        max_fix_age=hw.mission.max_fix_age,
         clock=ClockOffset(jump=hw.gps.clock_jump),
     )
 

@@ -79,6 +79,7 @@ class _Timer:
     patience: int
     end_of_instant: bool
     seq: int
+    set_at: float = 0.0  # monotonic time it was set
 
 
 @dataclass
@@ -95,6 +96,8 @@ class Vehicle:
     no_fix_warn: float = 30.0
     no_fix_give_up: float = 0.0
     partial_timeout: float = 2.0
+    start_utc: float | None = None  # the mission's t0 as GPS (UTC) time; None: at the first fix
+    max_fix_age: float = 2.0  # s: with start_utc, the fix of stop 0 is at most this old
     clock: ClockOffset = field(default_factory=ClockOffset)
     # state
     phase: str = "waiting"  # waiting | surfaced | diving | climbing | fixing | done
@@ -106,6 +109,7 @@ class Vehicle:
     last_rx: float | None = None  # monotonic time of the last frame heard
     held: list[Rx] = field(default_factory=list)
     pending_fix: Fix | None = None
+    fixed_at: float = 0.0  # monotonic time of the pending fix
     gather_left: set[int] = field(default_factory=set)
     finished: str | None = None
     finished_at: float | None = None
@@ -119,6 +123,7 @@ class Vehicle:
     _last_tpv: Tpv | None = None
     _last_offset: float | None = None
     _last_bytes: float | None = None  # monotonic time of the last bytes from the modem
+    _start_fix: tuple[float, Tpv] | None = None  # (monotonic time, TPV) of the last fix before the start
 
     @property
     def me(self) -> int:
@@ -164,7 +169,7 @@ class Vehicle:
                 if dived and not eoi:
                     continue  # a timer due later, set after the dive of the same ack, is not set (docs/protocol.md)
                 self._seq += 1
-                self._timers.append(_Timer(a.at, a.tag, a.patience, eoi, self._seq))
+                self._timers.append(_Timer(a.at, a.tag, a.patience, eoi, self._seq, mono))
             elif a.type == "cancel_timer":
                 self._timers = [t for t in self._timers if t.tag != a.tag]
             elif a.type == "listen":
@@ -236,16 +241,13 @@ class Vehicle:
                 out.log.append(f"gps: fix refused: {why}")
             return out
         if self.phase == "waiting":
+            self._take(tpv)
+            self._start_fix = (mono, tpv)
             if not self.autopilot.linked:
                 out.log.append("gps: fix accepted, waiting for the autopilot's HEARTBEAT to start")
                 return out
-            self._take(tpv)
-            self.m0 = mono
-            x = self.datum.to_xy(tpv.lat, tpv.lon)
-            out.log.append(f"stop 0: fix ({x[0]:.2f}, {x[1]:.2f}) m at t={self.t0:.3f}, clock offset "
-                           f"{self._last_offset if self._last_offset is not None else float('nan'):+.3f} s")
-            self.phase = "surfaced"
-            out.extend(self._step([Start(t=self.t0, x=x)], mono))
+            if self.start_utc is None:
+                out.extend(self._start(mono, mono, tpv))
             return out
         if self.phase == "fixing":
             self._take(tpv)
@@ -256,22 +258,43 @@ class Vehicle:
             self.phase = "surfaced"
             self.fix_wait_since = None
             self.pending_fix = Fix(t=now, x=x)
+            self.fixed_at = mono
             self.gather_left = set(self.listen["gather"] or [])
             for rx in self.held:
                 self.gather_left.discard(rx.src)
             out.extend(self._deliver_fix(mono, force=False))
         return out
 
+    def _start(self, mono: float, m0: float, tpv: Tpv) -> Output:
+        """Stop 0: the mission's clock reads t0 at monotonic ``m0``; the fix ``tpv`` is x_0."""
+        self.m0 = m0
+        x = self.datum.to_xy(tpv.lat, tpv.lon)
+        out = Output()
+        out.log.append(f"stop 0: fix ({x[0]:.2f}, {x[1]:.2f}) m at t={self.local(mono):.3f}, clock offset "
+                       f"{self._last_offset if self._last_offset is not None else float('nan'):+.3f} s")
+        self.phase = "surfaced"
+        out.extend(self._step([Start(t=self.local(mono), x=x)], mono))
+        return out
+
     def _take(self, tpv: Tpv) -> None:
         self._last_tpv = tpv
         self._last_fix_time = tpv.time
 
+    def _quiet_since(self, mono: float, since: float) -> bool:
+        """The radio has been quiet for ``quiet`` s, counting from ``since`` at the earliest."""
+        last = since if self.last_rx is None else max(since, self.last_rx)
+        return mono - last >= self.quiet
+
     def _deliver_fix(self, mono: float, *, force: bool) -> Output:
         if self.pending_fix is None:
             return Output()
-        quiet = self.last_rx is None or mono - self.last_rx >= self.quiet
-        if self.gather_left and not (force or quiet):
-            return Output()
+        if self.gather_left and not force:
+            # the reports gathered are waited for as the world waits for them: until the radio is quiet,
+            # and at least one quiet period per end-of-instant slot this agent's relay waits (its patience),
+            # so that deeper agents give up first (SetTimer.patience; TAG's depth slots)
+            slots = 1 + self.core.role.report_patience
+            if not (self._quiet_since(mono, self.fixed_at) and mono - self.fixed_at >= slots * self.quiet):
+                return Output()
         events: list = [self.pending_fix, *self.held]
         self.pending_fix = None
         self.held = []
@@ -358,6 +381,17 @@ class Vehicle:
             self.radio.flush_partial()
             out.log.append(f"radio: a partial frame dropped (no end for {self.partial_timeout:g} s)")
         if self.phase == "waiting":
+            if self.start_utc is not None and self._last_offset is not None and self._start_fix is not None:
+                gps_now = wall + self._last_offset  # the wall clock corrected to GPS time (ClockOffset)
+                got, tpv = self._start_fix
+                if gps_now >= self.start_utc and self.autopilot.linked:
+                    if mono - got > self.max_fix_age:
+                        if self.last_warn is None or mono - self.last_warn >= self.no_fix_warn:
+                            self.last_warn = mono
+                            out.log.append(f"start time passed {gps_now - self.start_utc:.1f} s ago, no fix of the "
+                                           f"last {self.max_fix_age:g} s: waiting for one")
+                    else:
+                        out.extend(self._start(mono, mono - (gps_now - self.start_utc), tpv))
             return out
         now = self.local(mono)
         if self.phase == "diving" and self.dive_until is not None and now >= self.dive_until - _EPS:
@@ -396,12 +430,16 @@ class Vehicle:
         now = self.local(mono)
         due = [t for t in self._timers if not t.end_of_instant and t.at <= now + _EPS]
         if not due:
-            quiet = self.last_rx is None or mono - self.last_rx >= self.quiet
+            # end-of-instant timers: patience p fires once the radio is quiet and (1 + p) quiet periods
+            # after it was set, lower patience first (the world's patience groups, on a real clock)
             eoi = [t for t in self._timers if t.end_of_instant]
-            if not eoi or not quiet:
+            if not eoi:
                 return out
             low = min(t.patience for t in eoi)
             due = [t for t in eoi if t.patience == low]
+            first = min(t.set_at for t in due)
+            if not (self._quiet_since(mono, first) and mono - first >= (1 + low) * self.quiet):
+                return out
         due.sort(key=lambda t: (t.at, t.seq))
         fired = {id(t) for t in due}
         self._timers = [t for t in self._timers if id(t) not in fired]
