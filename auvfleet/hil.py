@@ -4,8 +4,10 @@ The world core runs here, as in ``--transport inproc``; agent N runs as its own 
 ``auvfleet agent SCENARIO --id N --hardware HW.toml``, and knows nothing of the world:
 it reads fixes from a real gpsd, dives through MAVLink and talks on a serial line, all
 played by the world (world/hil/devices.py, world/hil/bridge.py). The pace is the
-vehicle's: real time (``--speed`` does not apply). Only a lone agent for now (the
-scenario has one vehicle): see docs/at-sea.md, "Hardware in the loop".
+vehicle's: real time (``--speed`` does not apply). A lone agent flies against the world
+core itself (:func:`run_hil`); in a fleet (:func:`run_hil_fleet`) the other agents fly on
+the same hardware shell in this process, their devices played directly, and the world is
+a real-time physics loop with the world's currents (docs/at-sea.md, "On the bench").
 
 Everything it starts (the agent, gpsd) is ended by pid, and every pty closed, even on
 failure (:func:`run_hil`'s ``finally``).
@@ -27,7 +29,7 @@ from auvfleet.world.hil.bridge import HilBridge, HilError
 from auvfleet.world.hil.devices import VehicleDevices
 from auvfleet.world.record import build_record
 
-__all__ = ["run_hil", "HilError", "DEFAULT_DATUM", "hil_refusal"]
+__all__ = ["run_hil", "run_hil_fleet", "HilError", "DEFAULT_DATUM", "hil_refusal"]
 
 #: the bench's datum when the user gives none: off Marseille (any open water will do)
 DEFAULT_DATUM = Datum(43.295, 5.372)
@@ -37,12 +39,12 @@ def hil_refusal(scenario: Scenario, agent_id: int) -> str | None:
     """Why ``--hil agent_id`` cannot fly this scenario (None: it can)."""
     if agent_id not in scenario.ids:
         return f"--hil {agent_id}: no such agent (agents {scenario.ids})"
-    if len(scenario.ids) != 1:
-        return (f"--hil flies a lone agent for now: this scenario has {len(scenario.ids)} agents (radio between a "
-                "real-time vehicle and simulated ones is not played; docs/at-sea.md)")
-    a = scenario.agent(agent_id)
-    if a.clock.offset or a.clock.skew or a.clock.tau or a.clock.tau_std:
-        return "--hil: the vehicle's clock is its own; leave [agents.clock] out"
+    for a in scenario.agents:
+        if a.clock.offset or a.clock.skew or a.clock.tau or a.clock.tau_std:
+            return f"--hil: every vehicle's clock is its own (agent {a.id} has [agents.clock]); leave it out"
+    if len(scenario.ids) > 1 and (scenario.radio.loss or scenario.radio.latency or scenario.radio.bitrate
+                                  or scenario.radio.min_interval or scenario.radio.outages):
+        return "--hil plays the radio's range only: leave radio.loss, latency, bitrate, min_interval and outages out"
     return None
 
 
@@ -52,8 +54,8 @@ def run_hil(
 ) -> dict[str, Any]:
     """Fly the mission with agent ``agent_id`` on the bench; return the run record (as run_inproc's)."""
     why = hil_refusal(scenario, agent_id)
-    if why is not None:
-        raise ValueError(why)
+    if why is not None or len(scenario.ids) != 1:
+        raise ValueError(why or "run_hil flies a lone agent (run_hil_fleet a fleet)")
     out_dir.mkdir(parents=True, exist_ok=True)
     t_wall = time.perf_counter()
     world = WorldCore(scenario, seed=seed, strategy=strategy, transport="hil")
@@ -72,7 +74,8 @@ def run_hil(
              *(["--strategy", strategy] if strategy else [])],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
         stderr.close()
-        bridge = HilBridge(dev, agent_id, record_dir, alive=lambda: agent.poll() is None, timeout=answer_timeout)
+        bridge = HilBridge(dev, agent_id, record_dir, alive=lambda: agent.poll() is None, timeout=answer_timeout,
+                           pid=agent.pid)
         t_mission = time.perf_counter()
         out = world.start()
         while True:
@@ -107,3 +110,181 @@ def run_hil(
         "mavlink_received": dict(sorted(dev.autopilot.received.items())),
     }
     return record
+
+
+# ---------------------------------------------------------------------------------------------------------
+# a fleet: agent N on its hardware shell and devices, the others simulated on theirs, in real time
+
+
+def run_hil_fleet(
+    scenario: Scenario, *, scenario_path: Path, agent_id: int, out_dir: Path, seed: int | None = None,
+    datum: Datum = DEFAULT_DATUM, log_level: str = "info", strategy: str | None = None, lead_s: float = 3.0,
+    tick: float = 0.005, gps_hz: float = 5.0, quiet: float = 0.3, antenna_s: float = 0.5,
+) -> dict[str, Any]:
+    """Fly a fleet in real time: agent ``agent_id`` as its own process on real devices (gpsd on a pty, MAVLink
+    over UDP, a radio pty), every other agent's unchanged core on the same hardware shell
+    (:class:`~auvfleet.agents.hardware.vehicle.Vehicle`) in this process with its devices played directly.
+
+    The world here is a real-time physics loop, not the world core: each dive moves with the commanded
+    velocity plus the world's current draw for (seed, agent, dive) (eq. 2.5, world/currents.py); a frame
+    written by a vehicle whose antenna is up (surfaced, or less than ``antenna_s`` into a dive) reaches every
+    other such vehicle within ``radio.range``. Every vehicle starts at a common UTC time ``lead_s`` from now
+    (HW.toml ``mission.start_utc``). Returns ``{"agents": {id: {"status", "lost_rounds", "stops"}}, "radio":
+    {"frames_tx"}, "hil": {...}}``; the stops are each vehicle's own (docs/at-sea.md, "The vehicle's record")
+    with the truth added: ``x_true`` at the fix, ``current`` of the dive that ended there.
+    """
+    import json
+    import math
+    from datetime import datetime, timezone
+
+    from auvfleet.agents.hardware.config import Hardware
+    from auvfleet.agents.hardware.shell import build_vehicle
+    from auvfleet.protocol.framing import FrameDecoder, encode_frame
+    from auvfleet.world.currents import current_velocity
+    from auvfleet.world.hil.autopilot import AutopilotEndpoint
+
+    why = hil_refusal(scenario, agent_id)
+    if why is not None:
+        raise ValueError(why)
+    seed = scenario.seed if seed is None else int(seed)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ids = scenario.ids
+    start_at = time.time() + lead_s
+    start_utc = datetime.fromtimestamp(start_at, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    mission_toml = f"[mission]\nstart_utc = \"{start_utc}\"\n"
+    hw = Hardware.model_validate({"datum": {"lat": datum.lat, "lon": datum.lon}, "radio": {"device": "-", "quiet": quiet},
+                                  "mission": {"start_utc": start_utc}})
+    sims = {i: build_vehicle(scenario, i, hw, strategy=strategy) for i in ids if i != agent_id}
+    aps = {i: AutopilotEndpoint(rate_hz=10.0) for i in sims}
+    offs = scenario.offsets()
+    st = scenario.mission.start
+    x = {i: [st[0] + offs[i][0], st[1] + offs[i][1]] for i in ids}
+    dives = {i: 0 for i in ids}
+    w = {i: (0.0, 0.0) for i in ids}
+    was_sub = {i: False for i in ids}
+    dived_at = {i: -1e9 for i in ids}
+    air = {i: FrameDecoder() for i in ids}
+    inbox: dict[int, bytearray] = {i: bytearray() for i in ids}
+    answers: dict[int, bytes] = {i: b"" for i in sims}
+    last_gps = {i: -1e9 for i in sims}
+    records: dict[int, list[dict[str, Any]]] = {i: [] for i in sims}
+    truth: dict[int, list[tuple[float, tuple[float, float], tuple[float, float]]]] = {i: [] for i in ids}
+    sent = {i: 0 for i in ids}
+    record_dir = out_dir / f"vehicle-{agent_id}"
+    dev = VehicleDevices(agent_id=agent_id, datum=datum, gps_hz=gps_hz,
+                         max_payload=scenario.radio.max_frame_bytes or 65535)
+    agent: subprocess.Popen | None = None
+    rng = scenario.radio.range
+    t_wall = time.perf_counter()
+    try:
+        dev.open()
+        hw_path = out_dir / f"hw-{agent_id}.toml"
+        hw_path.write_text(dev.hardware_toml(record_dir=record_dir, quiet=quiet, linger=1.0, start_timeout=lead_s + 30)
+                           + mission_toml)
+        with (out_dir / f"agent-{agent_id}.stderr").open("wb") as stderr:
+            agent = subprocess.Popen(
+                [sys.executable, "-m", "auvfleet.cli", "agent", str(scenario_path), "--id", str(agent_id), "--hardware",
+                 str(hw_path), "--log-file", str(out_dir / f"agent-{agent_id}.log"), "--log-level", log_level,
+                 *(["--strategy", strategy] if strategy else [])],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
+        t0 = time.monotonic()
+        end_by = t0 + lead_s + (scenario.mission.t_target - scenario.mission.t0) + 30.0
+        done_at: float | None = None
+        last_mono: float | None = None
+        max_tick = 0.0
+        while time.monotonic() < end_by:
+            mono = time.monotonic()
+            wall = time.time()
+            submerged = {i: (aps[i].submerged if i in aps else dev.autopilot.submerged) for i in ids}
+            for i in ids:
+                if submerged[i] and not was_sub[i]:
+                    dives[i] += 1  # (the world counts dives from 1: world/dives.py)
+                    c = current_velocity(scenario.current, seed=seed, agent_id=i, dive=dives[i])
+                    w[i] = (float(c[0]), float(c[1]))
+                    dived_at[i] = mono
+                if was_sub[i] and not submerged[i]:
+                    truth[i].append((wall, (x[i][0], x[i][1]), w[i]))
+                was_sub[i] = submerged[i]
+            dt, last_mono = (tick if last_mono is None else mono - last_mono), mono
+            max_tick = max(max_tick, dt)
+            for i in ids:
+                if submerged[i]:
+                    ap = aps[i] if i in aps else dev.autopilot
+                    vn, ve, _ = ap.velocity
+                    x[i][0] += (ve + w[i][0]) * dt
+                    x[i][1] += (vn + w[i][1]) * dt
+            up = {i: not submerged[i] or mono - dived_at[i] < antenna_s for i in ids}
+            transmitted: list[tuple[int, bytes]] = []
+            # the vehicle on the bench
+            for f in dev.pump(now=mono - t0, wall=wall, x=(x[agent_id][0], x[agent_id][1])):
+                transmitted.append((agent_id, encode_frame(f.payload, src=f.src, dst=f.dst)))
+            if inbox[agent_id]:
+                dev.hear(bytes(inbox[agent_id]))
+                inbox[agent_id].clear()
+            # the simulated vehicles, on the same shell
+            for i, v in sims.items():
+                ap = aps[i]
+                lat, lon = v.datum.to_latlon(*x[i])
+                ap.set_state(lat=lat, lon=lon, depth=ap.dive_depth if ap.submerged else 0.0)
+                outs = [v.on_autopilot_bytes(answers[i] + ap.poll(mono), mono=mono)]
+                answers[i] = b""
+                if inbox[i]:
+                    outs.append(v.on_radio_bytes(bytes(inbox[i]), mono=mono))
+                    inbox[i].clear()
+                if not ap.submerged and mono - last_gps[i] >= 1.0 / gps_hz - 1e-9:
+                    last_gps[i] = mono
+                    iso = datetime.fromtimestamp(wall, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+                    outs.append(v.on_tpv({"class": "TPV", "mode": 3, "time": iso, "lat": lat, "lon": lon, "eph": 4.5},
+                                         mono=mono, wall=wall))
+                outs.append(v.tick(mono=mono, wall=wall))
+                for out in outs:
+                    if out.autopilot:
+                        answers[i] += ap.feed(bytes(out.autopilot), mono)
+                    records[i] += out.records
+                    if out.radio:
+                        for f in air[i].feed(bytes(out.radio)):
+                            transmitted.append((i, encode_frame(f.payload, src=f.src, dst=f.dst)))
+            for i, data in transmitted:
+                if not up[i]:
+                    continue
+                sent[i] += 1
+                for j in ids:
+                    if j != i and up[j] and math.dist(x[i], x[j]) <= rng:
+                        inbox[j] += data
+            if all(v.finished is not None for v in sims.values()) and agent.poll() is not None:
+                done_at = done_at or mono
+                if mono - done_at >= 0.5:
+                    break
+            if agent.poll() is not None and agent.returncode != 0:
+                raise HilError(f"agent {agent_id} exited with {agent.returncode} (see {out_dir}/agent-{agent_id}.log)")
+            time.sleep(tick)
+        for i, v in sims.items():
+            records[i] += v.shutdown("mission complete", mono=time.monotonic()).records
+    finally:
+        if agent is not None and agent.poll() is None:
+            agent.send_signal(signal.SIGTERM)
+            try:
+                agent.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                agent.kill()
+                agent.wait(timeout=10)
+        dev.close()
+    own = [json.loads(s) for s in (record_dir / "record.jsonl").read_text().splitlines()] if (
+        record_dir / "record.jsonl").exists() else []
+    records[agent_id] = own
+    agents: dict[str, Any] = {}
+    for i in ids:
+        stops = [dict(r) for r in records[i] if r["kind"] == "stop"]
+        for s, (_, xt, wt) in zip(stops[1:], truth[i]):
+            s["x_true"], s["current"] = list(xt), list(wt)
+        if stops:
+            stops[0]["x_true"] = [st[0] + offs[i][0], st[1] + offs[i][1]]
+        fin = [r["status"] for r in records[i] if r["kind"] == "finish"]
+        agents[str(i)] = {"status": fin[-1] if fin else "incomplete", "lost_rounds": [s["k"] for s in stops if s["lost"]],
+                          "stops": stops, "departures": {r["k"]: r["t_local"] for r in records[i] if r["kind"] == "depart"},
+                          "estimates": [r for r in records[i] if r["kind"] == "estimate"]}
+    return {"scenario": scenario.name, "seed": seed, "agents": agents, "radio": {"frames_tx": sum(sent.values()),
+            "by_agent": {str(i): n for i, n in sent.items()}}, "wall_s": time.perf_counter() - t_wall,
+            "hil": {"agent": agent_id, "pid": agent.pid if agent else None, "exit": agent.returncode if agent else None,
+                    "gpsd_pids": list(dev.pids), "start_utc": start_utc, "nmea_fixes": dev.nmea_written,
+                    "max_tick_s": max_tick}}

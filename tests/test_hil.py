@@ -104,8 +104,62 @@ def test_hil_record_equals_the_simulated_one_within_the_rates_h1(tmp_path):
 
 def test_hil_refuses_what_it_cannot_fly(tmp_path):
     ex3 = Path(__file__).parents[1] / "examples" / "example3.toml"
-    r = subprocess.run([sys.executable, "-m", "auvfleet.cli", "run", str(ex3), "--hil", "3", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2
-    assert "--hil flies a lone agent for now: this scenario has 5 agents" in r.stdout + r.stderr
-    assert "Traceback" not in r.stdout + r.stderr
+    for extra, says in ((["--hil", "9"], "--hil 9: no such agent (agents [1, 2, 3, 4, 5])"),
+                        (["--hil", "3", "--speed", "5"], "--hil runs at the vehicle's pace, real time"),
+                        (["--hil", "3", "--transport", "inproc"], "--hil runs the world here")):
+        r = subprocess.run([sys.executable, "-m", "auvfleet.cli", "run", str(ex3), *extra, "--out", str(tmp_path)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, (extra, r.stdout, r.stderr)
+        assert says in r.stdout + r.stderr and "Traceback" not in r.stdout + r.stderr
+
+
+SHORT3 = Path(__file__).parent / "data" / "hardware" / "short3.toml"
+
+
+def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
+    """A formation in real time: agent 3 as its own process on a real gpsd, MAVLink over UDP and a radio pty;
+    agents 1 and 2 simulated on the same hardware shell in process; the world a real-time physics loop with
+    the world's current draws (auvfleet.hil.run_hil_fleet). Against the simulated run (run_inproc):
+
+    - statuses, lost rounds, every frame sent and the leader's reports as in simulation;
+    - each drift delta = x - W within |w| lat of the simulated one (lat: when the vehicle left the stop after
+      its instant, from its record) plus |u + w| s, s the dive's length error: the loop's longest tick at
+      each end (when the world sees the dive start and end) and the hardware shell's 20 ms poll at its end;
+    - the leader's mean of the reports w_bar = (x_k - x_{k-1} - u dt) / dt (eq. 4.3): the current itself in
+      both runs, but for |u + w| s / dt;
+    - h2: the waypoints are the simulation's (they do not depend on when a fix came);
+    - agent 3's fixes came through gpsd: the truth to NMEA's precision;
+    - the agent process and gpsd are gone afterwards (by pid).
+    """
+    from auvfleet.hil import run_hil_fleet
+
+    scn = load_scenario(SHORT3)
+    hil = run_hil_fleet(scn, scenario_path=SHORT3, agent_id=3, out_dir=tmp_path, seed=1)
+    sim = run_inproc(scn, seed=1)
+    assert hil["hil"]["exit"] == 0
+    assert hil["radio"]["frames_tx"] == sim["radio"]["frames_tx"] == 20
+    tick = hil["hil"]["max_tick_s"]
+    assert tick < 0.5, tick  # the loop kept up (it would fail on a machine too loaded for real time)
+    slack = 2 * tick + 0.02  # s: the dive's length error (above)
+    w_bar_error = 0.0
+    for i in scn.ids:
+        a, b = hil["agents"][str(i)], sim["agents"][str(i)]
+        assert a["status"] == b["status"] == "arrived"
+        assert a["lost_rounds"] == b["lost_rounds"] == []
+        assert [s["k"] for s in a["stops"]] == [0, 1, 2, 3, 4]
+        for k in range(1, 5):
+            sa, sb = a["stops"][k], b["stops"][k]
+            assert sa["current"] == pytest.approx(sb["current"], abs=1e-12)
+            lat = a["departures"][k - 1] - sb["t_local"] + 4.0  # the departure from stop k-1 after its instant
+            assert 0.0 <= lat < 1.5, (i, k, lat)
+            u, w = sb["u_applied"], sb["current"]
+            bound = math.hypot(*w) * lat + slack * math.hypot(u[0] + w[0], u[1] + w[1])
+            w_bar_error = max(w_bar_error, slack * math.hypot(u[0] + w[0], u[1] + w[1]) / (4.0 - lat))
+            assert math.dist(sa["drift"], sb["drift"]) <= bound, (i, k, sa["drift"], sb["drift"], bound)
+            assert sa["waypoint"] == pytest.approx(sb["waypoint"], abs=1e-6)  # h2
+            fix_error = Q if i == 3 else 1e-6  # agent 3's through NMEA and gpsd, the others' direct
+            assert math.dist(sa["x_fix"], sa["x_true"]) <= fix_error
+    est, sest = hil["agents"]["1"]["estimates"][-1], sim["estimate"]
+    assert est["n"] == sest["n_reports"] == 12
+    assert est["mu"] == pytest.approx(sest["mu"], abs=w_bar_error)
+    assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])

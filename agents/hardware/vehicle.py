@@ -124,6 +124,7 @@ class Vehicle:
     _last_offset: float | None = None
     _last_bytes: float | None = None  # monotonic time of the last bytes from the modem
     _start_fix: tuple[float, Tpv] | None = None  # (monotonic time, TPV) of the last fix before the start
+    _early: list[tuple[float, RadioFrame]] = field(default_factory=list)  # frames heard before the start
 
     @property
     def me(self) -> int:
@@ -273,7 +274,12 @@ class Vehicle:
         out.log.append(f"stop 0: fix ({x[0]:.2f}, {x[1]:.2f}) m at t={self.local(mono):.3f}, clock offset "
                        f"{self._last_offset if self._last_offset is not None else float('nan'):+.3f} s")
         self.phase = "surfaced"
-        out.extend(self._step([Start(t=self.local(mono), x=x)], mono))
+        t = self.local(mono)
+        early = [Rx(t=t, src=f.src, data=f.payload) for heard, f in self._early if mono - heard <= self.quiet]
+        self._count("rx frames", len(early))
+        self._count("rx before the start, dropped", len(self._early) - len(early))
+        self._early = []
+        out.extend(self._step([Start(t=t, x=x), *early], mono))
         return out
 
     def _take(self, tpv: Tpv) -> None:
@@ -331,8 +337,14 @@ class Vehicle:
     def on_frame(self, f: RadioFrame, *, mono: float) -> Output:
         """One frame heard on the radio."""
         self.last_rx = mono
-        if self.phase == "waiting" or self._filtered(f):
+        if self._filtered(f):
             self._count("rx filtered")
+            return Output()
+        if self.phase == "waiting":
+            # heard before our stop 0 (another vehicle's clock a few ms ahead, or ours behind): kept for the
+            # start, as a modem buffers them; those older than a quiet period at the start are dropped there
+            self._early.append((mono, f))
+            del self._early[:-MAX_HELD]
             return Output()
         self._count("rx frames")
         rx = Rx(t=self.local(mono), src=f.src, data=f.payload)

@@ -73,6 +73,7 @@ def run(
     out_dir = out_dir or _default_out(scn)
     t0 = time.time()
     if hil is not None:
+        viewers: list[Any] = []
         record = _run_hil(scn, scenario, hil, out_dir=out_dir, seed=seed, speed=speed, log_level=log_level,
                           strategy=_val(strategy),
                           plain=transport is Transport.zenoh and not external_agent and not view and secure is None)
@@ -263,10 +264,26 @@ def _run_hil(scn, scenario: Path, agent_id: int, *, out_dir: Path, seed: Optiona
         console.print(f"[red]error:[/red] {why}", highlight=False)
         raise typer.Exit(EXIT_REFUSED)
     try:
-        record = run_hil(scn, scenario_path=scenario, agent_id=agent_id, out_dir=out_dir, seed=seed,
-                         log_level=log_level, strategy=strategy)
+        if len(scn.ids) > 1:
+            from auvfleet.hil import run_hil_fleet
+
+            fleet = run_hil_fleet(scn, scenario_path=scenario, agent_id=agent_id, out_dir=out_dir, seed=seed,
+                                  log_level=log_level, strategy=strategy)
+        else:
+            record = run_hil(scn, scenario_path=scenario, agent_id=agent_id, out_dir=out_dir, seed=seed,
+                             log_level=log_level, strategy=strategy)
     except (HilError, GpsdError) as exc:
         console.print(f"[red]error:[/red] --hil {agent_id}: {exc} (logs in {out_dir})", highlight=False)
         raise typer.Exit(4) from None
+    if len(scn.ids) > 1:  # not the world core's record: each vehicle's own stops, with the truth
+        import json
+
+        (out_dir / "hil-fleet.json").write_text(json.dumps(fleet, indent=1) + "\n", encoding="utf-8")
+        for i, a in fleet["agents"].items():
+            print(f"agent {i}{' (hardware)' if int(i) == agent_id else ''}: {a['status']}, {len(a['stops'])} stops, "
+                  f"lost rounds {a['lost_rounds'] or '-'}", flush=True)
+        print(f"radio: {fleet['radio']['frames_tx']} frames sent; record in {out_dir / 'hil-fleet.json'}", flush=True)
+        ok = all(a["status"] in ("arrived", "missed", "lost") for a in fleet["agents"].values())
+        raise typer.Exit(0 if ok and fleet["hil"]["exit"] == 0 else 3)
     write_record(record, out_dir, [])
     return record

@@ -51,6 +51,7 @@ class HilBridge:
     agent_id: int
     record_dir: Path
     alive: Callable[[], bool] = lambda: True
+    pid: int | None = None  # the agent process's, for the record
     timeout: float = 30.0  # real seconds an answer may take
     poll: float = 0.005
     x: tuple[float, float] | None = None  # the vehicle's true position while surfaced
@@ -95,7 +96,7 @@ class HilBridge:
                 t_now = ev.t
                 self.up = ev.type != "fix"  # at the start it is up; after a dive, once it climbs
         if t_now is None:  # (a lone agent gets no frames; its timers are its own; a shutdown needs nothing)
-            return encode(Ack(step=step.step, agent=self.agent_id, actions=[]))
+            return encode(Ack(step=step.step, agent=self.agent_id, actions=[], pid=self.pid))
         end = time.monotonic() + self.timeout
         taken: list[dict[str, Any]] = []
         while True:
@@ -135,4 +136,4 @@ class HilBridge:
         order = {"stop": 0, "dive": 1, "finish": 1, "estimate": 2}
         actions.sort(key=lambda a: order[a.type])
         self.acks += 1
-        return encode(Ack(step=step.step, agent=self.agent_id, actions=actions))
+        return encode(Ack(step=step.step, agent=self.agent_id, actions=actions, pid=self.pid))
