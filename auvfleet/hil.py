@@ -287,4 +287,4 @@ def run_hil_fleet(
             "by_agent": {str(i): n for i, n in sent.items()}}, "wall_s": time.perf_counter() - t_wall,
             "hil": {"agent": agent_id, "pid": agent.pid if agent else None, "exit": agent.returncode if agent else None,
                     "gpsd_pids": list(dev.pids), "start_utc": start_utc, "nmea_fixes": dev.nmea_written,
-                    "max_tick_s": max_tick}}
+                    "max_tick_s": max_tick, "radio_bytes_dropped": dev.radio_dropped}}

@@ -116,9 +116,9 @@ def test_hil_refuses_what_it_cannot_fly(tmp_path):
 SHORT3 = Path(__file__).parent / "data" / "hardware" / "short3.toml"
 
 
-def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
+def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, reports: int) -> None:
     """A formation in real time: agent 3 as its own process on a real gpsd, MAVLink over UDP and a radio pty;
-    agents 1 and 2 simulated on the same hardware shell in process; the world a real-time physics loop with
+    the others simulated on the same hardware shell in process; the world a real-time physics loop with
     the world's current draws (auvfleet.hil.run_hil_fleet). Against the simulated run (run_inproc):
 
     - statuses, lost rounds, every frame sent and the leader's reports as in simulation;
@@ -133,33 +133,45 @@ def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
     """
     from auvfleet.hil import run_hil_fleet
 
-    scn = load_scenario(SHORT3)
-    hil = run_hil_fleet(scn, scenario_path=SHORT3, agent_id=3, out_dir=tmp_path, seed=1)
+    scn = load_scenario(path)
+    hil = run_hil_fleet(scn, scenario_path=path, agent_id=3, out_dir=tmp_path, seed=1)
     sim = run_inproc(scn, seed=1)
     assert hil["hil"]["exit"] == 0
-    assert hil["radio"]["frames_tx"] == sim["radio"]["frames_tx"] == 20
+    assert hil["radio"]["frames_tx"] == sim["radio"]["frames_tx"] == frames
     tick = hil["hil"]["max_tick_s"]
     assert tick < 0.5, tick  # the loop kept up (it would fail on a machine too loaded for real time)
     slack = 2 * tick + 0.02  # s: the dive's length error (above)
     w_bar_error = 0.0
+    n = len(sim["agents"]["1"]["stops"])
     for i in scn.ids:
         a, b = hil["agents"][str(i)], sim["agents"][str(i)]
         assert a["status"] == b["status"] == "arrived"
         assert a["lost_rounds"] == b["lost_rounds"] == []
-        assert [s["k"] for s in a["stops"]] == [0, 1, 2, 3, 4]
-        for k in range(1, 5):
+        assert [s["k"] for s in a["stops"]] == list(range(n))
+        for k in range(1, n):
             sa, sb = a["stops"][k], b["stops"][k]
             assert sa["current"] == pytest.approx(sb["current"], abs=1e-12)
-            lat = a["departures"][k - 1] - sb["t_local"] + 4.0  # the departure from stop k-1 after its instant
+            lat = a["departures"][k - 1] - sb["t_local"] + 4.0  # when it left stop k-1, after its instant
             assert 0.0 <= lat < 1.5, (i, k, lat)
             u, w = sb["u_applied"], sb["current"]
             bound = math.hypot(*w) * lat + slack * math.hypot(u[0] + w[0], u[1] + w[1])
             w_bar_error = max(w_bar_error, slack * math.hypot(u[0] + w[0], u[1] + w[1]) / (4.0 - lat))
             assert math.dist(sa["drift"], sb["drift"]) <= bound, (i, k, sa["drift"], sb["drift"], bound)
-            assert sa["waypoint"] == pytest.approx(sb["waypoint"], abs=1e-6)  # h2
+            if scn.strategy == "h2":
+                assert sa["waypoint"] == pytest.approx(sb["waypoint"], abs=1e-6)
             fix_error = Q if i == 3 else 1e-6  # agent 3's through NMEA and gpsd, the others' direct
             assert math.dist(sa["x_fix"], sa["x_true"]) <= fix_error
     est, sest = hil["agents"]["1"]["estimates"][-1], sim["estimate"]
-    assert est["n"] == sest["n_reports"] == 12
+    assert est["n"] == sest["n_reports"] == reports
     assert est["mu"] == pytest.approx(sest["mu"], abs=w_bar_error)
     assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])
+
+
+def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
+    _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12)  # h2, four dives: about 21 s
+
+
+def test_hil_example3_agent_3_on_real_devices(tmp_path):
+    """Thesis example 3 (h1, 25 dives of 4 s: about 105 s of wall time) with agent 3 on the bench."""
+    _fleet_against_simulation(tmp_path, Path(__file__).parents[1] / "examples" / "example3.toml", frames=225,
+                              reports=125)

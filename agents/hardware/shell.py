@@ -135,7 +135,12 @@ class _Serial:
 
     def write(self, data: bytes) -> None:
         if data:
-            self.port.write(data)
+            import serial
+
+            try:
+                self.port.write(data)
+            except serial.SerialTimeoutException:  # the line took nothing for write_timeout: the bytes are lost
+                log.warning("%s: write timed out, %d bytes not sent", self.port.port, len(data))
 
     def close(self) -> None:
         self.port.close()

@@ -125,6 +125,8 @@ class Vehicle:
     _last_bytes: float | None = None  # monotonic time of the last bytes from the modem
     _start_fix: tuple[float, Tpv] | None = None  # (monotonic time, TPV) of the last fix before the start
     _early: list[tuple[float, RadioFrame]] = field(default_factory=list)  # frames heard before the start
+    _deferred_dive: tuple[float, float] | None = None  # a dive's u, commanded at the end of the step
+    _leaving: bool = False  # firing the end-of-instant timers of a departure
 
     @property
     def me(self) -> int:
@@ -191,6 +193,23 @@ class Vehicle:
                 self.phase = "done"  # (at a stop: surfaced) frames and timers still reach the core: it relays
                 out.records.append({"kind": "finish", "t_local": now, "status": a.status, "k": self.core.k})
                 out.log.append(f"mission finished: {a.status} at stop {self.core.k}")
+        if self._deferred_dive is not None and not self._leaving:
+            # the vehicle leaves now: the instant is over for it, so its end-of-instant timers fire first,
+            # lower patience first, and what they send goes out while the antenna is up
+            self._leaving = True
+            try:
+                while True:
+                    eoi = [t for t in self._timers if t.end_of_instant]
+                    if not eoi or self.core.mode is Mode.STOPPED:
+                        break
+                    low = min(t.patience for t in eoi)
+                    group = sorted((t for t in eoi if t.patience == low), key=lambda t: (t.at, t.seq))
+                    self._timers = [t for t in self._timers if t not in group]
+                    out.extend(self._step([Timer(t=now, tag=t.tag) for t in group], mono))
+            finally:
+                self._leaving = False
+            self._timers = [t for t in self._timers if not t.end_of_instant]
+            self._start_dive(mono, out)
         return out
 
     def _stop_record(self, a) -> dict[str, Any]:
@@ -211,10 +230,24 @@ class Vehicle:
         }
 
     def _dive(self, u, until: float, mono: float, out: Output) -> None:
-        now = self.local(mono)
         self.dive_until = until
         self.phase = "diving"
         self._timers = [t for t in self._timers if t.end_of_instant]  # a dive cancels the timers due later
+        self._deferred_dive = (float(u[0]), float(u[1]))  # started at the end of the step (_step)
+
+    def _start_dive(self, mono: float, out: Output) -> None:
+        """Command the dive (at the end of the step that decided it, after its end-of-instant timers).
+
+        In simulation a vehicle diving at an instant still talks until the instant is over: its
+        end-of-instant timers fire and what they send goes out before it is under. On a vehicle the dive
+        starts at once (the control was computed for it) and those timers fire just before it, so their
+        frames leave while the antenna is up.
+        """
+        if self._deferred_dive is None or self.dive_until is None:
+            return
+        u, until = self._deferred_dive, self.dive_until
+        self._deferred_dive = None
+        now = self.local(mono)
         data, events = self.autopilot.dive(tuple(u), mono)
         out.autopilot += data
         out.records.append({"kind": "depart", "k": self.core.k, "t_local": now, "u": list(u), "until": until})
@@ -301,7 +334,10 @@ class Vehicle:
             slots = 1 + self.core.role.report_patience
             if not (self._quiet_since(mono, self.fixed_at) and mono - self.fixed_at >= slots * self.quiet):
                 return Output()
-        events: list = [self.pending_fix, *self.held]
+        # one step is one instant: its events carry the clock's reading now ("now" is the t of a step's
+        # events, docs/protocol.md), so the control is computed for a dive that starts now
+        t = self.local(mono)
+        events: list = [Fix(t=t, x=self.pending_fix.x), *(Rx(t=t, src=r.src, data=r.data) for r in self.held)]
         self.pending_fix = None
         self.held = []
         self.gather_left = set()

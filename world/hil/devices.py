@@ -79,6 +79,8 @@ class VehicleDevices:
     gps_tty: str = ""
     radio_tty: str = ""
     nmea_written: int = 0
+    radio_dropped: int = 0  # bytes for the agent's modem that it never took
+    max_backlog: int = 1 << 20
     _fds: list[int] = field(default_factory=list)
     _gps_master: int = -1
     _radio_master: int = -1
@@ -87,6 +89,7 @@ class VehicleDevices:
     _gpsd: subprocess.Popen | None = None
     _tmp: str | None = None
     _last_nmea: float | None = None
+    _radio_out: bytearray = field(default_factory=bytearray)
 
     def __post_init__(self) -> None:
         self.autopilot = AutopilotEndpoint(flavour=self.flavour, rate_hz=self.telemetry_hz)
@@ -192,10 +195,12 @@ class VehicleDevices:
         if not ap.submerged and (self._last_nmea is None or now - self._last_nmea >= 1.0 / self.gps_hz - 1e-9):
             self._last_nmea = now
             try:
-                os.write(self._gps_master, fix_sentences(t=wall, lat=lat, lon=lon, hdop=self.hdop))
-                self.nmea_written += 1
-            except BlockingIOError:
+                data = fix_sentences(t=wall, lat=lat, lon=lon, hdop=self.hdop)
+                if os.write(self._gps_master, data) == len(data):  # (gpsd reads its pty at once: never short)
+                    self.nmea_written += 1
+            except (BlockingIOError, InterruptedError):
                 pass
+        self._flush_radio()
         frames: list[RadioFrame] = []
         while True:
             try:
@@ -210,8 +215,23 @@ class VehicleDevices:
         return frames
 
     def hear(self, data: bytes) -> None:
-        """Write bytes (framed radio frames) to the agent's modem."""
-        try:
-            os.write(self._radio_master, data)
-        except (BlockingIOError, OSError):
-            pass
+        """Bytes (framed radio frames) for the agent's modem: written now, as far as the line takes them,
+        the rest at the next :meth:`pump` (a pty holds a few KiB; nothing is dropped unless the agent reads
+        nothing while ``max_backlog`` bytes pile up, counted in :attr:`radio_dropped`)."""
+        self._radio_out += data
+        self._flush_radio()
+
+    def _flush_radio(self) -> None:
+        while self._radio_out:
+            try:
+                n = os.write(self._radio_master, self._radio_out)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # EIO: the agent's end is not open (yet, or any more): the air keeps nothing
+                self.radio_dropped += len(self._radio_out)
+                self._radio_out.clear()
+                break
+            del self._radio_out[:n]
+        if len(self._radio_out) > self.max_backlog:
+            self.radio_dropped += len(self._radio_out)
+            self._radio_out.clear()
