@@ -120,6 +120,7 @@ def run_hil_fleet(
     scenario: Scenario, *, scenario_path: Path, agent_id: int, out_dir: Path, seed: int | None = None,
     datum: Datum = DEFAULT_DATUM, log_level: str = "info", strategy: str | None = None, lead_s: float = 3.0,
     tick: float = 0.005, gps_hz: float = 5.0, quiet: float = 0.3, antenna_s: float = 0.5,
+    reject: frozenset[int] = frozenset(), gps_off: tuple[float, float] | None = None, gps_toml: str = "",
 ) -> dict[str, Any]:
     """Fly a fleet in real time: agent ``agent_id`` as its own process on real devices (gpsd on a pty, MAVLink
     over UDP, a radio pty), every other agent's unchanged core on the same hardware shell
@@ -132,6 +133,10 @@ def run_hil_fleet(
     (HW.toml ``mission.start_utc``). Returns ``{"agents": {id: {"status", "lost_rounds", "stops"}}, "radio":
     {"frames_tx"}, "hil": {...}}``; the stops are each vehicle's own (docs/at-sea.md, "The vehicle's record")
     with the truth added: ``x_true`` at the fix, ``current`` of the dive that ended there.
+
+    Faults of the bench vehicle (docs/at-sea.md, "Faults at sea"): ``reject``, MAV_CMD numbers its autopilot
+    answers MAV_RESULT_DENIED; ``gps_off``, (from, to) seconds after the start with no NMEA; ``gps_toml``,
+    lines added to the ``[gps]`` table of its hardware file (e.g. ``no_fix_warn = 1.0``).
     """
     import json
     import math
@@ -173,14 +178,17 @@ def run_hil_fleet(
     record_dir = out_dir / f"vehicle-{agent_id}"
     dev = VehicleDevices(agent_id=agent_id, datum=datum, gps_hz=gps_hz,
                          max_payload=scenario.radio.max_frame_bytes or 65535)
+    dev.autopilot.reject = frozenset(reject)
     agent: subprocess.Popen | None = None
     rng = scenario.radio.range
     t_wall = time.perf_counter()
     try:
         dev.open()
         hw_path = out_dir / f"hw-{agent_id}.toml"
-        hw_path.write_text(dev.hardware_toml(record_dir=record_dir, quiet=quiet, linger=1.0, start_timeout=lead_s + 30)
-                           + mission_toml)
+        hw_path.write_text(dev.hardware_toml(record_dir=record_dir, quiet=quiet, linger=1.0, start_timeout=lead_s + 30,
+                                             gps=gps_toml) + mission_toml)
+        if gps_off is not None:  # (pump's clock starts now; the mission lead_s later)
+            dev.gps_off = (lead_s + gps_off[0], lead_s + gps_off[1])
         with (out_dir / f"agent-{agent_id}.stderr").open("wb") as stderr:
             agent = subprocess.Popen(
                 [sys.executable, "-m", "auvfleet.cli", "agent", str(scenario_path), "--id", str(agent_id), "--hardware",
@@ -203,7 +211,7 @@ def run_hil_fleet(
                     w[i] = (float(c[0]), float(c[1]))
                     dived_at[i] = mono
                 if was_sub[i] and not submerged[i]:
-                    truth[i].append((wall, (x[i][0], x[i][1]), w[i]))
+                    truth[i].append((wall - start_at, (x[i][0], x[i][1]), w[i]))  # (mission time, x, w of the dive)
                 was_sub[i] = submerged[i]
             dt, last_mono = (tick if last_mono is None else mono - last_mono), mono
             max_tick = max(max_tick, dt)
@@ -275,10 +283,17 @@ def run_hil_fleet(
     agents: dict[str, Any] = {}
     for i in ids:
         stops = [dict(r) for r in records[i] if r["kind"] == "stop"]
-        for s, (_, xt, wt) in zip(stops[1:], truth[i]):
-            s["x_true"], s["current"] = list(xt), list(wt)
-        if stops:
-            stops[0]["x_true"] = [st[0] + offs[i][0], st[1] + offs[i][1]]
+        # the truth at each stop: where the vehicle was at its fix (it does not move at the surface), and the
+        # current of the dive that ended since the stop before (none: it did not dive)
+        surfacings = truth[i]
+        prev_t = -math.inf
+        for s in stops:
+            ended = [e for e in surfacings if prev_t < e[0] <= s["t"] + 1e-6]
+            before = [e for e in surfacings if e[0] <= s["t"] + 1e-6]
+            s["x_true"] = list(before[-1][1]) if before else [st[0] + offs[i][0], st[1] + offs[i][1]]
+            if s["k"]:
+                s["current"] = list(ended[-1][2]) if ended else None
+            prev_t = s["t"]
         fin = [r["status"] for r in records[i] if r["kind"] == "finish"]
         agents[str(i)] = {"status": fin[-1] if fin else "incomplete", "lost_rounds": [s["k"] for s in stops if s["lost"]],
                           "stops": stops, "departures": {r["k"]: r["t_local"] for r in records[i] if r["kind"] == "depart"},

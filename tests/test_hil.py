@@ -175,3 +175,42 @@ def test_hil_example3_agent_3_on_real_devices(tmp_path):
     """Thesis example 3 (h1, 25 dives of 4 s: about 105 s of wall time) with agent 3 on the bench."""
     _fleet_against_simulation(tmp_path, Path(__file__).parents[1] / "examples" / "example3.toml", frames=225,
                               reports=125)
+
+
+def test_hil_faults_a_refused_dive_on_the_real_link(tmp_path):
+    """docs/at-sea.md, faults: the bench vehicle's autopilot answers the arming MAV_RESULT_DENIED over UDP.
+    The agent process logs it and stays surfaced (its vehicle never moves), its stops still come at each dive's
+    end, the formation goes on; nothing is left running."""
+    from auvfleet.hil import run_hil_fleet
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    scn = load_scenario(SHORT3)
+    hil = run_hil_fleet(scn, scenario_path=SHORT3, agent_id=3, out_dir=tmp_path, seed=1,
+                        reject=frozenset({mav.MAV_CMD_COMPONENT_ARM_DISARM}))
+    log = (tmp_path / "agent-3.log").read_text()
+    assert log.count("dive failed (arm: COMMAND_ACK MAV_RESULT_DENIED)") == 4
+    assert "the vehicle stays surfaced" in log
+    a3 = hil["agents"]["3"]
+    assert [s["k"] for s in a3["stops"]] == [0, 1, 2, 3, 4]
+    assert all(s["x_true"] == [-30.0, -30.0] for s in a3["stops"])  # it never left its start
+    assert all(math.dist(s["x_fix"], s["x_true"]) <= Q for s in a3["stops"])
+    assert hil["agents"]["1"]["status"] == hil["agents"]["2"]["status"] == "arrived"
+    assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])
+
+
+def test_hil_faults_no_fix_for_a_while(tmp_path):
+    """docs/at-sea.md, faults: the bench vehicle's GPS goes silent from 7 s to 10 s of the mission (its fix of
+    stop 2, due at 8 s, cannot come). It stays surfaced and listening, warns (gps.no_fix_warn = 1 s), takes the
+    fix when the receiver has one again, and goes on: the stop comes late, the mission ends arrived."""
+    from auvfleet.hil import run_hil_fleet
+
+    scn = load_scenario(SHORT3)
+    hil = run_hil_fleet(scn, scenario_path=SHORT3, agent_id=3, out_dir=tmp_path, seed=1, gps_off=(7.0, 10.0),
+                        gps_toml="no_fix_warn = 1.0")
+    log = (tmp_path / "agent-3.log").read_text()
+    assert log.count("no accepted fix for") >= 1 and "staying surfaced and listening" in log
+    a3 = hil["agents"]["3"]
+    assert [s["k"] for s in a3["stops"]] == [0, 1, 2, 3, 4]
+    assert 9.9 <= a3["stops"][2]["t"] <= 10.6  # its fix once the GPS was back
+    assert a3["status"] == "arrived"
+    assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])

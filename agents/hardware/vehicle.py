@@ -359,6 +359,10 @@ class Vehicle:
     def _filtered(self, f: RadioFrame) -> bool:
         if f.src == self.me or (f.dst is not None and f.dst != self.me):
             return True
+        if self.phase in ("climbing", "fixing"):
+            # held for the fix's step: the core's receive filter is the one it will say with the fix (a late fix
+            # must not lose the waypoint that came before it); the core ignores what it does not want
+            return False
         try:
             kind = peek_frame_kind(f.payload)
         except DecodeError:

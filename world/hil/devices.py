@@ -80,6 +80,7 @@ class VehicleDevices:
     radio_tty: str = ""
     nmea_written: int = 0
     radio_dropped: int = 0  # bytes for the agent's modem that it never took
+    gps_off: tuple[float, float] | None = None  # a fault: no NMEA between these times of pump's ``now``
     max_backlog: int = 1 << 20
     _fds: list[int] = field(default_factory=list)
     _gps_master: int = -1
@@ -160,11 +161,11 @@ class VehicleDevices:
         self.close()
 
     def hardware_toml(self, *, record_dir: Path, quiet: float = 0.3, linger: float = 1.0,
-                      start_timeout: float = 60.0) -> str:
-        """The agent's hardware file for these devices."""
+                      start_timeout: float = 60.0, gps: str = "") -> str:
+        """The agent's hardware file for these devices (``gps``: more lines of its ``[gps]`` table)."""
         return "\n".join([
             "[datum]", f"lat = {self.datum.lat!r}", f"lon = {self.datum.lon!r}",
-            "[gps]", 'host = "127.0.0.1"', f"port = {self.gpsd_port}",
+            "[gps]", 'host = "127.0.0.1"', f"port = {self.gpsd_port}", *([gps] if gps else []),
             "[autopilot]", f'endpoint = "udpout:127.0.0.1:{self.udp_port}"', f'flavour = "{self.flavour}"',
             "[radio]", f'device = "{self.radio_tty}"', f"quiet = {quiet!r}",
             "[record]", f'dir = "{record_dir}"', f"linger = {linger!r}", f"start_timeout = {start_timeout!r}",
@@ -192,7 +193,9 @@ class VehicleDevices:
         out = ap.poll(now)
         if out and self._peer is not None:
             self._udp.sendto(out, self._peer)
-        if not ap.submerged and (self._last_nmea is None or now - self._last_nmea >= 1.0 / self.gps_hz - 1e-9):
+        gps_off = self.gps_off is not None and self.gps_off[0] <= now < self.gps_off[1]
+        if not ap.submerged and not gps_off and (
+                self._last_nmea is None or now - self._last_nmea >= 1.0 / self.gps_hz - 1e-9):
             self._last_nmea = now
             try:
                 data = fix_sentences(t=wall, lat=lat, lon=lon, hdop=self.hdop)
