@@ -1,10 +1,9 @@
 """Every code example of docs/api.md runs (issue 23, item 3): its ```python blocks in order, in one namespace,
-in a temporary folder that holds a copy of examples/."""
+in an empty temporary folder (the examples by their shipped names)."""
 
 from __future__ import annotations
 
 import re
-import shutil
 from pathlib import Path
 
 import matplotlib
@@ -26,8 +25,7 @@ def test_the_extraction_finds_every_block() -> None:
 def test_every_example_of_api_md_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     matplotlib.use("Agg")
-    shutil.copytree(ROOT / "examples", tmp_path / "examples")
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(tmp_path)  # (an empty folder: the examples are loaded by their shipped names)
     namespace: dict = {"__name__": "api_md"}
     for n, block in enumerate(python_blocks(DOC.read_text(encoding="utf-8")), 1):
         try:

@@ -235,7 +235,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool | str = Tr
     summary_path.write_text(json.dumps(_jsonable(doc), indent=2) + "\n", encoding="utf-8")
     _plot(png_path, spec=spec, scenario_name=scenario_name, summary=summary)
     if failure is not None:
-        console.print(f"sweep failed after {len(rows)} of {total} missions; wrote them to {out}", style="red")
+        console.print(f"sweep failed after {len(rows)} of {total} missions; wrote them to {out}", style="red",
+                      markup=False)
         raise failure
     if interrupted:
         console.print(
@@ -243,7 +244,7 @@ def run_sweep(spec: SweepSpec, *, out_dir: str | Path, progress: bool | str = Tr
             + (f" ({abandoned} abandoned mid-run)" if abandoned else "")
             + f"; wrote {csv_path.name}, "
             f"{summary_path.name}, {png_path.name} to {out}",
-            style="yellow",
+            style="yellow", markup=False,
         )
     return SweepResult(
         rows=rows,
