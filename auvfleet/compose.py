@@ -148,7 +148,7 @@ def compose_spec(
     image: str = "auvfleet:latest",
     router_port: int = 7447,
     out_dir: str | None = None,
-    context: str = "..",
+    context: str | None = "..",
     secure: str | None = None,
     credentials: str = "credentials",
 ) -> dict[str, Any]:
@@ -166,8 +166,9 @@ def compose_spec(
         TCP port the router listens on inside the compose network.
     out_dir : str, optional
         Run directory inside the containers; default ``/runs/<scenario name>``.
-    context : str
-        The repository root (build context) relative to the compose file's directory.
+    context : str or None
+        The repository root (build context) relative to the compose file's directory; None
+        (an installed package, no repository): no ``build`` section, the image must exist.
     secure : {"tls", "usrpwd"} or None
         The secure profile (module docstring); None: plain tcp, no access control.
     credentials : str
@@ -188,6 +189,8 @@ def compose_spec(
     out_dir = _run_dir(scenario, out_dir)
     _check(scenario_path=scenario_path, image=image, router_port=router_port, out_dir=out_dir)
     fleet = scenario.fleet_name()
+    if context is None and not scenario_path.is_absolute():
+        raise ComposeError(f"scenario {scenario_path}: with no build context the scenario's path must be absolute")
     host = scenario_path.as_posix() if scenario_path.is_absolute() else f"{context.rstrip('/')}/{scenario_path.as_posix()}"
     in_image = f"{SCENARIO_DIR}/{scenario_path.name}"
     runs_mount = {"type": "volume", "source": "runs", "target": _RUNS}
@@ -211,11 +214,10 @@ def compose_spec(
     secure_args = ["--secure", CREDENTIALS_DIR] if secure else []
 
     def service(command: list[str], *, mounts: list[dict[str, Any]] | None, depends: bool) -> dict[str, Any]:
-        body: dict[str, Any] = {
-            "image": image,
-            "build": {"context": context, "dockerfile": "docker/Dockerfile"},
-            "command": command,
-        }
+        body: dict[str, Any] = {"image": image}
+        if context is not None:  # (None: no repository here to build from; the image must exist)
+            body["build"] = {"context": context, "dockerfile": "docker/Dockerfile"}
+        body["command"] = command
         if depends:
             body["depends_on"] = ["router"]
         body["environment"] = dict(_ENV)
@@ -252,7 +254,7 @@ def compose_yaml(
     image: str = "auvfleet:latest",
     router_port: int = 7447,
     out_dir: str | None = None,
-    context: str = "..",
+    context: str | None = "..",
     secure: str | None = None,
     credentials: str = "credentials",
     file: str = "docker/compose.yaml",
@@ -280,7 +282,9 @@ def compose_yaml(
         f"# plus the world simulator and a Zenoh router; the processes meet at "
         f"{'tls' if secure == 'tls' else 'tcp'}/router:{router_port}.",
         "#",
-        f"# Run from {run_from} (builds the image on first use):",
+        (f"# Run from {run_from} (builds the image on first use):" if context is not None else
+         f"# Run from {run_from}; the image {image} must exist (no repository to build it from here:"
+         " docker build -f docker/Dockerfile -t auvfleet:latest . in a clone):"),
         f"#   docker compose -f {file} up --abort-on-container-exit",
         "# add --exit-code-from world to get the world's exit code (0 complete, 3 degraded, 4 aborted); but the first",
         "# container to exit stops them all: to fly on past a lost agent, `up -d` and wait for the world's exit code.",

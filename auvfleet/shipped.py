@@ -87,7 +87,9 @@ def describe() -> dict[str, str]:
 
 
 def copy_examples(directory: Path, *, overwrite: bool = False) -> list[Path]:
-    """Write every shipped scenario into ``directory`` (created if missing); returns the files written.
+    """Write every shipped scenario, and the field files they use, into ``directory`` (created if missing).
+
+    Returns the files written.
 
     Raises
     ------
@@ -99,7 +101,9 @@ def copy_examples(directory: Path, *, overwrite: bool = False) -> list[Path]:
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise NotADirectoryError(f"{directory}: not a directory")
-    targets = [(directory / f"{name}.toml", _folder() / f"{name}.toml") for name in names()]
+    # the scenarios and the data files they name (a current field's NetCDF file, beside them)
+    files = [f"{name}.toml" for name in names()] + sorted(p.name for p in _folder().glob("*.nc"))
+    targets = [(directory / name, _folder() / name) for name in files]
     there = [str(t) for t, _ in targets if t.exists()]
     if there and not overwrite:
         raise ShippedExists(f"{there[0]}: exists (and {len(there) - 1} more); --overwrite replaces them"

@@ -66,3 +66,21 @@ def test_secure_credentials_are_the_images_user_and_no_one_elses(tmp_path):
         elif p.name in ("key.pem", "password", "passwords.txt"):
             assert mode == 0o600, p  # the containers' user's alone
     assert any(p.name == "key.pem" for p in paths)
+
+
+def test_with_no_repository_the_file_runs_the_image_and_builds_nothing():
+    """From an installed package (no docker/Dockerfile to build from): no build section, the scenario by its absolute path."""
+    from auvfleet.compose import ComposeError, compose_yaml
+    from auvfleet.protocol.scenario import load_scenario as _load
+
+    from .conftest import EXAMPLES as _EX
+
+    scn = _load(_EX / "example3.toml")
+    text = compose_yaml(scn, scenario_path=(_EX / "example3.toml").resolve(), context=None, file="x/compose.yaml",
+                        run_from="any folder")
+    doc = yaml.safe_load(text)
+    assert all("build" not in s for s in doc["services"].values())
+    assert doc["services"]["world"]["volumes"][0]["source"] == (_EX / "example3.toml").resolve().as_posix()
+    assert "must exist" in text.split("\n\n")[0]
+    with pytest.raises(ComposeError, match="must be absolute"):
+        compose_yaml(scn, scenario_path=Path("examples/example3.toml"), context=None)

@@ -83,8 +83,16 @@ def test_every_message_is_valid_and_draws_the_record(tmp_path, run3):
     eps = journal[0]["scenario"]["mission"]["epsilon"]
     to_latlon = frame_latlon(journal[0]["scenario"])  # (the frame's own projection where installed, else flat)
     assert to_latlon is not None and to_latlon(0.0, 0.0) == pytest.approx((ORIGIN["lat"], ORIGIN["lon"]), abs=1e-12)
+    try:  # the frame's own projection (the world's: pyproj's azimuthal equidistant) where installed
+        from auvfleet.protocol.ocean import Frame
+
+        own = Frame.model_validate({"origin": ORIGIN}).to_latlon
+        own(0.0, 0.0)
+    except ImportError:
+        own = flat_latlon((ORIGIN["lat"], ORIGIN["lon"]))
+    assert to_latlon(0.0, 1000.0) == pytest.approx(own(0.0, 1000.0), abs=1e-12)
     assert to_latlon(0.0, 1000.0)[0] - ORIGIN["lat"] == pytest.approx(flat_latlon((43.2, 5.3))(0.0, 1000.0)[0] - 43.2,
-                                                                     rel=1e-4)
+                                                                     rel=2e-3)  # (flat: a sphere; the frame: WGS84)
     poses = {(t, lt): m for t, lt, m in by_schema["foxglove.FrameTransform"]}
     fixes = {(t, lt): m for t, lt, m in by_schema["foxglove.LocationFix"]}
     scenes: dict[str, list] = {}
@@ -224,5 +232,5 @@ def test_a_frame_with_its_own_projection_is_used():
 
     assert frame_latlon(Scn())(3.0, 4.0) == (5.0, 5.0)
     assert frame_latlon({"frame": None}) is None and frame_latlon({}) is None
-    flat = frame_latlon({"frame": {"origin": {"lat": 43.2, "lon": 5.3}}})  # (no projection module here: flat)
-    assert flat(0.0, 0.0) == (43.2, 5.3)
+    flat = frame_latlon({"frame": {"origin": {"lat": 43.2, "lon": 5.3}}})  # (the frame's projection, or flat)
+    assert flat(0.0, 0.0) == pytest.approx((43.2, 5.3), abs=1e-12)

@@ -58,6 +58,8 @@ COVERED = {
     "compose": "test_compose_credentials_schema",
     "schema": "test_compose_credentials_schema",
     "examples": "test_plan_and_examples",
+    "currents": "test_a_current_field_from_the_wheel",
+    "foxglove": "test_a_run_served_to_foxglove",
 }
 
 
@@ -136,7 +138,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
     pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     t1 = time.monotonic()
     # the SDK first, then the wheel: the order in which the old layout replaced the SDK's agents/
-    for what in (["openai-agents"], [str(wheel)]):
+    for what in (["openai-agents"], [f"{wheel}[ocean]"]):  # (the ocean extra: the shipped field example)
         res = subprocess.run([*pip, *what], cwd=base, env=env, capture_output=True, text=True, timeout=1200)
         assert res.returncode == 0, f"pip install {' '.join(what)}:\n{res.stdout}\n{res.stderr}"
     timings["install_s"] = time.monotonic() - t1
@@ -218,10 +220,11 @@ def test_plan_and_examples(installed: Installed) -> None:
     assert "grid25" in installed.auvfleet("plan", "grid25.toml").stdout
     listed = installed.auvfleet("examples").stdout.splitlines()
     names = [line.split()[0] for line in listed]
-    assert names == ["example1", "example1-unicycle", "example2", "example3", "example4", "example5", "grid25"]
+    assert names == ["example1", "example1-unicycle", "example2", "example3", "example3-gyre", "example3-logistic",
+                     "example4", "example5", "grid25"]
     assert all(len(line.split(None, 1)) == 2 for line in listed), listed
     copied = installed.auvfleet("examples", "copy", "mine").stdout.split()
-    assert sorted(Path(p).name for p in copied) == sorted(f"{n}.toml" for n in names)
+    assert sorted(Path(p).name for p in copied) == sorted([f"{n}.toml" for n in names] + ["gyre.nc"])
     again = installed.auvfleet("examples", "copy", "mine", check=2)
     assert again.stderr.count("\n") == 1 and "--overwrite" in again.stderr
     installed.auvfleet("examples", "copy", "mine", "--overwrite")
@@ -355,3 +358,28 @@ def test_several_machines_on_loopback(installed: Installed) -> None:
     rec = json.loads((installed.work / "hosts-world" / "summary.json").read_text())
     assert rec["outcome"] == "complete" and len(rec["agents"]) == 5
     assert not [p.pid for p in procs if pid_alive(p.pid)]
+
+
+def test_a_current_field_from_the_wheel(installed: Installed) -> None:
+    """The shipped field example flies from the wheel, and ``currents make/show`` write and read a CF file."""
+    run = installed.auvfleet("run", "example3-gyre", "--transport", "inproc", "--out", "gyre", "--no-plots")
+    assert "outcome: complete" in run.stdout, run.stdout
+    rec = json.loads((installed.work / "gyre" / "summary.json").read_text())
+    assert Path(rec["current_field"]["source"]).name == "gyre.nc", rec["current_field"]
+    installed.auvfleet("currents", "make", "tidal", "--out", "tidal.nc")
+    shown = installed.auvfleet("currents", "show", "tidal.nc", "--png", "tidal.png")
+    assert "m/s" in shown.stdout and (installed.work / "tidal.png").stat().st_size > 1000, shown.stdout
+
+
+def test_a_run_served_to_foxglove(installed: Installed) -> None:
+    """``run --foxglove 0``: the Foxglove server says its address, serves the finished run until Ctrl-C, exit 0."""
+    proc = installed.start("run", "example3", "--speed", "20", "--foxglove", "0", "--out", "fox", log="fox.log")
+    try:
+        _wait_for(installed.work / "fox.log", r"foxglove: the run is over", proc)
+        assert "outcome: complete" in (installed.work / "fox.log").read_text()
+        assert re.search(r"ws://127\.0\.0\.1:\d+", (installed.work / "fox.log").read_text())
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        _stop(proc)
+    assert not pid_alive(proc.pid)

@@ -304,13 +304,15 @@ def compose(
         from auvfleet.compose import find_root, placement
 
         root = find_root()
-        if root is None:
-            console.print("[red]error:[/red] cannot find docker/Dockerfile (the image's build context): run auvfleet "
-                          "compose from the repository", highlight=False)
-            raise typer.Exit(EXIT_REFUSED)
-        context, scenario_path = placement(output, scenario, root=root)
-        place = {"file": output.as_posix(), "context": context,
-                 **({"run_from": "the folder it was generated in"} if Path.cwd().resolve() != root else {})}
+        if root is None:  # an installed package: nothing to build from; the scenario bound by its absolute path
+            console.print("note: no repository here (docker/Dockerfile) to build the image from: the file runs the "
+                          "image auvfleet:latest, which must exist", highlight=False, markup=False)
+            scenario_path = scenario.resolve()
+            place = {"file": output.as_posix(), "context": None, "run_from": "any folder"}
+        else:
+            context, scenario_path = placement(output, scenario, root=root)
+            place = {"file": output.as_posix(), "context": context,
+                     **({"run_from": "the folder it was generated in"} if Path.cwd().resolve() != root else {})}
     else:
         scenario_path = scenario
     text = compose_yaml(scn, scenario_path=scenario_path, secure=_val(secure), **place)
