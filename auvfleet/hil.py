@@ -27,9 +27,10 @@ from auvfleet.protocol.scenario import Scenario
 from auvfleet.world.core import WorldCore
 from auvfleet.world.hil.bridge import HilBridge, HilError
 from auvfleet.world.hil.devices import VehicleDevices
+from auvfleet.world.hil.faults import HilFaults
 from auvfleet.world.record import build_record
 
-__all__ = ["run_hil", "run_hil_fleet", "HilError", "DEFAULT_DATUM", "hil_refusal"]
+__all__ = ["run_hil", "run_hil_fleet", "HilError", "HilFaults", "DEFAULT_DATUM", "hil_refusal"]
 
 #: the bench's datum when the user gives none: off Marseille (any open water will do)
 DEFAULT_DATUM = Datum(43.295, 5.372)
@@ -51,8 +52,14 @@ def hil_refusal(scenario: Scenario, agent_id: int) -> str | None:
 def run_hil(
     scenario: Scenario, *, scenario_path: Path, agent_id: int, out_dir: Path, seed: int | None = None,
     datum: Datum = DEFAULT_DATUM, answer_timeout: float = 60.0, log_level: str = "info", strategy: str | None = None,
+    faults: HilFaults | None = None,
 ) -> dict[str, Any]:
-    """Fly the mission with agent ``agent_id`` on the bench; return the run record (as run_inproc's)."""
+    """Fly the mission with agent ``agent_id`` on the bench; return the run record (as run_inproc's).
+
+    ``faults``: the bench vehicle's fault schedule (world/hil/faults.py), its times from the world's first
+    step; the record's ``hil.faults_played`` says what was played, ``hil.dives_failed`` the dives the
+    vehicle could not start (acked to the world as u = 0: world/hil/bridge.py).
+    """
     why = hil_refusal(scenario, agent_id)
     if why is not None or len(scenario.ids) != 1:
         raise ValueError(why or "run_hil flies a lone agent (run_hil_fleet a fleet)")
@@ -60,7 +67,7 @@ def run_hil(
     t_wall = time.perf_counter()
     world = WorldCore(scenario, seed=seed, strategy=strategy, transport="hil")
     max_payload = scenario.radio.max_frame_bytes or 65535
-    dev = VehicleDevices(agent_id=agent_id, datum=datum, max_payload=max_payload)
+    dev = VehicleDevices(agent_id=agent_id, datum=datum, max_payload=max_payload, faults=faults or HilFaults())
     agent: subprocess.Popen | None = None
     record_dir = out_dir / f"vehicle-{agent_id}"
     try:
@@ -106,7 +113,8 @@ def run_hil(
     record["hil"] = {
         "agent": agent_id, "pid": agent.pid if agent else None, "exit": agent.returncode if agent else None,
         "gpsd_pids": list(dev.pids), "datum": [datum.lat, datum.lon], "nmea_fixes": dev.nmea_written,
-        "departure_latency_s": list(bridge.latencies),
+        "departure_latency_s": list(bridge.latencies), "dives_failed": list(bridge.dives_failed),
+        "faults_played": dict(dev.faults_played),
         "mavlink_received": dict(sorted(dev.autopilot.received.items())),
     }
     return record
@@ -121,6 +129,7 @@ def run_hil_fleet(
     datum: Datum = DEFAULT_DATUM, log_level: str = "info", strategy: str | None = None, lead_s: float = 3.0,
     tick: float = 0.005, gps_hz: float = 5.0, quiet: float = 0.3, antenna_s: float = 0.5,
     reject: frozenset[int] = frozenset(), gps_off: tuple[float, float] | None = None, gps_toml: str = "",
+    faults: HilFaults | None = None,
 ) -> dict[str, Any]:
     """Fly a fleet in real time: agent ``agent_id`` as its own process on real devices (gpsd on a pty, MAVLink
     over UDP, a radio pty), every other agent's unchanged core on the same hardware shell
@@ -136,7 +145,9 @@ def run_hil_fleet(
 
     Faults of the bench vehicle (docs/at-sea.md, "Faults at sea"): ``reject``, MAV_CMD numbers its autopilot
     answers MAV_RESULT_DENIED; ``gps_off``, (from, to) seconds after the start with no NMEA; ``gps_toml``,
-    lines added to the ``[gps]`` table of its hardware file (e.g. ``no_fix_warn = 1.0``).
+    lines added to the ``[gps]`` table of its hardware file (e.g. ``no_fix_warn = 1.0``); ``faults``, the
+    whole schedule (world/hil/faults.py: also a silent autopilot, garbage on the modem, a GPS time jump),
+    its times from the mission's start; the record's ``hil.faults_played`` says what was played.
     """
     import json
     import math
@@ -179,6 +190,7 @@ def run_hil_fleet(
     dev = VehicleDevices(agent_id=agent_id, datum=datum, gps_hz=gps_hz,
                          max_payload=scenario.radio.max_frame_bytes or 65535)
     dev.autopilot.reject = frozenset(reject)
+    dev.faults, dev.faults_t0 = faults or HilFaults(), lead_s  # (pump's clock starts now; the mission lead_s later)
     agent: subprocess.Popen | None = None
     rng = scenario.radio.range
     t_wall = time.perf_counter()
@@ -302,4 +314,5 @@ def run_hil_fleet(
             "by_agent": {str(i): n for i, n in sent.items()}}, "wall_s": time.perf_counter() - t_wall,
             "hil": {"agent": agent_id, "pid": agent.pid if agent else None, "exit": agent.returncode if agent else None,
                     "gpsd_pids": list(dev.pids), "start_utc": start_utc, "nmea_fixes": dev.nmea_written,
-                    "max_tick_s": max_tick, "radio_bytes_dropped": dev.radio_dropped}}
+                    "max_tick_s": max_tick, "radio_bytes_dropped": dev.radio_dropped,
+                    "faults_played": dict(dev.faults_played)}}

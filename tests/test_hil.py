@@ -116,7 +116,7 @@ def test_hil_refuses_what_it_cannot_fly(tmp_path):
 SHORT3 = Path(__file__).parent / "data" / "hardware" / "short3.toml"
 
 
-def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, reports: int) -> None:
+def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, reports: int, faults=None) -> dict:
     """A formation in real time: agent 3 as its own process on a real gpsd, MAVLink over UDP and a radio pty;
     the others simulated on the same hardware shell in process; the world a real-time physics loop with
     the world's current draws (auvfleet.hil.run_hil_fleet). Against the simulated run (run_inproc):
@@ -134,7 +134,7 @@ def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, report
     from auvfleet.hil import run_hil_fleet
 
     scn = load_scenario(path)
-    hil = run_hil_fleet(scn, scenario_path=path, agent_id=3, out_dir=tmp_path, seed=1)
+    hil = run_hil_fleet(scn, scenario_path=path, agent_id=3, out_dir=tmp_path, seed=1, faults=faults)
     sim = run_inproc(scn, seed=1)
     assert hil["hil"]["exit"] == 0
     assert hil["radio"]["frames_tx"] == sim["radio"]["frames_tx"] == frames
@@ -165,6 +165,7 @@ def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, report
     assert est["n"] == sest["n_reports"] == reports
     assert est["mu"] == pytest.approx(sest["mu"], abs=w_bar_error)
     assert not pid_alive(hil["hil"]["pid"]) and not any(pid_alive(p) for p in hil["hil"]["gpsd_pids"])
+    return hil
 
 
 def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
@@ -188,7 +189,8 @@ def test_hil_faults_a_refused_dive_on_the_real_link(tmp_path):
     hil = run_hil_fleet(scn, scenario_path=SHORT3, agent_id=3, out_dir=tmp_path, seed=1,
                         reject=frozenset({mav.MAV_CMD_COMPONENT_ARM_DISARM}))
     log = (tmp_path / "agent-3.log").read_text()
-    assert log.count("dive failed (arm: COMMAND_ACK MAV_RESULT_DENIED)") == 4
+    assert log.count("dive failed (arm: COMMAND_ACK MAV_RESULT_DENIED)") == 8  # each dive tried twice
+    assert log.count("commanding it again in 1 s") == 4
     assert "the vehicle stays surfaced" in log
     a3 = hil["agents"]["3"]
     assert [s["k"] for s in a3["stops"]] == [0, 1, 2, 3, 4]

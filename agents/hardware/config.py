@@ -65,6 +65,7 @@ class AutopilotSpec(_Model):
     surface_depth: NonNeg = 0.5  # m: at or above this depth the vehicle is surfaced
     ack_timeout: Pos = 1.0  # s before a COMMAND_LONG is re-sent
     retries: Annotated[int, Field(ge=1, le=20)] = 3
+    dive_retries: Annotated[int, Field(ge=0, le=20)] = 1  # a failed dive commanded again this many times
     heartbeat_timeout: Pos = 3.0  # s without a HEARTBEAT: the link is lost
     setpoint_period: Pos = 1.0  # s between re-sent velocity targets (ArduPilot drops them after 3 s)
 

@@ -73,6 +73,7 @@ def build_vehicle(scenario: Scenario, agent_id: int, hw: Hardware, *, pid: int |
         partial_timeout=hw.radio.partial_timeout,
         start_utc=parse_time(hw.mission.start_utc) if hw.mission.start_utc else None,
         max_fix_age=hw.mission.max_fix_age,
+        dive_retries=ap.dive_retries,
         clock=ClockOffset(jump=hw.gps.clock_jump),
     )
 

@@ -98,6 +98,7 @@ class Vehicle:
     partial_timeout: float = 2.0
     start_utc: float | None = None  # the mission's t0 as GPS (UTC) time; None: at the first fix
     max_fix_age: float = 2.0  # s: with start_utc, the fix of stop 0 is at most this old
+    dive_retries: int = 1  # a failed dive is commanded again this many times (autopilot.dive_retries)
     clock: ClockOffset = field(default_factory=ClockOffset)
     # state
     phase: str = "waiting"  # waiting | surfaced | diving | climbing | fixing | done
@@ -127,6 +128,9 @@ class Vehicle:
     _early: list[tuple[float, RadioFrame]] = field(default_factory=list)  # frames heard before the start
     _deferred_dive: tuple[float, float] | None = None  # a dive's u, commanded at the end of the step
     _leaving: bool = False  # firing the end-of-instant timers of a departure
+    _dive_u: tuple[float, float] | None = None  # the dive being commanded (for a retry)
+    _dive_tries: int = 0  # times it was commanded
+    _retry_at: float | None = None  # monotonic time of its next try
 
     @property
     def me(self) -> int:
@@ -249,6 +253,7 @@ class Vehicle:
         self._deferred_dive = None
         now = self.local(mono)
         data, events = self.autopilot.dive(tuple(u), mono)
+        self._dive_u, self._dive_tries, self._retry_at = (float(u[0]), float(u[1])), 1, None
         out.autopilot += data
         out.records.append({"kind": "depart", "k": self.core.k, "t_local": now, "u": list(u), "until": until})
         out.log.append(f"dive from stop {self.core.k}: u = ({u[0]:.3f}, {u[1]:.3f}) m/s until t={until:.3f}")
@@ -266,6 +271,7 @@ class Vehicle:
                 out.log.append(f"clock jump: GPS - vehicle clock offset changed by {jumped:+.3f} s (now {off:+.3f} s); "
                                "the mission clock (monotonic) is unaffected")
                 self._count("clock jumps")
+                self._last_fix_time = None  # the receiver's time line moved: "not after the last fix" means nothing
         if tpv.time is not None and self._last_fix_time is not None and tpv.time <= self._last_fix_time:
             return out  # the same epoch again (gpsd reports GGA and RMC of one fix apart), or older
         why = self.rule.check(tpv)
@@ -406,10 +412,27 @@ class Vehicle:
         for e in events:
             out.log.append(f"autopilot: {e.kind}" + (f" ({e.why})" if e.why else ""))
             if e.kind == "dive failed":
-                self._count("dives failed")
-                out.log.append("autopilot: the vehicle stays surfaced; the stop comes at the dive's end as usual")
+                self._dive_failed(e.why, mono, out)
             elif e.kind == "surfaced" and self.phase == "climbing":
                 self._start_fixing(mono, out)
+
+    def _dive_failed(self, why: str, mono: float, out: Output) -> None:
+        """A dive the autopilot refused or did not acknowledge: commanded again ``dive_retries`` times,
+        ``autopilot.ack_timeout`` s apart, while that leaves time before the dive's end; then the vehicle
+        stays surfaced, a ``dive_failed`` record says so, and the stop comes at the dive's end as usual."""
+        wait = self.autopilot.ack_timeout
+        if (self.phase == "diving" and self._dive_tries <= self.dive_retries and self.dive_until is not None
+                and self.local(mono) + wait < self.dive_until):
+            self._retry_at = mono + wait
+            self._count("dive retries")
+            out.log.append(f"autopilot: dive of stop {self.core.k} failed (try {self._dive_tries} of "
+                           f"{self.dive_retries + 1}); commanding it again in {wait:g} s")
+            return
+        self._retry_at = None
+        self._count("dives failed")
+        out.records.append({"kind": "dive_failed", "k": self.core.k, "t_local": self.local(mono), "why": why,
+                            "tries": self._dive_tries})
+        out.log.append("autopilot: the vehicle stays surfaced; the stop comes at the dive's end as usual")
 
     def _start_fixing(self, mono: float, out: Output) -> None:
         self.phase = "fixing"
@@ -446,7 +469,16 @@ class Vehicle:
                         out.extend(self._start(mono, mono - (gps_now - self.start_utc), tpv))
             return out
         now = self.local(mono)
+        if self.phase == "diving" and self._retry_at is not None and mono >= self._retry_at \
+                and self._dive_u is not None and self.dive_until is not None and now < self.dive_until - _EPS:
+            self._retry_at = None
+            self._dive_tries += 1
+            out.log.append(f"autopilot: dive of stop {self.core.k} commanded again (try {self._dive_tries})")
+            data, events = self.autopilot.dive(self._dive_u, mono)
+            out.autopilot += data
+            self._ap_events(events, mono, out)
         if self.phase == "diving" and self.dive_until is not None and now >= self.dive_until - _EPS:
+            self._retry_at = None
             data, events = self.autopilot.surface(mono)
             out.autopilot += data
             self._ap_events(events, mono, out)

@@ -6,7 +6,8 @@ ArduRover style autopilot does in its guided mode:
 - ``HEARTBEAT`` at 1 Hz with its ``custom_mode`` and the armed flag in ``base_mode``;
 - ``COMMAND_LONG`` ``MAV_CMD_DO_SET_MODE`` and ``MAV_CMD_COMPONENT_ARM_DISARM``: done and
   answered with ``COMMAND_ACK`` ``MAV_RESULT_ACCEPTED`` (``reject`` names commands it
-  answers ``MAV_RESULT_DENIED`` instead; ``silent`` makes it answer nothing at all: the
+  answers ``MAV_RESULT_DENIED`` instead, ``ignore`` those it never answers; ``silent`` makes it
+  answer nothing at all: the
   faults of docs/at-sea.md);
 - ``SET_POSITION_TARGET_LOCAL_NED`` velocity targets: in the guided mode and armed, the
   latest one is the vehicle's commanded velocity (vx north, vy east, vz down);
@@ -38,6 +39,7 @@ class AutopilotEndpoint:
     rate_hz: float = 5.0
     dive_depth: float = 5.0
     reject: frozenset[int] = frozenset()  # MAV_CMD numbers answered MAV_RESULT_DENIED
+    ignore: frozenset[int] = frozenset()  # MAV_CMD numbers it never answers (nor does)
     silent: bool = False  # answer nothing (an autopilot that is off or cut off)
     mode: int = 0
     armed: bool = False
@@ -77,7 +79,8 @@ class AutopilotEndpoint:
             if name == "HEARTBEAT":
                 self.gcs_heartbeat = now
             elif name == "COMMAND_LONG" and msg.target_system == self.system:
-                out += self._command(msg)
+                if msg.command not in self.ignore:
+                    out += self._command(msg)
             elif name == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.system:
                 if self.guided and self.armed and msg.coordinate_frame == mav.MAV_FRAME_LOCAL_NED:
                     self.velocity = (float(msg.vx), float(msg.vy), float(msg.vz))

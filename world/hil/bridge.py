@@ -16,6 +16,11 @@ the world plays (:class:`~.devices.VehicleDevices`):
   telemetry and the GPS). The world's stop instants for this vehicle therefore fall
   behind the vehicle's clock by the sum of these departure latencies (listed in the
   record's ``hil.departure_latency_s``); its positions do not drift (docs/at-sea.md).
+- a dive the autopilot refused (the vehicle's record says ``dive_failed`` after its retries):
+  the vehicle stayed surfaced; the world core knows no surface drift of its own, so the
+  bridge acks a Dive of u = 0 until the same end (the vehicle drifts with the dive's current,
+  as a surfaced vehicle drifts), at once, and lists it in ``hil.dives_failed``: no wait
+  for a dive that will not come.
 
 So the world's physics (eq. 2.5, its currents, its record) drive the vehicle's sensors,
 and what the agent decides reaches the world only through its devices and its own
@@ -58,6 +63,7 @@ class HilBridge:
     up: bool = False
     acks: int = 0
     latencies: list[float] = field(default_factory=list)  # per stop: its departure - its instant, on the agent's clock
+    dives_failed: list[dict[str, Any]] = field(default_factory=list)  # the vehicle's dive_failed records
     _instant: float | None = None  # the stop's instant on the agent's clock: t0, then each dive's until
     _lines: list[dict[str, Any]] = field(default_factory=list)
     _pos: int = 0
@@ -106,7 +112,8 @@ class HilBridge:
                 line = self._lines.pop(0)
                 taken.append(line)
             done = next((r for r in taken if r["kind"] in ("depart", "finish")), None)
-            if done is not None and (done["kind"] == "finish" or self.devices.autopilot.submerged):
+            failed = done is not None and any(r["kind"] == "dive_failed" and r["k"] == done["k"] for r in taken)
+            if done is not None and (done["kind"] == "finish" or self.devices.autopilot.submerged or failed):
                 break
             if not self.alive():
                 raise HilError(f"agent {self.agent_id} exited before answering step {step.step}")
@@ -121,7 +128,7 @@ class HilBridge:
                                             "rejoined", "alone")}
                 actions.append(StopRecord(**fields, resync=bool(r.get("resync", False))))
             elif r["kind"] == "depart":
-                vn, ve, _ = self.devices.autopilot.velocity
+                vn, ve, _ = (0.0, 0.0, 0.0) if failed else self.devices.autopilot.velocity
                 length = float(r["until"]) - float(r["t_local"])
                 instant = t_now if self._instant is None else self._instant
                 self.latencies.append(float(r["t_local"]) - instant)
@@ -132,6 +139,8 @@ class HilBridge:
                                               gamma=r["gamma"], replanned=r["replanned"]))
             elif r["kind"] == "finish":
                 actions.append(Finish(status=r["status"]))
+            elif r["kind"] == "dive_failed":
+                self.dives_failed.append({k: r[k] for k in ("k", "t_local", "why", "tries")})
         # the core's order: the stop, the dive, then the estimate (docs/protocol.md); finish as it came
         order = {"stop": 0, "dive": 1, "finish": 1, "estimate": 2}
         actions.sort(key=lambda a: order[a.type])

@@ -33,6 +33,7 @@ from auvfleet.mission.geo import Datum
 from auvfleet.protocol.framing import FrameDecoder, RadioFrame
 
 from .autopilot import AutopilotEndpoint
+from .faults import HilFaults
 from .nmea import fix_sentences
 
 __all__ = ["VehicleDevices", "GpsdError", "free_port", "gpsd_available"]
@@ -81,6 +82,9 @@ class VehicleDevices:
     nmea_written: int = 0
     radio_dropped: int = 0  # bytes for the agent's modem that it never took
     gps_off: tuple[float, float] | None = None  # a fault: no NMEA between these times of pump's ``now``
+    faults: HilFaults = field(default_factory=HilFaults)  # the schedule played (mission time = now - faults_t0)
+    faults_t0: float = 0.0  # pump's ``now`` at the mission's start
+    faults_played: dict[str, int] = field(default_factory=dict)  # what was played, for the record
     max_backlog: int = 1 << 20
     _fds: list[int] = field(default_factory=list)
     _gps_master: int = -1
@@ -91,6 +95,7 @@ class VehicleDevices:
     _tmp: str | None = None
     _last_nmea: float | None = None
     _radio_out: bytearray = field(default_factory=bytearray)
+    _garbage_next: int = 0
 
     def __post_init__(self) -> None:
         self.autopilot = AutopilotEndpoint(flavour=self.flavour, rate_hz=self.telemetry_hz)
@@ -181,6 +186,20 @@ class VehicleDevices:
         assert self._udp is not None
         lat, lon = self.datum.to_latlon(*x)
         ap = self.autopilot
+        tm = now - self.faults_t0  # mission time, for the fault schedule
+        f = self.faults
+        if f.reject:
+            ap.reject = f.reject
+        if f.ignore:
+            ap.ignore = f.ignore
+        silent = f.autopilot_silent_at(tm)
+        if silent and not ap.silent:
+            self._played("autopilot silent")
+        ap.silent = silent
+        while self._garbage_next < len(f.radio_garbage) and f.radio_garbage[self._garbage_next][0] <= tm:
+            self._radio_out += f.radio_garbage[self._garbage_next][1]
+            self._garbage_next += 1
+            self._played("radio garbage")
         ap.set_state(lat=lat, lon=lon, depth=ap.dive_depth if ap.submerged else 0.0)
         while True:
             try:
@@ -193,12 +212,15 @@ class VehicleDevices:
         out = ap.poll(now)
         if out and self._peer is not None:
             self._udp.sendto(out, self._peer)
-        gps_off = self.gps_off is not None and self.gps_off[0] <= now < self.gps_off[1]
+        gps_off = (self.gps_off is not None and self.gps_off[0] <= now < self.gps_off[1]) or f.gps_silent_at(tm)
         if not ap.submerged and not gps_off and (
                 self._last_nmea is None or now - self._last_nmea >= 1.0 / self.gps_hz - 1e-9):
             self._last_nmea = now
             try:
-                data = fix_sentences(t=wall, lat=lat, lon=lon, hdop=self.hdop)
+                skew = f.gps_time_error_at(tm)
+                if skew and not self.faults_played.get("gps time jump"):
+                    self._played("gps time jump")
+                data = fix_sentences(t=wall + skew, lat=lat, lon=lon, hdop=self.hdop)
                 if os.write(self._gps_master, data) == len(data):  # (gpsd reads its pty at once: never short)
                     self.nmea_written += 1
             except (BlockingIOError, InterruptedError):
@@ -216,6 +238,9 @@ class VehicleDevices:
                 break
             frames += self.radio_in.feed(chunk)
         return frames
+
+    def _played(self, what: str) -> None:
+        self.faults_played[what] = self.faults_played.get(what, 0) + 1
 
     def hear(self, data: bytes) -> None:
         """Bytes (framed radio frames) for the agent's modem: written now, as far as the line takes them,
