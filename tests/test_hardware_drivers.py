@@ -273,6 +273,18 @@ def test_mavlink_an_autopilot_that_does_not_answer():
     assert [m.confirmation for m in tries] == [0, 1, 2] and tries[0].param2 == 15.0  # ArduRover GUIDED
 
 
+def test_mavlink_no_dive_with_the_link_lost():
+    """docs/at-sea.md, faults: with no HEARTBEAT for heartbeat_timeout, a dive is not commanded blind (the last
+    HEARTBEAT said guided and armed, so no command would be due and none could fail)."""
+    ap = Autopilot(heartbeat_timeout=3.0)
+    ap.feed(AutopilotEndpoint(mode=4, armed=True).poll(0.0), 0.0)
+    assert [e.kind for e in ap.poll(3.5)[1]] == ["link lost"]
+    data, events = ap.dive((0.0, 1.0), 3.6)
+    assert [(e.kind, e.why) for e in events] == [("dive failed", "no autopilot link (no HEARTBEAT)")]
+    assert data == b"" and ap.state == "failed"
+    assert ap.surface(4.0) == (b"", []) and ap.state == "idle"
+
+
 def test_mavlink_skips_what_the_heartbeat_already_says():
     ap = Autopilot()
     world = AutopilotEndpoint(mode=4, armed=True)

@@ -73,6 +73,7 @@ def test_an_autopilot_gone_silent_at_the_surface(ex1):
     b = Bench(ex1, silent_from=8.15).run(limit=200)
     assert any("autopilot: link lost (no HEARTBEAT" in line for line in b.log)
     assert any("the first accepted fix says the vehicle is up" in line for line in b.log)
+    assert any("dive failed (no autopilot link (no HEARTBEAT))" in line for line in b.log)  # not dived blind
     assert len(b.stops) == 19 and b.vehicle.finished is not None  # it went on, from the surface
     assert math.dist(b.x_end, b.stops[1]["x"]) < 1e-6  # and stayed where stop 1 was
 

@@ -113,8 +113,8 @@ def test_hil_lone_agent_refused_dive_retries_then_stays_surfaced(tmp_path):
     """The lone-agent --hil path (the world core itself) with every arming denied: the vehicle commands each
     dive twice (autopilot.dive_retries = 1, 1 s apart), then stays surfaced and its record says dive_failed;
     the bridge acks the world at once with a dive of u = 0 (the world core has no surface drift: the vehicle
-    drifts with the dive's current), so nothing waits for a dive that will not come (answer_timeout 8 s, below
-    a dive's 4 s + the retries would not do: without this the bridge raised HilError). The run ends complete,
+    drifts with the dive's current), so nothing waits for a dive that will not come (before, the bridge waited
+    for the vehicle to go under and raised HilError after answer_timeout, 8 s here). The run ends complete,
     the world's record and the vehicle's agree, nothing is left running."""
     from auvfleet.hil import run_hil
 

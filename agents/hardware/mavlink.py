@@ -135,6 +135,9 @@ class Autopilot:
         """Start a dive with horizontal velocity ``u`` (m/s, east, north); returns bytes to write now."""
         self._u = (float(u[0]), float(u[1]))
         self._queue = []
+        if not self.linked:  # its last HEARTBEAT's mode and armed state say nothing now: do not dive blind
+            self.state = "failed"
+            return b"", [ApEvent("dive failed", "no autopilot link (no HEARTBEAT)")]
         if self.mode != self.guided:
             self._queue.append(_Command(mav.MAV_CMD_DO_SET_MODE, (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
                                                                   float(self.guided)), "set mode guided"))
