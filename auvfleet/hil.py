@@ -32,6 +32,8 @@ from auvfleet.world.record import build_record
 
 __all__ = ["run_hil", "run_hil_fleet", "HilError", "HilFaults", "DEFAULT_DATUM", "hil_refusal"]
 
+_SAME_TICK = 0.05  # s: a surfacing this close after a stop's fix time is the one that ended there (run_hil_fleet)
+
 #: the bench's datum when the user gives none: off Marseille (any open water will do)
 DEFAULT_DATUM = Datum(43.295, 5.372)
 
@@ -300,8 +302,11 @@ def run_hil_fleet(
         surfacings = truth[i]
         prev_t = -math.inf
         for s in stops:
-            ended = [e for e in surfacings if prev_t < e[0] <= s["t"] + 1e-6]
-            before = [e for e in surfacings if e[0] <= s["t"] + 1e-6]
+            # (a surfacing is seen on the wall clock, a stop's t is the vehicle's mission clock, set from a GPS
+            # time given to the millisecond: a simulated vehicle's fix taken in the very tick its surfacing was
+            # seen can read up to 1 ms before it; stops are seconds apart, so 50 ms tells them apart)
+            ended = [e for e in surfacings if prev_t + _SAME_TICK < e[0] <= s["t"] + _SAME_TICK]
+            before = [e for e in surfacings if e[0] <= s["t"] + _SAME_TICK]
             s["x_true"] = list(before[-1][1]) if before else [st[0] + offs[i][0], st[1] + offs[i][1]]
             if s["k"]:
                 s["current"] = list(ended[-1][2]) if ended else None

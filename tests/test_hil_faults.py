@@ -5,13 +5,14 @@ met by the agent process's hardware shell as at sea.
 Each test checks the shell's log line, the documented behaviour, a truthful record (the vehicle's own
 record.jsonl / summary.json, the world's truth) and that the agent process and gpsd are gone afterwards (by
 pid). The fleet ones fly tests/data/hardware/short3.toml (four dives of 4 s, about 21 s of wall time each),
-the lone one tests/data/hardware/short.toml (about 18 s).
+the lone one tests/data/hardware/short.toml (about 20 s): about 62 s in all.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -40,19 +41,6 @@ def _own(tmp_path: Path, agent: int = 3) -> tuple[list[dict], dict, str]:
     return rec, json.loads((d / "summary.json").read_text()), (tmp_path / f"agent-{agent}.log").read_text()
 
 
-def test_hil_fault_autopilot_silent_during_a_dive(tmp_path):
-    """The autopilot answers nothing from 0.3 s to 3.9 s (during the first dive): the shell logs the link lost
-    and back; the dive goes on by the vehicle's clock (the autopilot holds its last target) and the climb is
-    commanded at its end: the record is the simulated one's, within the HIL tolerance."""
-    hil = _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12,
-                                    faults=HilFaults(autopilot_silent=(0.3, 3.9)))
-    assert hil["hil"]["faults_played"] == {"autopilot silent": 1}
-    _, summary, log = _own(tmp_path)
-    assert "autopilot: link lost (no HEARTBEAT for 3." in log
-    assert log.index("autopilot: link lost") < log.index("autopilot: link back")
-    assert summary["status"] == "arrived" and summary["stops"] == 5
-
-
 def test_hil_fault_autopilot_never_acknowledges_the_arming(tmp_path):
     """The autopilot's HEARTBEAT and telemetry go on but it never answers MAV_CMD_COMPONENT_ARM_DISARM: each
     arming is sent 3 times (autopilot.retries, 1 s apart), then the dive fails; no time is left for a second
@@ -77,31 +65,36 @@ def test_hil_fault_autopilot_never_acknowledges_the_arming(tmp_path):
     _gone(hil)
 
 
-def test_hil_fault_garbage_on_the_modem(tmp_path):
-    """300 bytes of line noise on the vehicle's modem at each stop, between the frames it hears: counted and
-    dropped by reason (summary.json, the log); every frame around them arrives: the record is the simulated
-    one's, within the HIL tolerance (no lost round, every report and waypoint)."""
+def test_hil_faults_silent_autopilot_garbage_and_a_gps_time_jump(tmp_path):
+    """Three faults in one flight (at different times, on different devices; one flight of 21 s instead of
+    three), each one the agent must ride out with its record the simulated run's, within the HIL tolerance:
+
+    - the autopilot answers nothing from 0.2 s to 3.5 s (in the first dive): the shell logs the link lost and
+      back; the dive goes on by the vehicle's clock (the autopilot holds its last target) and the climb is
+      commanded at its end;
+    - 300 bytes of line noise on the modem at each stop, between the frames it hears: counted and dropped by
+      reason (summary.json, the log); every frame around them arrives (no lost round, every report);
+    - from 6 s on, the receiver's time (NMEA) is 3600 s behind: the clock jump of the GPS - vehicle clock
+      offset is logged, the mission clock (monotonic) is unaffected, and the later fixes (older by the
+      receiver's time than the last one taken) are still taken.
+    """
     noise = tuple((t, garbage(300, seed=i)) for i, t in enumerate((0.6, 4.6, 8.6, 12.6)))
-    hil = _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12, faults=HilFaults(radio_garbage=noise))
-    assert hil["hil"]["faults_played"] == {"radio garbage": 4}
-    _, summary, log = _own(tmp_path)
+    faults = HilFaults(autopilot_silent=(0.2, 3.5), radio_garbage=noise, gps_time_jump=(6.0, -3600.0))
+    hil = _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12, faults=faults)
+    assert hil["hil"]["faults_played"] == {"autopilot silent": 1, "radio garbage": 4, "gps time jump": 1}
+    rec, summary, log = _own(tmp_path)
+    assert summary["status"] == "arrived" and summary["stops"] == 5 and summary["lost_rounds"] == []
+    # the silent autopilot
+    assert "autopilot: link lost (no HEARTBEAT for 3." in log
+    assert log.index("autopilot: link lost") < log.index("autopilot: link back")
+    # the garbage
     dropped = summary["radio"]["dropped"]
     assert sum(dropped.values()) >= 4 and set(dropped) <= {"not cobs", "partial", "length", "crc", "version",
                                                           "too large", "src"}, dropped
     assert "damaged frames dropped" in log
-    assert summary["lost_rounds"] == [] and summary["status"] == "arrived"
-
-
-def test_hil_fault_gps_time_jumps_back_an_hour(tmp_path):
-    """From 6 s on, the receiver's time (NMEA) is 3600 s behind: the shell logs the clock jump of the GPS -
-    vehicle clock offset, the mission clock (monotonic) is unaffected, and the later fixes (older by the
-    receiver's time than the last one taken) are still taken: the record is the simulated one's, within
-    the HIL tolerance."""
-    hil = _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12,
-                                    faults=HilFaults(gps_time_jump=(6.0, -3600.0)))
-    assert hil["hil"]["faults_played"] == {"gps time jump": 1}
-    rec, summary, log = _own(tmp_path)
-    assert log.count("clock jump: GPS - vehicle clock offset changed by -3600.") == 1
+    # the GPS time jump
+    jumps = [float(j) for j in re.findall(r"clock jump: GPS - vehicle clock offset changed by ([-+][0-9.]+) s", log)]
+    assert len(jumps) == 1 and jumps[0] == pytest.approx(-3600.0, abs=0.1), jumps  # (the offset's own wander)
     assert "the mission clock (monotonic) is unaffected" in log
     assert summary["clock_offset"]["jumps"] == 1
     stops = [r for r in rec if r["kind"] == "stop"]
