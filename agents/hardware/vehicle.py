@@ -30,8 +30,8 @@ vehicle's own clock, and the core is unchanged:
 Faults (docs/at-sea.md, "Faults at sea"): a dive the autopilot refuses or does not
 acknowledge (or decided with its link lost) is commanded again ``dive_retries`` times while
 time is left, then leaves the vehicle surfaced with a ``dive_failed`` record, and the stop
-comes at the dive's end as usual (its drift says the vehicle did not move); no accepted fix: the vehicle stays surfaced
-and listening, warns every ``gps.no_fix_warn`` s, and after ``gps.no_fix_give_up`` s
+comes at the dive's end as usual (its drift says the vehicle did not move); no accepted
+fix: the vehicle stays surfaced and listening, warns every ``gps.no_fix_warn`` s, and after ``gps.no_fix_give_up`` s
 (if set) ends its mission ``stopped``; garbage on the modem is counted and dropped.
 """
 
