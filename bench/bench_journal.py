@@ -1,5 +1,9 @@
 """The journal's cost to the world's mission loop: events.jsonl written on the loop, or by a thread of its own.
 
+A third arm, ``stdlib json``, is the writer on the loop with the lines encoded by the
+standard library's ``json`` as before issue 24 item 7 (``encode_lines`` replaced by it for
+that arm only), against orjson's (what the world writes).
+
 An example's journal is taken batch by batch from an in-process run (what the world's
 shell drains after each batch) and handed to :class:`auvfleet.world.events.EventsWriter`
 twice, alternating: ``background=False`` (encoded and written on the caller, one write a
@@ -17,6 +21,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import statistics
@@ -28,7 +33,8 @@ from typing import Any
 from auvfleet.engine import build_agents
 from auvfleet.protocol.scenario import load_scenario
 from auvfleet.world.core import WorldCore
-from auvfleet.world.events import EventsWriter
+from auvfleet.world import events as events_module
+from auvfleet.world.events import EventsWriter, json_default
 
 __all__ = ["journal_batches", "measure", "main"]
 
@@ -55,9 +61,21 @@ def journal_batches(scenario: Path) -> tuple[list[list[dict[str, Any]]], int]:
     return batches, sum(e["kind"] == "stop" for b in batches for e in b)
 
 
-def measure(batches: list[list[dict[str, Any]]], *, background: bool, gap_s: float) -> tuple[float, float]:
+_STDLIB = json.JSONEncoder(default=json_default, check_circular=False)
+
+
+def stdlib_lines(entries: list[dict[str, Any]]) -> bytes:
+    """The journal's lines as the standard library's json wrote them before orjson (``", "`` and ``": "``)."""
+    return "".join([_STDLIB.encode(e) + "\n" for e in entries]).encode("utf-8")
+
+
+def measure(batches: list[list[dict[str, Any]]], *, background: bool, gap_s: float,
+            stdlib: bool = False) -> tuple[float, float]:
     """(seconds in ``write`` on the caller, process CPU seconds incl. the writer's thread) for one run's journal."""
     folder = Path(tempfile.mkdtemp(prefix="bench_journal_"))
+    kept = events_module.encode_lines
+    if stdlib:
+        events_module.encode_lines = stdlib_lines
     try:
         cpu0 = time.process_time()
         loop = 0.0
@@ -69,6 +87,7 @@ def measure(batches: list[list[dict[str, Any]]], *, background: bool, gap_s: flo
                 time.sleep(gap_s)
         return loop, time.process_time() - cpu0
     finally:
+        events_module.encode_lines = kept
         shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -79,11 +98,13 @@ def main() -> None:
     ap.add_argument("--gap-us", type=float, default=200.0, help="pause after each batch (the wait for acks)")
     args = ap.parse_args()
     batches, stops = journal_batches(args.scenario)
-    rows: dict[str, dict[str, list[float]]] = {"on the loop": {"loop": [], "cpu": []}, "writer thread": {"loop": [], "cpu": []}}
+    names = ("stdlib json", "on the loop", "writer thread")
+    rows: dict[str, dict[str, list[float]]] = {n: {"loop": [], "cpu": []} for n in names}
     load = os.getloadavg()
     for r in range(args.repeat):
-        for name in (("on the loop", "writer thread") if r % 2 == 0 else ("writer thread", "on the loop")):
-            loop, cpu = measure(batches, background=name == "writer thread", gap_s=args.gap_us * 1e-6)
+        for name in (names if r % 2 == 0 else names[::-1]):
+            loop, cpu = measure(batches, background=name == "writer thread", gap_s=args.gap_us * 1e-6,
+                                stdlib=name == "stdlib json")
             rows[name]["loop"].append(loop / stops * 1e6)
             rows[name]["cpu"].append(cpu / stops * 1e6)
     print(f"{args.scenario}: {len(batches)} batches, {stops} stop records, {args.repeat} alternating repeats, "

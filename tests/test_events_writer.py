@@ -58,3 +58,43 @@ def test_a_refused_write_is_cut_back_and_stops_the_writing(tmp_path, monkeypatch
     assert cut is None  # the half batch was cut back out: every line whole
     assert len(entries) == w.written == sum(map(len, batches[:39]))
     assert calls["n"] == 40  # nothing written after the refusal
+
+
+def _stdlib(entries):
+    import json
+
+    return [json.loads(json.dumps(e, default=events_mod.json_default)) for e in entries]
+
+
+def test_the_lines_parse_to_what_the_stdlib_json_made_of_every_example(tmp_path):
+    """orjson writes the journal (issue 24, item 7): each line reads back as the stdlib's encoding of its entry did."""
+    import json
+
+    for name in ("example1.toml", "example2.toml", "example3.toml", "example4.toml", "example5.toml"):
+        batches, _ = journal_batches(EXAMPLES / name)
+        scenario = EXAMPLES / name
+        entries = [e for b in batches for e in b]
+        lines = events_mod.encode_lines(entries).decode("utf-8").splitlines()
+        assert [json.loads(x) for x in lines] == _stdlib(entries), scenario.name
+        assert lines[1].startswith('{"kind":'), lines[1][:40]  # compact: no space after ',' or ':'
+
+
+def test_values_beyond_plain_json_read_back_as_before(tmp_path):
+    import numpy as np
+
+    entries = [
+        {"kind": "x", "a": np.float64(0.1), "b": np.arange(3), "c": b"\x01\xff", 7: "int key", "d": (1.5, -0.0)},
+        {"kind": "y", "text": "caf\u00e9 \u2014 \u00b0", "tiny": 1e-05, "big": 1e22, "nested": {"k": [None, True]}},
+        {"kind": "z", "huge": 2 ** 70},  # beyond orjson's 64 bits: the stdlib writes that batch
+        {"kind": "w", "key": "bad \udcff surrogate"},  # (orjson refuses lone surrogates too)
+    ]
+    for batch in ([entries[0], entries[1]], [entries[2]], [entries[3]], entries):
+        lines = events_mod.encode_lines(batch).decode("utf-8").splitlines()
+        import json
+
+        assert [json.loads(x) for x in lines] == _stdlib(batch)
+    with EventsWriter(tmp_path) as w:
+        w.write(entries[:2])
+        w.write(entries[2:])
+    got, cut = read_events(tmp_path / "events.jsonl")
+    assert cut is None and got == _stdlib(entries)

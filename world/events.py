@@ -20,7 +20,7 @@ from typing import Any, Callable
 from .journal import parse_lines
 from .replay import rebuild_record
 
-__all__ = ["EVENTS_FILE", "SUMMARY_FILE", "EventsWriter", "read_events", "json_default", "write_record",
+__all__ = ["EVENTS_FILE", "SUMMARY_FILE", "EventsWriter", "read_events", "json_default", "encode_lines", "write_record",
            "rebuild_run", "PROCESS_KEYS"]
 
 EVENTS_FILE = "events.jsonl"
@@ -40,8 +40,38 @@ def json_default(obj: Any) -> Any:
     raise TypeError(f"cannot serialise {type(obj).__name__}")
 
 
-#: one encoder for every line (json.dumps with options builds a new one each call)
-_ENCODER = json.JSONEncoder(default=json_default, check_circular=False)
+#: one encoder for every line (json.dumps with options builds a new one each call); the fallback of
+#: :func:`encode_lines`, with orjson's separators so that the lines read the same
+_ENCODER = json.JSONEncoder(default=json_default, check_circular=False, separators=(",", ":"))
+
+try:
+    import orjson
+except ImportError:  # pragma: no cover - a dependency (pyproject.toml); the stdlib writes the same entries
+    orjson = None  # type: ignore[assignment]
+
+_ORJSON_OPTIONS = (orjson.OPT_APPEND_NEWLINE | orjson.OPT_NON_STR_KEYS) if orjson is not None else 0
+
+
+def encode_lines(entries: list[dict[str, Any]]) -> bytes:
+    """The journal lines of ``entries``: one compact JSON object each, UTF-8, each ended by a newline.
+
+    Encoded with orjson (issue 24, item 7: the stdlib's encoder was ~85 % of the journal's
+    cost on the world's loop, docs/performance.md). What a line parses back to is what the
+    stdlib's ``json`` writes: the same keys in the same order (non-string keys as strings),
+    the same values (floats round-trip; numpy and bytes through :func:`json_default`). An
+    entry orjson refuses (an integer beyond 64 bits, a string with lone surrogates) is written
+    by the stdlib's encoder (non-ASCII then escaped).
+    Non-finite floats are not journal values (the record is written with
+    ``allow_nan=False``).
+    """
+    if orjson is not None:
+        dumps = orjson.dumps
+        try:
+            return b"".join([dumps(e, default=json_default, option=_ORJSON_OPTIONS) for e in entries])
+        except TypeError:
+            pass
+    encode = _ENCODER.encode
+    return "".join([encode(e) + "\n" for e in entries]).encode("utf-8")
 
 
 class EventsWriter:
@@ -145,9 +175,7 @@ class EventsWriter:
     def _put(self, entries: list[dict[str, Any]]) -> str:
         if self.failed is not None or self._fd is None:
             return ""
-        encode = _ENCODER.encode
-        text = "".join([encode(e) + "\n" for e in entries])
-        data = text.encode("utf-8")
+        data = encode_lines(entries)
         try:
             view = memoryview(data)
             while view:
@@ -164,6 +192,7 @@ class EventsWriter:
                 self._last_stop = e["stop"]["k"]
                 self._last_t = float(e["stop"]["t"])
                 break
+        text = data.decode("utf-8")
         if self.on_written is not None:
             self.on_written(self.written - len(entries), text)
         return text
