@@ -36,7 +36,7 @@ from auvfleet.world.core import WorldCore
 from auvfleet.world import events as events_module
 from auvfleet.world.events import EventsWriter, json_default
 
-__all__ = ["journal_batches", "measure", "main"]
+__all__ = ["journal_batches", "measure", "split", "main"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -91,6 +91,56 @@ def measure(batches: list[list[dict[str, Any]]], *, background: bool, gap_s: flo
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def split(batches: list[list[dict[str, Any]]], repeat: int) -> dict[str, list[float]]:
+    """Seconds of each part of the journal's work over one run's batches, ``repeat`` times, the parts alternating.
+
+    The parts: the lines encoded by the stdlib's json and by :func:`~auvfleet.world.events.encode_lines`
+    (orjson), the ``os.write`` of each batch's lines, and the classification of one ack's
+    key (``keys.classify`` and ``keys.agent_id_from_key``, the world's input check) as many
+    times as there are batches' entries of kind ``actions`` (one per ack).
+    """
+    from auvfleet.protocol import keys
+
+    acks = sum(e["kind"] == "actions" for b in batches for e in b)
+    datas = [events_module.encode_lines(b) for b in batches]
+    key = keys.ack_key("fleet", 3)
+    folder = Path(tempfile.mkdtemp(prefix="bench_journal_"))
+
+    def t_stdlib() -> None:
+        for b in batches:
+            stdlib_lines(b)
+
+    def t_orjson() -> None:
+        for b in batches:
+            events_module.encode_lines(b)
+
+    def t_write() -> None:
+        fd = os.open(folder / "events.jsonl", os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        try:
+            for data in datas:
+                os.write(fd, data)
+        finally:
+            os.close(fd)
+
+    def t_classify() -> None:
+        for _ in range(acks):
+            keys.classify(key, "fleet")
+            keys.agent_id_from_key(key)
+
+    parts = {"encode, stdlib json": t_stdlib, "encode, orjson": t_orjson, "os.write": t_write,
+             "classify the acks' keys": t_classify}
+    out: dict[str, list[float]] = {name: [] for name in parts}
+    try:
+        for _ in range(repeat):
+            for name, fn in parts.items():
+                t0 = time.perf_counter()
+                fn()
+                out[name].append(time.perf_counter() - t0)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", type=Path, default=ROOT / "examples" / "example3.toml")
@@ -113,6 +163,10 @@ def main() -> None:
     for name, v in rows.items():
         cells = [f"{statistics.median(x):7.1f} ({min(x):.1f}-{max(x):.1f})" for x in (v["loop"], v["cpu"])]
         print(f"  {name:16}{cells[0]:>28}{cells[1]:>28}")
+    print("  the parts, back to back without pauses (us/stop):")
+    for name, v in split(batches, args.repeat).items():
+        x = [s / stops * 1e6 for s in v]
+        print(f"    {name:26}{statistics.median(x):7.1f} ({min(x):.1f}-{max(x):.1f})")
 
 
 if __name__ == "__main__":
