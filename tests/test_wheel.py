@@ -365,7 +365,7 @@ def test_a_current_field_from_the_wheel(installed: Installed) -> None:
     run = installed.auvfleet("run", "example3-gyre", "--transport", "inproc", "--out", "gyre", "--no-plots")
     assert "outcome: complete" in run.stdout, run.stdout
     rec = json.loads((installed.work / "gyre" / "summary.json").read_text())
-    assert Path(rec["current_field"]["source"]).name == "gyre.nc", rec["current_field"]
+    assert Path(rec["current_field"]["file"]).name == "gyre.nc", rec["current_field"]
     installed.auvfleet("currents", "make", "tidal", "--out", "tidal.nc")
     shown = installed.auvfleet("currents", "show", "tidal.nc", "--png", "tidal.png")
     assert "m/s" in shown.stdout and (installed.work / "tidal.png").stat().st_size > 1000, shown.stdout
