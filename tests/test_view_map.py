@@ -257,3 +257,66 @@ def test_a_current_field_is_drawn_where_and_as_it_flows(page, tmp_path):
     done = subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", str(tmp_path / "run"), "--field", str(bad)],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert done.returncode == 2 and "u is not 2 rows of 2" in done.stdout + done.stderr and "Traceback" not in done.stderr
+
+
+def _gyre_at(record, x, y, t):
+    """omega of examples/gyre.nc at (x, y) and world time t, by xarray's own linear interpolation (not the world's)."""
+    import numpy as np
+    import xarray as xr
+
+    cf = record["current_field"]
+    s = cf["start_s"] + cf["launch_s"] + (t - record["mission"]["t0"])
+    when = np.datetime64(cf["epoch"]) + np.timedelta64(round(s * 1e9), "ns")
+    with xr.open_dataset(EXAMPLES / "gyre.nc") as ds:
+        at = ds[["uo", "vo"]].astype("float64").interp(x=x, y=y, time=when)
+        return float(at["uo"]), float(at["vo"])
+
+
+def test_the_scenario_s_own_field_is_drawn_at_the_page_s_time(page, tmp_path):
+    """A field scenario (example3-gyre) replayed with no --field: the page draws the run's own field, asked again as
+    its time moves; each arrow along omega(x, t) at the run's launch, as the file says by xarray's interpolation."""
+    pytest.importorskip("xarray")
+    rec, journal, proc = _replay(tmp_path, load_scenario(EXAMPLES / "example3-gyre.toml"))
+    try:
+        _goto(page, _read_url(proc, [], 60))
+        page.wait_for_function(f"auvView.S.n === {len(journal)}", timeout=30_000)
+        seen = {}
+        for t in (20.0, 80.0):
+            page.evaluate(f"auvView.seek({t})")
+            page.wait_for_function(f"+document.getElementById('layer-field').dataset.t === {t}", timeout=30_000)
+            arrows = page.evaluate("[...document.querySelectorAll('path.current')].map(p => [+p.dataset.x, "
+                                   "+p.dataset.y, +p.dataset.u, +p.dataset.v, p.getAttribute('d')])")
+            assert len(arrows) >= 100
+            xs, ys = sorted({a[0] for a in arrows}), sorted({a[1] for a in arrows})
+            # over the mission's box: every start and the target inside it
+            assert xs[0] < -100 and xs[-1] > 500 and ys[0] < -100 and ys[-1] > 100
+            speed = max(math.hypot(a[2], a[3]) for a in arrows)
+            k = 0.8 * min(xs[1] - xs[0], ys[1] - ys[0]) / speed
+            for x, y, u, v, d in arrows:  # each drawn along its own (u, v), scaled alike
+                (x0, y0), (x1, y1) = [tuple(map(float, p.split(","))) for p in d[1:].split("M")[0].split("L")]
+                assert (x0, -y0) == pytest.approx((x, y))
+                assert (x1 - x0, y0 - y1) == (pytest.approx(u * k, abs=1e-6), pytest.approx(v * k, abs=1e-6))
+            for x, y, u, v, _ in arrows[::37]:  # a few grid points: the file's values there and then
+                assert (u, v) == (pytest.approx(_gyre_at(rec, x, y, t)[0], abs=1e-5),
+                                  pytest.approx(_gyre_at(rec, x, y, t)[1], abs=1e-5)), (x, y, t)
+            assert float(page.inner_text("#legend-field-speed")) == pytest.approx(speed, abs=0.005)
+            assert f"at t = {t:g} s" in page.inner_text("#legend-field")
+            seen[t] = {(a[0], a[1]): (a[2], a[3]) for a in arrows}
+        assert seen[20.0].keys() == seen[80.0].keys() and seen[20.0] != seen[80.0]  # (the gyre moves in time)
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "view-map-gyre.png"))
+    finally:
+        _stop(proc)
+
+
+def test_no_field_is_drawn_for_a_scenario_without_one(page, tmp_path):
+    rec, journal, proc = _replay(tmp_path, load_scenario(EXAMPLES / "example3.toml"))
+    try:
+        url = _read_url(proc, [], 60)
+        _goto(page, url)
+        page.wait_for_function(f"auvView.S.n === {len(journal)}", timeout=30_000)
+        with urllib.request.urlopen(url + "field?t=10", timeout=10) as r:  # noqa: S310 - the test's own viewer
+            assert json.loads(r.read()) is None
+        assert page.locator("path.current").count() == 0 and page.locator("#legend-field").is_hidden()
+    finally:
+        _stop(proc)

@@ -3,7 +3,8 @@
 Starlette (ASGI) served by uvicorn, on 127.0.0.1 unless told otherwise. Routes:
 ``/`` the page, ``/static/...`` its script and style (shipped in the package),
 ``/ws`` the websocket, ``/journal?from=N`` the same lines as JSON (for scripts),
-``/field`` a current field's grid to draw (or null).
+``/field?t=T`` a current field's grid to draw (or null): ``--field``'s, or the
+scenario's own field at world time T (auvfleet/view/current.py).
 
 Each websocket has its own cursor into :class:`~auvfleet.view.source.JournalLines`
 and is sent what is new at most :data:`SEND_EVERY_S` apart: a slow browser gets
@@ -95,8 +96,20 @@ def make_app(journal: JournalLines, *, on_startup: Callable[[], None] | None = N
             if on_shutdown is not None:
                 on_shutdown()
 
-    async def current_field(request: Request) -> Response:  # noqa: ARG001 - Starlette API
-        return JSONResponse(field)
+    from starlette.concurrency import run_in_threadpool
+
+    from .current import PageField
+
+    page_field = PageField(journal, field)
+
+    async def current_field(request: Request) -> Response:
+        raw = request.query_params.get("t")
+        try:
+            t = float(raw) if raw not in (None, "") else None
+            # (the first answer reads the file: in a thread, the websockets go on meanwhile)
+            return JSONResponse(await run_in_threadpool(page_field.grid, t))
+        except ValueError as exc:
+            return JSONResponse({"error": f"t={raw}: {exc}"}, status_code=400)
 
     return Starlette(routes=[
         Route("/", index),

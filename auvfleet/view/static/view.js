@@ -224,8 +224,30 @@ function drawField() {
     el("path", { d, class: "current", "data-x": x0, "data-y": y0, "data-u": u, "data-v": v }, g);
   }
   document.getElementById("legend-field-speed").textContent = speed.toFixed(2);
+  document.getElementById("legend-field-t").textContent = f.t === undefined ? "" : `, at t = ${f.t} s`;
+  if (f.t === undefined) delete g.dataset.t; else g.dataset.t = f.t;
 }
-fetch("/field").then(r => r.json()).then(f => { if (f) { S.field = f; bounds = null; view.dirty = true; } }).catch(() => {});
+// a --field grid (no "t") is drawn as it is; the scenario's own field (a header with current.model "field") is
+// asked again at the page's time, rounded to a second, one request at a time (the server samples it: its cost)
+const fieldAsk = { given: false, busy: false, asked: null, failed: false };
+function takeField(f) {
+  const first = !S.field;
+  S.field = f;
+  if (first) bounds = null; else drawField();
+  view.dirty = true;
+}
+function askField(T) {
+  const c = S.header && S.header.scenario.current;
+  if (fieldAsk.given || fieldAsk.busy || fieldAsk.failed || !c || c.model !== "field") return;
+  const key = Math.round(T);
+  if (key === fieldAsk.asked) return;
+  fieldAsk.busy = true; fieldAsk.asked = key;
+  fetch("/field?t=" + key).then(r => r.json()).then(f => { if (f && f.x) takeField(f); else fieldAsk.failed = true; })
+    .catch(() => { fieldAsk.failed = true; }).finally(() => { fieldAsk.busy = false; view.dirty = true; });
+}
+fetch("/field").then(r => r.json()).then(f => {
+  if (f && f.t === undefined) { fieldAsk.given = true; takeField(f); }
+}).catch(() => {});
 // ------------------------------------------------------------------ axes, scale bar, target
 function niceStep(span, n) {  // 1, 2 or 5 x 10^k, about span / n
   const raw = span / n, p = Math.pow(10, Math.floor(Math.log10(raw))), f = raw / p;
@@ -273,6 +295,7 @@ function render() {
   const t0 = performance.now();
   const T = view.T, st = stateAt(T), leaders = leadersAt(T);
   fit();
+  askField(T);
   document.body.classList.toggle("crowded", S.ids.length > 12);  // labels on hover, the leaders' always
   // vehicles, tracks, waypoints and eps discs
   const rows = [];
