@@ -91,10 +91,14 @@ class Message:
 class Messages:
     """Journal entries in, in order; every message they make out (:meth:`feed`): the MCAP file's and the live server's."""
 
-    def __init__(self, *, to_latlon: Any = None, start: int | None = None) -> None:
+    def __init__(self, *, to_latlon: Any = None, start: int | None = None, draw_field: bool = True) -> None:
         from .scene import Scene
 
-        self.scene = Scene(to_latlon=to_latlon, start=start)
+        # draw_field: a field scenario's current as arrows on /world/scene (read from its file: auvfleet/current_grid.py)
+        current = None
+        if draw_field:
+            from .current_grid import grid_for_header as current
+        self.scene = Scene(to_latlon=to_latlon, start=start, current=current)
         self._last = 0
         self._schemas: dict[str, bytes] = {}
 

@@ -14,7 +14,10 @@ returns, so a recording and a live session carry the same channels and bytes:
   links in range at the last surfacing (each edge drawn by its lower id), and the
   disturbance estimate's confidence ellipse over one dive (eqs. 4.6, 4.7) by the agent
   that made it;
-- ``/world/scene``: the target;
+- ``/world/scene``: the target; a field scenario's current (``current.model = "field"``)
+  as arrows on a grid over the mission's box (entity ``current-field``: omega(x, t)
+  from :mod:`auvfleet.current_grid`, the world's own sampling), at t0 and again every
+  dive (t_eps) of true time while the field changes in time;
 - ``/agent/<id>/fix``: ``foxglove.LocationFix`` at each surfacing, only where the scenario is
   geo-referenced (a ``to_latlon`` callable, or a ``frame.origin`` in the scenario);
 - ``/log``: ``foxglove.Log``, the agents' actions and the run's events.
@@ -52,6 +55,7 @@ _TRACK = (0.53, 0.53, 0.53, 1.0)
 _LINK = (0.2, 0.4, 0.8, 1.0)
 _ESTIMATE = (0.67, 0.2, 0.67, 0.35)
 _TARGET = (0.0, 0.6, 0.0, 1.0)
+_FIELD = (0.35, 0.6, 0.67, 0.9)
 
 
 @dataclass(frozen=True)
@@ -205,9 +209,15 @@ class Scene:
         if it has one, else no LocationFix is sent.
     start
         The epoch (ns) of t = 0; None: :func:`start_ns` of the header's scenario.
+    current
+        header entry -> a grid of the scenario's current field with an ``at(t)`` method
+        (:func:`auvfleet.current_grid.grid_for_header`; it reads the field file), or None
+        where the scenario has no field; its ValueError is sent as a warning on ``/log``.
+        None (the default): no field drawn.
     """
 
-    def __init__(self, *, to_latlon: LatLon | None = None, start: int | None = None) -> None:
+    def __init__(self, *, to_latlon: LatLon | None = None, start: int | None = None,
+                 current: Callable[[dict[str, Any]], Any] | None = None) -> None:
         from foxglove import messages as m
 
         self._m = m
@@ -220,6 +230,9 @@ class Scene:
         self.t_eps = 0.0
         self.last = 0  # the last entry's time (ns after start)
         self._header = False
+        self._current = current
+        self.field: Any = None  # the scenario's current field on a grid (``current(header)``)
+        self._field_next = math.inf  # the true time of its next drawing
 
     # ---- the reducer
 
@@ -230,7 +243,10 @@ class Scene:
         if kind != "header" and not self._header:
             return []
         self.last = log_time_ns(entry, self.last)
-        return handler(entry) if handler is not None else []
+        out = handler(entry) if handler is not None else []
+        if self.last >= self._field_next * 1e9:  # (a dive's worth of true time passed: the field as it is now)
+            out.append(self._field_update(self.last / 1e9))
+        return out
 
     def time_ns(self, t: float) -> int:
         """The log time of true time ``t`` (s)."""
@@ -275,7 +291,40 @@ class Scene:
                                                top_scale=1.0, color=self._color(_TARGET))])
             out.append(Out("/world/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(),
                            self.time_ns(0.0), "target"))
+        if self._current is not None:
+            try:
+                self.field = self._current(e)
+            except ValueError as exc:
+                out.append(self._log(0.0, "world", "Warning", f"the current field is not drawn: {exc}"))
+            if self.field is not None:
+                self._field_step = self.t_eps if self.t_eps > 0 else 10.0
+                out.append(self._field_update(float(mission.get("t0", 0.0))))
         return out
+
+    def _field_update(self, t: float) -> Out:
+        """The current field at true time ``t``: an arrow at each node along omega, the fastest 0.8 of a grid step."""
+        m = self._m
+        g = self.field.at(t)
+        ws = [(x, y, u, v) for j, y in enumerate(g["y"]) for i, x in enumerate(g["x"])
+              if (u := g["u"][j][i]) is not None and (v := g["v"][j][i]) is not None]
+        fastest = max((math.hypot(u, v) for _, _, u, v in ws), default=0.0)
+        cell = min(g["x"][1] - g["x"][0], g["y"][1] - g["y"][0])
+        k = 0.8 * cell / fastest if fastest > 0 else 0.0
+        arrows = []
+        for x, y, u, v in ws:
+            n = math.hypot(u, v) * k
+            if n <= 0:
+                continue
+            arrows.append(m.ArrowPrimitive(pose=self._pose(x, y, 0.0, math.atan2(v, u)), shaft_length=0.8 * n,
+                                           shaft_diameter=0.02 * cell, head_length=0.2 * n, head_diameter=0.08 * cell,
+                                           color=self._color(_FIELD)))
+        ent = m.SceneEntity(timestamp=self._ts(t), frame_id="world", id="current-field", arrows=arrows,
+                            metadata=[m.KeyValuePair(key="fastest_m_s", value=f"{fastest:.3f}"),
+                                      m.KeyValuePair(key="t", value=f"{g['t']:g}"),
+                                      m.KeyValuePair(key="source", value=str(g.get("source", "")))])
+        self._field_next = math.inf if self.field.steady else t + self._field_step
+        return Out("/world/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(), self.time_ns(t),
+                   "field")
 
     def _on_stop(self, e: dict[str, Any]) -> list[Out]:
         a = self._agent(int(e["agent"]))

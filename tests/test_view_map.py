@@ -23,6 +23,7 @@ from auvfleet.protocol.scenario import load_scenario
 from auvfleet.world.events import write_record
 
 from .conftest import EXAMPLES, ROOT, pid_alive
+from .gyre_check import gyre_at as _gyre_at
 from .test_view_browser import ARTIFACTS, _expected_at, _goto, _read_url, _stop, page  # noqa: F401 - the fixture
 
 
@@ -257,19 +258,6 @@ def test_a_current_field_is_drawn_where_and_as_it_flows(page, tmp_path):
     done = subprocess.run([sys.executable, "-m", "auvfleet.cli", "view", str(tmp_path / "run"), "--field", str(bad)],
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert done.returncode == 2 and "u is not 2 rows of 2" in done.stdout + done.stderr and "Traceback" not in done.stderr
-
-
-def _gyre_at(record, x, y, t):
-    """omega of examples/gyre.nc at (x, y) and world time t, by xarray's own linear interpolation (not the world's)."""
-    import numpy as np
-    import xarray as xr
-
-    cf = record["current_field"]
-    s = cf["start_s"] + cf["launch_s"] + (t - record["mission"]["t0"])
-    when = np.datetime64(cf["epoch"]) + np.timedelta64(round(s * 1e9), "ns")
-    with xr.open_dataset(EXAMPLES / "gyre.nc") as ds:
-        at = ds[["uo", "vo"]].astype("float64").interp(x=x, y=y, time=when)
-        return float(at["uo"]), float(at["vo"])
 
 
 def test_the_scenario_s_own_field_is_drawn_at_the_page_s_time(page, tmp_path):
