@@ -1,7 +1,9 @@
 """``auvfleet foxglove ENDPOINT`` (and ``auvfleet run --foxglove``): a running fleet, live in Foxglove.
 
-A Foxglove WebSocket server (protocol ``foxglove.websocket.v1``, the Foxglove SDK's own
-server, 127.0.0.1 unless told otherwise) on the same channels, schemas and bytes as the
+A Foxglove WebSocket server (the Foxglove SDK's own server, subprotocols
+``foxglove.sdk.v1`` and ``v1.1``, and the same protocol under its old name
+``foxglove.websocket.v1`` through :class:`auvfleet.foxglove_compat.Relay`; 127.0.0.1
+unless told otherwise) on the same channels, schemas and bytes as the
 MCAP file (auvfleet/export.py :class:`~auvfleet.export.Messages`), fed from the world's
 journal exactly as the browser viewer is (:func:`auvfleet.view.source.run_live`: the
 fleet's view key, and the journal queryable for what came before or was dropped): the
@@ -111,13 +113,20 @@ def serve_foxglove(
     stop = stop or threading.Event()
     context = foxglove.Context()
     publisher = Publisher(context, to_latlon=to_latlon)
-    try:
-        server = foxglove.start_server(name="auvfleet", host=host, port=port, context=context,
+    from .foxglove_compat import Relay
+
+    try:  # (the SDK's server on loopback; clients reach it through the relay, which also takes the old name)
+        server = foxglove.start_server(name="auvfleet", host="127.0.0.1", port=0, context=context,
                                        server_listener=_Listener(publisher))
     except RuntimeError as exc:  # (the SDK says a bind failure so)
         raise OSError(str(exc)) from None
+    try:
+        relay = Relay(host=host, port=port, upstream=server.port).start()
+    except OSError:
+        server.stop()
+        raise
     shown = f"[{host}]" if ":" in host else host
-    say(f"foxglove: ws://{shown}:{server.port}")
+    say(f"foxglove: ws://{shown}:{relay.port}")
     follower = None
     if live is not None:
         from .view.source import run_live
@@ -148,5 +157,6 @@ def serve_foxglove(
         stop.set()
         if follower is not None:
             follower.join(timeout=5)
+        relay.stop()
         server.stop()
     return publisher

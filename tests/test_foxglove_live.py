@@ -33,22 +33,25 @@ from .foxglove_check import Checker
 from .test_foxglove_export import read_all
 
 #: the protocol's names: foxglove.websocket.v1, and foxglove.sdk.v1 as the SDK's server (0.30) calls it (the same
-#: messages and framing); the SDK's server refuses a client offering only the first (HTTP 400)
+#: messages and framing); the SDK's server refuses a client offering only the first (HTTP 400): auvfleet's relay
+#: in front of it (auvfleet/foxglove_compat.py) takes that name too
 SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
 
 
-async def _client(url: str, got: list, channels: dict, done: threading.Event, deadline: float) -> None:
-    """Connect (retrying while the server starts), subscribe to every channel advertised, keep what arrives."""
+async def _client(url: str, got: list, channels: dict, done: threading.Event, deadline: float,
+                  offer: str = "foxglove.websocket.v1") -> None:
+    """Connect offering ``offer`` only (retrying while the server starts), subscribe to every channel advertised,
+    keep what arrives."""
     while True:
         try:
-            ws = await websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=2)
+            ws = await websockets.connect(url, subprotocols=[offer], max_size=None, open_timeout=2)
             break
         except (OSError, websockets.InvalidHandshake):
             if time.monotonic() > deadline:
                 raise
             await asyncio.sleep(0.1)
     async with ws:
-        assert ws.subprotocol in SUBPROTOCOLS
+        assert ws.subprotocol == offer
         subs: dict[int, int] = {}
         while not done.is_set() and time.monotonic() < deadline:
             try:
@@ -104,7 +107,8 @@ def test_a_foxglove_client_gets_the_record_live(tmp_path):
         # a client that comes after the run: each channel's latched messages (the fleet as it ended)
         late, late_channels, late_done = [], {}, threading.Event()
         threading.Timer(5.0, late_done.set).start()
-        asyncio.run(_client(f"ws://127.0.0.1:{port}", late, late_channels, late_done, time.monotonic() + 30))
+        asyncio.run(_client(f"ws://127.0.0.1:{port}", late, late_channels, late_done, time.monotonic() + 30,
+                            offer="foxglove.sdk.v1"))
     finally:
         done.set()
         th.join(timeout=60)
