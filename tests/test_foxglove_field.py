@@ -69,3 +69,22 @@ def test_no_field_arrows_without_a_field(tmp_path):
     msgs, _ = read_all(tmp_path / "run.mcap")
     assert not [e for topic, _, _, m in msgs if topic == "/world/scene" for e in m["entities"]
                 if e["id"] == "current-field"]
+
+
+def test_the_live_server_sends_the_field_and_latches_the_last(tmp_path):
+    """The live Publisher (auvfleet foxglove) makes the same field messages, the last latched for late subscribers."""
+    import json
+
+    import foxglove
+
+    from auvfleet.export import Messages
+    from auvfleet.live_foxglove import Publisher
+
+    journal: list[dict] = []
+    run_inproc(load_scenario(EXAMPLES / "example3-gyre.toml"), journal=journal)
+    pub = Publisher(foxglove.Context())
+    for e in journal:
+        pub.feed(json.loads(json.dumps(e)))
+    messages = Messages()
+    fields = [m for e in journal for m in messages.feed(e) if m.latch == "field"]
+    assert len(fields) > 2 and pub.latched["/world/scene"]["field"].data == fields[-1].data
