@@ -91,7 +91,7 @@ def view(
                                                "(auvfleet run --secure writes it in OUT/credentials)"),
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
     field: Optional[Path] = typer.Option(None, help="a current field to draw: JSON {x, y, u, v} (m, m/s; u[j][i] "
-                                         "at x[i], y[j])"),
+                                         "at x[i], y[j]); a field scenario's own is drawn without it"),
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
     from auvfleet.view.server import serve
