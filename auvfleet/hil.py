@@ -38,6 +38,18 @@ _SAME_TICK = 0.05  # s: a surfacing this close after a stop's fix time is the on
 DEFAULT_DATUM = Datum(43.295, 5.372)
 
 
+def _end(agent: "subprocess.Popen | None") -> None:
+    """End the agent process this run started, if it is still running (SIGTERM, SIGKILL after 10 s)."""
+    if agent is None or agent.poll() is not None:
+        return
+    agent.send_signal(signal.SIGTERM)
+    try:
+        agent.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        agent.kill()
+        agent.wait(timeout=10)
+
+
 def hil_refusal(scenario: Scenario, agent_id: int) -> str | None:
     """Why ``--hil agent_id`` cannot fly this scenario (None: it can)."""
     if agent_id not in scenario.ids:
@@ -101,13 +113,7 @@ def run_hil(
             bridge.pump()
             time.sleep(0.01)
     finally:
-        if agent is not None and agent.poll() is None:
-            agent.send_signal(signal.SIGTERM)
-            try:
-                agent.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                agent.kill()
-                agent.wait(timeout=10)
+        _end(agent)
         dev.close()
     record = build_record(world)
     record["wall_s"] = time.perf_counter() - t_wall
@@ -283,13 +289,7 @@ def run_hil_fleet(
         for i, v in sims.items():
             records[i] += v.shutdown("mission complete", mono=time.monotonic()).records
     finally:
-        if agent is not None and agent.poll() is None:
-            agent.send_signal(signal.SIGTERM)
-            try:
-                agent.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                agent.kill()
-                agent.wait(timeout=10)
+        _end(agent)
         dev.close()
     own = [json.loads(s) for s in (record_dir / "record.jsonl").read_text().splitlines()] if (
         record_dir / "record.jsonl").exists() else []
