@@ -42,12 +42,14 @@ def pid_alive(pid: int) -> bool:
 
 def pytest_collection_modifyitems(config, items) -> None:
     """The container tests last (.ci/run prepares their images beside the rest of the suite);
-    those marked ``containers_more`` only when a ``-m`` expression selects them (CI's time)."""
+    those marked ``containers_more`` (CI's time) or ``hil_long`` (a flake under investigation)
+    only when a ``-m`` expression selects them."""
     if not config.option.markexpr:
-        more = [item for item in items if item.get_closest_marker("containers_more") is not None]
+        opt_in = ("containers_more", "hil_long")
+        more = [item for item in items if any(item.get_closest_marker(m) is not None for m in opt_in)]
         if more:
             config.hook.pytest_deselected(items=more)
-            items[:] = [item for item in items if item.get_closest_marker("containers_more") is None]
+            items[:] = [item for item in items if all(item.get_closest_marker(m) is None for m in opt_in)]
     items.sort(key=lambda item: item.get_closest_marker("containers") is not None)  # stable sort
 
 

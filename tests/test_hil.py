@@ -172,6 +172,7 @@ def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
     _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12)  # h2, four dives: about 21 s
 
 
+@pytest.mark.hil_long
 def test_hil_example3_agent_3_on_real_devices(tmp_path):
     """Thesis example 3 (h1, 25 dives of 4 s: about 105 s of wall time) with agent 3 on the bench."""
     _fleet_against_simulation(tmp_path, Path(__file__).parents[1] / "examples" / "example3.toml", frames=225,

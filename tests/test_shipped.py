@@ -48,7 +48,7 @@ def test_descriptions_are_one_line_each() -> None:
 
 def test_copy_refuses_to_overwrite(tmp_path: Path) -> None:
     written = shipped.copy_examples(tmp_path / "new")
-    assert sorted(p.name for p in written) == sorted(f"{n}.toml" for n in NAMES)
+    assert sorted(p.name for p in written) == sorted([f"{n}.toml" for n in NAMES] + ["gyre.nc"])  # (and its field)
     (tmp_path / "new" / "example3.toml").write_text("edited", encoding="utf-8")
     with pytest.raises(shipped.ShippedExists, match="--overwrite"):
         shipped.copy_examples(tmp_path / "new")
@@ -65,7 +65,7 @@ def test_the_examples_command(tmp_path: Path) -> None:
     assert res.exit_code == 0
     assert [line.split()[0] for line in res.output.splitlines()] == NAMES
     res = runner.invoke(app, ["examples", "copy", str(tmp_path / "d")])
-    assert res.exit_code == 0 and len(res.output.split()) == len(NAMES)
+    assert res.exit_code == 0 and len(res.output.split()) == len(NAMES) + 1  # the scenarios and gyre.nc
     res = runner.invoke(app, ["examples", "copy", str(tmp_path / "d")], env={"COLUMNS": "400"})
     assert res.exit_code == 2 and res.output.count("\n") == 1 and "--overwrite" in res.output
 
