@@ -526,31 +526,19 @@ def _launch(
 
     views: list[Any] = []
 
-    def start_view() -> None:
-        port = opts.view_port or free_loopback_port()
-        vlog = open(opts.out_dir / "view.log", "ab")
-        logs.append(vlog)
-        vstart = vlog.tell()
+    def start_watcher(command: Any, port: int | None, name: str) -> None:
+        """A process that watches the fleet (the viewer, the Foxglove server): below the agents, said when up."""
+        port = port or free_loopback_port()
+        log = open(opts.out_dir / f"{name}.log", "ab")
+        logs.append(log)
+        at = log.tell()
         views.append(subprocess.Popen(
-            view_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
-                         secure=opts.credentials_dir if opts.secure else None), stdout=vlog, stderr=subprocess.STDOUT,
+            command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
+                    secure=opts.credentials_dir if opts.secure else None), stdout=log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, env=env, start_new_session=True,
         ))
         yield_to_world(views[-1].pid, VIEW_NICE)
-        say_when_up(views[-1], opts.out_dir / "view.log", "view: ", say, start=vstart)
-
-    def start_foxglove() -> None:
-        port = opts.foxglove_port or free_loopback_port()
-        flog = open(opts.out_dir / "foxglove.log", "ab")
-        logs.append(flog)
-        fstart = flog.tell()
-        views.append(subprocess.Popen(
-            foxglove_command(endpoint, fleet, port=port, host=opts.view_host, run_dir=opts.out_dir,
-                             secure=opts.credentials_dir if opts.secure else None), stdout=flog,
-            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-        ))
-        yield_to_world(views[-1].pid, VIEW_NICE)
-        say_when_up(views[-1], opts.out_dir / "foxglove.log", "foxglove: ", say, start=fstart)
+        say_when_up(views[-1], opts.out_dir / f"{name}.log", f"{name}: ", say, start=at)
 
     def start_all() -> None:
         """The world, the agents, and run.json with their pids (the world's first, then everyone's)."""
@@ -559,9 +547,9 @@ def _launch(
         start_agents()
         write_run_json()
         if opts.view_port is not None:  # (after the zygote: it kills what it finds under the fleet's name)
-            start_view()
+            start_watcher(view_command, opts.view_port, "view")
         if opts.foxglove_port is not None:
-            start_foxglove()
+            start_watcher(foxglove_command, opts.foxglove_port, "foxglove")
 
     sub = None
     world_last: dict[str, str] = {}  # what the world's last progress said (its "aborted")
