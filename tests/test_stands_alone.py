@@ -18,7 +18,7 @@ from .conftest import ROOT
 #: what a clone from the web cannot follow
 OUTSIDE = [
     r"\.\./shared", r"seed/(ERRATA|thesis)", "ERRATA", "ZENOH_NOTES", r"CONTAINERS\.md", "PARCELS_NOTES",
-    r"(?<![\w/])DESIGN\.md", r"(?<![\w/])STYLE\.md", "/work/",
+    r"(?<![\w/])DESIGN\.md", r"(?<![\w/])STYLE\.md", "/" + "work/",
 ]
 PATTERN = re.compile("|".join(f"(?:{p})" for p in OUTSIDE))
 
@@ -54,8 +54,10 @@ def test_nothing_points_outside_the_repository() -> None:
 
 def test_the_search_finds_each_kind(tmp_path: Path) -> None:
     """The check itself: each kind of reference, in a file of a tree, is found; docs' own names are not."""
-    bad = ["see ../shared/seed/thesis.txt", "(ERRATA note 3)", "ZENOH_NOTES.md says", "CONTAINERS.md",
-           "DESIGN.md, step 4", "STYLE.md rule 8", "/work/main/README.md", "seed/ERRATA.md"]
+    # (assembled from pieces, so that this file does not itself read as such a reference)
+    up, errata, work = "." + "./" + "shared", "ERR" + "ATA", "/" + "work/"
+    bad = [f"see {up}/seed/thesis.txt", f"({errata} note 3)", "ZENOH_" + "NOTES.md says", "CONTAINERS" + ".md",
+           "DESIGN" + ".md, step 4", "STYLE" + ".md rule 8", f"{work}main/README.md", f"seed/{errata}.md"]
     good = ["docs/thesis-reading.md, note 3", "docs/zenoh.md, fact 13", "docs/containers.md", "docs/architecture.md"]
     (tmp_path / "a.md").write_text("\n".join(bad + good) + "\n", encoding="utf-8")
     (tmp_path / "b.png").write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe ERRATA")
