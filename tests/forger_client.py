@@ -19,7 +19,6 @@ It prints ``ready`` once subscribed and ``forged STEP`` once it has put its forg
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import queue
 import signal
@@ -30,13 +29,10 @@ import time
 import msgpack
 import zenoh
 
-
-def _config(endpoint: str) -> zenoh.Config:
-    conf = zenoh.Config()
-    for key, value in {"mode": "client", "connect/endpoints": [endpoint], "scouting/multicast/enabled": False,
-                       "scouting/gossip/enabled": False, "connect/timeout_ms": 5000}.items():
-        conf.insert_json5(key, json.dumps(value))
-    return conf
+try:  # (run as python -m tests.forger_client, or as a script beside it)
+    from tests.hostile_client import _config
+except ImportError:  # pragma: no cover
+    from hostile_client import _config  # type: ignore[no-redef]
 
 
 def main(endpoint: str, fleet: str, agent: int, mode: str, u: float, dive_s: float, pid: int | None) -> None:

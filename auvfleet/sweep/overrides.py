@@ -122,11 +122,7 @@ def parse_set(spec: str) -> tuple[str, list[Any]]:
             raise SweepError(f"--set {spec!r}: unknown parameter {name!r}; use one of {known} or a dotted path")
         annotation = _field_annotation(dotted)
         values = [_parse_value(v, annotation) for v in items]
-    seen: list[Any] = []
-    for v in values:
-        if any(type(v) is type(s) and v == s for s in seen):
-            raise SweepError(f"--set {spec!r}: value {v!r} is repeated")
-        seen.append(v)
+    _distinct(values, f"--set {spec!r}")
     return dotted, values
 
 
@@ -169,9 +165,14 @@ def grid_param(name: str, values: Any) -> tuple[str, list[Any]]:
         args = _union_args(_field_annotation(dotted)) if _field_annotation(dotted) is not None else ()
         floats = float in args and int not in args
         typed = [float(v) if floats and isinstance(v, int) and not isinstance(v, bool) else v for v in values]
+    _distinct(typed, where)
+    return dotted, typed
+
+
+def _distinct(values: list[Any], where: str) -> None:
+    """SweepError if a grid value is repeated (1 and 1.0 are different values: their types differ)."""
     seen: list[Any] = []
-    for v in typed:
+    for v in values:
         if any(type(v) is type(s) and v == s for s in seen):
             raise SweepError(f"{where}: value {v!r} is repeated")
         seen.append(v)
-    return dotted, typed
