@@ -196,14 +196,12 @@ def agent_command(
 
 #: how much lower the launched agents' CPU priority is than the world's (a nice value)
 AGENT_NICE = 5
-#: the viewer's: below the agents too (it watches; the mission never waits for it)
-VIEW_NICE = 10
 
 
 def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None,
                  secure: Path | None = None) -> list[str]:
-    """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F``; ``secure``: as the observer)."""
-    return _cli() + ["view", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
+    """The viewer of a running fleet (``auvfleet view ENDPOINT --fleet F --idle``; ``secure``: as the observer)."""
+    return _cli() + ["view", endpoint, "--fleet", fleet, "--port", str(port), "--host", host, "--idle"] + (
         ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
         ["--secure", str(secure)] if secure is not None else [])
 
@@ -211,7 +209,7 @@ def view_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1
 def foxglove_command(endpoint: str, fleet: str, *, port: int, host: str = "127.0.0.1", run_dir: Path | None = None,
                      secure: Path | None = None) -> list[str]:
     """The Foxglove server of a running fleet (``auvfleet foxglove ENDPOINT --fleet F``), like :func:`view_command`."""
-    return _cli() + ["foxglove", endpoint, "--fleet", fleet, "--port", str(port), "--host", host] + (
+    return _cli() + ["foxglove", endpoint, "--fleet", fleet, "--port", str(port), "--host", host, "--idle"] + (
         ["--run-dir", str(run_dir)] if run_dir is not None else []) + (
         ["--secure", str(secure)] if secure is not None else [])
 
@@ -264,15 +262,9 @@ def yield_to_world(pid: int, nice: int = AGENT_NICE) -> None:
     3.45 s at 100 agents). Failures (another OS, a container without /proc access) are
     ignored: only the order of the start-up changes.
     """
-    try:
-        os.setpriority(os.PRIO_PROCESS, pid, nice)
-    except (AttributeError, OSError):
-        pass
-    try:
-        with open(f"/proc/{pid}/autogroup", "w", encoding="ascii") as fh:
-            fh.write(str(nice))
-    except OSError:
-        pass
+    from .priority import lower
+
+    lower(pid, nice)
 
 
 def agent_preload(scenario: Scenario, opts: LaunchOptions) -> list[str]:
@@ -527,7 +519,8 @@ def _launch(
     views: list[Any] = []
 
     def start_watcher(command: Any, port: int | None, name: str) -> None:
-        """A process that watches the fleet (the viewer, the Foxglove server): below the agents, said when up."""
+        """A process that watches the fleet (the viewer, the Foxglove server): below everything (``--idle``:
+        auvfleet.priority.watch_idle), said when up."""
         port = port or free_loopback_port()
         log = open(opts.out_dir / f"{name}.log", "ab")
         logs.append(log)
@@ -537,7 +530,6 @@ def _launch(
                     secure=opts.credentials_dir if opts.secure else None), stdout=log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, env=env, start_new_session=True,
         ))
-        yield_to_world(views[-1].pid, VIEW_NICE)
         say_when_up(views[-1], opts.out_dir / f"{name}.log", f"{name}: ", say, start=at)
 
     def start_all() -> None:

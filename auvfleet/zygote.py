@@ -61,18 +61,10 @@ def _check_jobs(jobs: Any) -> list[dict[str, Any]]:
 
 
 def _lower_priority(nice: int) -> None:
-    """This process's nice and its (new) session's autogroup's: see launcher.yield_to_world."""
-    if nice <= 0:
-        return
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, nice)
-    except OSError:
-        pass
-    try:
-        with open("/proc/self/autogroup", "w", encoding="ascii") as fh:
-            fh.write(str(nice))
-    except OSError:
-        pass
+    """This process's nice and its (new) session's autogroup's (auvfleet.priority.lower)."""
+    from .priority import lower
+
+    lower(0, nice)
 
 
 def _title(argv: Sequence[str]) -> None:

@@ -3,10 +3,13 @@
 1. **Cost of an attached viewer** (example 3's mission phase, record ``mission_s`` and
    ``world_cpu_s``): runs back to back, alternating, with agent 5 left external
    (``--external-agent``) so the bench can start it only once the viewer is attached:
-   *bare* (nobody watches), *viewer* (an ``auvfleet view`` process subscribed and
-   caught up) and, where Debian's Chromium and Playwright are there, *viewer+page*
-   (headless Chromium showing the live page too), *foxglove* (an ``auvfleet foxglove``
-   process, and a WebSocket client subscribed to all its channels). Full speed: the mission takes
+   *bare* (nobody watches), *viewer* (an ``auvfleet view --idle`` process, as ``run --view``
+   starts it, subscribed and caught up) and, where Debian's Chromium and Playwright are
+   there, *viewer+page* (headless Chromium showing the live page too), *foxglove* (an
+   ``auvfleet foxglove --idle`` process, and a WebSocket client subscribed to all its
+   channels, on a thread of the idle class: it stands for a Foxglove app, whose own cost is
+   not the server's), *foxglove+client* (the same, the client at normal priority, as a
+   Foxglove app on the fleet's own machine would be). Full speed: the mission takes
    what the messaging allows, the case where a viewer could cost the most. Target: a
    viewer adds under 10 % to the mission phase (median against median).
 2. **The page's update rate with 100 agents**: the 100-agent grid of bench_fleet
@@ -85,8 +88,8 @@ def _cpu_s(pid: int) -> float | None:
 class _FoxgloveClient:
     """A Foxglove WebSocket client on a thread: subscribes to every channel advertised, counts what arrives."""
 
-    def __init__(self, url: str) -> None:
-        self.url, self.count = url, 0
+    def __init__(self, url: str, *, idle: bool = True) -> None:
+        self.url, self.count, self.idle = url, 0, idle
         self.header = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: __import__("asyncio").run(self._run()), daemon=True)
@@ -96,6 +99,9 @@ class _FoxgloveClient:
         import asyncio
 
         import websockets
+
+        if self.idle:  # (this thread only: it stands for a Foxglove app, whose own cost is not the server's)
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
 
         deadline = time.monotonic() + 60
         while True:
@@ -136,7 +142,7 @@ class _FoxgloveClient:
 
 def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     """Example 3 over Zenoh with agent 5 started by the bench once the viewer (if any) is attached."""
-    from auvfleet.launcher import VIEW_NICE, LaunchOptions, launch, view_command, yield_to_world
+    from auvfleet.launcher import LaunchOptions, launch, view_command
     from auvfleet.protocol.scenario import load_scenario
 
     path = ROOT / "examples" / "example3.toml"
@@ -170,7 +176,7 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             sub = session.declare_subscriber(
                 keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
                 lambda sample: counted.append(len(sample.payload)))
-        elif mode == "foxglove":  # auvfleet foxglove (as run --foxglove starts it) and a client subscribed to all
+        elif mode in ("foxglove", "foxglove+client"):  # auvfleet foxglove (as run --foxglove starts it) and a client subscribed to all
             from auvfleet.launcher import foxglove_command
             from auvfleet.protocol.zenoh_config import free_loopback_port
 
@@ -178,8 +184,7 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             viewer = subprocess.Popen(foxglove_command(run["endpoint"], run["fleet"], port=port),
                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
                                       start_new_session=True)
-            yield_to_world(viewer.pid, VIEW_NICE)
-            fox = _FoxgloveClient(f"ws://127.0.0.1:{port}")
+            fox = _FoxgloveClient(f"ws://127.0.0.1:{port}", idle=mode == "foxglove")
             fox.header.wait(60)  # subscribed, and caught up with the header
             if not fox.header.is_set():
                 raise BenchError("foxglove: the client never got the header")
@@ -189,7 +194,6 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             port = free_loopback_port()
             viewer = subprocess.Popen(view_command(run["endpoint"], run["fleet"], port=port), stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, start_new_session=True)
-            yield_to_world(viewer.pid, VIEW_NICE)  # as auvfleet run --view starts it
             url = f"http://127.0.0.1:{port}/"
             _wait_count(url, 1, 60)  # subscribed, and caught up with the header
             if mode == "viewer+page":
@@ -325,7 +329,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--modes", default="bare,subscriber,viewer,viewer+page,foxglove",
-                    help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), viewer, viewer+page, foxglove")
+                    help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), "
+                         "viewer, viewer+page, foxglove, foxglove+client")
     args = ap.parse_args(argv)
     sp = None if args.no_browser else _browser()
     modes = [m for m in args.modes.split(",") if m != "viewer+page" or sp is not None]
