@@ -7,7 +7,8 @@ played by the world (world/hil/devices.py, world/hil/bridge.py). The pace is the
 vehicle's: real time (``--speed`` does not apply). A lone agent flies against the world
 core itself (:func:`run_hil`); in a fleet (:func:`run_hil_fleet`) the other agents fly on
 the same hardware shell in this process, their devices played directly, and the world is
-a real-time physics loop with the world's currents (docs/at-sea.md, "On the bench").
+the bench's sea, a real-time loop moving each dive with the world's own physics
+(world/hil/sea.py, world/physics.py; docs/at-sea.md, "On the bench").
 
 Everything it starts (the agent, gpsd) is ended by pid, and every pty closed, even on
 failure (:func:`run_hil`'s ``finally``).
@@ -28,6 +29,7 @@ from auvfleet.world.core import WorldCore
 from auvfleet.world.hil.bridge import HilBridge, HilError
 from auvfleet.world.hil.devices import VehicleDevices
 from auvfleet.world.hil.faults import HilFaults
+from auvfleet.world.hil.sea import ACQUIRE_S, ANTENNA_S, Sea
 from auvfleet.world.record import build_record
 
 __all__ = ["run_hil", "run_hil_fleet", "HilError", "HilFaults", "DEFAULT_DATUM", "hil_refusal"]
@@ -57,6 +59,8 @@ def hil_refusal(scenario: Scenario, agent_id: int) -> str | None:
     for a in scenario.agents:
         if a.clock.offset or a.clock.skew or a.clock.tau or a.clock.tau_std:
             return f"--hil: every vehicle's clock is its own (agent {a.id} has [agents.clock]); leave it out"
+    if scenario.gps.noise_std:
+        return "--hil: the fixes are the vehicle's true position to NMEA's precision: leave gps.noise_std out"
     if len(scenario.ids) > 1 and (scenario.radio.loss or scenario.radio.latency or scenario.radio.bitrate
                                   or scenario.radio.min_interval or scenario.radio.outages):
         return "--hil plays the radio's range only: leave radio.loss, latency, bitrate, min_interval and outages out"
@@ -135,19 +139,20 @@ def run_hil(
 def run_hil_fleet(
     scenario: Scenario, *, scenario_path: Path, agent_id: int, out_dir: Path, seed: int | None = None,
     datum: Datum = DEFAULT_DATUM, log_level: str = "info", strategy: str | None = None, lead_s: float = 3.0,
-    tick: float = 0.005, gps_hz: float = 5.0, quiet: float = 0.3, antenna_s: float = 0.5,
-    reject: frozenset[int] = frozenset(), gps_off: tuple[float, float] | None = None, gps_toml: str = "",
-    faults: HilFaults | None = None,
+    tick: float = 0.005, gps_hz: float = 5.0, quiet: float = 0.3, antenna_s: float = ANTENNA_S,
+    acquire_s: float = ACQUIRE_S, reject: frozenset[int] = frozenset(), gps_off: tuple[float, float] | None = None,
+    gps_toml: str = "", faults: HilFaults | None = None,
 ) -> dict[str, Any]:
     """Fly a fleet in real time: agent ``agent_id`` as its own process on real devices (gpsd on a pty, MAVLink
-    over UDP, a radio pty), every other agent's unchanged core on the same hardware shell
-    (:class:`~auvfleet.agents.hardware.vehicle.Vehicle`) in this process with its devices played directly.
+    over UDP, a radio pty), every other agent's unchanged core on the same hardware shell in this process
+    (:class:`~auvfleet.bench_vehicle.BenchVehicle`) with its devices played directly.
 
-    The world here is a real-time physics loop, not the world core: each dive moves with the commanded
-    velocity plus the world's current draw for (seed, agent, dive) (eq. 2.5, world/currents.py); a frame
-    written by a vehicle whose antenna is up (surfaced, or less than ``antenna_s`` into a dive) reaches every
-    other such vehicle within ``radio.range``. Every vehicle starts at a common UTC time ``lead_s`` from now
-    (HW.toml ``mission.start_utc``). Returns ``{"agents": {id: {"status", "lost_rounds", "stops"}}, "radio":
+    The world here is the bench's sea (world/hil/sea.py), not the world core: each dive moves as the world's
+    physics moves it (world/physics.py: eq. 2.5 with the current of (seed, agent, dive), the unicycle, a
+    field); a vehicle's GPS fixes once it has been surfaced ``acquire_s``; a frame written by a vehicle whose
+    antenna is up (surfaced, or less than ``antenna_s`` into a dive) reaches every other such vehicle within
+    ``radio.range``. Every vehicle starts at a common UTC time ``lead_s`` from now (HW.toml
+    ``mission.start_utc``). Returns ``{"agents": {id: {"status", "lost_rounds", "stops"}}, "radio":
     {"frames_tx"}, "hil": {...}}``; the stops are each vehicle's own (docs/at-sea.md, "The vehicle's record")
     with the truth added: ``x_true`` at the fix, ``current`` of the dive that ended there.
 
@@ -159,13 +164,12 @@ def run_hil_fleet(
     """
     import json
     import math
-    from datetime import datetime, timezone
 
     from auvfleet.agents.hardware.config import Hardware
     from auvfleet.agents.hardware.shell import build_vehicle
-    from auvfleet.protocol.framing import FrameDecoder, encode_frame
-    from auvfleet.world.currents import current_velocity
-    from auvfleet.world.hil.autopilot import AutopilotEndpoint
+    from auvfleet.bench_vehicle import BenchVehicle, iso_utc
+    from auvfleet.protocol.framing import encode_frame
+    from auvfleet.world.field_io import field_for
 
     why = hil_refusal(scenario, agent_id)
     if why is not None:
@@ -173,34 +177,22 @@ def run_hil_fleet(
     seed = scenario.seed if seed is None else int(seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     ids = scenario.ids
+    t0_mission = scenario.mission.t0
     start_at = time.time() + lead_s
-    start_utc = datetime.fromtimestamp(start_at, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+    start_utc = iso_utc(start_at)
     mission_toml = f"[mission]\nstart_utc = \"{start_utc}\"\n"
     hw = Hardware.model_validate({"datum": {"lat": datum.lat, "lon": datum.lon}, "radio": {"device": "-", "quiet": quiet},
                                   "mission": {"start_utc": start_utc}})
-    sims = {i: build_vehicle(scenario, i, hw, strategy=strategy) for i in ids if i != agent_id}
-    aps = {i: AutopilotEndpoint(rate_hz=10.0) for i in sims}
-    offs = scenario.offsets()
-    st = scenario.mission.start
-    x = {i: [st[0] + offs[i][0], st[1] + offs[i][1]] for i in ids}
-    dives = {i: 0 for i in ids}
-    w = {i: (0.0, 0.0) for i in ids}
-    was_sub = {i: False for i in ids}
-    dived_at = {i: -1e9 for i in ids}
-    air = {i: FrameDecoder() for i in ids}
+    sea = Sea(scenario, seed=seed, field=field_for(scenario), acquire_s=acquire_s, antenna_s=antenna_s)
+    sims = {i: BenchVehicle(build_vehicle(scenario, i, hw, strategy=strategy), gps_period=1.0 / gps_hz)
+            for i in ids if i != agent_id}
     inbox: dict[int, bytearray] = {i: bytearray() for i in ids}
-    answers: dict[int, bytes] = {i: b"" for i in sims}
-    last_gps = {i: -1e9 for i in sims}
-    records: dict[int, list[dict[str, Any]]] = {i: [] for i in sims}
-    truth: dict[int, list[tuple[float, tuple[float, float], tuple[float, float]]]] = {i: [] for i in ids}
-    sent = {i: 0 for i in ids}
     record_dir = out_dir / f"vehicle-{agent_id}"
     dev = VehicleDevices(agent_id=agent_id, datum=datum, gps_hz=gps_hz,
                          max_payload=scenario.radio.max_frame_bytes or 65535)
     dev.autopilot.reject = frozenset(reject)
     dev.faults, dev.faults_t0 = faults or HilFaults(), lead_s  # (pump's clock starts now; the mission lead_s later)
     agent: subprocess.Popen | None = None
-    rng = scenario.radio.range
     t_wall = time.perf_counter()
     try:
         dev.open()
@@ -223,83 +215,50 @@ def run_hil_fleet(
         while time.monotonic() < end_by:
             mono = time.monotonic()
             wall = time.time()
-            submerged = {i: (aps[i].submerged if i in aps else dev.autopilot.submerged) for i in ids}
+            t = t0_mission + (wall - start_at)  # mission time
             for i in ids:
-                if submerged[i] and not was_sub[i]:
-                    dives[i] += 1  # (the world counts dives from 1: world/dives.py)
-                    c = current_velocity(scenario.current, seed=seed, agent_id=i, dive=dives[i])
-                    w[i] = (float(c[0]), float(c[1]))
-                    dived_at[i] = mono
-                if was_sub[i] and not submerged[i]:
-                    truth[i].append((wall - start_at, (x[i][0], x[i][1]), w[i]))  # (mission time, x, w of the dive)
-                was_sub[i] = submerged[i]
-            dt, last_mono = (tick if last_mono is None else mono - last_mono), mono
-            max_tick = max(max_tick, dt)
-            for i in ids:
-                if submerged[i]:
-                    ap = aps[i] if i in aps else dev.autopilot
-                    vn, ve, _ = ap.velocity
-                    x[i][0] += (ve + w[i][0]) * dt
-                    x[i][1] += (vn + w[i][1]) * dt
-            up = {i: not submerged[i] or mono - dived_at[i] < antenna_s for i in ids}
-            transmitted: list[tuple[int, bytes]] = []
+                ap = sims[i].autopilot if i in sims else dev.autopilot
+                sea.update(i, submerged=ap.submerged, velocity=ap.velocity[:2], now=mono, t=t)
+            max_tick = max(max_tick, 0.0 if last_mono is None else mono - last_mono)
+            last_mono = mono
+            sent: list[tuple[int, bytes]] = []
             # the vehicle on the bench
-            for f in dev.pump(now=mono - t0, wall=wall, x=(x[agent_id][0], x[agent_id][1])):
-                transmitted.append((agent_id, encode_frame(f.payload, src=f.src, dst=f.dst)))
+            for f in dev.pump(now=mono - t0, wall=wall, x=sea.position(agent_id, mono), sky=sea.sees_sky(agent_id, mono)):
+                sent.append((agent_id, encode_frame(f.payload, src=f.src, dst=f.dst)))
             if inbox[agent_id]:
                 dev.hear(bytes(inbox[agent_id]))
                 inbox[agent_id].clear()
             # the simulated vehicles, on the same shell
-            for i, v in sims.items():
-                ap = aps[i]
-                lat, lon = v.datum.to_latlon(*x[i])
-                ap.set_state(lat=lat, lon=lon, depth=ap.dive_depth if ap.submerged else 0.0)
-                outs = [v.on_autopilot_bytes(answers[i] + ap.poll(mono), mono=mono)]
-                answers[i] = b""
-                if inbox[i]:
-                    outs.append(v.on_radio_bytes(bytes(inbox[i]), mono=mono))
-                    inbox[i].clear()
-                if not ap.submerged and mono - last_gps[i] >= 1.0 / gps_hz - 1e-9:
-                    last_gps[i] = mono
-                    iso = datetime.fromtimestamp(wall, tz=timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
-                    outs.append(v.on_tpv({"class": "TPV", "mode": 3, "time": iso, "lat": lat, "lon": lon, "eph": 4.5},
-                                         mono=mono, wall=wall))
-                outs.append(v.tick(mono=mono, wall=wall))
-                for out in outs:
-                    if out.autopilot:
-                        answers[i] += ap.feed(bytes(out.autopilot), mono)
-                    records[i] += out.records
-                    if out.radio:
-                        for f in air[i].feed(bytes(out.radio)):
-                            transmitted.append((i, encode_frame(f.payload, src=f.src, dst=f.dst)))
-            for i, data in transmitted:
-                if not up[i]:
-                    continue
-                sent[i] += 1
-                for j in ids:
-                    if j != i and up[j] and math.dist(x[i], x[j]) <= rng:
-                        inbox[j] += data
-            if all(v.finished is not None for v in sims.values()) and agent.poll() is not None:
+            for i, bv in sims.items():
+                heard, inbox[i] = bytes(inbox[i]), bytearray()
+                sent += [(i, f) for f in bv.serve(mono=mono, wall=wall, x=sea.position(i, mono),
+                                                  sky=sea.sees_sky(i, mono), heard=heard)]
+            for i, data in sent:
+                for j in sea.air(i, data, mono):
+                    inbox[j] += data
+            if all(bv.vehicle.finished is not None for bv in sims.values()) and agent.poll() is not None:
                 done_at = done_at or mono
                 if mono - done_at >= 0.5:
                     break
             if agent.poll() is not None and agent.returncode != 0:
                 raise HilError(f"agent {agent_id} exited with {agent.returncode} (see {out_dir}/agent-{agent_id}.log)")
             time.sleep(tick)
-        for i, v in sims.items():
-            records[i] += v.shutdown("mission complete", mono=time.monotonic()).records
+        for bv in sims.values():
+            bv.shutdown("mission complete", mono=time.monotonic())
     finally:
         _end(agent)
         dev.close()
     own = [json.loads(s) for s in (record_dir / "record.jsonl").read_text().splitlines()] if (
         record_dir / "record.jsonl").exists() else []
+    records = {i: bv.records for i, bv in sims.items()}
     records[agent_id] = own
     agents: dict[str, Any] = {}
     for i in ids:
         stops = [dict(r) for r in records[i] if r["kind"] == "stop"]
         # the truth at each stop: where the vehicle was at its fix (it does not move at the surface), and the
         # current of the dive that ended since the stop before (none: it did not dive)
-        surfacings = truth[i]
+        surfacings = sea.surfacings[i]
+        start = scenario.start(i)
         prev_t = -math.inf
         for s in stops:
             # (a surfacing is seen on the wall clock, a stop's t is the vehicle's mission clock, set from a GPS
@@ -307,7 +266,7 @@ def run_hil_fleet(
             # seen can read up to 1 ms before it; stops are seconds apart, so 50 ms tells them apart)
             ended = [e for e in surfacings if prev_t + _SAME_TICK < e[0] <= s["t"] + _SAME_TICK]
             before = [e for e in surfacings if e[0] <= s["t"] + _SAME_TICK]
-            s["x_true"] = list(before[-1][1]) if before else [st[0] + offs[i][0], st[1] + offs[i][1]]
+            s["x_true"] = list(before[-1][1]) if before else [float(start[0]), float(start[1])]
             if s["k"]:
                 s["current"] = list(ended[-1][2]) if ended else None
             prev_t = s["t"]
@@ -315,9 +274,11 @@ def run_hil_fleet(
         agents[str(i)] = {"status": fin[-1] if fin else "incomplete", "lost_rounds": [s["k"] for s in stops if s["lost"]],
                           "stops": stops, "departures": {r["k"]: r["t_local"] for r in records[i] if r["kind"] == "depart"},
                           "estimates": [r for r in records[i] if r["kind"] == "estimate"]}
-    return {"scenario": scenario.name, "seed": seed, "agents": agents, "radio": {"frames_tx": sum(sent.values()),
-            "by_agent": {str(i): n for i, n in sent.items()}}, "wall_s": time.perf_counter() - t_wall,
+    return {"scenario": scenario.name, "seed": seed, "agents": agents, "radio": {
+                "frames_tx": sum(sea.sent.values()), "by_agent": {str(i): n for i, n in sea.sent.items()},
+                "unheard": {str(i): n for i, n in sea.unheard.items()}},
+            "wall_s": time.perf_counter() - t_wall,
             "hil": {"agent": agent_id, "pid": agent.pid if agent else None, "exit": agent.returncode if agent else None,
                     "gpsd_pids": list(dev.pids), "start_utc": start_utc, "nmea_fixes": dev.nmea_written,
-                    "max_tick_s": max_tick, "radio_bytes_dropped": dev.radio_dropped,
+                    "max_tick_s": max_tick, "radio_bytes_dropped": dev.radio_dropped, "acquire_s": acquire_s,
                     "faults_played": dict(dev.faults_played)}}

@@ -57,7 +57,7 @@ from .membership import Membership
 from .queue import PRIO_RADIO as _PRIO_RADIO
 from .queue import PRIO_TIMER as _PRIO_TIMER
 from .relay import Geometry, Relay
-from .unicycle import UnicycleParams
+from .physics import DivePhysics
 from .vehicle import Vehicle as _Vehicle
 
 __all__ = ["WorldCore", "Outgoing", "WorldError"]
@@ -116,17 +116,8 @@ class WorldCore(Membership, Dives, Facts, Forgery):
                 v.theta = scenario.vehicle.heading if scenario.vehicle.heading is not None else math.atan2(d[1], d[0])
             self.vehicles[spec.id] = v
         self.ids = sorted(self.vehicles)
-        self._currents = {i: scenario.current_for(i) for i in self.ids}
-        self._ocean = None  # world/ocean.py: the current field of this run (model "field")
-        if scenario.current.model == "field" and field is not None:
-            from .ocean import FieldCurrent
-
-            self._ocean = FieldCurrent(field, scenario, seed=self.seed)
-        veh = scenario.vehicle
-        self._unicycle = (
-            UnicycleParams(l=veh.l, u1_max=veh.u1_max or m.u_max, u2_max=veh.u2_max, dt=veh.dt)
-            if veh.model == "unicycle" else None
-        )
+        self._physics = DivePhysics(scenario, seed=self.seed, field=field)  # how a dive moves (world/physics.py)
+        self._ocean = self._physics.ocean  # world/ocean.py: the current field of this run (model "field")
         self._up_cache: tuple[list[int], np.ndarray] | None = None  # surfaced vehicles, this instant
         self._geometry: Geometry | None = None  # the relay's view, rebuilt when someone surfaces, dives or dies
         self._batch_ids: list[int] = []  # the agents stepped in the batch in flight

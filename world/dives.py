@@ -1,5 +1,6 @@
 """The vehicles' physics at the world: surfacing with a GPS fix, and a dive within the vehicle's
-limits (eq. 2.9: ||u|| <= u_max) with the current (eq. 2.5, or the unicycle's integration).
+limits (eq. 2.9: ||u|| <= u_max) with the current (eq. 2.5, the unicycle's integration or a
+field: world/physics.py).
 A part of :class:`world.core.WorldCore` (it holds the state; this is how its vehicles move).
 """
 
@@ -11,10 +12,9 @@ import numpy as np
 
 from auvfleet.protocol.messages import Fix
 
-from .currents import current_velocity
+from .field import FieldOutsideError
 from .queue import PRIO_RADIO as _PRIO_RADIO
 from .rng import keyed_rng
-from .unicycle import UnicycleState, integrate_dive
 from .vehicle import Vehicle
 
 __all__ = ["Dives"]
@@ -71,32 +71,20 @@ class Dives:
             return
         v.dives += 1
         u = self._saturate_dive(v, u)
-        w = current_velocity(self._currents[v.id], seed=self.seed, agent_id=v.id, dive=v.dives)
         v.max_u = max(v.max_u, float(np.hypot(*u)))
-        if self._currents[v.id].model == "field":
-            x1 = self._field_dive(v, u, w, duration)
-            if x1 is None:
-                return
-            dive_v = (x1 - v.x) / duration
-            w = dive_v - u  # the dive's mean current (the record's stop "current")
-        elif self._unicycle is not None:
-            state, stats = integrate_dive(
-                UnicycleState(p=(float(v.x[0]), float(v.x[1])), theta=v.theta),
-                u_c=u, w=w, duration=duration, params=self._unicycle,
-            )
-            v.theta = state.theta
-            x1 = np.asarray(state.p, dtype=float)
+        try:
+            end = self._physics.end(v.id, v.dives, x0=v.x, theta=v.theta, t0=t, u=u, duration=duration)
+        except FieldOutsideError as exc:  # (a vehicle that drifted out of the field: plan refuses a box it misses)
+            v.dives -= 1
+            self.abort(f"agent {v.id} at t={self.t:.6g} s: {exc}")
+            return
+        x1, w, dive_v = end.x1, end.w, end.v
+        if end.stats is not None:  # the unicycle
+            v.theta = end.theta
+            stats = end.stats
             if stats.saturated_u1 + stats.saturated_u2:
                 self._set_vehicle(v, saturations=v.saturations + stats.saturated_u1 + stats.saturated_u2)
             v.last_dive_stats = stats.to_dict()
-            dive_v = u + w
-        else:
-            # eq. 2.5 with constant u and w over the dive, x1 = x + (u + w) duration, element by
-            # element (the same float operations as the array form)
-            (u0, u1), (w0, w1), (p0, p1) = u.tolist(), w.tolist(), v.x.tolist()
-            s0, s1 = u0 + w0, u1 + w1
-            x1 = np.array([p0 + s0 * duration, p1 + s1 * duration])
-            dive_v = np.array([s0, s1])
         v.dive_t0, v.dive_x0, v.dive_v, v.dive_end, v.dive_x1 = t, v.x.copy(), dive_v, t + duration, x1
         v.pending_until = until
         v.departing = True
@@ -107,25 +95,6 @@ class Dives:
         if v.stops and v.stops[-1].get("t_depart") is None:
             v.stops[-1]["t_depart"] = t
             self._journal("depart", agent=v.id, t=t)
-
-    def _field_dive(self, v: Vehicle, u: np.ndarray, residual: np.ndarray, duration: float) -> np.ndarray | None:
-        """The end of a dive through the current field (world/ocean.py); None when the run is aborted.
-
-        A sample outside the field (or on a missing value) under ``outside = "refuse"``
-        aborts the run, saying where and when (plan refuses a mission whose box the field
-        does not cover, so this is a vehicle that drifted out of it).
-        """
-        from .field import FieldOutsideError
-
-        if self._ocean is None:
-            raise RuntimeError(f"scenario {self.scn.name}: current.model = 'field' but the world was given no field "
-                               "(auvfleet.world.field_io.load_field)")
-        try:
-            return self._ocean.dive(v.x, self.t, u, residual, duration)
-        except FieldOutsideError as exc:
-            v.dives -= 1
-            self.abort(f"agent {v.id} at t={self.t:.6g} s: {exc}")
-            return None
 
     def _saturate_dive(self, v: Vehicle, u: np.ndarray) -> np.ndarray:
         """u cut to ||u|| <= u_max (eq. 2.9), direction kept; a cut is counted and remembered.

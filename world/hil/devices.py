@@ -178,8 +178,9 @@ class VehicleDevices:
         ])
 
     # ------------------------------------------------------------ the world's clock
-    def pump(self, *, now: float, wall: float, x: tuple[float, float]) -> list[RadioFrame]:
-        """Serve the devices at world time ``now`` (wall clock ``wall`` for GPS time), the vehicle at ``x``.
+    def pump(self, *, now: float, wall: float, x: tuple[float, float], sky: bool = True) -> list[RadioFrame]:
+        """Serve the devices at world time ``now`` (wall clock ``wall`` for GPS time), the vehicle at ``x``;
+        NMEA only while it is surfaced and ``sky`` (its receiver has fixed again: world/hil/sea.py).
 
         Returns the radio frames the agent transmitted since the last call.
         """
@@ -213,7 +214,7 @@ class VehicleDevices:
         if out and self._peer is not None:
             self._udp.sendto(out, self._peer)
         gps_off = (self.gps_off is not None and self.gps_off[0] <= now < self.gps_off[1]) or f.gps_silent_at(tm)
-        if not ap.submerged and not gps_off and (
+        if sky and not ap.submerged and not gps_off and (
                 self._last_nmea is None or now - self._last_nmea >= 1.0 / self.gps_hz - 1e-9):
             self._last_nmea = now
             try:
