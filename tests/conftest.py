@@ -42,10 +42,9 @@ def pid_alive(pid: int) -> bool:
 
 def pytest_collection_modifyitems(config, items) -> None:
     """The container tests last (.ci/run prepares their images beside the rest of the suite);
-    those marked ``containers_more`` (CI's time) or ``hil_long`` (a flake under investigation)
-    only when a ``-m`` expression selects them."""
+    those marked ``containers_more`` (CI's time) only when a ``-m`` expression selects them."""
     if not config.option.markexpr:
-        opt_in = ("containers_more", "hil_long")
+        opt_in = ("containers_more",)
         more = [item for item in items if any(item.get_closest_marker(m) is not None for m in opt_in)]
         if more:
             config.hook.pytest_deselected(items=more)

@@ -118,13 +118,16 @@ SHORT3 = Path(__file__).parent / "data" / "hardware" / "short3.toml"
 
 def _fleet_against_simulation(tmp_path: Path, path: Path, *, frames: int, reports: int, faults=None) -> dict:
     """A formation in real time: agent 3 as its own process on a real gpsd, MAVLink over UDP and a radio pty;
-    the others simulated on the same hardware shell in process; the world a real-time physics loop with
-    the world's current draws (auvfleet.hil.run_hil_fleet). Against the simulated run (run_inproc):
+    the others simulated on the same hardware shell in process; the world the bench's sea, moving each dive
+    with the world's physics (auvfleet.hil.run_hil_fleet, world/hil/sea.py). Against the simulated run
+    (run_inproc):
 
     - statuses, lost rounds, every frame sent and the leader's reports as in simulation;
     - each drift delta = x - W within |w| lat of the simulated one (lat: when the vehicle left the stop after
       its instant, from its record) plus |u + w| s, s the dive's length error: the loop's longest tick at
-      each end (when the world sees the dive start and end) and the hardware shell's 20 ms poll at its end;
+      each end (when the world sees the dive start and end) and the hardware shell's 20 ms poll at its end
+      (lat: the fix comes the GPS's acquire_s = 0.4 s after surfacing, then on its 5 Hz, then the leader's
+      gathering: under 1.5 s);
     - the leader's mean of the reports w_bar = (x_k - x_{k-1} - u dt) / dt (eq. 4.3): the current itself in
       both runs, but for |u + w| s / dt;
     - h2: the waypoints are the simulation's (they do not depend on when a fix came);
@@ -172,7 +175,6 @@ def test_hil_fleet_agent_3_on_real_devices_the_others_simulated(tmp_path):
     _fleet_against_simulation(tmp_path, SHORT3, frames=20, reports=12)  # h2, four dives: about 21 s
 
 
-@pytest.mark.hil_long
 def test_hil_example3_agent_3_on_real_devices(tmp_path):
     """Thesis example 3 (h1, 25 dives of 4 s: about 105 s of wall time) with agent 3 on the bench."""
     _fleet_against_simulation(tmp_path, Path(__file__).parents[1] / "examples" / "example3.toml", frames=225,
