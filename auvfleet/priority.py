@@ -18,17 +18,23 @@ IDLE_NICE = 19
 
 
 def lower(pid: int, nice: int) -> None:
-    """Process ``pid`` (0: this one) at ``nice``, and its session's autogroup too (best effort)."""
+    """Process ``pid`` (0: this one) at ``nice`` or lower still, and its session's autogroup too (best effort).
+
+    Never raises a priority: a process already nicer than ``nice`` (a run started under ``nice``) keeps its own.
+    """
     if nice <= 0:
         return
     try:
-        os.setpriority(os.PRIO_PROCESS, pid, nice)
+        os.setpriority(os.PRIO_PROCESS, pid, max(nice, os.getpriority(os.PRIO_PROCESS, pid)))
     except (AttributeError, OSError):
         pass
+    group = f"/proc/{pid or 'self'}/autogroup"
     try:
-        with open(f"/proc/{pid or 'self'}/autogroup", "w", encoding="ascii") as fh:
-            fh.write(str(nice))
-    except OSError:
+        with open(group, encoding="ascii") as fh:  # "/autogroup-123 nice 0"
+            now = int(fh.read().split()[-1])
+        with open(group, "w", encoding="ascii") as fh:
+            fh.write(str(max(nice, now)))
+    except (OSError, ValueError, IndexError):
         pass
 
 

@@ -163,12 +163,13 @@ def test_the_work_of_a_mission_in_process_is_its_world_and_slowest_agents_and_th
 
     scn = load_scenario(ROOT / "examples" / "example1.toml")
     hot = timed_inproc(scn)
-    idled = timed_inproc(scn, gap_s=0.002)
+    idled = timed_inproc(scn, gap_s=0.02)
     assert hot["batches"] == idled["batches"] > 0 and hot["stops"] == idled["stops"] > 0
     for fig in (hot, idled):
         assert 0 < fig["critical_s"] <= fig["loop_s"] * 1.05  # (the loop's own bookkeeping is not work)
-    # the gaps themselves (2 ms a batch) are not counted: what is left is far less than them
-    assert idled["loop_s"] < 0.002 * idled["batches"]
+    # the gaps themselves (20 ms a batch) are not counted: what is left (the work, run cold, and each sleep's
+    # overshoot) is far less than them, on a loaded machine too (2 ms gaps were within a loaded run's overshoot)
+    assert idled["loop_s"] < 0.02 * idled["batches"]
 
 
 def test_a_replay_steps_the_given_processes_batch_after_batch_and_stops_them():

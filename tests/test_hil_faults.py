@@ -99,7 +99,10 @@ def test_hil_faults_silent_autopilot_garbage_and_a_gps_time_jump(tmp_path):
     assert summary["clock_offset"]["jumps"] == 1
     stops = [r for r in rec if r["kind"] == "stop"]
     assert [s["gps"]["clock_offset"] < -3599 for s in stops] == [False, False, True, True, True]
-    assert [round(s["t"]) for s in stops] == [0, 4, 8, 12, 16]  # the mission's clock did not jump
+    # the mission's clock did not jump: each stop its fix's latency after its instant (the GPS's 0.4 s to fix
+    # again after surfacing, its 5 Hz, the leader's gathering: under 1.5 s, as in _fleet_against_simulation)
+    assert [s["k"] for s in stops] == [0, 1, 2, 3, 4]
+    assert all(0.0 <= s["t"] - 4.0 * s["k"] < 1.5 for s in stops), [s["t"] for s in stops]
 
 
 def test_hil_lone_agent_refused_dive_retries_then_stays_surfaced(tmp_path):
