@@ -35,6 +35,10 @@ DEFAULT_PORT = 8765
 
 #: new journal lines are looked for this often (the world puts its view every 0.1 s)
 POLL_S = 0.05
+#: messages the SDK's server keeps for each client before it drops the oldest (its default, 1024, is less than
+#: example 3's 1,376: a burst of a full-speed run goes out faster than a client takes it, and a client of the
+#: default queue got 1,249-1,322 of 1,380 in 3 runs of 40; tests/test_foxglove_backlog.py)
+BACKLOG = 1 << 16
 
 
 class Publisher:
@@ -117,7 +121,7 @@ def serve_foxglove(
 
     try:  # (the SDK's server on loopback; clients reach it through the relay, which also takes the old name)
         server = foxglove.start_server(name="auvfleet", host="127.0.0.1", port=0, context=context,
-                                       server_listener=_Listener(publisher))
+                                       server_listener=_Listener(publisher), message_backlog_size=BACKLOG)
     except RuntimeError as exc:  # (the SDK says a bind failure so)
         raise OSError(str(exc)) from None
     try:
