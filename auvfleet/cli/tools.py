@@ -79,6 +79,19 @@ def _credentials_for(secure: Optional[Path], credentials: Path) -> Path:
     return credentials
 
 
+#: a watcher's ``--idle`` (auvfleet view, auvfleet foxglove)
+_IDLE = typer.Option(False, "--idle", help="run below every other process here (Linux's SCHED_IDLE, nice 19): "
+                     "run --view/--foxglove start it so, the fleet never waits for it")
+
+
+def _go_idle(idle: bool) -> None:
+    """``--idle``: first thing in the command, so that every thread started after it has the idle class."""
+    if idle:
+        from auvfleet.priority import watch_idle
+
+        watch_idle()
+
+
 @app.command()
 def view(
     source: str = typer.Argument(..., help="a run directory (replay) or a router's endpoint tcp/HOST:PORT (live)"),
@@ -92,14 +105,10 @@ def view(
     run_dir: Optional[Path] = typer.Option(None, help="live: the run's directory here, read once the world is gone"),
     field: Optional[Path] = typer.Option(None, help="a current field to draw: JSON {x, y, u, v} (m, m/s; u[j][i] "
                                          "at x[i], y[j]); a field scenario's own is drawn without it"),
-    idle: bool = typer.Option(False, "--idle", help="run below every other process here (Linux's SCHED_IDLE, "
-                              "nice 19): run --view/--foxglove start it so, the fleet never waits for it"),
+    idle: bool = _IDLE,
 ) -> None:
     """Watch a fleet in the browser: live from its router, or a finished run replayed from events.jsonl."""
-    if idle:  # (first: every thread started after it has its class)
-        from auvfleet.priority import watch_idle
-
-        watch_idle()
+    _go_idle(idle)
     from auvfleet.view.server import serve
     from auvfleet.view.source import JournalLines, ViewSourceError, load_run
     from auvfleet.protocol.zenoh_config import InvalidEndpoint, validate_endpoint
@@ -164,14 +173,10 @@ def foxglove(
     port: int = typer.Option(8765, help="its port (Foxglove's default 8765; 0: a free one)"),
     secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
     run_dir: Optional[Path] = typer.Option(None, help="the run's directory here, read once the world is gone"),
-    idle: bool = typer.Option(False, "--idle", help="run below every other process here (Linux's SCHED_IDLE, "
-                              "nice 19): run --view/--foxglove start it so, the fleet never waits for it"),
+    idle: bool = _IDLE,
 ) -> None:
     """Serve a running fleet live to Foxglove (WebSocket, foxglove.websocket.v1): the MCAP file's channels."""
-    if idle:  # (first: every thread started after it has its class)
-        from auvfleet.priority import watch_idle
-
-        watch_idle()
+    _go_idle(idle)
     from auvfleet.live_foxglove import serve_foxglove
     from auvfleet.protocol.zenoh_config import InvalidEndpoint, make_config, validate_endpoint
     from auvfleet.view.source import JournalLines, ViewSourceError, observer_profile
