@@ -480,8 +480,8 @@ def test_run_router_stops_on_sigterm(spawn: Spawner) -> None:
     assert out.split() == ["stopped"]
 
 
-# (a thread takes its name once it first runs: under load a second worker can still be
-# unnamed right after the open, so with two asked for the names are read until both show or 5 s pass)
+# (a thread takes its name once it first runs: under load a worker can still be unnamed right
+# after the open, so the names are read until those the test waits for (WAIT_FOR) show or 5 s pass)
 _THREADS = textwrap.dedent("""
     import glob, json, os, sys, time
     from auvfleet.protocol.transport import Bus
@@ -491,7 +491,7 @@ _THREADS = textwrap.dedent("""
         deadline = time.monotonic() + 5
         while True:
             names = sorted(open(t + "/comm").read().strip() for t in glob.glob(f"/proc/{os.getpid()}/task/*"))
-            if "app-1" in names or not os.environ.get("WAIT_FOR_APP_1") or time.monotonic() > deadline:
+            if set(os.environ.get("WAIT_FOR", "").split()) <= set(names) or time.monotonic() > deadline:
                 break
             time.sleep(0.05)
     print(json.dumps({"env": os.environ.get("ZENOH_RUNTIME"), "threads": names}))
@@ -506,9 +506,9 @@ def test_zenoh_runs_on_its_own_runtimes_unless_the_user_says_otherwise(user_sett
 
     env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
     setting = SINGLE_WORKER_RUNTIME if user_setting == "single" else user_setting
+    env["WAIT_FOR"] = "app-0 acc-0 net-0" if setting is None else "app-1" if "worker_threads: 2" in setting else ""
     if setting is not None:
         env["ZENOH_RUNTIME"] = setting
-        env["WAIT_FOR_APP_1"] = "1" if "worker_threads: 2" in setting else ""
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
     out = subprocess.run([sys.executable, "-c", _THREADS], env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
