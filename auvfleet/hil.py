@@ -16,7 +16,6 @@ failure (:func:`run_hil`'s ``finally``).
 
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ from typing import Any
 
 from auvfleet.mission.geo import Datum
 from auvfleet.protocol.scenario import Scenario
+from auvfleet.signals import end_process
 from auvfleet.world.core import WorldCore
 from auvfleet.world.hil.bridge import HilBridge, HilError
 from auvfleet.world.hil.devices import VehicleDevices
@@ -38,18 +38,6 @@ _SAME_TICK = 0.05  # s: a surfacing this close after a stop's fix time is the on
 
 #: the bench's datum when the user gives none: off Marseille (any open water will do)
 DEFAULT_DATUM = Datum(43.295, 5.372)
-
-
-def _end(agent: "subprocess.Popen | None") -> None:
-    """End the agent process this run started, if it is still running (SIGTERM, SIGKILL after 10 s)."""
-    if agent is None or agent.poll() is not None:
-        return
-    agent.send_signal(signal.SIGTERM)
-    try:
-        agent.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        agent.kill()
-        agent.wait(timeout=10)
 
 
 def hil_refusal(scenario: Scenario, agent_id: int) -> str | None:
@@ -117,7 +105,7 @@ def run_hil(
             bridge.pump()
             time.sleep(0.01)
     finally:
-        _end(agent)
+        end_process(agent)
         dev.close()
     record = build_record(world)
     record["wall_s"] = time.perf_counter() - t_wall
@@ -246,7 +234,7 @@ def run_hil_fleet(
         for bv in sims.values():
             bv.shutdown("mission complete", mono=time.monotonic())
     finally:
-        _end(agent)
+        end_process(agent)
         dev.close()
     own = [json.loads(s) for s in (record_dir / "record.jsonl").read_text().splitlines()] if (
         record_dir / "record.jsonl").exists() else []

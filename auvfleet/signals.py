@@ -1,13 +1,14 @@
-"""SIGTERM and SIGHUP handled as Ctrl-C by the commands that own other processes."""
+"""SIGTERM and SIGHUP handled as Ctrl-C by the commands that own other processes; ending one they started."""
 
 from __future__ import annotations
 
 import signal
+import subprocess
 import threading
 from contextlib import contextmanager
 from typing import Any, Iterator
 
-__all__ = ["INTERRUPTING", "Interrupted", "interrupted_by_signals"]
+__all__ = ["INTERRUPTING", "Interrupted", "end_process", "interrupted_by_signals"]
 
 
 class Interrupted(KeyboardInterrupt):
@@ -52,3 +53,15 @@ def interrupted_by_signals(*, once: bool = True) -> Iterator[None]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def end_process(proc: "subprocess.Popen | None", *, sig: int = signal.SIGTERM, grace: float = 10.0) -> None:
+    """End ``proc`` (one this process started) if it still runs: ``sig``, then SIGKILL after ``grace`` s."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout=grace)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)

@@ -42,6 +42,7 @@ from typing import Any
 
 from bench.bench_run import load_average
 from auvfleet.protocol import keys
+from auvfleet.signals import end_process
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -232,13 +233,7 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
     finally:
         th.join(timeout=60)
         for p in (agent, viewer):
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout=5)
+            end_process(p)
         if browser is not None:
             browser.close()
         if fox is not None:

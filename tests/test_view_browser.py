@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from auvfleet.engine import run_inproc
+from auvfleet.signals import end_process
 from auvfleet.protocol.scenario import load_scenario
 from auvfleet.world.events import write_record
 
@@ -85,13 +86,7 @@ def _goto(page, url: str, timeout: float = 30.0) -> None:
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
+    end_process(proc, sig=signal.SIGINT, grace=20)
 
 
 def test_live_page_of_example3_over_zenoh_shows_five_vehicles_time_and_a_killed_follower(page, tmp_path):
