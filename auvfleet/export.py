@@ -16,10 +16,10 @@ stamped with the scenario's start time plus its true time (``start`` in the meta
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, NamedTuple
 
+from .scene import FOXGLOVE_SCHEMAS as _FOXGLOVE_SCHEMAS
 from .scene import log_time_ns
 
 __all__ = ["SCHEMAS", "Message", "Messages", "export_mcap", "topic_of", "log_time_ns"]
@@ -74,8 +74,7 @@ def topic_of(entry: dict[str, Any]) -> str:
     return f"/agent/{int(agent)}/{kind}" if agent is not None else f"/world/{kind}"
 
 
-@dataclass(frozen=True)
-class Message:
+class Message(NamedTuple):
     """One message of the file (and of the live server): its channel, schema, bytes and log time (ns)."""
 
     topic: str
@@ -132,21 +131,31 @@ class Messages:
                 full.append((topic, fs.name, fs.encoding, fs.data, fs.encoding))
         return full
 
-    def feed(self, entry: dict[str, Any]) -> list[Message]:
-        from .scene import FOXGLOVE_SCHEMAS
+    def feed(self, entry: dict[str, Any], line: bytes | None = None) -> list[Message]:
+        """The messages of one journal entry: itself as JSON on its ``auvfleet.<kind>`` channel, then the scene's.
 
+        ``line``: the journal's own line of it (UTF-8 JSON, sent as it is); None: the entry
+        encoded as the world writes its lines (orjson: compact; the same bytes).
+        """
         outs = self.scene.feed(entry)  # (first: the header sets the start)
         kind = entry["kind"]
         if kind not in self._schemas:
             self._schemas[kind] = json.dumps(SCHEMAS.get(kind, _ANY)).encode("utf-8")
-        self._last = log_time_ns(entry, self._last)
+        self._last = self.scene.last if self.scene.header_seen else log_time_ns(entry, self._last)
         msgs = [Message(topic_of(entry), f"auvfleet.{kind}", "jsonschema", self._schemas[kind], "json",
-                        json.dumps(entry, allow_nan=False).encode("utf-8"), (self.scene.start or 0) + self._last,
+                        _json(entry) if line is None else line.rstrip(b"\n"), (self.scene.start or 0) + self._last,
                         "header" if kind == "header" else None)]
         for o in outs:
-            fs = FOXGLOVE_SCHEMAS[o.schema]
+            fs = _FOXGLOVE_SCHEMAS[o.schema]
             msgs.append(Message(o.topic, fs.name, fs.encoding, fs.data, fs.encoding, o.data, o.log_time, o.latch))
         return msgs
+
+
+def _json(entry: dict[str, Any]) -> bytes:
+    """``entry`` as the world's journal writes it (:func:`auvfleet.world.events.encode_lines`, less its newline)."""
+    from auvfleet.world.events import encode_lines
+
+    return encode_lines([entry])[:-1]
 
 
 def export_mcap(run_dir: Path, path: Path, *, to_latlon: Any = None, start: int | None = None) -> dict[str, int]:

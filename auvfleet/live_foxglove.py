@@ -52,9 +52,11 @@ class Publisher:
         self.published = 0
         self._resend: queue.SimpleQueue[str] = queue.SimpleQueue()
 
-    def feed(self, entry: dict[str, Any]) -> None:
-        """Log every message of one journal entry (the header: every channel of the run advertised first)."""
-        msgs = self.messages.feed(entry)
+    def feed(self, entry: dict[str, Any], line: bytes | None = None) -> None:
+        """Log every message of one journal entry (the header: every channel of the run advertised first).
+
+        ``line``: the journal's line of it (:meth:`auvfleet.export.Messages.feed`)."""
+        msgs = self.messages.feed(entry, line)
         if entry.get("kind") == "header":
             for topic, schema, schema_encoding, schema_data, encoding in self.messages.channels():
                 self._channel(topic, schema, schema_encoding, schema_data, encoding)
@@ -78,19 +80,30 @@ class Publisher:
                 self._log(m)
 
     def _channel(self, topic: str, schema: str, schema_encoding: str, schema_data: bytes, encoding: str) -> Any:
-        from foxglove import Channel, Schema
-
         ch = self.channels.get(topic)
         if ch is None:
+            from foxglove import Channel, Schema
+
             ch = self.channels[topic] = Channel(topic, schema=Schema(name=schema, encoding=schema_encoding,
                                                                      data=schema_data),
                                                 message_encoding=encoding, context=self.context)
         return ch
 
     def _log(self, m: Message) -> None:
-        ch = self._channel(m.topic, m.schema, m.schema_encoding, m.schema_data, m.encoding)
+        ch = self.channels.get(m.topic) or self._channel(m.topic, m.schema, m.schema_encoding, m.schema_data,
+                                                         m.encoding)
         ch.log(m.data, log_time=m.log_time)
         self.published += 1
+
+
+def _loads(raw: bytes) -> Any:
+    """A journal line's entry: orjson (the world writes its lines with it), the stdlib where orjson refuses one."""
+    try:
+        import orjson
+
+        return orjson.loads(raw)
+    except (ImportError, ValueError):
+        return json.loads(raw)
 
 
 class _Listener:
@@ -152,7 +165,8 @@ def serve_foxglove(
         while True:
             lines = journal.since(cursor)
             for line in lines:
-                publisher.feed(json.loads(line))
+                raw = line.encode("utf-8")
+                publisher.feed(_loads(raw), raw)
             cursor += len(lines)
             publisher.resend()
             if stop.wait(POLL_S):

@@ -29,9 +29,10 @@ Times: every message is stamped ``start + t`` in ns, ``start`` the scenario's st
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from datetime import datetime, timezone
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
+
+from .scene_encode import _TARGET, SdkEncoder, WireEncoder
 
 __all__ = ["DEFAULT_START", "FOXGLOVE_SCHEMAS", "Out", "Scene", "flat_latlon", "frame_latlon", "log_time_ns", "origin_of",
            "start_ns"]
@@ -49,17 +50,13 @@ _DIVING = (0.0, 0.2, 0.4, 1.0)
 _LEADER = (0.85, 0.6, 0.0, 1.0)
 _LOST = (0.8, 0.4, 0.0, 1.0)
 _DEAD = (0.8, 0.0, 0.0, 1.0)
-_SURFACED = (1.0, 1.0, 1.0, 1.0)
-_DISC = (0.6, 0.8, 0.6, 0.25)
 _TRACK = (0.53, 0.53, 0.53, 1.0)
 _LINK = (0.2, 0.4, 0.8, 1.0)
 _ESTIMATE = (0.67, 0.2, 0.67, 0.35)
-_TARGET = (0.0, 0.6, 0.0, 1.0)
 _FIELD = (0.35, 0.6, 0.67, 0.9)
 
 
-@dataclass(frozen=True)
-class Out:
+class Out(NamedTuple):
     """One message: its topic, schema name (a key of :data:`FOXGLOVE_SCHEMAS`), encoded bytes, time in ns."""
 
     topic: str
@@ -87,11 +84,19 @@ FOXGLOVE_SCHEMAS: dict[str, Any] = _Lazy()
 
 def log_time_ns(entry: dict[str, Any], last: int) -> int:
     """The entry's true time in ns (the time of what it tells), or ``last`` if it carries none."""
-    for where in (entry, entry.get("stop"), entry.get("snapshot"), entry.get("estimate"), entry.get("change"),
-                  entry.get("rejection")):
-        if isinstance(where, dict) and isinstance(where.get("t"), (int, float)):
-            return max(0, round(where["t"] * 1e9))
-    return last
+    t = entry.get("t")
+    if not isinstance(t, (int, float)):
+        for part in _TIMED:
+            where = entry.get(part)
+            if isinstance(where, dict) and isinstance(t := where.get("t"), (int, float)):
+                break
+        else:
+            return last
+    return max(0, round(t * 1e9))
+
+
+#: the parts of an entry that carry its time when it has no ``t`` of its own
+_TIMED = ("stop", "snapshot", "estimate", "change", "rejection")
 
 
 def start_ns(scenario: Any) -> int:
@@ -186,11 +191,12 @@ def _get(obj: Any, name: str) -> Any:
 
 
 class _Agent:
-    __slots__ = ("id", "samples", "stop", "status", "surfaced", "lost", "links", "estimate")
+    __slots__ = ("id", "samples", "points", "stop", "status", "surfaced", "lost", "links", "estimate")
 
     def __init__(self, aid: int) -> None:
         self.id = aid
         self.samples: list[tuple[float, float, float]] = []  # (t, x, y) true positions known
+        self.points: list[Any] = []  # the same as points of its track (the encoder's)
         self.stop: dict[str, Any] | None = None
         self.status = "alive"
         self.surfaced = False
@@ -214,13 +220,17 @@ class Scene:
         (:func:`auvfleet.current_grid.grid_for_header`; it reads the field file), or None
         where the scenario has no field; its ValueError is sent as a warning on ``/log``.
         None (the default): no field drawn.
+    sdk
+        Build the frequent messages from the SDK's objects (:class:`auvfleet.scene_encode.SdkEncoder`,
+        the reference) rather than write the same bytes directly (``WireEncoder``, the default: cheaper).
     """
 
     def __init__(self, *, to_latlon: LatLon | None = None, start: int | None = None,
-                 current: Callable[[dict[str, Any]], Any] | None = None) -> None:
+                 current: Callable[[dict[str, Any]], Any] | None = None, sdk: bool = False) -> None:
         from foxglove import messages as m
 
         self._m = m
+        self._enc = SdkEncoder() if sdk else WireEncoder()
         self.to_latlon = to_latlon
         self.start = start
         self.agents: dict[int, _Agent] = {}
@@ -247,6 +257,11 @@ class Scene:
         if self.last >= self._field_next * 1e9:  # (a dive's worth of true time passed: the field as it is now)
             out.append(self._field_update(self.last / 1e9))
         return out
+
+    @property
+    def header_seen(self) -> bool:
+        """The header was fed (:attr:`last` is then the last entry's time)."""
+        return self._header
 
     def time_ns(self, t: float) -> int:
         """The log time of true time ``t`` (s)."""
@@ -439,14 +454,13 @@ class Scene:
         if a.samples and a.samples[-1] == p:
             return []
         if a.samples and a.samples[-1][0] == t:
-            a.samples[-1] = p
+            a.samples[-1], a.points[-1] = p, self._enc.point(p[1], p[2])
         else:
             a.samples.append(p)
-        m = self._m
-        tf = m.FrameTransform(timestamp=self._ts(t), parent_frame_id="world", child_frame_id=f"a{a.id}",
-                              translation=m.Vector3(x=p[1], y=p[2], z=0.0),
-                              rotation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
-        return [Out(f"/agent/{a.id}/pose", "foxglove.FrameTransform", tf.encode(), self.time_ns(t), "pose")]
+            a.points.append(self._enc.point(p[1], p[2]))
+        ns = self.time_ns(t)
+        return [Out(f"/agent/{a.id}/pose", "foxglove.FrameTransform", self._enc.frame_transform(ns, f"a{a.id}", p[1], p[2]),
+                    ns, "pose")]
 
     def _fix(self, a: _Agent, t: float, x: list[float]) -> Out:
         lat, lon = self.to_latlon(float(x[0]), float(x[1]))
@@ -458,9 +472,8 @@ class Scene:
         return Out(f"/agent/{a.id}/fix", "foxglove.LocationFix", fix.encode(), self.time_ns(t), "fix")
 
     def _log(self, t: float, name: str, level: str, text: str) -> Out:
-        m = self._m
-        msg = m.Log(timestamp=self._ts(t), level=getattr(m.LogLevel, level), message=text, name=name)
-        return Out("/log", "foxglove.Log", msg.encode(), self.time_ns(t))
+        ns = self.time_ns(t)
+        return Out("/log", "foxglove.Log", self._enc.log(ns, level, text, name), ns)
 
     def _body_color(self, a: _Agent) -> tuple[float, float, float, float]:
         if a.status == "dead":
@@ -470,60 +483,34 @@ class Scene:
         return _LOST if a.lost else _DIVING
 
     def _vehicle_entities(self, a: _Agent, t: float) -> list[Any]:
-        m = self._m
         size = max(self.eps * 0.6, 3.0)
-        color = self._body_color(a)
         state = "dead" if a.status == "dead" else "surfaced" if a.surfaced else "diving"
         words = [f"a{a.id}", state] + (["leader"] if a.id in self.leaders and a.status != "dead" else []) + \
             (["lost"] if a.lost and a.status != "dead" else [])
-        spheres = [m.SpherePrimitive(pose=self._pose(0, 0), size=m.Vector3(x=size, y=size, z=size),
-                                     color=self._color(color))]
-        cylinders = []
-        if a.surfaced and a.status != "dead":  # a white ring on the surface around it
-            cylinders.append(m.CylinderPrimitive(pose=self._pose(0, 0, 0), size=m.Vector3(x=2 * size, y=2 * size, z=0.2),
-                                                 bottom_scale=1.0, top_scale=1.0, color=self._color(_SURFACED)))
-        vehicle = m.SceneEntity(timestamp=self._ts(t), frame_id=f"a{a.id}", id=f"a{a.id}", frame_locked=True,
-                                spheres=spheres, cylinders=cylinders,
-                                metadata=[m.KeyValuePair(key="state", value=" ".join(words[1:]))],
-                                texts=[m.TextPrimitive(pose=self._pose(0, 0, size), billboard=True, font_size=12.0,
-                                                       scale_invariant=True, color=self._color(color),
-                                                       text=" ".join(words))])
-        return [vehicle]
+        return [self._enc.vehicle(self.time_ns(t), a.id, size, self._body_color(a), words,
+                                  a.surfaced and a.status != "dead")]  # (surfaced: a white ring around it)
 
     def _waypoint_entity(self, a: _Agent, t: float) -> Any:
-        m = self._m
         w = a.stop.get("waypoint") if a.stop else None
         if not w or a.status == "dead":
-            return m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/waypoint")
-        d = 2 * self.eps
-        return m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/waypoint", cylinders=[
-            m.CylinderPrimitive(pose=self._pose(w[0], w[1], 0.0), size=m.Vector3(x=d, y=d, z=0.1), bottom_scale=1.0,
-                                top_scale=1.0, color=self._color(_DISC))],
-            spheres=[m.SpherePrimitive(pose=self._pose(w[0], w[1], 0.0), size=m.Vector3(x=1.0, y=1.0, z=1.0),
-                                       color=self._color(_TARGET))])
+            return self._enc.empty(self.time_ns(t), "world", f"a{a.id}/waypoint")
+        return self._enc.waypoint(self.time_ns(t), a.id, w, 2 * self.eps)
 
     def _track_entity(self, a: _Agent, t: float) -> Any:
-        m = self._m
-        pts = [m.Point3(x=x, y=y, z=0.0) for _, x, y in a.samples]
-        lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=self._pose(0, 0), thickness=1.5,
-                                 scale_invariant=True, points=pts, color=self._color(_TRACK))] if len(pts) > 1 else []
-        return m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/track", lines=lines)
+        return self._enc.lines(self.time_ns(t), f"a{a.id}/track", "LineStrip", 1.5,
+                               a.points if len(a.points) > 1 else [], _TRACK)
 
     def _vehicle_update(self, a: _Agent, t: float, *, full: bool = False) -> Out:
         ents = self._vehicle_entities(a, t)
         if full:
             ents += [self._waypoint_entity(a, t), self._track_entity(a, t)]
-        return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", self._m.SceneUpdate(entities=ents).encode(),
-                   self.time_ns(t), "full" if full else "vehicle")
+        return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", self._enc.update(ents), self.time_ns(t),
+                   "full" if full else "vehicle")
 
     def _links_update(self, a: _Agent, t: float) -> Out:
-        m = self._m
-        pts = [m.Point3(x=float(p[0]), y=float(p[1]), z=0.0) for link in a.links for p in link]
-        lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineList, pose=self._pose(0, 0), thickness=1.0,
-                                 scale_invariant=True, points=pts, color=self._color(_LINK))] if pts else []
-        ent = m.SceneEntity(timestamp=self._ts(t), frame_id="world", id=f"a{a.id}/links", lines=lines)
-        return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", m.SceneUpdate(entities=[ent]).encode(),
-                   self.time_ns(t), "links")
+        pts = [self._enc.point(p[0], p[1]) for link in a.links for p in link]
+        ent = self._enc.lines(self.time_ns(t), f"a{a.id}/links", "LineList", 1.0, pts, _LINK)
+        return Out(f"/agent/{a.id}/scene", "foxglove.SceneUpdate", self._enc.update([ent]), self.time_ns(t), "links")
 
     def _estimate_update(self, a: _Agent, t: float) -> Out:
         """The estimate N(mu, Sigma) (eqs. 4.6, 4.7) as the drift over one dive: centre x + mu t_eps, semi-axes gamma sqrt(l_i) t_eps."""
