@@ -88,7 +88,13 @@ class Relay:
         self._server = self._loop.run_until_complete(
             asyncio.start_server(self._client, self.host, self.port, limit=HEAD_MAX))
         self.port = self._server.sockets[0].getsockname()[1]
-        self._thread = threading.Thread(target=self._loop.run_forever, name="auvfleet-foxglove-relay", daemon=True)
+        def run() -> None:
+            from .threads import os_name
+
+            os_name("fox-relay")
+            self._loop.run_forever()
+
+        self._thread = threading.Thread(target=run, name="auvfleet-foxglove-relay", daemon=True)
         self._thread.start()
         return self
 

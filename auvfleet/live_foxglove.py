@@ -24,6 +24,7 @@ import threading
 from typing import Any, Callable
 
 from .export import Message, Messages
+from .threads import os_name
 from .view.source import JournalLines
 
 __all__ = ["DEFAULT_PORT", "Publisher", "serve_foxglove"]
@@ -149,6 +150,7 @@ def serve_foxglove(
         from .view.source import run_live
 
         def follow() -> None:
+            os_name("fox-follow")
             try:
                 run_live(journal, stop=stop, **live)
             except Exception as exc:  # noqa: BLE001 - said: the server still serves what it has
@@ -160,7 +162,7 @@ def serve_foxglove(
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-    cursor = 0
+    cursor = 0  # (this thread, the process's main one in `auvfleet foxglove`, keeps its name: ps shows it)
     try:
         while True:
             lines = journal.since(cursor)

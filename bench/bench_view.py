@@ -77,6 +77,24 @@ def _wait_count(url: str, at_least: int, timeout: float) -> None:
     raise BenchError(f"the viewer at {url} never held {at_least} lines")
 
 
+def _threads_cpu_ns(pid: int) -> dict[str, int]:
+    """A live process's CPU time so far by thread name (ns on a CPU, from /proc/<pid>/task/*/schedstat)."""
+    out: dict[str, int] = {}
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for task in tasks:
+        try:
+            name = (task / "comm").read_text().strip()
+            ns = int((task / "schedstat").read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue
+        name = "tokio" if name.startswith("tokio") else name
+        out[name] = out.get(name, 0) + ns
+    return out
+
+
 def _cpu_s(pid: int) -> float | None:
     """A live process's CPU time so far (user + system), from /proc."""
     try:
@@ -202,9 +220,14 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
                 page = browser.new_page()
                 page.goto(url)
                 page.wait_for_function("auvView.S.n >= 1", timeout=30_000)
+        watched_from = _threads_cpu_ns(viewer.pid) if viewer is not None else {}
         agent = subprocess.Popen(cmd, stdout=open(out / "agent-5.out", "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  start_new_session=True)
         th.join(timeout=120)
+        if viewer is not None:  # (the watcher's CPU from agent 5's start to the run's end: the mission and its tail)
+            to = _threads_cpu_ns(viewer.pid)
+            watched = {k: (v - watched_from.get(k, 0)) / 1e6 for k, v in to.items()}
+            result["watcher_ms"] = {k: round(v, 2) for k, v in sorted(watched.items()) if v > 0}
         if th.is_alive() or "rec" not in result:
             raise BenchError(f"{mode}: the run did not end; agent 5: {(out / 'agent-5.out').read_text()[-800:]}")
         rec = result["rec"]
@@ -223,6 +246,8 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             fig["feed_cpu_share"] = fig["feed_cpu_ms"] / 1e3 / rec["world_cpu_s"]
         if viewer is not None:
             fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
+            fig["watcher_mission_ms"] = round(sum(result.get("watcher_ms", {}).values()), 2)
+            fig["watcher_threads_ms"] = result.get("watcher_ms", {})
         if fox is not None:
             fig["foxglove_messages"] = fox.count
         if session is not None:
@@ -364,6 +389,13 @@ def main(argv: list[str] | None = None) -> int:
         if m in report["feed_cpu_share"]:
             line += f"; the feed's thread {report['feed_cpu_share'][m] * 100:.1f} % of the world's CPU (within each run)"
         print(line)
+        watched = [f for f in figs if f["mode"] == m and "watcher_mission_ms" in f]
+        if watched:
+            names = sorted({k for f in watched for k in f["watcher_threads_ms"]})
+            per = ", ".join(f"{k} {statistics.median(f['watcher_threads_ms'].get(k, 0.0) for f in watched):.1f}"
+                            for k in names)
+            print(f"  {'':12s} the watcher's CPU from the mission's start to its end: "
+                  f"{statistics.median(f['watcher_mission_ms'] for f in watched):.1f} ms, median ({per})")
     print(f"  target: a viewer adds < 10 % to the world's CPU over the mission -> "
           f"{'met' if report['target_met'] else 'MISSED'}")
     if rate:

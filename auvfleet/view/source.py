@@ -80,8 +80,15 @@ class JournalLines:
 
 def _check_lines(lines: list[str]) -> None:
     """Each line is one JSON object with a ``kind`` (the page is sent them as they are): ValueError if not."""
+    try:
+        from orjson import loads  # (strict JSON, as the world writes it; the stdlib where orjson refuses a line)
+    except ImportError:  # pragma: no cover - a dependency
+        loads = None
     for n, line in enumerate(lines):
-        entry = json.loads(line, parse_constant=_no_constant)
+        try:
+            entry = loads(line) if loads is not None else json.loads(line, parse_constant=_no_constant)
+        except ValueError:  # (orjson: also an integer beyond 64 bits, which the stdlib reads)
+            entry = json.loads(line, parse_constant=_no_constant)
         if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
             raise ValueError(f"line {n}: not a journal entry")
 
