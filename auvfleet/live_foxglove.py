@@ -107,14 +107,20 @@ def _loads(raw: bytes) -> Any:
         return json.loads(raw)
 
 
-class _Listener:
-    """The SDK's server listener: a subscription asks for the channel's latched messages."""
+def _listener(publisher: Publisher) -> Any:
+    """The SDK's server listener: a subscription asks for the channel's latched messages.
 
-    def __init__(self, publisher: Publisher) -> None:
-        self.publisher = publisher
+    A subclass of the SDK's ``ServerListener``, whose other methods do nothing: the SDK
+    calls each of them (an unsubscription, a client's leaving), and says "Callback failed"
+    for one a listener lacks.
+    """
+    from foxglove.websocket import ServerListener
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:  # noqa: ARG002 - the SDK's protocol
-        self.publisher.subscribed(channel.topic)
+    class Listener(ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:  # noqa: ARG002 - the SDK's protocol
+            publisher.subscribed(channel.topic)
+
+    return Listener()
 
 
 def serve_foxglove(
@@ -135,7 +141,7 @@ def serve_foxglove(
 
     try:  # (the SDK's server on loopback; clients reach it through the relay, which also takes the old name)
         server = foxglove.start_server(name="auvfleet", host="127.0.0.1", port=0, context=context,
-                                       server_listener=_Listener(publisher), message_backlog_size=BACKLOG)
+                                       server_listener=_listener(publisher), message_backlog_size=BACKLOG)
     except RuntimeError as exc:  # (the SDK says a bind failure so)
         raise OSError(str(exc)) from None
     try:

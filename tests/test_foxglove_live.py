@@ -116,6 +116,9 @@ def test_a_foxglove_client_gets_the_record_live(tmp_path):
             s.terminate()
             s.wait(timeout=10)
     assert all(not pid_alive(s.pid) for s in servers)
+    # two clients came and went: the server said nothing amiss (the SDK calls every listener method it has)
+    said_log = (tmp_path / "run" / "foxglove.log").read_text()
+    assert "Callback failed" not in said_log and "Traceback" not in said_log, said_log[-2000:]
     assert comparable(rec) == comparable(run_inproc(scn))  # the record as without it
     # what arrived: each message valid against the channel's advertised schema ...
     checkers = {}
