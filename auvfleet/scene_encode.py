@@ -198,13 +198,14 @@ class WireEncoder:
         self._kept: dict[tuple[Any, ...], bytes] = {}  # an entity's bytes but its timestamp
         self._parts: dict[tuple[Any, ...], tuple[bytes, ...]] = {}  # the constant pieces of an entity that changes
         self._children: dict[str, bytes] = {}
+        self._stamped, self._stamp_field = -1, b""
 
     def frame_transform(self, ns: int, child: str, x: float, y: float) -> bytes:
         # timestamp (1), parent_frame_id (2), child_frame_id (3), translation (4), rotation (5)
         head = self._children.get(child)
         if head is None:
             head = self._children[child] = _text(2, "world") + _text(3, child)
-        return _len(1, _timestamp(ns)) + head + _len(4, _vector3(float(x), float(y))) + _ROTATION
+        return self._stamp(ns) + head + _len(4, _vector3(float(x), float(y))) + _ROTATION
 
     def log(self, ns: int, level: str, text: str, name: str) -> bytes:
         return self._sdk.log(ns, level, text, name)  # (the SDK's own: no part of it is constant, and it is quicker)
@@ -213,8 +214,14 @@ class WireEncoder:
         # entities (2)
         return b"".join(_len(2, e) for e in entities)
 
+    def _stamp(self, ns: int) -> bytes:
+        """The timestamp field (1) of a message at ``ns`` (the last kept: an entry's messages share their time)."""
+        if ns != self._stamped:
+            self._stamped, self._stamp_field = ns, _len(1, _timestamp(ns))
+        return self._stamp_field
+
     def _entity(self, ns: int, rest: bytes) -> bytes:
-        return _len(1, _timestamp(ns)) + rest
+        return self._stamp(ns) + rest
 
     def vehicle(self, ns: int | None, aid: int, size: float, color: Sequence[float], words: Sequence[str],
                 ring: bool) -> bytes:
