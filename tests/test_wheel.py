@@ -10,8 +10,9 @@ mission flies (in process and over Zenoh processes, the same record), and every
 subcommand's happy path from the installed package (``auvfleet --help``'s list of
 commands is checked against the cases here, so a new command needs one).
 
-Slow by nature (build and install: about 2 minutes on the 2-core machine, most of it
-pip unpacking numpy, scipy and matplotlib from its cache), marked ``wheel``:
+Slow by nature (build and install: about 35 s on the 2-core machine with pip's
+``--no-compile``, which left 4-5 minutes of byte-compiling every module installed),
+marked ``wheel``:
 ``-m "not wheel"`` leaves them out. ``AUVFLEET_WHEEL=path/to.whl`` tests that wheel
 instead of building one (the old layout's wheel fails ``test_both_agents_packages_import``).
 """
@@ -112,7 +113,9 @@ def _clean_env(venv: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV", "PYTHONSTARTUP")}
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     env["MPLBACKEND"] = "Agg"
-    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    # bytecode is written on first import, in the venv only: pip's --no-compile (below) compiles nothing of the
+    # many modules no command imports (the install's slowest part: 26 s -> 8 s for numpy, scipy, matplotlib, pandas)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     return env
 
 
@@ -135,7 +138,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Installed:
     venv = base / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     env = _clean_env(venv)
-    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
+    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "-q", "--disable-pip-version-check", "--no-compile"]
     t1 = time.monotonic()
     # the SDK first, then the wheel: the order in which the old layout replaced the SDK's agents/
     for what in (["openai-agents"], [f"{wheel}[ocean]"]):  # (the ocean extra: the shipped field example)
