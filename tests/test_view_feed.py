@@ -129,9 +129,19 @@ def test_a_querier_that_does_not_read_never_freezes_the_router(tmp_path):
 
 
 def test_offered_lines_are_put_coalesced_at_most_every_tenth_of_a_second_in_order(tmp_path):
+    """What the feed promises a subscriber, and no more (world/view_feed.py, auvfleet/view/source.py).
+
+    The view is put with congestion control DROP (the world never waits for a watcher), so
+    a piece may be lost on the way: under CPU load 2 of 24 pieces were, measured (the link's
+    data queue holds two 64 KB batches, one 48 KB piece each, and a put waits at most 1 ms).
+    What is promised: every piece that arrives is whole lines, the offered ones at the index
+    it names, in order, at most every tenth of a second (coalesced); what is missing is
+    answered by the journal queryable, so the viewer's catch-up ends with every line.
+    """
     import zenoh
 
     from auvfleet.protocol.zenoh_config import make_config
+    from auvfleet.view.source import JournalLines, _catch_up
     from auvfleet.world.view_feed import VIEW_EVERY_S
 
     endpoint, path, _, world = _feed_world(tmp_path, 1)
@@ -148,21 +158,41 @@ def test_offered_lines_are_put_coalesced_at_most_every_tenth_of_a_second_in_orde
                 deadline = time.monotonic() + 5
                 while not feed.wanted and time.monotonic() < deadline:
                     time.sleep(0.01)
+                path.write_text("")  # the journal as the world writes it: each line written, then offered
                 t0 = time.monotonic()
-                for i in range(0, len(lines), 5):
-                    feed.offer(i, "".join(x + "\n" for x in lines[i:i + 5]))
-                    time.sleep(0.0005)
+                with path.open("a") as journal_file:
+                    for i in range(0, len(lines), 5):
+                        text = "".join(x + "\n" for x in lines[i:i + 5])
+                        journal_file.write(text)
+                        journal_file.flush()
+                        feed.offer(i, text)
+                        time.sleep(0.0005)
                 offered_s = time.monotonic() - t0
-                feed.close()  # what is held goes out first
-                deadline = time.monotonic() + 5
-                while sum(p.count(b"\n") - 1 for p in got) < len(lines) and time.monotonic() < deadline:
+                deadline = time.monotonic() + 5  # the last round put (or dropped), the feed still answering
+                while feed.published_lines < len(lines) and time.monotonic() < deadline:
                     time.sleep(0.05)
+                time.sleep(0.3)  # what was put has arrived (a piece still on the way is fetched again: harmless)
+                arrived = list(got)
+                journal = JournalLines(mode="live")
+                for p in arrived:
+                    journal.merge(*parse_chunk(p))
+                caught_up = not _catch_up(type("B", (), {"session": viewer})(), "t", journal, parse_chunk)
                 sub.undeclare()
         finally:
             feed.close()
-    assert _rejoin(got) == (0, lines)
-    assert all(len(p) <= PIECE_BYTES for p in got)
+    assert feed.published_lines == len(lines), "every line offered was put (none dropped before the put)"
+    assert arrived, "nothing of the view arrived"
+    ends = 0
+    for p in arrived:  # in order, whole lines, each the offered line at the index the piece names
+        assert len(p) <= PIECE_BYTES
+        seq, part = parse_chunk(p)
+        assert seq >= ends, f"piece at {seq} after lines up to {ends}: out of order or repeated"
+        assert part == lines[seq:seq + len(part)], f"the piece at {seq} is not the offered lines {seq}..."
+        ends = seq + len(part)
     # 800 offers made at most offered_s / 0.1 + 2 rounds of puts (each round: what was held, in pieces)
     rounds = offered_s / VIEW_EVERY_S + 2
-    assert len(got) <= rounds + len(b"".join(got)) / (PIECE_BYTES - 200), (len(got), rounds)
-    assert len(got) < 800 / 4
+    assert len(arrived) <= rounds + len(b"".join(arrived)) / (PIECE_BYTES - 200), (len(arrived), rounds)
+    assert len(arrived) < 800 / 4
+    # what the DROP lost on the way, the journal answers: the viewer ends with every line, in order
+    assert caught_up, "the viewer's catch-up from the journal left a gap"
+    assert journal.since(0, len(lines) + 1) == lines

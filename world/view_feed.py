@@ -98,6 +98,7 @@ class ViewFeed:
         self.events_path = events_path
         self.journal_key = journal_key
         self.published = 0  # payloads put on the view key
+        self.published_lines = 0  # the lines in them (put with DROP: each may yet be lost on the way)
         self.put_s = 0.0  # wall time in those puts (on this thread)
         self.dropped = 0  # lines dropped before a put (more than HELD_MAX_BYTES held)
         self.answered = 0  # journal queries answered
@@ -192,6 +193,7 @@ class ViewFeed:
         for payload in pieces(first, "".join(held).encode("utf-8")):
             self.feed.put(payload)
             self.published += 1
+        self.published_lines += sum(t.count("\n") for t in held)
         self.put_s += time.monotonic() - t0
         return True
 
