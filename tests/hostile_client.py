@@ -12,8 +12,13 @@ a plain client and sends every kind of bad input to every key of the fleet:
 * liveliness tokens of unknown agents, of ``alive/agent/abc`` and a duplicate of a
   live agent's token (declared, then undeclared while the agent lives).
 
-It prints one JSON object: how many payloads it put on each key (below the fleet's
-prefix), so a test can check that every one was counted.
+It prints one JSON object: ``sent``, how many payloads it put on each key (below the
+fleet's prefix), so a test can check that every one was counted, and ``links_lost``, when
+(s after its start) a transport of its session to the router closed. A put with BLOCK has
+left the caller, not arrived: when the router falls silent for longer than the lease it
+announced (1 s for an auvfleet router: a world a loaded machine did not run for that
+long), Zenoh loses what was on the way, and ``sent`` is only an upper bound of what
+reached the fleet (tests/test_hostile_input.py).
 
     python tests/hostile_client.py ENDPOINT FLEET --agents 1,2,3,4,5 [--seed 1]
 """
@@ -71,10 +76,12 @@ def bad_payloads(rng: random.Random, agents: list[int]) -> list[bytes]:
     return [shape() for shape in shapes for _ in range(4)]
 
 
-def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int) -> dict[str, int]:
+def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int) -> dict[str, object]:
     rng = random.Random(seed)
     prefix = f"auv/{fleet}/"
     sent: dict[str, int] = {}
+    lost: list[float] = []  # when a transport to the router closed (its queued puts discarded with it)
+    t0 = time.monotonic()
     session = None
     for _ in range(50):  # the router may refuse for a moment after it announced itself
         try:
@@ -84,6 +91,8 @@ def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int)
             time.sleep(0.1)
     if session is None:
         raise SystemExit(f"could not connect to {endpoint}")
+    session.info.declare_transport_events_listener(
+        lambda event: lost.append(round(time.monotonic() - t0, 3)) if event.kind == zenoh.SampleKind.DELETE else None)
     try:
         # a client drops a put for which it knows no subscriber yet: wait until the world's
         # subscription to the fleet's keys has reached this session (else the first puts,
@@ -128,7 +137,7 @@ def main(endpoint: str, fleet: str, agents: list[int], *, seed: int, flood: int)
         time.sleep(0.3)
     finally:
         session.close()
-    return sent
+    return {"sent": sent, "links_lost": lost}
 
 
 if __name__ == "__main__":

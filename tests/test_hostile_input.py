@@ -33,6 +33,10 @@ HERE = Path(__file__).parent
 #: measured: world 75-90 MB, agents 60-70 MB, unattacked about the same
 RSS_BOUND_MB = 250
 
+#: the link lease an auvfleet session announces (protocol/zenoh_config.py make_config): a router
+#: silent for longer loses its clients' links, and what they had put and not yet delivered
+LEASE_S = 1.0
+
 
 def _rss_mb(pid: int) -> float | None:
     try:
@@ -85,13 +89,16 @@ def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path, per_proces
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
+    attack_from = time.time()
     attacker = subprocess.run(
         [sys.executable, str(HERE / "hostile_client.py"), info["endpoint"], info["fleet"],
          "--agents", ",".join(map(str, scn.ids))],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert attacker.returncode == 0, attacker.stderr
-    sent: dict[str, int] = json.loads(attacker.stdout)
+    attack_to = time.time()
+    report = json.loads(attacker.stdout)
+    sent: dict[str, int] = report["sent"]
     runner.join(timeout=90)
     sampling.set()
     sampler.join(timeout=5)
@@ -103,16 +110,33 @@ def test_attack_on_every_key_changes_nothing_and_is_counted(tmp_path, per_proces
     assert {a["status"] for a in rec["agents"].values()} == {"arrived"}
     assert _strip(rec) == _strip(run_inproc(scn))
 
-    # every bad input that reached the fleet was counted by key (the world sees every key)
+    # every bad input that reached the fleet was counted by key (the world sees every key). What
+    # reached it is what the attacker put, unless the world fell silent for longer than the link
+    # lease it announces (1 s) meanwhile: a loaded machine that did not run it for that long (the
+    # record's world_freezes, from over 0.5 s), or the attacker's link closing. Each put had only
+    # returned (BLOCK waits for room in the sender's queue, not for arrival), and Zenoh loses what
+    # was on the way. Measured, the world SIGSTOPped 1.6 s during the flood: 2,441, 13,048 and
+    # 16,796 of 20,062 counted on agent/2/step in three runs, and in the run counted at the world's
+    # subscriber callback too, the callback was given exactly the 13,048 the record counts (the
+    # loss is in Zenoh, before the world's intake); stopped 0.6 s, all 20,062. Then the counts are
+    # bounded by what was put, and a token is counted once for each link it came on.
+    stalls = [f for f in rec.get("world_freezes", []) if f["for_s"] >= LEASE_S
+              and attack_from - 1 <= f["at"] <= attack_to + f["for_s"] + 1]
+    lost = report["links_lost"]
     by_key = rec["rejections"]["by_key"]
     for key, n in sent.items():
         counted = sum(by_key.get(key, {}).values())
-        assert counted == n, f"{key}: sent {n}, counted {counted} ({by_key.get(key)})"
-    assert sum(by_key.get("alive/agent/99", {}).values()) == 1  # the unknown agent's token
-    assert sum(by_key.get("alive/agent/abc", {}).values()) == 1
+        if stalls or lost:
+            assert counted <= n, f"{key}: sent {n}, counted {counted} ({by_key.get(key)})"
+        else:
+            assert counted == n, f"{key}: sent {n}, counted {counted} ({by_key.get(key)}; no stall of the world, " \
+                                 f"no link lost: {rec.get('world_freezes')})"
+    for key in ("alive/agent/99", "alive/agent/abc"):  # the unknown agent's token, the non-numeric one
+        assert 1 <= sum(by_key.get(key, {}).values()) <= 1 + len(lost) + len(stalls), by_key.get(key)
     assert by_key["agent/2/step"].get("too large", 0) >= 2  # 100 KB and 1 MB (50 MB never arrives)
-    # the agent refused what reached it, too (many of the flood's puts are dropped at its queue)
-    assert rec["rejections"]["by_agent"].get("2", 0) > 100
+    # the agent refused what reached it, too (many of the flood's puts are dropped at its queue;
+    # after a stall of its router, perhaps all but the first bad inputs: measured 62)
+    assert rec["rejections"]["by_agent"].get("2", 0) > (62 if stalls or lost else 100)
 
     assert peak, "no process was sampled"
     assert max(peak.values()) < RSS_BOUND_MB, peak
