@@ -363,13 +363,15 @@ class Bus:
     def declare_feed(self, key: str) -> "Feed":
         """A publisher on `key` for observers: it knows whether anyone subscribes, and never waits.
 
-        Congestion control DROP (at most 1 ms, then dropped) and a matching listener
-        that keeps :attr:`Feed.wanted` current, so a process with no observer pays one
-        attribute read per put it would make (``if feed.wanted: feed.put(...)``).
+        Priority DATA_LOW (behind the steps and acks on a shared link, in a queue of its own:
+        protocol/zenoh_config.py VIEW_QUEUE_BATCHES), congestion control DROP (at most 1 ms,
+        then dropped) and a matching listener that keeps :attr:`Feed.wanted` current, so a
+        process with no observer pays one attribute read per put it would make
+        (``if feed.wanted: feed.put(...)``).
         """
         publisher = self.session.declare_publisher(
             _key_expr(key, what="feed"), congestion_control=zenoh.CongestionControl.DROP,
-            reliability=zenoh.Reliability.RELIABLE,
+            priority=zenoh.Priority.DATA_LOW, reliability=zenoh.Reliability.RELIABLE,
             allowed_destination=zenoh.Locality.REMOTE,  # (the process's own wildcard subscriber is not a watcher)
         )
         feed = Feed(publisher)

@@ -55,6 +55,16 @@ _CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 250, "period_increase_f
 _INGRESS_DROP = [{"messages": ["put", "delete"], "flows": ["ingress"], "overwrite": {"congestion_control": "drop"}}]
 
 
+#: batches of 64 KB a link may queue at priority DATA_LOW, the observers' feed alone
+#: (Bus.declare_feed). Zenoh's default is 2, and a view piece (48 KB, world/view_feed.py)
+#: fills a batch: the third piece of a round waited its 1 ms and was dropped whenever the
+#: link's transmit thread did not run in that time. Measured on 2 cores loaded with 4 busy
+#: loops (load 3.8-5): pieces lost in 6 of 24 runs of 1 MB offered in 0.5 s (as
+#: tests/test_view_feed.py does), 0 of 24 with 16 batches (allocated only as used). The
+#: steps and acks (priority DATA) keep Zenoh's 2.
+VIEW_QUEUE_BATCHES = 16
+
+
 _HOSTNAME = re.compile(
     r"[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
 )
@@ -205,6 +215,7 @@ def make_config(
         # 8-9 ms of CPU on a thread of its own and each one after it 0.7-2 ms, against
         # 0.3 ms a 30 KB put over the socket (docs/performance.md). Nothing here needs it.
         "transport/shared_memory/enabled": False,
+        "transport/link/tx/queue/size/data_low": VIEW_QUEUE_BATCHES,
     }
     if mode == "client":
         entries["connect/timeout_ms"] = connect_timeout_ms

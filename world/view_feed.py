@@ -6,7 +6,8 @@ path nor on a Zenoh callback's thread:
 - **the live view**: journal lines offered by the main loop (:meth:`ViewFeed.offer`, a
   list append under a lock) are put on ``auv/<fleet>/world/view`` at most every
   :data:`VIEW_EVERY_S`, coalesced, in payloads of at most :data:`PIECE_BYTES` (below
-  Zenoh's 64 KB batch: never fragmented), with congestion control DROP. More than
+  Zenoh's 64 KB batch: never fragmented), with congestion control DROP, at priority DATA_LOW
+  (protocol/zenoh_config.py VIEW_QUEUE_BATCHES: a round's pieces queue, not dropped). More than
   :data:`HELD_MAX_BYTES` not yet put (the thread starved) is dropped: the viewer sees
   the gap and asks the journal;
 - **the journal** ``auv/<fleet>/world/journal?from=N``: the lines of events.jsonl from
