@@ -6,7 +6,8 @@ path nor on a Zenoh callback's thread:
 - **the live view**: journal lines offered by the main loop (:meth:`ViewFeed.offer`, a
   list append under a lock) are put on ``auv/<fleet>/world/view`` at most every
   :data:`VIEW_EVERY_S`, coalesced, in payloads of at most :data:`PIECE_BYTES` (below
-  Zenoh's 64 KB batch: never fragmented), with congestion control DROP. More than
+  Zenoh's 64 KB batch: never fragmented), with congestion control DROP, at priority DATA_LOW
+  (protocol/zenoh_config.py VIEW_QUEUE_BATCHES: a round's pieces queue, not dropped). More than
   :data:`HELD_MAX_BYTES` not yet put (the thread starved) is dropped: the viewer sees
   the gap and asks the journal;
 - **the journal** ``auv/<fleet>/world/journal?from=N``: the lines of events.jsonl from
@@ -98,6 +99,7 @@ class ViewFeed:
         self.events_path = events_path
         self.journal_key = journal_key
         self.published = 0  # payloads put on the view key
+        self.published_lines = 0  # the lines in them (put with DROP: each may yet be lost on the way)
         self.put_s = 0.0  # wall time in those puts (on this thread)
         self.dropped = 0  # lines dropped before a put (more than HELD_MAX_BYTES held)
         self.answered = 0  # journal queries answered
@@ -192,6 +194,7 @@ class ViewFeed:
         for payload in pieces(first, "".join(held).encode("utf-8")):
             self.feed.put(payload)
             self.published += 1
+        self.published_lines += sum(t.count("\n") for t in held)
         self.put_s += time.monotonic() - t0
         return True
 
