@@ -11,7 +11,8 @@ returns, so a recording and a live session carry the same channels and bytes:
   (eq. 2.9), so the 3D panel's interpolation between two transforms is the dive;
 - ``/agent/<id>/scene``: ``foxglove.SceneUpdate`` with the vehicle (its colour: diving,
   surfaced, leader, lost, dead), its waypoint and eps disc, its track so far, the radio
-  links in range at the last surfacing (each edge drawn by its lower id), and the
+  links in range at the last surfacing (each edge drawn by its lower id; an agent with no
+  link before and none now is sent nothing), and the
   disturbance estimate's confidence ellipse over one dive (eqs. 4.6, 4.7) by the agent
   that made it;
 - ``/world/scene``: the target; a field scenario's current (``current.model = "field"``)
@@ -191,7 +192,7 @@ def _get(obj: Any, name: str) -> Any:
 
 
 class _Agent:
-    __slots__ = ("id", "samples", "points", "stop", "status", "surfaced", "lost", "links", "estimate")
+    __slots__ = ("id", "samples", "points", "stop", "status", "surfaced", "lost", "links", "links_sent", "estimate")
 
     def __init__(self, aid: int) -> None:
         self.id = aid
@@ -202,6 +203,7 @@ class _Agent:
         self.surfaced = False
         self.lost = False
         self.links: list[tuple[list[float], list[float]]] = []
+        self.links_sent = False  # (its links entity sent once: an empty one is sent again only after links)
         self.estimate: dict[str, Any] | None = None
 
 
@@ -375,8 +377,10 @@ class Scene:
         for aid, x in sorted(pos.items()):
             out.extend(self._sample(self._agent(aid), t, x))
         for a in self.agents.values():
-            a.links = [(pos[p], pos[q]) for p, q in snap.get("edges", []) if p == a.id and p in pos and q in pos]
-            out.append(self._links_update(a, t))
+            links = [(pos[p], pos[q]) for p, q in snap.get("edges", []) if p == a.id and p in pos and q in pos]
+            if links or a.links or not a.links_sent:  # (an agent with no link before and none now: nothing to send)
+                a.links, a.links_sent = links, True
+                out.append(self._links_update(a, t))
         return out
 
     def _on_estimate(self, e: dict[str, Any]) -> list[Out]:

@@ -78,6 +78,23 @@ def load_average() -> str:
         return "?"
 
 
+def cpu_ticks() -> tuple[int, int] | None:
+    """(all, steal) CPU ticks of the machine so far (``/proc/stat``'s first line): see :func:`steal_share`."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return sum(fields), fields[7]
+
+
+def steal_share(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """The share of the CPU time between two :func:`cpu_ticks` that the host gave to others (a virtual machine's
+    steal: the vCPUs wanted to run and did not). A loaded host shows here, not in the load average."""
+    if before is None or after is None or after[0] <= before[0]:
+        return None
+    return (after[1] - before[1]) / (after[0] - before[0])
+
+
 def count_stops(record: dict[str, Any]) -> int:
     """Stop records over all agents: one step out and one ack back each."""
     return sum(len(a.get("stops", [])) for a in record["agents"].values())

@@ -40,7 +40,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from bench.bench_run import load_average
+from bench.bench_run import cpu_ticks, load_average, steal_share
 from auvfleet.protocol import keys
 from auvfleet.signals import end_process
 
@@ -358,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit("--modes: bare is what the others are compared with")
     figs: list[dict[str, Any]] = []
     rate = None
-    load0 = load_average()
+    load0, ticks0 = load_average(), cpu_ticks()
     with tempfile.TemporaryDirectory(prefix="bench-view-") as tmp:
         work = Path(tmp)
         ctx = sp() if sp is not None else None
@@ -373,12 +373,15 @@ def main(argv: list[str] | None = None) -> int:
             if ctx is not None:
                 ctx.__exit__(None, None, None)
     report = summarize(figs, modes, load_before=load0, load_after=load_average())
+    report["steal"] = steal_share(ticks0, cpu_ticks())
     report["page"] = rate
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
     print(f"example 3, mission phase, {args.repeat} rounds of {', '.join(modes)} "
-          f"(load {report['load_before']} before, {report['load_after']} after)")
+          f"(load {report['load_before']} before, {report['load_after']} after"
+          + (f"; the host took {report['steal'] * 100:.1f} % of the CPU time as steal" if report["steal"] is not None
+             else "") + ")")
     for m in modes:
         cpu = [f["world_cpu_s"] * 1000 for f in figs if f["mode"] == m]
         line = (f"  {m:12s} world cpu {report['median'][m]['world_cpu_s'] * 1000:6.1f} ms "
