@@ -137,18 +137,25 @@ class Messages:
         ``line``: the journal's own line of it (UTF-8 JSON, sent as it is); None: the entry
         encoded as the world writes its lines (orjson: compact; the same bytes).
         """
+        own, outs = self.feed_parts(entry, line)
+        msgs = [own]
+        for o in outs:
+            fs = _FOXGLOVE_SCHEMAS[o.schema]
+            msgs.append(Message(o.topic, fs.name, fs.encoding, fs.data, fs.encoding, o.data, o.log_time, o.latch))
+        return msgs
+
+    def feed_parts(self, entry: dict[str, Any], line: bytes | None = None) -> tuple[Message, list[Any]]:
+        """:meth:`feed`'s messages as made: the entry's own, and the scene's (:class:`auvfleet.scene.Out`: topic,
+        schema name, bytes, log time, latch; the schema's encoding and data are ``FOXGLOVE_SCHEMAS[schema]``'s)."""
         outs = self.scene.feed(entry)  # (first: the header sets the start)
         kind = entry["kind"]
         if kind not in self._schemas:
             self._schemas[kind] = json.dumps(SCHEMAS.get(kind, _ANY)).encode("utf-8")
         self._last = self.scene.last if self.scene.header_seen else log_time_ns(entry, self._last)
-        msgs = [Message(topic_of(entry), f"auvfleet.{kind}", "jsonschema", self._schemas[kind], "json",
-                        _json(entry) if line is None else line.rstrip(b"\n"), (self.scene.start or 0) + self._last,
-                        "header" if kind == "header" else None)]
-        for o in outs:
-            fs = _FOXGLOVE_SCHEMAS[o.schema]
-            msgs.append(Message(o.topic, fs.name, fs.encoding, fs.data, fs.encoding, o.data, o.log_time, o.latch))
-        return msgs
+        own = Message(topic_of(entry), f"auvfleet.{kind}", "jsonschema", self._schemas[kind], "json",
+                      _json(entry) if line is None else line.rstrip(b"\n"), (self.scene.start or 0) + self._last,
+                      "header" if kind == "header" else None)
+        return own, outs
 
 
 def _json(entry: dict[str, Any]) -> bytes:

@@ -24,6 +24,7 @@ import threading
 from typing import Any, Callable
 
 from .export import Message, Messages
+from .scene import FOXGLOVE_SCHEMAS
 from .threads import os_name
 from .view.source import JournalLines
 
@@ -49,7 +50,7 @@ class Publisher:
         self.context = context
         self.messages = Messages(to_latlon=to_latlon, start=start)
         self.channels: dict[str, Any] = {}
-        self.latched: dict[str, dict[str, Message]] = {}  # topic -> latch -> its last message
+        self.latched: dict[str, dict[str, Any]] = {}  # topic -> latch -> its last message (a Message or a scene's Out)
         self.published = 0
         self._resend: queue.SimpleQueue[str] = queue.SimpleQueue()
 
@@ -57,14 +58,27 @@ class Publisher:
         """Log every message of one journal entry (the header: every channel of the run advertised first).
 
         ``line``: the journal's line of it (:meth:`auvfleet.export.Messages.feed`)."""
-        msgs = self.messages.feed(entry, line)
+        own, outs = self.messages.feed_parts(entry, line)
         if entry.get("kind") == "header":
             for topic, schema, schema_encoding, schema_data, encoding in self.messages.channels():
                 self._channel(topic, schema, schema_encoding, schema_data, encoding)
-        for m in msgs:
-            self._log(m)
-            if m.latch is not None:
-                self.latched.setdefault(m.topic, {})[m.latch] = m
+        self._log(own)
+        if own.latch is not None:
+            self.latched.setdefault(own.topic, {})[own.latch] = own
+        channels, latched = self.channels, self.latched
+        for o in outs:  # (a scene's message: its channel advertised with the header's; :meth:`_log` inlined)
+            ch = channels.get(o.topic)
+            if ch is None:
+                self._log(o)
+                self.published -= 1
+            else:
+                ch.log(o.data, log_time=o.log_time)
+            if o.latch is not None:
+                got = latched.get(o.topic)
+                if got is None:
+                    got = latched[o.topic] = {}
+                got[o.latch] = o
+        self.published += len(outs)
 
     def subscribed(self, topic: str) -> None:
         """A client subscribed to ``topic`` (from the server's thread): its latched messages go again, soon."""
@@ -90,9 +104,15 @@ class Publisher:
                                                 message_encoding=encoding, context=self.context)
         return ch
 
-    def _log(self, m: Message) -> None:
-        ch = self.channels.get(m.topic) or self._channel(m.topic, m.schema, m.schema_encoding, m.schema_data,
-                                                         m.encoding)
+    def _log(self, m: Any) -> None:
+        """Log one message (a :class:`~auvfleet.export.Message` or a scene's ``Out``) on its channel."""
+        ch = self.channels.get(m.topic)
+        if ch is None:
+            if isinstance(m, Message):
+                ch = self._channel(m.topic, m.schema, m.schema_encoding, m.schema_data, m.encoding)
+            else:
+                fs = FOXGLOVE_SCHEMAS[m.schema]
+                ch = self._channel(m.topic, fs.name, fs.encoding, fs.data, fs.encoding)
         ch.log(m.data, log_time=m.log_time)
         self.published += 1
 

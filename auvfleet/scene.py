@@ -245,6 +245,7 @@ class Scene:
         self._current = current
         self.field: Any = None  # the scenario's current field on a grid (``current(header)``)
         self._field_next = math.inf  # the true time of its next drawing
+        self._timed, self._timed_ns = math.nan, 0  # (time_ns's last: nan equals nothing)
 
     # ---- the reducer
 
@@ -267,7 +268,9 @@ class Scene:
 
     def time_ns(self, t: float) -> int:
         """The log time of true time ``t`` (s)."""
-        return (self.start or 0) + max(0, round(t * 1e9))
+        if t != self._timed:  # (the last one kept: an entry's messages share their time)
+            self._timed, self._timed_ns = t, (self.start or 0) + max(0, round(t * 1e9))
+        return self._timed_ns
 
     def _agent(self, aid: int) -> _Agent:
         a = self.agents.get(aid)
