@@ -70,15 +70,14 @@ class Publisher:
             ch = channels.get(o.topic)
             if ch is None:
                 self._log(o)
-                self.published -= 1
             else:
                 ch.log(o.data, log_time=o.log_time)
+                self.published += 1
             if o.latch is not None:
                 got = latched.get(o.topic)
                 if got is None:
                     got = latched[o.topic] = {}
                 got[o.latch] = o
-        self.published += len(outs)
 
     def subscribed(self, topic: str) -> None:
         """A client subscribed to ``topic`` (from the server's thread): its latched messages go again, soon."""
