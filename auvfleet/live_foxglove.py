@@ -16,7 +16,6 @@ latched topic: the 3D panel then shows the fleet as it is, not only what moves n
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import signal
@@ -26,7 +25,7 @@ from typing import Any, Callable
 from .export import Message, Messages
 from .scene import FOXGLOVE_SCHEMAS
 from .threads import os_name
-from .view.source import JournalLines
+from .view.source import JournalLines, parse_line
 
 __all__ = ["DEFAULT_PORT", "Publisher", "serve_foxglove"]
 
@@ -116,16 +115,6 @@ class Publisher:
         self.published += 1
 
 
-def _loads(raw: bytes) -> Any:
-    """A journal line's entry: orjson (the world writes its lines with it), the stdlib where orjson refuses one."""
-    try:
-        import orjson
-
-        return orjson.loads(raw)
-    except (ImportError, ValueError):
-        return json.loads(raw)
-
-
 def _listener(publisher: Publisher) -> Any:
     """The SDK's server listener: a subscription asks for the channel's latched messages.
 
@@ -193,7 +182,7 @@ def serve_foxglove(
             lines = journal.since(cursor)
             for line in lines:
                 raw = line.encode("utf-8")
-                publisher.feed(_loads(raw), raw)
+                publisher.feed(parse_line(raw), raw)
             cursor += len(lines)
             publisher.resend()
             if stop.wait(POLL_S):

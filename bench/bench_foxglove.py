@@ -42,16 +42,17 @@ def feed_cpu_s(lines: list[bytes], *, sdk: bool) -> tuple[float, int]:
     """This thread's CPU time feeding ``lines`` after the first (the header) to a new publisher; messages logged."""
     import foxglove
 
-    from auvfleet.live_foxglove import Publisher, _loads
+    from auvfleet.live_foxglove import Publisher
+    from auvfleet.view.source import parse_line
     from auvfleet.scene_encode import SdkEncoder
 
     pub = Publisher(foxglove.Context())
     if sdk:
         pub.messages.scene._enc = SdkEncoder()
-    pub.feed(_loads(lines[0]), lines[0])
+    pub.feed(parse_line(lines[0]), lines[0])
     t0 = time.thread_time()
     for raw in lines[1:]:
-        pub.feed(_loads(raw), raw)
+        pub.feed(parse_line(raw), raw)
     return time.thread_time() - t0, pub.published
 
 

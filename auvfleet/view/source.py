@@ -78,17 +78,26 @@ class JournalLines:
             return bool(self._pending)
 
 
+def parse_line(line: str | bytes) -> Any:
+    """One journal line's JSON, strictly (no NaN or Infinity): ValueError if it is not JSON.
+
+    orjson (the world writes its lines with it); the stdlib where orjson refuses a line it
+    would read (an integer beyond 64 bits).
+    """
+    try:
+        from orjson import loads
+    except ImportError:  # pragma: no cover - a dependency
+        return json.loads(line, parse_constant=_no_constant)
+    try:
+        return loads(line)
+    except ValueError:
+        return json.loads(line, parse_constant=_no_constant)
+
+
 def _check_lines(lines: list[str]) -> None:
     """Each line is one JSON object with a ``kind`` (the page is sent them as they are): ValueError if not."""
-    try:
-        from orjson import loads  # (strict JSON, as the world writes it; the stdlib where orjson refuses a line)
-    except ImportError:  # pragma: no cover - a dependency
-        loads = None
     for n, line in enumerate(lines):
-        try:
-            entry = loads(line) if loads is not None else json.loads(line, parse_constant=_no_constant)
-        except ValueError:  # (orjson: also an integer beyond 64 bits, which the stdlib reads)
-            entry = json.loads(line, parse_constant=_no_constant)
+        entry = parse_line(line)
         if not isinstance(entry, dict) or not isinstance(entry.get("kind"), str):
             raise ValueError(f"line {n}: not a journal entry")
 
