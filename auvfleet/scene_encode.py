@@ -20,7 +20,6 @@ the SDK's ``get_schema()``).
 
 from __future__ import annotations
 
-import math
 import struct
 from typing import Any, Sequence
 
