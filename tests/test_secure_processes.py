@@ -284,6 +284,20 @@ def test_secure_run_gives_the_plain_record(tmp_path: Path, secure: str, router: 
 
 
 @pytest.mark.parametrize("scheme", ["tls", "usrpwd"])
+def _threads_of(pid: int) -> list[str]:
+    """Each thread of a live process: its name, state and the kernel function it waits in (from /proc)."""
+    out = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            name = (task / "comm").read_text().strip()
+            state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            wchan = (task / "wchan").read_text().strip()
+        except OSError:
+            continue
+        out.append(f"{name} {state} {wchan}")
+    return out
+
+
 def test_secure_compose_services_complete_the_mission_each_with_only_its_own_key(tmp_path: Path, scheme: str) -> None:
     import yaml
 
@@ -358,7 +372,12 @@ def test_secure_compose_services_complete_the_mission_each_with_only_its_own_key
             if name.startswith("agent-"):
                 assert procs[name].wait(timeout=10) == 0, f"{name}\n{logs()}"
         procs["router"].send_signal(signal.SIGTERM)
-        assert procs["router"].wait(timeout=10) == 0, logs()
+        try:
+            code = procs["router"].wait(timeout=10)
+        except subprocess.TimeoutExpired:  # (seen once in a loaded CI run: say where its threads wait)
+            pytest.fail(f"the router still ran 10 s after SIGTERM; its threads: {_threads_of(procs['router'].pid)}"
+                        f"\n{logs()}")
+        assert code == 0, logs()
     finally:
         for proc in procs.values():
             if proc.poll() is None:
