@@ -283,7 +283,6 @@ def test_secure_run_gives_the_plain_record(tmp_path: Path, secure: str, router: 
 # --------------------------------------------------------------------------- #
 
 
-@pytest.mark.parametrize("scheme", ["tls", "usrpwd"])
 def _threads_of(pid: int) -> list[str]:
     """Each thread of a live process: its name, state and the kernel function it waits in (from /proc)."""
     out = []
@@ -298,6 +297,7 @@ def _threads_of(pid: int) -> list[str]:
     return out
 
 
+@pytest.mark.parametrize("scheme", ["tls", "usrpwd"])
 def test_secure_compose_services_complete_the_mission_each_with_only_its_own_key(tmp_path: Path, scheme: str) -> None:
     import yaml
 
