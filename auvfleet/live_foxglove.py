@@ -9,6 +9,10 @@ journal exactly as the browser viewer is (:func:`auvfleet.view.source.run_live`:
 fleet's view key, and the journal queryable for what came before or was dropped): the
 world never waits for it, it only reads what the world puts anyway.
 
+While the fleet runs, the server spends at most a share of one CPU
+(:class:`auvfleet.cpu_budget.CpuBudget`, ``cpu_share``): at full speed it falls behind and
+catches up at the run's end; at a pace it keeps up.
+
 A client that subscribes late is sent, on that channel, the last message of each kind
 that still holds (the vehicle's pose, scene parts, fix; the header; the target), like a
 latched topic: the 3D panel then shows the fleet as it is, not only what moves next.
@@ -22,6 +26,7 @@ import signal
 import threading
 from typing import Any, Callable
 
+from .cpu_budget import DEFAULT_SHARE, CpuBudget, Pace
 from .export import Message, Messages
 from .scene import FOXGLOVE_SCHEMAS
 from .threads import os_name
@@ -40,6 +45,10 @@ POLL_S = 0.05
 #: example 3's 1,376: a burst of a full-speed run goes out faster than a client takes it, and a client of the
 #: default queue got 1,249-1,322 of 1,380 in 3 runs of 40; tests/test_foxglove_backlog.py)
 BACKLOG = 1 << 16
+#: journal lines fed between two looks at the CPU budget (about half a millisecond of the server's work)
+BUDGET_LINES = 16
+#: the fleet counts as running while its journal has no end entry and grew this recently (s)
+QUIET_S = 0.5
 
 
 class Publisher:
@@ -115,6 +124,14 @@ class Publisher:
         self.published += 1
 
 
+def _ends(last: list[str]) -> bool:
+    """Whether ``last`` (the journal's last line, or nothing) is the run's end entry."""
+    try:
+        return bool(last) and parse_line(last[0]).get("kind") == "end"
+    except (ValueError, AttributeError):
+        return False
+
+
 def _listener(publisher: Publisher) -> Any:
     """The SDK's server listener: a subscription asks for the channel's latched messages.
 
@@ -134,12 +151,17 @@ def _listener(publisher: Publisher) -> Any:
 def serve_foxglove(
     journal: JournalLines, *, host: str = "127.0.0.1", port: int = DEFAULT_PORT, say: Callable[[str], None] = print,
     live: dict[str, Any] | None = None, stop: threading.Event | None = None, to_latlon: Any = None,
+    cpu_share: float = DEFAULT_SHARE,
 ) -> Publisher:
     """Serve ``journal`` to Foxglove until ``stop`` or SIGINT/SIGTERM; says the server's address.
 
     ``live``: :func:`auvfleet.view.source.run_live`'s arguments (a running fleet); None:
-    ``journal`` as it is (a run already read). OSError if the port cannot be bound.
+    ``journal`` as it is (a run already read, or lines the caller adds). ``cpu_share``: of
+    one CPU, the most this process spends on average while the fleet of a live ``journal``
+    runs (0: no limit). OSError if the port cannot be bound.
     """
+    if not 0.0 <= cpu_share <= 1.0:
+        raise ValueError(f"cpu_share is a share of one CPU, in [0, 1], not {cpu_share}")
     import foxglove
 
     stop = stop or threading.Event()
@@ -176,15 +198,33 @@ def serve_foxglove(
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
+    pace = Pace(CpuBudget(cpu_share) if journal.mode == "live" and cpu_share > 0.0 else None, batch=BUDGET_LINES,
+                quiet_s=QUIET_S)
     cursor = 0  # (this thread, the process's main one in `auvfleet foxglove`, keeps its name: ps shows it)
     try:
         while True:
-            lines = journal.since(cursor)
+            n = len(journal)
+            take, wait = pace.next(n, cursor, lambda: _ends(journal.since(n - 1, 1)))
+            if wait > 0.0:  # (over its share while the fleet runs: behind it, for now)
+                if stop.wait(min(wait, POLL_S)):
+                    break
+                continue
+            lines = journal.since(cursor, take) if take else []
             for line in lines:
                 raw = line.encode("utf-8")
                 publisher.feed(parse_line(raw), raw)
+            if lines and not cursor:  # (the header: every channel made and advertised, once)
+                pace.forgive()
             cursor += len(lines)
             publisher.resend()
+            if cursor < len(journal):
+                if stop.is_set():
+                    break
+                continue
+            held = pace.caught_up()
+            if held:
+                say(f"foxglove: caught up ({cursor:,} lines) after holding {held:.2f} s while the fleet ran, "
+                    f"to spend at most {cpu_share:.0%} of a CPU (--cpu-share)")
             if stop.wait(POLL_S):
                 break
     finally:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -109,6 +110,7 @@ class _FoxgloveClient:
 
     def __init__(self, url: str, *, idle: bool = True) -> None:
         self.url, self.count, self.idle = url, 0, idle
+        self.last_at = 0.0  # (monotonic) when the last message came
         self.header = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=lambda: __import__("asyncio").run(self._run()), daemon=True)
@@ -143,6 +145,7 @@ class _FoxgloveClient:
                     return
                 if isinstance(raw, bytes):
                     self.count += 1
+                    self.last_at = time.monotonic()
                     if raw[0] == 1 and int.from_bytes(raw[1:5], "little") == header:
                         self.header.set()
                     continue
@@ -159,28 +162,42 @@ class _FoxgloveClient:
         self._thread.join(timeout=10)
 
 
-def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
-    """Example 3 over Zenoh with agent 5 started by the bench once the viewer (if any) is attached."""
+def one_run(mode: str, work: Path, pw: Any = None, *, scenario: str = "example3",
+            speed: float | None = None) -> dict[str, Any]:
+    """A shipped scenario (example 3) over Zenoh with its last agent started by the bench once the viewer (if any) is
+    attached; ``speed``: paced (``run --speed``), else full speed."""
     from auvfleet.launcher import LaunchOptions, launch, view_command
     from auvfleet.protocol.scenario import load_scenario
 
-    path = ROOT / "examples" / "example3.toml"
+    from auvfleet.shipped import resolve
+
+    path = Path(resolve(scenario))
+    scn = load_scenario(path)
+    *_, before, last = sorted(a.id for a in scn.agents)
     out = Path(tempfile.mkdtemp(prefix=f"view-{mode}-", dir=work))
     said: list[str] = []
-    opts = LaunchOptions(scenario_path=path, out_dir=out, external=[5], external_timeout=120)
+    opts = LaunchOptions(scenario_path=path, out_dir=out, external=[last], external_timeout=120, speed=speed)
     result: dict[str, Any] = {}
-    th = threading.Thread(target=lambda: result.update(rec=launch(load_scenario(path), opts, say=said.append)))
+    watch: dict[str, Any] = {}  # the watcher's pid, and its threads' CPU when the world said the mission was done
+
+    def on_progress(progress: dict[str, Any]) -> None:
+        if progress.get("done") and "pid" in watch and "done" not in watch:
+            watch["done"] = _threads_cpu_ns(watch["pid"])
+
+    th = threading.Thread(target=lambda: result.update(rec=launch(scn, opts, say=said.append,
+                                                                  on_progress=on_progress)))
     th.start()
     viewer = agent = browser = session = fox = None
     counted: list[int] = []
     try:
         deadline = time.monotonic() + 60
-        while not any(s.startswith("start agent 5: ") for s in said) and time.monotonic() < deadline:
+        start = f"start agent {last}: "
+        while not any(s.startswith(start) for s in said) and time.monotonic() < deadline:
             time.sleep(0.02)
-        cmd = shlex.split(next(s for s in said if s.startswith("start agent 5: ")).removeprefix("start agent 5: "))
+        cmd = shlex.split(next(s for s in said if s.startswith(start)).removeprefix(start))
         # once the launcher has started its agents (its zygote ends what it finds under the fleet's name)
         run: dict[str, Any] = {}
-        while "agent-4" not in run.get("pids", {}) and time.monotonic() < deadline:
+        while f"agent-{before}" not in run.get("pids", {}) and time.monotonic() < deadline:
             time.sleep(0.02)
             try:
                 run = json.loads((out / "run.json").read_text())
@@ -195,15 +212,17 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             sub = session.declare_subscriber(
                 keys.view_key(run["fleet"]) if mode == "subscriber" else "auv/nobody/here",
                 lambda sample: counted.append(len(sample.payload)))
-        elif mode in ("foxglove", "foxglove+client"):  # auvfleet foxglove (as run --foxglove starts it) and a client subscribed to all
+        elif mode in ("foxglove", "foxglove+client") or mode.startswith("foxglove@"):
+            # auvfleet foxglove (as run --foxglove starts it; foxglove@X: with --cpu-share X) and a client subscribed to all
             from auvfleet.launcher import foxglove_command
             from auvfleet.protocol.zenoh_config import free_loopback_port
 
             port = free_loopback_port()
-            viewer = subprocess.Popen(foxglove_command(run["endpoint"], run["fleet"], port=port),
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                                      start_new_session=True)
-            fox = _FoxgloveClient(f"ws://127.0.0.1:{port}", idle=mode == "foxglove")
+            cmd_fox = foxglove_command(run["endpoint"], run["fleet"], port=port) + (
+                ["--cpu-share", mode.partition("@")[2]] if "@" in mode else [])
+            viewer = subprocess.Popen(cmd_fox, stdout=open(out / "foxglove.out", "wb"), stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL, start_new_session=True)
+            fox = _FoxgloveClient(f"ws://127.0.0.1:{port}", idle=mode != "foxglove+client")
             fox.header.wait(60)  # subscribed, and caught up with the header
             if not fox.header.is_set():
                 raise BenchError("foxglove: the client never got the header")
@@ -221,20 +240,26 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
                 page.goto(url)
                 page.wait_for_function("auvView.S.n >= 1", timeout=30_000)
         watched_from = _threads_cpu_ns(viewer.pid) if viewer is not None else {}
-        agent = subprocess.Popen(cmd, stdout=open(out / "agent-5.out", "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+        if viewer is not None:
+            watch["pid"] = viewer.pid
+        agent = subprocess.Popen(cmd, stdout=open(out / f"agent-{last}.out", "wb"), stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  start_new_session=True)
         th.join(timeout=120)
-        if viewer is not None:  # (the watcher's CPU from agent 5's start to the run's end: the mission and its tail)
+        ended_at = time.monotonic()
+        if viewer is not None:  # (the watcher's CPU from the last agent's start to the run's end: the mission and its tail)
             to = _threads_cpu_ns(viewer.pid)
             watched = {k: (v - watched_from.get(k, 0)) / 1e6 for k, v in to.items()}
             result["watcher_ms"] = {k: round(v, 2) for k, v in sorted(watched.items()) if v > 0}
+            if "done" in watch:  # (to the world's last progress message: the mission itself)
+                inside = {k: (v - watched_from.get(k, 0)) / 1e6 for k, v in watch["done"].items()}
+                result["mission_watcher_ms"] = round(sum(inside.values()), 2)
+                result["mission_watcher_threads"] = {k: round(v, 2) for k, v in sorted(inside.items()) if v > 0}
         if th.is_alive() or "rec" not in result:
-            raise BenchError(f"{mode}: the run did not end; agent 5: {(out / 'agent-5.out').read_text()[-800:]}")
+            raise BenchError(f"{mode}: the run did not end; agent {last}: {(out / f'agent-{last}.out').read_text()[-800:]}")
         rec = result["rec"]
         if not rec["complete"]:
             raise BenchError(f"{mode}: {rec.get('aborted')}")
         fig = {"mode": mode, "mission_s": rec["mission_s"], "world_cpu_s": rec["world_cpu_s"]}
-        import re
 
         said_put = re.search(r"view: (\d+) chunks published \(([\d.]+) ms putting them; (\d+) journal queries "
                              r"answered; the feed's thread ([\d.]+) ms of CPU", (out / "world.log").read_text())
@@ -248,8 +273,19 @@ def one_run(mode: str, work: Path, pw: Any = None) -> dict[str, Any]:
             fig["viewer_cpu_s"] = _cpu_s(viewer.pid)
             fig["watcher_mission_ms"] = round(sum(result.get("watcher_ms", {}).values()), 2)
             fig["watcher_threads_ms"] = result.get("watcher_ms", {})
-        if fox is not None:
+            if "mission_watcher_ms" in result:
+                fig["watcher_in_mission_ms"] = result["mission_watcher_ms"]
+                fig["watcher_in_mission_threads_ms"] = result["mission_watcher_threads"]
+        if fox is not None:  # (once nothing more comes for 0.5 s: the server catches up after the mission)
+            seen, quiet_from = fox.count, time.monotonic()
+            while time.monotonic() - quiet_from < 0.5 and time.monotonic() - ended_at < 20:
+                time.sleep(0.05)
+                if fox.count != seen:
+                    seen, quiet_from = fox.count, time.monotonic()
             fig["foxglove_messages"] = fox.count
+            fig["foxglove_lag_s"] = round(max(0.0, fox.last_at - ended_at), 3)  # the last message after the run's end
+            held = re.findall(r"after holding ([\d.]+) s", (out / "foxglove.out").read_text(errors="replace"))
+            fig["foxglove_held_s"] = sum(float(h) for h in held)  # (the server's own word: behind the fleet so long)
         if session is not None:
             fig["received"] = len(counted)
         if mode == "viewer+page":
@@ -335,11 +371,15 @@ def summarize(figs: list[dict[str, Any]], modes: list[str], *, load_before: Any 
     bare = {f["round"]: f["world_cpu_s"] for f in figs if f["mode"] == "bare"}
     paired = {m: statistics.median(f["world_cpu_s"] / bare[f["round"]] - 1 for f in figs
                                    if f["mode"] == m and f["round"] in bare) for m in others}
+    bare_wall = {f["round"]: f["mission_s"] for f in figs if f["mode"] == "bare"}
+    paired_wall = {m: statistics.median(f["mission_s"] / bare_wall[f["round"]] - 1 for f in figs
+                                        if f["mode"] == m and f["round"] in bare_wall) for m in others}
     share = {m: statistics.median(f["feed_cpu_share"] for f in figs if f["mode"] == m and "feed_cpu_share" in f)
              for m in others if any(f["mode"] == m and f.get("view_puts") for f in figs)}
     return {"feed_cpu_share": share, "load_before": load_before, "load_after": load_after, "runs": figs, "median": med, "cost": cost,
-            "world_cpu_cost": cpu_cost, "paired_cpu_cost": paired,
-            "target_met": all(c < 0.10 for c in cpu_cost.values()) and all(c < 0.10 for c in paired.values())}
+            "world_cpu_cost": cpu_cost, "paired_cpu_cost": paired, "paired_wall_cost": paired_wall,
+            "target_met": {m: max(cpu_cost[m], paired[m]) < 0.10 for m in others},
+            "wall_target_met": {m: max(cost[m], paired_wall[m]) < 0.10 for m in others}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -348,9 +388,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-browser", action="store_true")
     ap.add_argument("--agents", type=int, default=100)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--scenario", default="example3", help="a shipped scenario (its last agent started by the bench)")
+    ap.add_argument("--speed", type=float, default=None, help="paced at X times wall time (default: full speed)")
     ap.add_argument("--modes", default="bare,subscriber,viewer,viewer+page,foxglove",
                     help="of bare, connected (a Zenoh session in the bench, subscribed elsewhere), subscriber (to the view), "
-                         "viewer, viewer+page, foxglove, foxglove+client")
+                         "viewer, viewer+page, foxglove, foxglove+client, foxglove@X (its --cpu-share X; 0: no limit)")
     args = ap.parse_args(argv)
     sp = None if args.no_browser else _browser()
     modes = [m for m in args.modes.split(",") if m != "viewer+page" or sp is not None]
@@ -366,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             for r in range(args.repeat):
                 for mode in modes:
-                    figs.append({**one_run(mode, work, pw), "round": r})
+                    figs.append({**one_run(mode, work, pw, scenario=args.scenario, speed=args.speed), "round": r})
             if pw is not None:
                 rate = page_rate(args.agents, work, pw)
         finally:
@@ -378,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(report, indent=1))
         return 0
-    print(f"example 3, mission phase, {args.repeat} rounds of {', '.join(modes)} "
+    print(f"{args.scenario}{f' at --speed {args.speed:g}' if args.speed else ''}, mission phase, {args.repeat} rounds of {', '.join(modes)} "
           f"(load {report['load_before']} before, {report['load_after']} after"
           + (f"; the host took {report['steal'] * 100:.1f} % of the CPU time as steal" if report["steal"] is not None
              else "") + ")")
@@ -388,7 +430,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"({min(cpu):.1f}-{max(cpu):.1f})  mission {report['median'][m]['mission_s'] * 1000:6.1f} ms")
         if m in report["world_cpu_cost"]:
             line += (f"  world cpu {report['world_cpu_cost'][m] * 100:+.1f} % (medians), "
-                     f"{report['paired_cpu_cost'][m] * 100:+.1f} % (median of rounds); wall {report['cost'][m] * 100:+.1f} %")
+                     f"{report['paired_cpu_cost'][m] * 100:+.1f} % (median of rounds); wall {report['cost'][m] * 100:+.1f} "
+                     f"/ {report['paired_wall_cost'][m] * 100:+.1f} %")
         if m in report["feed_cpu_share"]:
             line += f"; the feed's thread {report['feed_cpu_share'][m] * 100:.1f} % of the world's CPU (within each run)"
         print(line)
@@ -397,10 +440,23 @@ def main(argv: list[str] | None = None) -> int:
             names = sorted({k for f in watched for k in f["watcher_threads_ms"]})
             per = ", ".join(f"{k} {statistics.median(f['watcher_threads_ms'].get(k, 0.0) for f in watched):.1f}"
                             for k in names)
-            print(f"  {'':12s} the watcher's CPU from the mission's start to its end: "
-                  f"{statistics.median(f['watcher_mission_ms'] for f in watched):.1f} ms, median ({per})")
-    print(f"  target: a viewer adds < 10 % to the world's CPU over the mission -> "
-          f"{'met' if report['target_met'] else 'MISSED'}")
+            inside = [f["watcher_in_mission_ms"] for f in watched if "watcher_in_mission_ms" in f]
+            print(f"  {'':12s} the watcher's CPU from the mission's start to the run's end: "
+                  f"{statistics.median(f['watcher_mission_ms'] for f in watched):.1f} ms, median ({per})"
+                  + (f"; to the mission's end (the world's last progress) {statistics.median(inside):.1f} ms"
+                     if inside else ""))
+        fox = [f for f in figs if f["mode"] == m and "foxglove_messages" in f]
+        if fox:
+            print(f"  {'':12s} the client got {min(f['foxglove_messages'] for f in fox)}-"
+                  f"{max(f['foxglove_messages'] for f in fox)} messages, the last "
+                  f"{statistics.median(f['foxglove_lag_s'] for f in fox) * 1000:.0f} ms after the run's end (median; "
+                  f"max {max(f['foxglove_lag_s'] for f in fox) * 1000:.0f} ms); the server held back "
+                  f"{statistics.median(f['foxglove_held_s'] for f in fox):.2f} s while the fleet ran (median; max "
+                  f"{max(f['foxglove_held_s'] for f in fox):.2f} s)")
+    for m in (m for m in modes if m != "bare"):
+        print(f"  target: {m} adds < 10 % to the world's CPU over the mission (both ways) -> "
+              f"{'met' if report['target_met'][m] else 'MISSED'}; to the mission's wall time -> "
+              f"{'met' if report['wall_target_met'][m] else 'MISSED'}")
     if rate:
         print(f"page, {rate['agents']} agents ({rate['entries']} entries, {rate['journal_bytes'] / 1e6:.1f} MB): "
               f"loaded in {rate['load_s']:.2f} s, {rate['renders_per_s']:.0f} renders/s at 20x, "

@@ -14,6 +14,7 @@ from auvfleet.protocol.scenario import ScenarioError
 from auvfleet.world.record import EXIT_REFUSED
 
 from auvfleet.outputs import check_file, check_port, claim_dir, default_dir
+from auvfleet.cpu_budget import DEFAULT_SHARE
 
 from .common import _check_output, _load, _SECURE_HELP, _val, app, console, Dissemination, out, SecureScheme, Strategy
 from .common import _scenario_arg, DISSEMINATION_HELP, Engine, SCENARIO_HELP, STRATEGY_HELP
@@ -174,6 +175,8 @@ def foxglove(
     secure: Optional[Path] = typer.Option(None, help=_SECURE_HELP + "; connects as the observer"),
     run_dir: Optional[Path] = typer.Option(None, help="the run's directory here, read once the world is gone"),
     idle: bool = _IDLE,
+    cpu_share: float = typer.Option(DEFAULT_SHARE, min=0.0, max=1.0, help="of one CPU, the most the server spends "
+                                    "while the fleet runs (behind it if need be; it catches up after); 0: no limit"),
 ) -> None:
     """Serve a running fleet live to Foxglove (WebSocket, foxglove.websocket.v1): the MCAP file's channels."""
     _go_idle(idle)
@@ -194,7 +197,8 @@ def foxglove(
         raise typer.Exit(2) from None
     live = {"endpoint": endpoint, "fleet": fleet, "secure": secure, "run_dir": run_dir}
     try:
-        serve_foxglove(JournalLines(mode="live"), host=host, port=port, say=lambda s: print(s, flush=True), live=live)
+        serve_foxglove(JournalLines(mode="live"), host=host, port=port, say=lambda s: print(s, flush=True), live=live,
+                       cpu_share=cpu_share)
     except OSError as exc:
         console.print(f"[red]error:[/red] cannot serve on {host}:{port}: {exc}", highlight=False)
         raise typer.Exit(2) from None
