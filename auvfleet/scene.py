@@ -33,7 +33,7 @@ import math
 from datetime import datetime, timezone
 from typing import Any, Callable, NamedTuple
 
-from .scene_encode import _TARGET, SdkEncoder, WireEncoder
+from .scene_encode import _TARGET, SdkEncoder, WireEncoder, sdk_color, sdk_pose, sdk_timestamp
 
 __all__ = ["DEFAULT_START", "FOXGLOVE_SCHEMAS", "Out", "Scene", "flat_latlon", "frame_latlon", "log_time_ns", "origin_of",
            "start_ns"]
@@ -443,17 +443,13 @@ class Scene:
     # ---- the messages
 
     def _ts(self, t: float) -> Any:
-        ns = self.time_ns(t)
-        return self._m.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        return sdk_timestamp(self._m, self.time_ns(t))
 
     def _pose(self, x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> Any:
-        m = self._m
-        return m.Pose(position=m.Vector3(x=float(x), y=float(y), z=float(z)),
-                      orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+        return sdk_pose(self._m, x, y, z, yaw)
 
     def _color(self, rgba: tuple[float, float, float, float]) -> Any:
-        r, g, b, a = rgba
-        return self._m.Color(r=r, g=g, b=b, a=a)
+        return sdk_color(self._m, rgba)
 
     def _sample(self, a: _Agent, t: float, x: list[float]) -> list[Out]:
         """A true position: kept for the track, and sent as the vehicle's frame (unless already known)."""

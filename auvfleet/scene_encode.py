@@ -20,6 +20,7 @@ the SDK's ``get_schema()``).
 
 from __future__ import annotations
 
+import math
 import struct
 from typing import Any, Sequence
 
@@ -32,6 +33,23 @@ LEVELS = {"Unknown": 0, "Debug": 1, "Info": 2, "Warning": 3, "Error": 4, "Fatal"
 LINE_TYPES = {"LineStrip": 0, "LineLoop": 1, "LineList": 2}
 
 
+def sdk_timestamp(m: Any, ns: int) -> Any:
+    """``foxglove.Timestamp`` of ``ns`` after the epoch, as the SDK's object (``m``: ``foxglove.messages``)."""
+    return m.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def sdk_pose(m: Any, x: float, y: float, z: float = 0.0, yaw: float = 0.0) -> Any:
+    """``foxglove.Pose`` at (x, y, z), turned ``yaw`` (rad) about z, as the SDK's object."""
+    return m.Pose(position=m.Vector3(x=float(x), y=float(y), z=float(z)),
+                  orientation=m.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2)))
+
+
+def sdk_color(m: Any, rgba: Sequence[float]) -> Any:
+    """``foxglove.Color`` (r, g, b, a in [0, 1]) as the SDK's object."""
+    r, g, b, a = rgba
+    return m.Color(r=r, g=g, b=b, a=a)
+
+
 class SdkEncoder:
     """The reference: every message built from the Foxglove SDK's objects (``foxglove.messages``) and encoded by it."""
 
@@ -41,16 +59,13 @@ class SdkEncoder:
         self._m = m
 
     def _ts(self, ns: int | None) -> Any:
-        return None if ns is None else self._m.Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+        return None if ns is None else sdk_timestamp(self._m, ns)
 
     def _pose(self, x: float, y: float, z: float = 0.0) -> Any:
-        m = self._m
-        return m.Pose(position=m.Vector3(x=float(x), y=float(y), z=float(z)),
-                      orientation=m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+        return sdk_pose(self._m, x, y, z)
 
     def _color(self, rgba: Sequence[float]) -> Any:
-        r, g, b, a = rgba
-        return self._m.Color(r=r, g=g, b=b, a=a)
+        return sdk_color(self._m, rgba)
 
     def frame_transform(self, ns: int, child: str, x: float, y: float) -> bytes:
         """``foxglove.FrameTransform`` world -> ``child`` at (x, y, 0), no rotation."""
