@@ -10,10 +10,12 @@ averaged, while the fleet is running, and catches up at full speed once it is no
 fleet's pace is never set by its watcher, only the watcher's lag.
 
 :class:`CpuBudget` is a token bucket of CPU time: credit accrues at ``share`` seconds of
-CPU a second of wall time, up to ``burst_s``, and the process's CPU time (every thread of
+CPU a second of wall time, up to ``burst_s``, from ``start_s`` (none) when it starts to apply,
+and the process's CPU time (every thread of
 it: the work a logged message causes in the sender's threads too) is taken from it. The
 caller works while :meth:`CpuBudget.wait_s` is 0 and otherwise waits that long (until half
-the burst is back: a turn of about 2 ms of work every 40 ms at 5 %).
+the burst is back: a turn of about 1 ms of work every 50 ms at 2 %). Starting with no
+credit, a watcher lets a fleet that begins to run go first.
 """
 
 from __future__ import annotations
@@ -24,25 +26,27 @@ from typing import Callable
 __all__ = ["CpuBudget", "DEFAULT_SHARE"]
 
 #: the Foxglove server's share of one CPU while a fleet runs (``auvfleet foxglove --cpu-share``)
-DEFAULT_SHARE = 0.03
+DEFAULT_SHARE = 0.02
 
 
 class CpuBudget:
     """At most ``share`` of one CPU on average, with ``burst_s`` of CPU time at once (a token bucket)."""
 
-    def __init__(self, share: float, *, burst_s: float = 0.003, cpu: Callable[[], float] = time.process_time,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, share: float, *, burst_s: float = 0.002, start_s: float = 0.0,
+                 cpu: Callable[[], float] = time.process_time, clock: Callable[[], float] = time.monotonic) -> None:
         if not 0.0 < share <= 1.0:
             raise ValueError(f"a CPU share is in (0, 1], not {share}")
         if not burst_s > 0.0:
             raise ValueError(f"a burst is a positive CPU time, not {burst_s}")
-        self.share, self.burst_s = share, burst_s
+        if not 0.0 <= start_s <= burst_s:
+            raise ValueError(f"the credit to start with is in [0, burst_s], not {start_s}")
+        self.share, self.burst_s, self.start_s = share, burst_s, start_s
         self._cpu, self._clock = cpu, clock
         self.restart()
 
     def restart(self) -> None:
-        """Credit full again, counted from now (the budget starts to apply: what was spent before is not owed)."""
-        self._credit = self.burst_s
+        """Credit ``start_s`` again, counted from now (the budget starts to apply: what was spent before is not owed)."""
+        self._credit = self.start_s
         self._at, self._at_cpu = self._clock(), self._cpu()
 
     def credit(self) -> float:
@@ -90,6 +94,8 @@ class Pace:
         if running and not self.running:
             self.budget.restart()
         self.running = running
+        if not cursor and n:  # (the header first, at once: the watcher's set-up, see :meth:`forgive`)
+            return 1, 0.0
         wait = self.budget.wait_s() if running and cursor < n else 0.0
         if wait > 0.0:
             if self._held_from is None:

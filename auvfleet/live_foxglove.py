@@ -224,7 +224,7 @@ def serve_foxglove(
             held = pace.caught_up()
             if held:
                 say(f"foxglove: caught up ({cursor:,} lines) after holding {held:.2f} s while the fleet ran, "
-                    f"to spend at most {cpu_share:.0%} of a CPU (--cpu-share)")
+                    f"to spend at most {cpu_share * 100:g} % of a CPU (--cpu-share)")
             if stop.wait(POLL_S):
                 break
     finally:

@@ -14,8 +14,9 @@ class Clocks:
         self.wall = 100.0
         self.cpu = 5.0
 
-    def budget(self, share: float, burst_s: float = 0.004) -> CpuBudget:
-        return CpuBudget(share, burst_s=burst_s, cpu=lambda: self.cpu, clock=lambda: self.wall)
+    def budget(self, share: float, burst_s: float = 0.004, start_s: float | None = None) -> CpuBudget:
+        return CpuBudget(share, burst_s=burst_s, start_s=burst_s if start_s is None else start_s, cpu=lambda: self.cpu,
+                         clock=lambda: self.wall)
 
 
 @pytest.mark.parametrize("share", [0.0, -0.1, 1.5, float("nan")])
@@ -24,9 +25,23 @@ def test_a_share_outside_zero_to_one_is_refused(share: float) -> None:
         CpuBudget(share)
 
 
-def test_a_burst_must_be_positive() -> None:
+def test_a_burst_must_be_positive_and_the_start_within_it() -> None:
     with pytest.raises(ValueError, match="burst"):
         CpuBudget(0.1, burst_s=0.0)
+    for start in (-0.001, 0.005):
+        with pytest.raises(ValueError, match="start"):
+            CpuBudget(0.1, burst_s=0.004, start_s=start)
+
+
+def test_by_default_a_budget_starts_with_no_credit_the_fleet_first() -> None:
+    c = Clocks()
+    b = CpuBudget(0.02, cpu=lambda: c.cpu, clock=lambda: c.wall)
+    assert b.credit() == 0.0 and b.wait_s() == pytest.approx(0.001 / 0.02)  # (half the 2 ms burst, at 2 %)
+    c.wall += 0.05
+    assert b.wait_s() == 0.0
+    c.cpu += 0.5
+    b.restart()
+    assert b.credit() == 0.0
 
 
 def test_credit_accrues_at_the_share_and_is_capped_at_the_burst() -> None:
@@ -81,10 +96,16 @@ def _pace(c: Clocks, share: float | None = 0.05) -> Pace:
     return Pace(c.budget(share) if share else None, batch=16, quiet_s=0.5, clock=lambda: c.wall)
 
 
+def _after_header(p: Pace, n: int) -> tuple[int, float]:
+    """The header alone first, whatever the budget; then what comes of the rest (the cursor at 1)."""
+    assert p.next(n, 0, lambda: False) == (1, 0.0)
+    return p.next(n, 1, lambda: False)
+
+
 def test_while_the_fleet_runs_lines_go_in_batches_and_wait_when_over_budget() -> None:
     c = Clocks()
     p = _pace(c)
-    take, wait = p.next(300, 0, lambda: False)
+    take, wait = _after_header(p, 300)
     assert (take, wait) == (16, 0.0) and p.running
     c.cpu += 0.010  # that batch cost 10 ms
     take, wait = p.next(300, 16, lambda: False)
@@ -97,7 +118,7 @@ def test_while_the_fleet_runs_lines_go_in_batches_and_wait_when_over_budget() ->
 def test_once_the_end_entry_is_in_the_journal_everything_goes_at_once() -> None:
     c = Clocks()
     p = _pace(c)
-    p.next(300, 0, lambda: False)
+    _after_header(p, 300)
     c.cpu += 0.010
     assert p.next(300, 16, lambda: False)[0] == 0
     c.wall += 0.01
@@ -113,7 +134,7 @@ def test_a_journal_that_stops_growing_is_caught_up_with_no_end_entry() -> None:
     """A world that died writes no end entry: after quiet_s the watcher is no longer held."""
     c = Clocks()
     p = _pace(c)
-    p.next(300, 0, lambda: False)
+    _after_header(p, 300)
     c.cpu += 0.050
     assert p.next(300, 16, lambda: False)[0] == 0
     c.wall += 0.49
@@ -126,7 +147,7 @@ def test_the_budget_restarts_when_the_fleet_runs_again() -> None:
     """Work done unlimited (catching up) is not owed once lines come again."""
     c = Clocks()
     p = _pace(c)
-    p.next(300, 0, lambda: False)
+    _after_header(p, 300)
     c.wall += 1.0
     assert p.next(300, 16, lambda: False) == (284, 0.0)  # quiet: all of it
     c.cpu += 0.5  # feeding it cost half a second
@@ -136,7 +157,7 @@ def test_the_budget_restarts_when_the_fleet_runs_again() -> None:
 def test_without_a_budget_everything_goes_at_once() -> None:
     c = Clocks()
     p = _pace(c, share=None)
-    assert p.next(300, 0, lambda: False) == (300, 0.0) and not p.running
+    assert _after_header(p, 300) == (299, 0.0) and not p.running
     c.cpu += 10.0
     assert p.next(600, 300, lambda: False) == (300, 0.0)
 
@@ -147,7 +168,7 @@ def test_catching_up_between_rounds_of_a_paced_fleet_is_said_at_most_every_ten_s
     said = []
     for _ in range(5):  # a round's lines, more than the budget, then a pause of a second
         n = 300 * (len(said) + 1)
-        p.next(n, n - 300, lambda: False)
+        p.next(n, n - 299, lambda: False)
         c.cpu += 0.010
         c.wall += 0.001
         assert p.next(n, n - 284, lambda: False)[0] == 0  # held
@@ -162,7 +183,7 @@ def test_catching_up_between_rounds_of_a_paced_fleet_is_said_at_most_every_ten_s
 def test_forgive_clears_what_the_set_up_cost() -> None:
     c = Clocks()
     p = _pace(c)
-    p.next(300, 0, lambda: False)
+    _after_header(p, 300)
     c.cpu += 0.030  # the header's channels
     p.forgive()
     assert p.next(300, 16, lambda: False) == (16, 0.0)
@@ -176,3 +197,12 @@ def test_what_was_spent_before_the_first_line_is_not_owed() -> None:
     assert p.next(0, 0, lambda: False) == (0, 0.0) and not p.running
     c.cpu += 0.1
     assert p.next(1, 0, lambda: False) == (1, 0.0) and p.running
+
+
+def test_the_header_goes_at_once_with_no_credit_and_the_next_line_waits() -> None:
+    c = Clocks()
+    p = Pace(c.budget(0.001, start_s=0.0), batch=16, quiet_s=0.5, clock=lambda: c.wall)
+    assert p.next(300, 0, lambda: False) == (1, 0.0)
+    p.forgive()
+    take, wait = p.next(300, 1, lambda: False)
+    assert take == 0 and wait == pytest.approx(0.002 / 0.001)
