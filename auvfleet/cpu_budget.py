@@ -14,7 +14,7 @@ CPU a second of wall time, up to ``burst_s``, from ``start_s`` (none) when it st
 and the process's CPU time (every thread of
 it: the work a logged message causes in the sender's threads too) is taken from it. The
 caller works while :meth:`CpuBudget.wait_s` is 0 and otherwise waits that long (until half
-the burst is back: a turn of about 1 ms of work every 50 ms at 2 %). Starting with no
+the burst is back: a turn of about 1 ms of work every 33 ms at 3 %). Starting with no
 credit, a watcher lets a fleet that begins to run go first.
 """
 
@@ -26,7 +26,7 @@ from typing import Callable
 __all__ = ["CpuBudget", "DEFAULT_SHARE"]
 
 #: the Foxglove server's share of one CPU while a fleet runs (``auvfleet foxglove --cpu-share``)
-DEFAULT_SHARE = 0.02
+DEFAULT_SHARE = 0.03
 
 
 class CpuBudget:
