@@ -9,9 +9,11 @@
    ``auvfleet foxglove --idle`` process, and a WebSocket client subscribed to all its
    channels, on a thread of the idle class: it stands for a Foxglove app, whose own cost is
    not the server's), *foxglove+client* (the same, the client at normal priority, as a
-   Foxglove app on the fleet's own machine would be). Full speed: the mission takes
+   Foxglove app on the fleet's own machine would be), *foxglove@X* (the server with
+   ``--cpu-share X``; 0: no budget). Full speed (``--speed``: paced): the mission takes
    what the messaging allows, the case where a viewer could cost the most. Target: a
-   viewer adds under 10 % to the mission phase (median against median).
+   viewer adds under 10 % to the world's CPU over the mission and to the mission's wall
+   time, by the ratio of the medians and by the median of the rounds' ratios.
 2. **The page's update rate with 100 agents**: the 100-agent grid of bench_fleet
    (21 rounds) run in process, replayed in headless Chromium at 20x: renders a second
    and the time of one render (mean and max: the reducer's state at T, every
@@ -19,7 +21,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python -m bench.bench_view [--repeat 5] [--no-browser] [--json]
+    .venv/bin/python -m bench.bench_view [--repeat 5] [--modes ...] [--scenario example3] [--speed X] [--no-browser] [--json]
 """
 
 from __future__ import annotations
