@@ -115,12 +115,18 @@ def test_while_the_fleet_runs_lines_go_in_batches_and_wait_when_over_budget() ->
     assert p.held_s == pytest.approx(wait)
 
 
-def test_once_the_end_entry_is_in_the_journal_everything_goes_at_once() -> None:
-    c = Clocks()
+def _held(c: Clocks, spent_s: float) -> Pace:
+    """A pace whose fleet runs (300 lines), held after its first batch cost ``spent_s`` of CPU."""
     p = _pace(c)
     _after_header(p, 300)
-    c.cpu += 0.010
+    c.cpu += spent_s
     assert p.next(300, 16, lambda: False)[0] == 0
+    return p
+
+
+def test_once_the_end_entry_is_in_the_journal_everything_goes_at_once() -> None:
+    c = Clocks()
+    p = _held(c, 0.010)
     c.wall += 0.01
     asked: list[int] = []
     take, wait = p.next(598, 16, lambda: asked.append(1) or True)  # the rest arrived, the end last
@@ -133,10 +139,7 @@ def test_once_the_end_entry_is_in_the_journal_everything_goes_at_once() -> None:
 def test_a_journal_that_stops_growing_is_caught_up_with_no_end_entry() -> None:
     """A world that died writes no end entry: after quiet_s the watcher is no longer held."""
     c = Clocks()
-    p = _pace(c)
-    _after_header(p, 300)
-    c.cpu += 0.050
-    assert p.next(300, 16, lambda: False)[0] == 0
+    p = _held(c, 0.050)
     c.wall += 0.49
     assert p.next(300, 16, lambda: False)[0] == 0  # (still owed: held)
     c.wall += 0.02
