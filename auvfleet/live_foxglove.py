@@ -10,8 +10,9 @@ fleet's view key, and the journal queryable for what came before or was dropped)
 world never waits for it, it only reads what the world puts anyway.
 
 While the fleet runs, the server spends at most a share of one CPU
-(:class:`auvfleet.cpu_budget.CpuBudget`, ``cpu_share``): at full speed it falls behind and
-catches up at the run's end; at a pace it keeps up.
+(:class:`auvfleet.cpu_budget.CpuBudget`, ``cpu_share``): a fleet at full speed it falls
+behind and catches up with at the run's end; a paced one it follows as it goes (while the
+journal needs less than that share).
 
 A client that subscribes late is sent, on that channel, the last message of each kind
 that still holds (the vehicle's pose, scene parts, fix; the header; the target), like a
@@ -206,6 +207,7 @@ def serve_foxglove(
             n = len(journal)
             take, wait = pace.next(n, cursor, lambda: _ends(journal.since(n - 1, 1)))
             if wait > 0.0:  # (over its share while the fleet runs: behind it, for now)
+                publisher.resend()  # (a client subscribing meanwhile has the latched state it is at)
                 if stop.wait(min(wait, POLL_S)):
                     break
                 continue
