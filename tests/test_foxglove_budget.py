@@ -86,10 +86,12 @@ def test_a_budgeted_server_falls_behind_a_running_fleet_and_catches_up_at_its_en
         fed = 1
         body = lines[1:-1]
         chunks = [body[i:i + 30] for i in range(0, len(body), 30)]
+        behind = []  # after each chunk and 0.1 s: messages of the lines so far not yet at the client
         for i, chunk in enumerate(chunks):
             journal.merge(fed, chunk)
             fed += len(chunk)
             time.sleep(0.1)
+            behind.append(len(_union(per_line[1:fed]) - _union(per_line[:1]) - received(got)))
             if i == 3:  # a client that comes while the fleet runs (and the server, with a budget, is behind it)
                 late = threading.Thread(target=lambda: asyncio.run(
                     _client(url, late_got, late_channels, done, time.monotonic() + 60, offer="foxglove.sdk.v1")))
@@ -105,6 +107,7 @@ def test_a_budgeted_server_falls_behind_a_running_fleet_and_catches_up_at_its_en
         assert before_end <= level
         if share:
             assert len(before_end) < 0.8 * len(level), (len(before_end), len(level))  # held back while lines came
+            assert min(behind[4:]) > 0, behind  # (and never level with them)
             deadline = time.monotonic() + 10
             while not any("caught up" in s for s in said) and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -112,7 +115,8 @@ def test_a_budgeted_server_falls_behind_a_running_fleet_and_catches_up_at_its_en
             assert len(caught) == 1 and f"caught up ({len(lines):,} lines) after holding" in caught[0], said
             assert float(caught[0].split("after holding ")[1].split(" s")[0]) > 0.5
         else:
-            assert len(before_end) >= len(level) - 60, (len(before_end), len(level))  # level, but the last chunk's
+            assert min(behind) == 0, behind  # level with the lines as they came (at least once: a loaded host)
+            assert sorted(behind)[len(behind) // 2] < 70, behind  # (and mostly within a chunk of them)
             assert not any("caught up" in s for s in said), said
     finally:
         done.set()
