@@ -40,8 +40,11 @@ log = logging.getLogger("auvfleet.foxglove")
 #: the port Foxglove's app connects to by default (ws://localhost:8765)
 DEFAULT_PORT = 8765
 
-#: new journal lines are looked for this often (the world puts its view every 0.1 s)
+#: while held behind the fleet, the server looks again at least this often (its end entry may have come)
 POLL_S = 0.05
+#: with nothing to do, the server sleeps on the journal (woken by new lines or a subscription) and looks at its
+#: stop event at least this often
+IDLE_S = 0.25
 #: messages the SDK's server keeps for each client before it drops the oldest (its default, 1024, is less than
 #: example 3's 1,376: a burst of a full-speed run goes out faster than a client takes it, and a client of the
 #: default queue got 1,249-1,322 of 1,380 in 3 runs of 40; tests/test_foxglove_backlog.py)
@@ -62,6 +65,7 @@ class Publisher:
         self.latched: dict[str, dict[str, Any]] = {}  # topic -> latch -> its last message (a Message or a scene's Out)
         self.published = 0
         self._resend: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.wake: Callable[[], None] = lambda: None  # (called on a subscription: the server's loop has work)
 
     def feed(self, entry: dict[str, Any], line: bytes | None = None) -> None:
         """Log every message of one journal entry (the header: every channel of the run advertised first).
@@ -91,6 +95,7 @@ class Publisher:
     def subscribed(self, topic: str) -> None:
         """A client subscribed to ``topic`` (from the server's thread): its latched messages go again, soon."""
         self._resend.put(topic)
+        self.wake()
 
     def resend(self) -> None:
         """Log again the latched messages of the topics subscribed since (in time order)."""
@@ -168,6 +173,7 @@ def serve_foxglove(
     stop = stop or threading.Event()
     context = foxglove.Context()
     publisher = Publisher(context, to_latlon=to_latlon)
+    publisher.wake = journal.poke
     from .foxglove_compat import Relay
 
     try:  # (the SDK's server on loopback; clients reach it through the relay, which also takes the old name)
@@ -227,7 +233,10 @@ def serve_foxglove(
             if held:
                 say(f"foxglove: caught up ({cursor:,} lines) after holding {held:.2f} s while the fleet ran, "
                     f"to spend at most {cpu_share * 100:g} % of a CPU (--cpu-share)")
-            if stop.wait(POLL_S):
+            if stop.is_set():
+                break
+            journal.wait_beyond(cursor, IDLE_S if not pace.running else min(IDLE_S, QUIET_S / 2))
+            if stop.is_set():
                 break
     finally:
         stop.set()

@@ -27,6 +27,9 @@ VIEW_MAX_BYTES = 8 * 1024 * 1024
 
 #: catch-up queries at most this often (each makes the world read its events.jsonl)
 CATCH_UP_EVERY_S = 0.5
+#: with nothing arriving, the follower looks at its stop event and catch-up this often (a timed wake-up costs
+#: about 0.1 ms of CPU on a virtual machine: 4 a second rather than 10)
+IDLE_S = 0.25
 
 
 class ViewSourceError(RuntimeError):
@@ -42,6 +45,7 @@ class JournalLines:
         self._lines: list[str] = []
         self._pending: dict[int, list[str]] = {}  # chunks that came ahead of a gap, by first index
         self._lock = threading.Lock()
+        self._grew = threading.Condition(self._lock)  # (lines added, or a reader poked)
         self.dropped_chunks = 0  # chunks that arrived after a gap (lines lost on the way, fetched again)
 
     def __len__(self) -> int:
@@ -67,6 +71,23 @@ class JournalLines:
         skip = len(self._lines) - seq
         if skip < len(lines):
             self._lines.extend(lines[skip:])
+            self._grew.notify_all()
+
+    def wait_beyond(self, n: int, timeout: float) -> bool:
+        """Wait at most ``timeout`` s for more than ``n`` lines (or a :meth:`poke`); whether there are.
+
+        A reader that sleeps on the journal rather than looking at it on a timer wakes only
+        when there is something to do (on a virtual machine every timed wake-up costs about
+        0.1 ms of CPU)."""
+        with self._grew:
+            if len(self._lines) <= n:
+                self._grew.wait(timeout)
+            return len(self._lines) > n
+
+    def poke(self) -> None:
+        """Wake whoever waits in :meth:`wait_beyond` (it has other work: a client subscribed)."""
+        with self._grew:
+            self._grew.notify_all()
 
     def since(self, cursor: int, limit: int = 20_000) -> list[str]:
         """The lines from index ``cursor`` on (at most ``limit``)."""
@@ -224,7 +245,7 @@ def run_live(
                 need = _catch_up(bus, fleet, journal, parse_chunk)
                 if need and not len(journal) and now - opened > 2.0 and _from_file(journal, run_dir):
                     journal.status = f"fleet {fleet}: no world answers; the run as written to {run_dir}"
-            item = bus.inbox.get(timeout=0.1)
+            item = bus.inbox.get(timeout=IDLE_S)
             if item is None:
                 continue
             if item.tag == "world":
