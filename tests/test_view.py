@@ -38,6 +38,37 @@ def test_journal_lines_merge_in_order_skip_overlaps_and_hold_what_comes_after_a_
     assert j.since(4, limit=1) == ["e"] and j.dropped_chunks == 1
 
 
+def test_a_reader_waiting_on_the_journal_wakes_for_new_lines_and_pokes_not_for_overlaps():
+    j = JournalLines(mode="live")
+    j.merge(0, ["a"])
+    assert j.wait_beyond(0, timeout=5.0)  # (already more than 0: at once)
+    t0 = time.monotonic()
+    assert not j.wait_beyond(1, timeout=0.2) and time.monotonic() - t0 >= 0.19  # nothing came: the timeout
+    woke: list = []
+
+    def wait() -> None:
+        t = time.monotonic()
+        woke.append((j.wait_beyond(1, timeout=10.0), time.monotonic() - t))
+
+    for act, want in ((lambda: j.merge(1, ["b"]), True), (lambda: j.poke(), False), (lambda: j.merge(0, ["a"]), None)):
+        woke.clear()
+        th = threading.Thread(target=wait)
+        th.start()
+        time.sleep(0.2)
+        act()
+        th.join(timeout=1.0 if want is not None else 0.5)
+        if want is None:  # an overlap adds nothing: the reader sleeps on
+            assert th.is_alive() and not woke
+            j.poke()
+            th.join(timeout=5)
+        else:
+            assert woke and woke[0][0] is want and woke[0][1] < 5.0, woke
+        assert not th.is_alive()
+        if want:
+            j = JournalLines(mode="live")  # (afresh: one line again)
+            j.merge(0, ["a"])
+
+
 def test_a_chunk_is_its_first_index_then_lines():
     assert parse_chunk(b'7\n{"kind":"a"}\n{"kind":"b"}\n') == (7, ['{"kind":"a"}', '{"kind":"b"}'])
     for bad in (b"x\n{}", b"-1\n{}", b"\xff\n"):
