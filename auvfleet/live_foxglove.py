@@ -235,7 +235,7 @@ def serve_foxglove(
                     f"to spend at most {cpu_share * 100:g} % of a CPU (--cpu-share)")
             if stop.is_set():
                 break
-            journal.wait_beyond(cursor, IDLE_S if not pace.running else min(IDLE_S, QUIET_S / 2))
+            journal.wait_beyond(cursor, IDLE_S)
             if stop.is_set():
                 break
     finally:
