@@ -25,6 +25,20 @@ def examples() -> Path:
     return EXAMPLES
 
 
+def threads_of(pid: int) -> list[str]:
+    """Each thread of a live process: its name, state and the kernel function it waits in (from /proc)."""
+    out = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            name = (task / "comm").read_text().strip()
+            state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            wchan = (task / "wchan").read_text().strip()
+        except OSError:
+            continue
+        out.append(f"{name} {state} {wchan}")
+    return out
+
+
 def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)

@@ -369,8 +369,35 @@ class Fleet:
                 log = self.volume_path() / Path(self.out_dir).relative_to("/runs") / "world.log"
             if log is not None and log.is_file() and "mission starts" in log.read_text(errors="replace"):
                 return
-            assert time.monotonic() < deadline, f"the mission did not start in {timeout} s\n{self.logs()}"
+            assert time.monotonic() < deadline, (f"the mission did not start in {timeout} s\n{self.logs()}\n"
+                                                 f"{self.state('world')}")
             time.sleep(0.1)
+
+    def state(self, service: str) -> str:
+        """What podman says of a service's container: its state, what it wrote to its stdout and stderr, its
+        processes (a container whose log file stays empty: did it start, exit, or hang, and where)."""
+        name = self.container(service)
+        out = [f"--- {service}: podman's view of {name}"]
+        got = podman("inspect", "--format", "{{json .State}}", name, check=False, timeout=30)
+        out.append(f"state: {(got.stdout or got.stderr).strip()[:1500]}")
+        try:
+            pid = int(json.loads(got.stdout)["Pid"])
+        except (ValueError, KeyError, TypeError):
+            pid = 0
+        got = podman("logs", "--tail", "60", name, check=False, timeout=30)
+        out.append(f"its output:\n{(got.stdout + got.stderr)[-3000:]}")
+        got = podman("top", name, "pid", "state", "time", "args", check=False, timeout=30)  # (podman's own: no ps in it)
+        out.append(f"its processes:\n{(got.stdout or got.stderr)[-1500:]}")
+        if pid > 0:  # (on the host: its init's children, each thread's name, state and the kernel call it waits in)
+            from .conftest import threads_of
+
+            try:
+                children = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+            except (OSError, ValueError):
+                children = []
+            for child in children or [pid]:
+                out.append(f"threads of host pid {child}: {threads_of(child)}")
+        return "\n".join(out)
 
     def container(self, service: str) -> str:
         return f"{self.project}_{service}_1"

@@ -32,7 +32,7 @@ from auvfleet.protocol.scenario import load_scenario
 from auvfleet.protocol.zenoh_config import free_loopback_port
 from auvfleet.world.record import comparable
 
-from .conftest import EXAMPLES, ROOT, pid_alive
+from .conftest import EXAMPLES, ROOT, pid_alive, threads_of
 
 CLIENT = Path(__file__).with_name("secure_client.py")
 FLEET = "sec1"
@@ -283,20 +283,6 @@ def test_secure_run_gives_the_plain_record(tmp_path: Path, secure: str, router: 
 # --------------------------------------------------------------------------- #
 
 
-def _threads_of(pid: int) -> list[str]:
-    """Each thread of a live process: its name, state and the kernel function it waits in (from /proc)."""
-    out = []
-    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
-        try:
-            name = (task / "comm").read_text().strip()
-            state = (task / "stat").read_text().rsplit(")", 1)[1].split()[0]
-            wchan = (task / "wchan").read_text().strip()
-        except OSError:
-            continue
-        out.append(f"{name} {state} {wchan}")
-    return out
-
-
 @pytest.mark.parametrize("scheme", ["tls", "usrpwd"])
 def test_secure_compose_services_complete_the_mission_each_with_only_its_own_key(tmp_path: Path, scheme: str) -> None:
     import yaml
@@ -375,7 +361,7 @@ def test_secure_compose_services_complete_the_mission_each_with_only_its_own_key
         try:
             code = procs["router"].wait(timeout=10)
         except subprocess.TimeoutExpired:  # (seen once in a loaded CI run: say where its threads wait)
-            pytest.fail(f"the router still ran 10 s after SIGTERM; its threads: {_threads_of(procs['router'].pid)}"
+            pytest.fail(f"the router still ran 10 s after SIGTERM; its threads: {threads_of(procs['router'].pid)}"
                         f"\n{logs()}")
         assert code == 0, logs()
     finally:
